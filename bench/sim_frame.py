@@ -1,0 +1,87 @@
+"""Simulator speed: physics steps per second and the simulator's own time per frame.
+
+    python bench/sim_frame.py [--frames N] [--scenario NAME] [--wind-intensity Q]
+
+A frame is what the simulator does between two actuator replies in lockstep: four RK4 steps
+(1000 Hz physics, 250 Hz frames), plant changes, wind, sensors, MAVLink encoding and the UDP send
+(to a local socket nobody reads). Target (issue 2): at most 60 us per frame on a 2-core machine.
+Figures are medians of five repetitions, with their ratio to the target.
+"""
+from __future__ import annotations
+
+import argparse
+import socket
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from simulator import plant, scenario  # noqa: E402
+from simulator.app import link_frame  # noqa: E402
+from simulator.link import HilServer  # noqa: E402
+from simulator.session import Simulation  # noqa: E402
+
+TARGET_US = 60.0
+
+
+def physics_steps_per_s(n: int) -> float:
+    d = plant.derive(plant.PlantParams(0.5, 3.0, 2.0, 0.4, 1.0, 1.57, 0.05, 80.0, 9.81))
+    s = (0.0, 10.0, 0.05, 1.0, 0.2, 0.0, 24.5, 24.5)
+    t = time.perf_counter()
+    for _ in range(n):
+        s = plant.rk4_step(s, 24.6, 24.4, 1.0, 0.1, d, 0.001)
+    return n / (time.perf_counter() - t)
+
+
+def frame_us(sc_name: str, wind: float, n: int) -> dict:
+    sc = scenario.load(sc_name, [f"wind.intensity={wind}", "scenario.duration_s=0"])
+    sim = Simulation(sc, seed=0)
+    link = HilServer("127.0.0.1", 0)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 16)
+    link.peer = sink.getsockname()
+    u = sim.params.hover_thrust_per_rotor_N() / sim.params.T_max_N
+    parts = {}
+    t = time.perf_counter()
+    for _ in range(n):
+        sim.advance(u, u)
+    parts["physics+wind+sensors"] = (time.perf_counter() - t) / n * 1e6
+    frames = [sim.advance(u, u) for _ in range(n)]
+    t = time.perf_counter()
+    data = [link_frame(link, sim, f) for f in frames]
+    parts["encode"] = (time.perf_counter() - t) / n * 1e6
+    t = time.perf_counter()
+    for d in data:
+        link.send(d)
+    parts["send"] = (time.perf_counter() - t) / n * 1e6
+    t = time.perf_counter()
+    for _ in range(n):
+        link.send(link_frame(link, sim, sim.advance(u, u)))
+    parts["frame"] = (time.perf_counter() - t) / n * 1e6
+    link.close()
+    sink.close()
+    return parts
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=20000)
+    ap.add_argument("--scenario", default="paper-appendix")
+    ap.add_argument("--wind-intensity", type=float, default=1.0)
+    a = ap.parse_args()
+    sps = statistics.median(physics_steps_per_s(a.frames * 4) for _ in range(5))
+    runs = [frame_us(a.scenario, a.wind_intensity, a.frames) for _ in range(5)]
+    med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+    print(f"scenario {a.scenario}, wind intensity {a.wind_intensity:g}, {a.frames} frames x 5")
+    print(f"physics RK4 steps per second        {sps:12,.0f}")
+    for k, v in med.items():
+        print(f"per frame: {k:<24} {v:8.1f} us")
+    print(f"frame time / target ({TARGET_US:.0f} us)          {med['frame'] / TARGET_US:8.2f}")
+    print(f"frames per second (simulator alone)  {1e6 / med['frame']:10,.0f}  = {1e6 / med['frame'] / 250:.0f}x real time at 250 Hz")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,214 @@
+"""``tandem-sim``: the simulator process.
+
+    tandem-sim --scenario NAME|FILE --seed N [--port P] [--lockstep | --realtime --speed X]
+
+Lockstep (the default): frame k+1 is computed only once the ``HIL_ACTUATOR_CONTROLS`` whose
+``time_usec`` matches frame k has arrived; the frame is sent again after ``--resend-s`` of
+silence, and after ``--timeout-s`` the run ends with exit code 3. Real time: frames are paced to
+the wall clock times ``--speed`` and the latest reply is used.
+
+Exit codes: 0 the run ended (its duration reached, or SIGINT/SIGTERM), 2 bad scenario or
+arguments, 3 the autopilot went silent or never came.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+
+from . import scenario as scn
+from .actuators import RotorCommand
+from .link import HilServer
+from .session import Simulation
+
+EXIT_OK, EXIT_USAGE, EXIT_SILENT = 0, 2, 3
+
+
+class _Stop(Exception):
+    pass
+
+
+def _on_signal(signum, frame):
+    raise _Stop()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="tandem-sim", description="Planar-quadrotor simulator speaking MAVLink HIL over UDP.")
+    ap.add_argument("--scenario", default="hover", help="built-in scenario name or a TOML file (default: hover)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of every random source (default 0)")
+    ap.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    ap.add_argument("--port", type=int, default=4560, help="UDP port to bind; 0 takes a free one and prints it (default 4560)")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_true", help="step only on the autopilot's reply (default)")
+    mode.add_argument("--realtime", action="store_true", help="pace frames to the wall clock")
+    ap.add_argument("--speed", type=float, default=1.0, help="wall-clock speed factor for --realtime (default 1)")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override a scenario setting (repeatable), e.g. --set wind.intensity=1")
+    ap.add_argument("--duration-s", type=float, default=None, help="override scenario.duration_s (0: run until stopped)")
+    ap.add_argument("--resend-s", type=float, default=0.05, help="lockstep: resend the frame after this much silence (default 0.05)")
+    ap.add_argument("--timeout-s", type=float, default=10.0,
+                    help="end with exit code 3 after this much silence from the autopilot (default 10)")
+    ap.add_argument("--json", action="store_true", help="print the end-of-run summary as one JSON line")
+    ap.add_argument("--list-scenarios", action="store_true", help="print the built-in scenario names and exit")
+    return ap
+
+
+def _say(msg: str) -> None:
+    print(f"tandem-sim: {msg}", file=sys.stderr, flush=True)
+
+
+def run(args) -> int:
+    overrides = list(args.set)
+    if args.duration_s is not None:
+        overrides.append(f"scenario.duration_s={args.duration_s}")
+    try:
+        sc = scn.load(args.scenario, overrides)
+    except scn.ScenarioError as e:
+        _say(f"scenario error: {e}")
+        return EXIT_USAGE
+    if args.realtime and not args.speed > 0.0:
+        _say(f"--speed {args.speed}: must be > 0")
+        return EXIT_USAGE
+    sim = Simulation(sc, args.seed)
+    try:
+        link = HilServer(args.host, args.port, sc.values["home"]["heading_deg"])
+    except OSError as e:
+        _say(f"cannot bind udp {args.host}:{args.port}: {e.strerror}")
+        return EXIT_USAGE
+    host, port = link.address
+    print(f"tandem-sim: listening on udp {host}:{port} scenario={sc.name} seed={args.seed} "
+          f"mode={'realtime' if args.realtime else 'lockstep'}", flush=True)
+    cmd = RotorCommand()
+    counters = {"frames": 0, "resends": 0, "late_replies": 0, "duplicate_replies": 0, "future_replies": 0}
+    outcome, code = "duration reached", EXIT_OK
+    wall0 = time.perf_counter()
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if link.recv(args.timeout_s) is None:
+            outcome, code = f"no autopilot within {args.timeout_s:g} s", EXIT_SILENT
+        else:
+            _say(f"peer {link.peer[0]}:{link.peer[1]} connected")
+            wall0 = time.perf_counter()
+            loop = _realtime if args.realtime else _lockstep
+            outcome, code = loop(sim, link, cmd, counters, args)
+    except _Stop:
+        outcome, code = "stopped by signal", EXIT_OK
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    wall = time.perf_counter() - wall0
+    link.send_end(f"sim end: {outcome}")
+    link.close()
+    summary = {
+        "scenario": sc.name, "seed": args.seed, "outcome": outcome, "exit_code": code,
+        "sim_time_s": sim.t_s, "wall_time_s": wall, "real_time_factor": sim.t_s / wall if wall > 0 else None,
+        **counters, **link.stats.as_dict(), **cmd.stats.as_dict(),
+        "crashed": sim.crashed, "events": sim.events,
+    }
+    if args.json:
+        print(json.dumps(summary), flush=True)
+    else:
+        _say(f"{outcome}: {counters['frames']} frames, {sim.t_s:.3f} s simulated in {wall:.2f} s "
+             f"({summary['real_time_factor'] or 0:.1f}x), resends {counters['resends']}, "
+             f"late {counters['late_replies']}, duplicate {counters['duplicate_replies']}, "
+             f"bad packets {link.stats.bad_packets}, clamped {cmd.stats.clamped}, non-finite {cmd.stats.non_finite}, "
+             f"crashed {sim.crashed}")
+    if code == EXIT_SILENT:
+        _say(f"error: {outcome}")
+    return code
+
+
+def _lockstep(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dict, args) -> tuple[str, int]:
+    frame = sim.frame
+    link.send(link_frame(link, sim, frame))
+    last_heard = time.perf_counter()
+    last_sent = last_heard
+    applied_us = -1
+    while True:
+        now = time.perf_counter()
+        replies = link.recv(max(0.0005, min(args.resend_s - (now - last_sent), args.timeout_s - (now - last_heard))))
+        now = time.perf_counter()
+        if replies is None:
+            if now - last_heard >= args.timeout_s:
+                return f"autopilot silent for {args.timeout_s:g} s at t = {sim.t_s:.3f} s", EXIT_SILENT
+            if now - last_sent >= args.resend_s:
+                link.resend()
+                counters["resends"] += 1
+                last_sent = now
+            continue
+        last_heard = now
+        for t_us, controls, mode in replies:
+            if t_us == frame.t_us:
+                cmd.set_from(controls, mode)
+                applied_us = t_us
+                frame = sim.advance(*cmd.fractions())
+                counters["frames"] += 1
+                if sim.finished:
+                    return "duration reached", EXIT_OK
+                link.send(link_frame(link, sim, frame))
+                last_sent = time.perf_counter()
+            elif t_us == applied_us:
+                counters["duplicate_replies"] += 1
+            elif t_us < frame.t_us:
+                counters["late_replies"] += 1
+            else:
+                counters["future_replies"] += 1
+
+
+def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dict, args) -> tuple[str, int]:
+    frame = sim.frame
+    link.send(link_frame(link, sim, frame))
+    wall0 = time.perf_counter()
+    last_heard = wall0
+    applied_us = -1
+    period = sim.frame_us * 1e-6 / args.speed
+    k = 0
+    while True:
+        k += 1
+        deadline = wall0 + k * period
+        while True:  # take every reply until this frame is due
+            now = time.perf_counter()
+            replies = link.recv(max(0.0, deadline - now)) if now < deadline else link.recv(0.0)
+            if replies is None:
+                break
+            last_heard = time.perf_counter()
+            for t_us, controls, mode in replies:
+                if t_us > applied_us and t_us <= frame.t_us:
+                    cmd.set_from(controls, mode)
+                    applied_us = t_us
+                elif t_us == applied_us:
+                    counters["duplicate_replies"] += 1
+                elif t_us < applied_us:
+                    counters["late_replies"] += 1
+                else:
+                    counters["future_replies"] += 1
+            if time.perf_counter() >= deadline:
+                break
+        if time.perf_counter() - last_heard >= args.timeout_s:
+            return f"autopilot silent for {args.timeout_s:g} s at t = {sim.t_s:.3f} s", EXIT_SILENT
+        frame = sim.advance(*cmd.fractions())
+        counters["frames"] += 1
+        if sim.finished:
+            return "duration reached", EXIT_OK
+        link.send(link_frame(link, sim, frame))
+
+
+def link_frame(link: HilServer, sim: Simulation, frame) -> bytes:
+    s = frame.state
+    return link.encode_frame(frame.t_us, s, frame.f_body, frame.imu, frame.baro, frame.gps,
+                             sim.home.to_global(s[0], s[1]), sim.home.vel_ned(s[3], s[4]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.list_scenarios:
+        for n in scn.builtin_names():
+            print(n)
+        return EXIT_OK
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

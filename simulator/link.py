@@ -1,0 +1,193 @@
+"""The simulator's side of the MAVLink 2 HIL link over UDP (the one module importing pymavlink here).
+
+Each frame goes out as one datagram holding ``HIL_STATE_QUATERNION`` (ground truth), ``HIL_GPS``
+when a fix is delivered, and ``HIL_SENSOR`` last; a MAVLink parser reads the three in turn. The
+peer is whoever sends the first packet (the autopilot's ``HEARTBEAT``); packets from elsewhere
+are counted and ignored. Replies are ``HIL_ACTUATOR_CONTROLS``; a datagram that does not parse,
+or a message of another kind, is counted and ignored.
+"""
+from __future__ import annotations
+
+import math
+import os
+import socket
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from .sensors import BaroSample, GpsFix, ImuSample  # noqa: E402
+
+SIM_SYSTEM_ID = 1
+SIM_COMPONENT_ID = mavlink.MAV_COMP_ID_USER1  # not the autopilot's component 1
+
+FIELDS_IMU = 0x3F             # xacc..zgyro
+FIELDS_BARO = 0x200 | 0x800 | 0x1000  # abs_pressure, pressure_alt, temperature
+GRAVITY_MG = 1000.0 / 9.80665
+
+
+@dataclass
+class LinkStats:
+    datagrams_in: int = 0
+    bad_packets: int = 0          # did not parse (bad CRC, truncated, garbage)
+    other_messages: int = 0       # parsed, but not HIL_ACTUATOR_CONTROLS (heartbeats excepted)
+    foreign_datagrams: int = 0    # from an address that is not the peer
+    datagrams_out: int = 0
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+class HilServer:
+    def __init__(self, host: str = "127.0.0.1", port: int = 4560, heading_deg: float = 0.0):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, port))
+        self.address = self.sock.getsockname()
+        self.peer: tuple | None = None
+        self.stats = LinkStats()
+        self.mav = mavlink.MAVLink(None, srcSystem=SIM_SYSTEM_ID, srcComponent=SIM_COMPONENT_ID)
+        self.mav.robust_parsing = True
+        self._last = b""
+        self._yaw = math.radians(heading_deg)
+        self._cog_cdeg = int(round((heading_deg % 360.0) * 100.0))
+        # messages reused frame after frame: pack() reads their fields
+        self._sensor = mavlink.MAVLink_hil_sensor_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                                          0.0, 0.0, 0.0, 0.0, 0, 0)
+        self._truth = mavlink.MAVLink_hil_state_quaternion_message(0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+                                                                   0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        self._gps = mavlink.MAVLink_hil_gps_message(0, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 10, 0, 0)
+
+    def close(self) -> None:
+        self.sock.close()
+
+    # -- receiving -----------------------------------------------------------------------
+    def _parse(self, data: bytes) -> list:
+        m = self.mav
+        # each datagram stands alone: never let a truncated one swallow the next
+        m.buf = bytearray()
+        m.buf_index = 0
+        m.expected_length = mavlink.HEADER_LEN_V1 + 2
+        try:
+            msgs = m.parse_buffer(data) or []
+        except Exception:  # pymavlink raises on some malformed input even in robust mode
+            self.stats.bad_packets += 1
+            return []
+        if m.buf_len() > 0:  # a truncated packet left behind
+            self.stats.bad_packets += 1
+        return msgs
+
+    def recv(self, timeout_s: float | None) -> list[tuple[int, list, int]] | None:
+        """One datagram's actuator replies as (time_usec, controls, mode); None on timeout.
+
+        The first datagram ever received chooses the peer.
+        """
+        self.sock.settimeout(timeout_s)
+        try:
+            data, addr = self.sock.recvfrom(65535)
+        except (socket.timeout, BlockingIOError):
+            return None
+        except ConnectionResetError:  # ICMP port unreachable from a vanished peer
+            return []
+        self.stats.datagrams_in += 1
+        if self.peer is None:
+            self.peer = addr
+        elif addr != self.peer:
+            self.stats.foreign_datagrams += 1
+            return []
+        out = []
+        for msg in self._parse(data):
+            mid = msg.get_msgId()
+            if mid == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
+                out.append((msg.time_usec, msg.controls, msg.mode))
+            elif mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
+                self.stats.bad_packets += 1
+            elif mid != mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                self.stats.other_messages += 1
+        return out
+
+    # -- sending -------------------------------------------------------------------------
+    def encode_frame(self, t_us: int, state: tuple, f_body: tuple[float, float], imu: ImuSample,
+                     baro: BaroSample | None, gps: GpsFix | None, truth_global: tuple[float, float, float],
+                     truth_vel_ned: tuple[float, float, float]) -> bytes:
+        mav = self.mav
+        _, _, th, _, _, thd, _, _ = state
+        # ground truth: attitude = yaw(heading) then pitch(th)
+        tr = self._truth
+        tr.time_usec = t_us
+        cy, sy = math.cos(0.5 * self._yaw), math.sin(0.5 * self._yaw)
+        cp, sp = math.cos(0.5 * th), math.sin(0.5 * th)
+        tr.attitude_quaternion = [cy * cp, -sy * sp, cy * sp, sy * cp]
+        tr.pitchspeed = thd
+        lat, lon, alt = truth_global
+        tr.lat = int(round(lat * 1e7))
+        tr.lon = int(round(lon * 1e7))
+        tr.alt = int(round(alt * 1000.0))
+        vn, ve, vd = truth_vel_ned
+        tr.vx = _i16(vn * 100.0)
+        tr.vy = _i16(ve * 100.0)
+        tr.vz = _i16(vd * 100.0)
+        speed = math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0
+        tr.true_airspeed = tr.ind_airspeed = min(int(speed), 65535)
+        tr.xacc = _i16(f_body[0] * GRAVITY_MG)
+        tr.zacc = _i16(f_body[1] * GRAVITY_MG)
+        parts = [tr.pack(mav)]
+        mav.seq = (mav.seq + 1) % 256
+        if gps is not None:
+            g = self._gps
+            g.time_usec = gps.sample_time_us
+            g.lat = int(round(gps.lat_deg * 1e7))
+            g.lon = int(round(gps.lon_deg * 1e7))
+            g.alt = int(round(gps.alt_m * 1000.0))
+            g.eph = min(int(round(gps.eph_m * 100.0)), 65534)
+            g.epv = min(int(round(gps.epv_m * 100.0)), 65534)
+            vn, ve, vd = gps.vel_ned_mps
+            g.vn, g.ve, g.vd = _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0)
+            gs = math.hypot(vn, ve)
+            g.vel = min(int(round(gs * 100.0)), 65534)
+            g.cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0)) % 36000 if gs > 0.2 else self._cog_cdeg
+            parts.append(g.pack(mav))
+            mav.seq = (mav.seq + 1) % 256
+        s = self._sensor
+        s.time_usec = t_us
+        s.xacc, s.zacc, s.ygyro = imu.fx_mps2, imu.fz_mps2, imu.gyro_y_radps
+        fields = FIELDS_IMU
+        if baro is not None:
+            s.abs_pressure, s.pressure_alt, s.temperature = baro.pressure_hpa, baro.alt_m, baro.temperature_degc
+            fields |= FIELDS_BARO
+        s.fields_updated = fields
+        parts.append(s.pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+        return b"".join(parts)
+
+    def send(self, datagram: bytes) -> None:
+        self._last = datagram
+        self._sendto(datagram)
+
+    def resend(self) -> None:
+        if self._last:
+            self._sendto(self._last)
+
+    def _sendto(self, datagram: bytes) -> None:
+        try:
+            self.sock.sendto(datagram, self.peer)
+            self.stats.datagrams_out += 1
+        except OSError:
+            pass  # peer gone for now; the silence timeout decides
+
+    def send_end(self, text: str) -> None:
+        """Tell the peer the run is over: a STATUSTEXT and a HEARTBEAT in POWEROFF state."""
+        if self.peer is None:
+            return
+        mav = self.mav
+        st = mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_NOTICE, text[:50].encode(), 0, 0)
+        hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                               mavlink.MAV_STATE_POWEROFF, 3)
+        data = st.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        data += hb.pack(mav)
+        self._sendto(data)
+
+
+def _i16(v: float) -> int:
+    v = int(round(v))
+    return -32768 if v < -32768 else 32767 if v > 32767 else v

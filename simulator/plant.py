@@ -1,0 +1,228 @@
+"""The paper's nonlinear planar-quadrotor plant (eq. 2, signs of paper-notes) with rotor lag.
+
+Pure functions on plain floats: the state is a tuple
+
+    (x_m, z_m, th_rad, xd_mps, zd_mps, thd_radps, T_L_N, T_R_N)
+
+with x forward, z up, th positive nose-up, and the two rotor thrusts as states of the
+first-order rotor lag ``T = c_t/(tau s + 1) T_d`` (section II-B). Rotor L sits at +x (front),
+rotor R at -x (rear), so ``M = (T_L - T_R) l/2`` is positive nose-up.
+
+    (m+m_p) xdd = -F sin(th) - c_d |xd - w_x| (xd - w_x)
+    (m+m_p) zdd =  F cos(th) - c_d |zd - w_z| (zd - w_z) - (m+m_p) g
+    I_yy   thdd =  m_p l_p g sin(th) + M
+    F = T_L + T_R + F_W,   M = (T_L - T_R) l/2 + M_W,   I_yy = m l^2/8 + m_p l_p^2
+
+``w_x``, ``w_z`` is the steady wind (zero unless the scenario sets one); ``F_W``, ``M_W`` the
+filtered-white-noise wind of eqs. 8-9, held over a frame. Plain floats and no numpy: this
+runs 1000 times a simulated second and numpy's per-call cost on six numbers is larger than
+the arithmetic.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+STATE_NAMES = ("x_m", "z_m", "th_rad", "xd_mps", "zd_mps", "thd_radps", "T_L_N", "T_R_N")
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Physical parameters; names, defaults, ranges and docs are declared in ``scenario.py``."""
+
+    l_m: float
+    m_kg: float
+    m_p_kg: float
+    l_p_m: float
+    c_t: float
+    c_d_kg_per_m: float
+    tau_s: float
+    T_max_N: float
+    g_mps2: float
+
+    @property
+    def I_yy_kgm2(self) -> float:
+        """Pitch inertia, recomputed from the current payload: m l^2/8 + m_p l_p^2."""
+        return self.m_kg * self.l_m ** 2 / 8.0 + self.m_p_kg * self.l_p_m ** 2
+
+    @property
+    def mass_kg(self) -> float:
+        return self.m_kg + self.m_p_kg
+
+    def hover_thrust_per_rotor_N(self) -> float:
+        """Actual thrust per rotor that holds hover: (m+m_p) g / 2."""
+        return self.mass_kg * self.g_mps2 / 2.0
+
+
+@dataclass(frozen=True)
+class Derived:
+    """Constants derived once per parameter set (so the hot path only multiplies)."""
+
+    inv_mass: float
+    inv_I: float
+    half_l: float
+    payload_moment: float  # m_p l_p g
+    c_d: float
+    g: float
+    inv_tau: float
+    c_t: float
+    T_max: float
+    wind_x: float
+    wind_z: float
+
+
+def derive(p: PlantParams, steady_wind_x_mps: float = 0.0, steady_wind_z_mps: float = 0.0) -> Derived:
+    return Derived(
+        inv_mass=1.0 / p.mass_kg,
+        inv_I=1.0 / p.I_yy_kgm2,
+        half_l=0.5 * p.l_m,
+        payload_moment=p.m_p_kg * p.l_p_m * p.g_mps2,
+        c_d=p.c_d_kg_per_m,
+        g=p.g_mps2,
+        inv_tau=1.0 / p.tau_s,
+        c_t=p.c_t,
+        T_max=p.T_max_N,
+        wind_x=steady_wind_x_mps,
+        wind_z=steady_wind_z_mps,
+    )
+
+
+def commanded_thrust_N(control: float, d: Derived) -> float:
+    """Thrust the rotor settles to for a command given as a fraction of T_max: c_t T_d in [0, T_max]."""
+    t = d.c_t * control * d.T_max
+    if t < 0.0:
+        return 0.0
+    if t > d.T_max:
+        return d.T_max
+    return t
+
+
+def derivatives(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, d: Derived) -> tuple:
+    """dX/dt of eq. 2 plus the rotor lag; Tc_* are the commanded (settling) thrusts."""
+    _, _, th, xd, zd, thd, T_L, T_R = s
+    sn = math.sin(th)
+    F = T_L + T_R + F_W
+    vx = xd - d.wind_x
+    vz = zd - d.wind_z
+    return (
+        xd,
+        zd,
+        thd,
+        (-F * sn - d.c_d * abs(vx) * vx) * d.inv_mass,
+        (F * math.cos(th) - d.c_d * abs(vz) * vz) * d.inv_mass - d.g,
+        (d.payload_moment * sn + (T_L - T_R) * d.half_l + M_W) * d.inv_I,
+        (Tc_L - T_L) * d.inv_tau,
+        (Tc_R - T_R) * d.inv_tau,
+    )
+
+
+def rk4_step(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, d: Derived, h: float) -> tuple:
+    """One classical Runge-Kutta step of length h with the inputs held.
+
+    ``derivatives`` written out four times: the same arithmetic as calling it, at less than half
+    the interpreter's cost (a test checks that both agree).
+    """
+    sin, cos = math.sin, math.cos
+    inv_m, inv_I, hl, pm = d.inv_mass, d.inv_I, d.half_l, d.payload_moment
+    cd, g, it, wx, wz = d.c_d, d.g, d.inv_tau, d.wind_x, d.wind_z
+    x, z, th, xd, zd, thd, TL, TR = s
+    hh = 0.5 * h
+    # k1
+    sn = sin(th); vx = xd - wx; vz = zd - wz; F = TL + TR + F_W
+    a1 = (-F * sn - cd * abs(vx) * vx) * inv_m
+    b1 = (F * cos(th) - cd * abs(vz) * vz) * inv_m - g
+    c1 = (pm * sn + (TL - TR) * hl + M_W) * inv_I
+    l1 = (Tc_L - TL) * it; r1 = (Tc_R - TR) * it
+    # k2 at s + h/2 k1
+    th2 = th + hh * thd; xd2 = xd + hh * a1; zd2 = zd + hh * b1; thd2 = thd + hh * c1
+    TL2 = TL + hh * l1; TR2 = TR + hh * r1
+    sn = sin(th2); vx = xd2 - wx; vz = zd2 - wz; F = TL2 + TR2 + F_W
+    a2 = (-F * sn - cd * abs(vx) * vx) * inv_m
+    b2 = (F * cos(th2) - cd * abs(vz) * vz) * inv_m - g
+    c2 = (pm * sn + (TL2 - TR2) * hl + M_W) * inv_I
+    l2 = (Tc_L - TL2) * it; r2 = (Tc_R - TR2) * it
+    # k3 at s + h/2 k2
+    th3 = th + hh * thd2; xd3 = xd + hh * a2; zd3 = zd + hh * b2; thd3 = thd + hh * c2
+    TL3 = TL + hh * l2; TR3 = TR + hh * r2
+    sn = sin(th3); vx = xd3 - wx; vz = zd3 - wz; F = TL3 + TR3 + F_W
+    a3 = (-F * sn - cd * abs(vx) * vx) * inv_m
+    b3 = (F * cos(th3) - cd * abs(vz) * vz) * inv_m - g
+    c3 = (pm * sn + (TL3 - TR3) * hl + M_W) * inv_I
+    l3 = (Tc_L - TL3) * it; r3 = (Tc_R - TR3) * it
+    # k4 at s + h k3
+    th4 = th + h * thd3; xd4 = xd + h * a3; zd4 = zd + h * b3; thd4 = thd + h * c3
+    TL4 = TL + h * l3; TR4 = TR + h * r3
+    sn = sin(th4); vx = xd4 - wx; vz = zd4 - wz; F = TL4 + TR4 + F_W
+    a4 = (-F * sn - cd * abs(vx) * vx) * inv_m
+    b4 = (F * cos(th4) - cd * abs(vz) * vz) * inv_m - g
+    c4 = (pm * sn + (TL4 - TR4) * hl + M_W) * inv_I
+    l4 = (Tc_L - TL4) * it; r4 = (Tc_R - TR4) * it
+    h6 = h / 6.0
+    return (
+        x + h6 * (xd + 2.0 * xd2 + 2.0 * xd3 + xd4),
+        z + h6 * (zd + 2.0 * zd2 + 2.0 * zd3 + zd4),
+        th + h6 * (thd + 2.0 * thd2 + 2.0 * thd3 + thd4),
+        xd + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
+        zd + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4),
+        thd + h6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4),
+        TL + h6 * (l1 + 2.0 * l2 + 2.0 * l3 + l4),
+        TR + h6 * (r1 + 2.0 * r2 + 2.0 * r3 + r4),
+    )
+
+
+def rk4_step_reference(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, d: Derived, h: float) -> tuple:
+    """Textbook RK4 on ``derivatives``: the specification ``rk4_step`` is tested against."""
+    args = (Tc_L, Tc_R, F_W, M_W, d)
+    k1 = derivatives(s, *args)
+    k2 = derivatives(tuple(a + 0.5 * h * b for a, b in zip(s, k1)), *args)
+    k3 = derivatives(tuple(a + 0.5 * h * b for a, b in zip(s, k2)), *args)
+    k4 = derivatives(tuple(a + h * b for a, b in zip(s, k3)), *args)
+    return tuple(a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4))
+
+
+def ground_contact(s: tuple) -> tuple[tuple, float | None]:
+    """Keep the vehicle on or above the ground z = 0.
+
+    Returns the corrected state and, when the vehicle has just hit the ground, its vertical
+    speed at impact (positive, m/s); None when it was not moving into the ground. On the
+    ground the skids hold it: no vertical or horizontal motion and the body is levelled.
+    """
+    if s[1] > 0.0 or (s[1] == 0.0 and s[4] > 0.0):
+        return s, None
+    impact = -s[4] if s[4] < 0.0 else 0.0
+    return (s[0], 0.0, 0.0, 0.0, 0.0, 0.0, s[6], s[7]), impact
+
+
+def step_frame(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, d: Derived,
+               h: float, n: int, ground: bool = True) -> tuple[tuple, float]:
+    """Advance n RK4 steps of length h with the frame's inputs held (zero-order hold).
+
+    Returns the new state and the largest touch-down speed seen in the frame (0.0 if none).
+    """
+    impact_max = 0.0
+    for _ in range(n):
+        s = rk4_step(s, Tc_L, Tc_R, F_W, M_W, d, h)
+        if ground and s[1] <= 0.0:
+            s, impact = ground_contact(s)
+            if impact is not None and impact > impact_max:
+                impact_max = impact
+    return s, impact_max
+
+
+def specific_force_body(s: tuple, F_W: float, d: Derived) -> tuple[float, float]:
+    """Accelerometer reading without errors: (acceleration - gravity) in body FRD (x fwd, z down).
+
+    Thrust and wind force act along body up, drag along the air velocity. At hover the
+    reading is (0, -g).
+    """
+    _, z, th, xd, zd, _, T_L, T_R = s
+    sn, cs = math.sin(th), math.cos(th)
+    vx = xd - d.wind_x
+    vz = zd - d.wind_z
+    fx_w = (-(T_L + T_R + F_W) * sn - d.c_d * abs(vx) * vx) * d.inv_mass
+    fz_w = ((T_L + T_R + F_W) * cs - d.c_d * abs(vz) * vz) * d.inv_mass
+    if z <= 0.0 and fz_w < d.g and zd <= 0.0:
+        # resting on the ground: the ground's normal force makes up the weight
+        fx_w, fz_w = 0.0, d.g
+    # world -> body: forward = (cos th, sin th), down = (sin th, -cos th)
+    return fx_w * cs + fz_w * sn, fx_w * sn - fz_w * cs

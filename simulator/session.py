@@ -1,0 +1,112 @@
+"""One simulated flight, frame by frame, without I/O: plant, rotors, wind, sensors, plant changes.
+
+``Simulation.advance(left, right)`` holds the two rotor commands (fractions of T_max) over one
+frame, integrates ``physics_rate_hz / frame_rate_hz`` RK4 steps, applies the plant changes whose
+time has come, steps the wind and samples the sensors at the new frame time. Time is counted in
+whole microseconds so that frames, plant changes and the HIL timestamps agree exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import plant
+from .faults import PlantChanges
+from .scenario import Scenario
+from .sensors import BaroSample, GpsFix, Home, ImuSample, SensorParams, Sensors
+from .wind import Wind
+
+
+@dataclass(frozen=True)
+class Frame:
+    t_us: int
+    state: tuple           # plant.STATE_NAMES
+    f_body: tuple          # true specific force, body FRD (x, z), m/s^2
+    F_W_N: float
+    M_W_Nm: float
+    imu: ImuSample
+    baro: BaroSample | None
+    gps: GpsFix | None
+
+
+class Simulation:
+    def __init__(self, scenario: Scenario, seed: int):
+        v = scenario.values
+        sim = v["simulation"]
+        self.scenario = scenario
+        self.seed = seed
+        self.frame_rate_hz = sim["frame_rate_hz"]
+        self.frame_us = 1_000_000 // self.frame_rate_hz
+        self.substeps = sim["physics_rate_hz"] // self.frame_rate_hz
+        self.h_s = 1.0 / sim["physics_rate_hz"]
+        self.ground = sim["ground"]
+        self.crash_speed_mps = sim["crash_speed_mps"]
+        duration = v["scenario"]["duration_s"]
+        self.end_us = int(round(duration * 1e6)) if duration > 0 else None
+        self.home = Home(**v["home"])
+        wind_ss, sensor_ss = np.random.SeedSequence(seed).spawn(2)
+        w = v["wind"]
+        self._steady = (w["steady_x_mps"], w["steady_z_mps"])
+        self.params = plant.PlantParams(**v["plant"])
+        self._d = plant.derive(self.params, *self._steady)
+        self.wind = Wind(np.random.default_rng(wind_ss), self.frame_us * 1e-6, w["intensity"],
+                         w["force_filters"], w["moment_filters"])
+        self.sensors = Sensors(SensorParams(**v["sensors"]), self.home, self.frame_rate_hz, sensor_ss)
+        self.changes = PlantChanges(scenario.plant_changes)
+        self.events: list[dict] = []
+        self.t_us = 0
+        ini = v["initial"]
+        z0 = ini["z_m"]
+        hover = self.params.hover_thrust_per_rotor_N() if z0 > 0.0 else 0.0
+        T_L = hover if ini["T_L_N"] < 0.0 else ini["T_L_N"]
+        T_R = T_L if ini["T_R_N"] < 0.0 else ini["T_R_N"]
+        self.state = (ini["x_m"], z0, ini["th_rad"], ini["xd_mps"], ini["zd_mps"], ini["thd_radps"], T_L, T_R)
+        if self.ground and z0 <= 0.0:
+            self.state, _ = plant.ground_contact(self.state)
+        self._apply_changes()
+        self.wind.step()
+        self.frame = self._sample()
+
+    @property
+    def t_s(self) -> float:
+        return self.t_us * 1e-6
+
+    @property
+    def finished(self) -> bool:
+        return self.end_us is not None and self.t_us >= self.end_us
+
+    @property
+    def crashed(self) -> bool:
+        return any(e["event"] == "crash" for e in self.events)
+
+    def _apply_changes(self) -> None:
+        new = self.changes.due(self.t_us, self.params)
+        if new is not None:
+            self.params = new
+            self._d = plant.derive(new, *self._steady)
+            self.events.append({"event": "plant_change", "t_s": self.t_s, **self.changes.applied[-1][1],
+                                "I_yy_kgm2": new.I_yy_kgm2})
+
+    def _sample(self) -> Frame:
+        s = self.state
+        F_W, M_W = self.wind.F_W_N, self.wind.M_W_Nm
+        f_body = plant.specific_force_body(s, F_W, self._d)
+        imu, baro, gps = self.sensors.sample(self.t_us, s[0], s[1], s[3], s[4], f_body[0], f_body[1], s[5])
+        return Frame(self.t_us, s, f_body, F_W, M_W, imu, baro, gps)
+
+    def advance(self, left: float, right: float) -> Frame:
+        """Hold rotor commands (fractions of T_max, already cleaned) for one frame; the next frame."""
+        d = self._d
+        airborne = self.state[1] > 0.0
+        self.state, impact = plant.step_frame(
+            self.state, plant.commanded_thrust_N(left, d), plant.commanded_thrust_N(right, d),
+            self.wind.F_W_N, self.wind.M_W_Nm, d, self.h_s, self.substeps, self.ground)
+        self.t_us += self.frame_us
+        if airborne and impact > 0.0:
+            kind = "crash" if impact > self.crash_speed_mps else "touchdown"
+            self.events.append({"event": kind, "t_s": self.t_s, "speed_mps": impact})
+        self._apply_changes()
+        self.wind.step()
+        self.frame = self._sample()
+        return self.frame

@@ -1,0 +1,118 @@
+"""Filtered-white-noise wind, eqs. 8-9 (defaults eqs. 40-41), discretised exactly.
+
+One white-noise source ``nu`` of power spectral density ``intensity`` (unit by default: what
+Simulink's band-limited white noise gives at noise power 1) drives every filter
+``k/(a2 s^2 + a1 s + 1)`` of the force sum and of the moment sum (paper-notes). The filters are
+linear, so over one frame of length dt the state propagates exactly as
+
+    w[k+1] = Ad w[k] + e[k],   Ad = expm(A dt),   e ~ N(0, Qd),   Qd = int_0^dt e^As b q b' e^A's ds
+
+(Van Loan's method), whatever dt is: the wind's statistics do not depend on the frame rate. The
+state starts from the stationary distribution, so the wind is statistically steady from t = 0.
+The force and moment are held over a frame (the filters' bandwidth is below 1 rad/s).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import expm, solve_continuous_lyapunov
+
+# eq. 40: F_W = nu [15/(6s^2+5s+1) - 40/(16s^2+8s+1)];  eq. 41: M_W = nu 2/(4s^2+4s+1)
+PAPER_FORCE_FILTERS = ((15.0, 6.0, 5.0), (-40.0, 16.0, 8.0))
+PAPER_MOMENT_FILTERS = ((2.0, 4.0, 4.0),)
+
+_BLOCK = 2048  # frames of noise drawn per numpy call
+
+
+def state_space(force_filters, moment_filters):
+    """Continuous (A, b, c_F, c_M) of all filters side by side, driven by the one nu.
+
+    Each filter ``k/(a2 s^2 + a1 s + 1)`` is a 2-state block (1 state if a2 = 0).
+    """
+    blocks = []
+    for k, a2, a1 in list(force_filters) + list(moment_filters):
+        if a2 > 0.0:
+            blocks.append((np.array([[0.0, 1.0], [-1.0 / a2, -a1 / a2]]), np.array([0.0, k / a2]), np.array([1.0, 0.0])))
+        else:
+            blocks.append((np.array([[-1.0 / a1]]), np.array([k / a1]), np.array([1.0])))
+    n = sum(len(b) for _, b, _ in blocks)
+    A = np.zeros((n, n))
+    b = np.zeros(n)
+    cF = np.zeros(n)
+    cM = np.zeros(n)
+    i = 0
+    for j, (Ab, bb, cb) in enumerate(blocks):
+        m = len(bb)
+        A[i:i + m, i:i + m] = Ab
+        b[i:i + m] = bb
+        (cF if j < len(force_filters) else cM)[i:i + m] = cb
+        i += m
+    return A, b, cF, cM
+
+
+def stationary_std(force_filters, moment_filters, intensity: float = 1.0) -> tuple[float, float]:
+    """Steady-state standard deviations (F_W in N, M_W in N m) from the Lyapunov equation."""
+    A, b, cF, cM = state_space(force_filters, moment_filters)
+    P = solve_continuous_lyapunov(A, -intensity * np.outer(b, b))
+    return math.sqrt(max(cF @ P @ cF, 0.0)), math.sqrt(max(cM @ P @ cM, 0.0))
+
+
+def _psd_factor(Q: np.ndarray) -> np.ndarray:
+    """L with L L' = Q for a symmetric positive semi-definite Q (Cholesky fails on rank loss)."""
+    w, V = np.linalg.eigh(0.5 * (Q + Q.T))
+    return V * np.sqrt(np.clip(w, 0.0, None))
+
+
+class Wind:
+    """Wind force and moment, one frame at a time, from a seeded generator."""
+
+    def __init__(self, rng: np.random.Generator, dt_s: float, intensity: float,
+                 force_filters=PAPER_FORCE_FILTERS, moment_filters=PAPER_MOMENT_FILTERS):
+        self.enabled = intensity > 0.0 and (len(force_filters) + len(moment_filters)) > 0
+        self.F_W_N = 0.0
+        self.M_W_Nm = 0.0
+        if not self.enabled:
+            return
+        A, b, cF, cM = state_space(force_filters, moment_filters)
+        n = len(b)
+        q = intensity * np.outer(b, b)
+        # Van Loan: expm([[-A, Q], [0, A']] dt) = [[., G12], [0, G22]]; Ad = G22', Qd = Ad G12
+        M = np.zeros((2 * n, 2 * n))
+        M[:n, :n] = -A
+        M[:n, n:] = q
+        M[n:, n:] = A.T
+        G = expm(M * dt_s)
+        Ad = G[n:, n:].T
+        Qd = Ad @ G[:n, n:]
+        self._rng = rng
+        self._L = _psd_factor(Qd)
+        # Ad is block diagonal: keep each row's non-zero entries only
+        self._Ad = [tuple((j, a) for j, a in enumerate(row) if a != 0.0) for row in Ad.tolist()]
+        self._cF = cF.tolist()
+        self._cM = cM.tolist()
+        self._n = n
+        P = solve_continuous_lyapunov(A, -q)
+        self._w = (_psd_factor(P) @ rng.standard_normal(n)).tolist()
+        self._noise: list = []
+        self._i = 0
+        self._output()
+
+    def _output(self) -> None:
+        w = self._w
+        self.F_W_N = sum(c * v for c, v in zip(self._cF, w))
+        self.M_W_Nm = sum(c * v for c, v in zip(self._cM, w))
+
+    def step(self) -> tuple[float, float]:
+        """Advance one frame; returns (F_W_N, M_W_Nm) to hold over the next frame."""
+        if not self.enabled:
+            return 0.0, 0.0
+        if self._i >= len(self._noise):
+            self._noise = (self._rng.standard_normal((_BLOCK, self._n)) @ self._L.T).tolist()
+            self._i = 0
+        e = self._noise[self._i]
+        self._i += 1
+        w = self._w
+        self._w = [sum([a * w[j] for j, a in row]) + ei for row, ei in zip(self._Ad, e)]
+        self._output()
+        return self.F_W_N, self.M_W_Nm

@@ -1,0 +1,80 @@
+"""Filtered-white-noise wind of eqs. 8-9 / 40-41 against its theory."""
+import numpy as np
+import pytest
+
+from simulator.wind import PAPER_FORCE_FILTERS, PAPER_MOMENT_FILTERS, Wind, stationary_std
+
+
+def _spectral_std(filters):
+    """Standard deviation of nu * sum(k/(a2 s^2 + a1 s + 1)) for unit-PSD nu, from |H(jw)|^2."""
+    w = np.linspace(0.0, 400.0, 4_000_001)
+    s = 1j * w
+    H = sum(k / (a2 * s ** 2 + a1 * s + 1.0) for k, a2, a1 in filters)
+    return float(np.sqrt(np.trapezoid(np.abs(H) ** 2, w) / np.pi))
+
+
+def test_theory_gives_the_papers_figures():
+    F_sd, M_sd = stationary_std(PAPER_FORCE_FILTERS, PAPER_MOMENT_FILTERS)
+    assert F_sd == pytest.approx(5.95, abs=0.01)
+    assert M_sd == pytest.approx(0.71, abs=0.005)
+    assert F_sd == pytest.approx(_spectral_std(PAPER_FORCE_FILTERS), rel=1e-4)
+    assert M_sd == pytest.approx(_spectral_std(PAPER_MOMENT_FILTERS), rel=1e-4)
+
+
+def _sample(dt, n, seed, intensity=1.0):
+    w = Wind(np.random.default_rng(seed), dt, intensity)
+    out = np.array([w.step() for _ in range(n)])
+    return out[:, 0], out[:, 1]
+
+
+def test_simulated_standard_deviations_match_theory():
+    # 20000 s of wind in 0.1 s steps (the discretisation is exact for any step, next test): the
+    # force's correlation time is about 10 s, so about 2000 independent samples and a standard
+    # error near 1.6 %; the tolerance is 4 standard errors
+    F, M = _sample(0.1, 200_000, seed=1)
+    assert F.std() == pytest.approx(5.95, rel=0.064)
+    assert M.std() == pytest.approx(0.71, rel=0.064)
+    assert abs(F.mean()) < 4 * 5.95 * np.sqrt(20.0 / 20000)
+
+
+def test_statistics_do_not_depend_on_the_step():
+    # the frame step (4 ms) gives the same variance (looser: 1200 s only) and the same
+    # autocorrelation at 0.1 s as 0.1 s steps
+    F_fine, M_fine = _sample(0.004, 300_000, seed=2)
+    assert F_fine.std() == pytest.approx(5.95, rel=0.25)
+    assert M_fine.std() == pytest.approx(0.71, rel=0.15)
+    F_coarse, _ = _sample(0.1, 200_000, seed=3)
+    sub = F_fine[::25]
+    r_fine = np.corrcoef(sub[:-1], sub[1:])[0, 1]
+    r_coarse = np.corrcoef(F_coarse[:-1], F_coarse[1:])[0, 1]
+    assert r_fine == pytest.approx(r_coarse, abs=0.01)
+
+
+def test_intensity_scales_the_standard_deviation_by_its_square_root():
+    F1, M1 = _sample(0.1, 50_000, seed=4, intensity=1.0)
+    F4, M4 = _sample(0.1, 50_000, seed=4, intensity=4.0)
+    assert F4.std() / F1.std() == pytest.approx(2.0, rel=1e-9)
+    assert M4.std() / M1.std() == pytest.approx(2.0, rel=1e-9)
+
+
+def test_calm_air_and_seeds():
+    w = Wind(np.random.default_rng(0), 0.004, 0.0)
+    assert [w.step() for _ in range(10)] == [(0.0, 0.0)] * 10
+    a, _ = _sample(0.004, 1000, seed=7)
+    b, _ = _sample(0.004, 1000, seed=7)
+    c, _ = _sample(0.004, 1000, seed=8)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_force_and_moment_share_one_noise_source():
+    # one nu drives both: F and M are correlated (independent sources would give ~0)
+    F, M = _sample(0.1, 100_000, seed=5)
+    A_r = np.corrcoef(F, M)[0, 1]
+    # theory from the joint stationary covariance
+    from scipy.linalg import solve_continuous_lyapunov
+    from simulator.wind import state_space
+    A, b, cF, cM = state_space(PAPER_FORCE_FILTERS, PAPER_MOMENT_FILTERS)
+    P = solve_continuous_lyapunov(A, -np.outer(b, b))
+    r = cF @ P @ cM / np.sqrt((cF @ P @ cF) * (cM @ P @ cM))
+    assert abs(r) > 0.2
+    assert A_r == pytest.approx(r, abs=0.06)
