@@ -246,13 +246,16 @@ def resolve(name_or_path: str) -> str:
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
-    """'section.key=value' with a TOML value (a bare word is taken as a string)."""
+    """'section.key=value' with a TOML value (a bare word is taken as a string).
+
+    ``plant_change=[{t_s = 10.0, m_p_kg = 1.0}]`` replaces the list of plant changes.
+    """
     if "=" not in text:
         raise ScenarioError(f"--set {text!r}: expected SECTION.KEY=VALUE")
     key, val = text.split("=", 1)
     parts = key.strip().split(".")
-    if len(parts) < 2 or not all(parts):
-        raise ScenarioError(f"--set {text!r}: expected SECTION.KEY=VALUE")
+    if not all(parts) or (len(parts) < 2 and parts[0] != "plant_change"):
+        raise ScenarioError(f"--set {text!r}: expected SECTION.KEY=VALUE (or plant_change=[{{t_s = ..., ...}}])")
     try:
         value = tomllib.loads(f"v = {val.strip()}")["v"]
     except tomllib.TOMLDecodeError:

@@ -70,7 +70,7 @@ class Simulation:
 
     @property
     def t_s(self) -> float:
-        return self.t_us * 1e-6
+        return self.t_us / 1e6
 
     @property
     def finished(self) -> bool:

@@ -156,3 +156,22 @@ def test_liftoff_needs_more_than_weight():
     for _ in range(500):
         sim.advance(u, u)
     assert sim.state[1] > 0.05 and sim.state[4] > 0.0
+
+
+def test_plant_change_applies_at_its_time_and_recomputes_inertia():
+    sc = load("paper-appendix", ["plant_change=[{t_s = 0.1, m_p_kg = 1.0, l_p_m = 0.3, c_t = 0.92}]",
+                                 "wind.intensity=0"])
+    sim = Simulation(sc, 0)
+    u = 0.4
+    for _ in range(24):
+        sim.advance(u, u)
+    assert sim.params.m_p_kg == 2.0 and sim.t_us == 96_000
+    sim.advance(u, u)                                   # t = 0.1 s
+    assert sim.params.m_p_kg == 1.0 and sim.params.c_t == 0.92
+    assert sim.params.I_yy_kgm2 == pytest.approx(0.184, abs=5e-4)
+    ev = [e for e in sim.events if e["event"] == "plant_change"]
+    assert len(ev) == 1 and ev[0]["t_s"] == pytest.approx(0.1) and ev[0]["I_yy_kgm2"] == pytest.approx(0.18375)
+    # and the rotors now settle at c_t = 0.92 of their command
+    for _ in range(250):
+        sim.advance(u, u)
+    assert sim.state[6] == pytest.approx(0.92 * u * 80.0, rel=1e-6)

@@ -1,0 +1,81 @@
+"""Scenario files: the schema, its error messages, built-in scenarios, overrides."""
+import pytest
+
+from simulator import scenario as scn
+
+
+def _write(tmp_path, text, name="s.toml"):
+    f = tmp_path / name
+    f.write_text(text)
+    return str(f)
+
+
+def test_builtin_scenarios_load_and_carry_what_the_paper_says():
+    assert {"hover", "paper-appendix", "paper-main"} <= set(scn.builtin_names())
+    h = scn.load("hover")
+    assert h.values["initial"]["z_m"] == 0.0 and h.values["wind"]["intensity"] == 0.0 and not h.plant_changes
+    a = scn.load("paper-appendix")
+    assert a.values["scenario"]["duration_s"] == 300.0
+    assert a.plant_changes == ((150.0, {"m_p_kg": 1.0, "l_p_m": 0.3, "c_t": 0.92}),)
+    assert a.values["initial"]["z_m"] > 10.0                    # eq. 42 reaches 10 m below its centre
+    assert a.foreign["autopilot"]["params"]["CTL_K_X"] == 6.0  # Table IV
+    assert a.foreign["reference"]["T1_s"] == 20.0
+    m = scn.load("paper-main")
+    assert m.plant_changes[0][0] == 36.0 and m.foreign["autopilot"]["params"]["CTL_K_X"] == 3.0  # Table II
+    assert len(m.foreign["fence"]["circles"]) >= 2 and m.foreign["mission"]["items"]
+
+
+@pytest.mark.parametrize("text, key, value_text, why", [
+    ("[wind]\nintensity = -1.0\n", "wind.intensity", "-1.0", ">= 0"),
+    ("[plant]\nm_kg = \"heavy\"\n", "plant.m_kg", "'heavy'", "must be a number"),
+    ("[plant]\nmass = 3.0\n", "plant.mass", "3.0", "unknown key"),
+    ("[simulation]\nphysics_rate_hz = 1000\nframe_rate_hz = 300\n", "simulation.physics_rate_hz", "1000",
+     "exact multiple"),
+    ("[simulation]\nframe_rate_hz = 2.5\n", "simulation.frame_rate_hz", "2.5", "integer"),
+    ("[windd]\nintensity = 1.0\n", "windd", "intensity", "unknown section"),
+    ("[[plant_change]]\nt_s = 5.0\nmass = 1.0\n", "plant_change[0].mass", "1.0", "not a plant parameter"),
+    ("[[plant_change]]\nm_p_kg = 1.0\n", "plant_change[0].t_s", "", "missing"),
+    ("[[plant_change]]\nt_s = 5.0\nc_t = 0.0\n", "plant_change[0].c_t", "0.0", "> 0"),
+    ("[wind]\nforce_filters = [[1.0, 2.0, -1.0]]\n", "wind.force_filters", "-1.0", "not stable"),
+    ("[sensors]\nnoiseless = 1\n", "sensors.noiseless", "1", "true or false"),
+    ("[initial]\nz_m = nan\n", "initial.z_m", "nan", "finite"),
+])
+def test_errors_name_file_key_and_value(tmp_path, text, key, value_text, why):
+    path = _write(tmp_path, text)
+    with pytest.raises(scn.ScenarioError) as e:
+        scn.load(path)
+    msg = str(e.value)
+    assert "\n" not in msg and path in msg and f"'{key}'" in msg and value_text in msg and why in msg
+
+
+def test_syntax_errors_and_missing_files(tmp_path):
+    path = _write(tmp_path, "[wind\nintensity = 1\n")
+    with pytest.raises(scn.ScenarioError, match="not valid TOML"):
+        scn.load(path)
+    with pytest.raises(scn.ScenarioError, match="no such scenario file"):
+        scn.load(str(tmp_path / "nope.toml"))
+    with pytest.raises(scn.ScenarioError, match="built-in: .*hover"):
+        scn.load("no-such-name")
+
+
+def test_overrides_are_validated_like_the_file():
+    s = scn.load("hover", ["wind.intensity=2.5", "plant.m_p_kg=1", "scenario.name=custom"])
+    assert s.values["wind"]["intensity"] == 2.5 and s.values["plant"]["m_p_kg"] == 1.0 and s.name == "custom"
+    with pytest.raises(scn.ScenarioError, match="'wind.intensity' = -2"):
+        scn.load("hover", ["wind.intensity=-2"])
+    with pytest.raises(scn.ScenarioError, match="SECTION.KEY=VALUE"):
+        scn.load("hover", ["intensity"])
+
+
+def test_defaults_fill_in_and_foreign_sections_pass_through(tmp_path):
+    s = scn.load(_write(tmp_path, "[mission]\nitems = []\n[autopilot]\ncontroller = 'pid'\n", "mine.toml"))
+    assert s.name == "mine"
+    assert s.values["plant"]["T_max_N"] == 80.0 and s.values["simulation"]["frame_rate_hz"] == 250
+    assert s.foreign == {"mission": {"items": []}, "autopilot": {"controller": "pid"}}
+
+
+def test_markdown_table_lists_every_key_once():
+    table = scn.markdown_table()
+    for section, fields in scn.SCHEMA.items():
+        for key in fields:
+            assert table.count(f"`{section}.{key}`") == 1

@@ -1,0 +1,81 @@
+"""IMU, GPS and barometer models."""
+import math
+
+import numpy as np
+import pytest
+
+from simulator.scenario import load
+from simulator.sensors import Home, isa_pressure_hpa
+from simulator.session import Simulation
+
+
+def _hover_sim(*overrides):
+    return Simulation(load("hover", ["initial.z_m=20", *overrides]), seed=1)
+
+
+def _fly(sim, n):
+    u = sim.params.hover_thrust_per_rotor_N() / sim.params.T_max_N
+    return [sim.advance(u, u) for _ in range(n)]
+
+
+def test_noiseless_sensors_read_the_truth():
+    sim = _hover_sim("sensors.noiseless=true")
+    frames = _fly(sim, 100)
+    for f in frames:
+        assert f.imu.fx_mps2 == pytest.approx(0.0, abs=1e-9)
+        assert f.imu.fz_mps2 == pytest.approx(-9.81, abs=1e-9)
+        assert f.imu.gyro_y_radps == 0.0
+    baro = [f.baro for f in frames if f.baro]
+    assert baro and all(b.alt_m == pytest.approx(508.0) for b in baro)
+    gps = [f.gps for f in frames if f.gps]
+    assert gps and all(g.alt_m == pytest.approx(508.0) and g.lat_deg == pytest.approx(47.397742) for g in gps)
+
+
+def test_imu_noise_matches_its_density_and_biases_are_drawn_once():
+    sim = _hover_sim("sensors.accel_bias_rw_mps3_rthz=0", "sensors.gyro_bias_rw_radps2_rthz=0")
+    frames = _fly(sim, 20000)
+    fz = np.array([f.imu.fz_mps2 for f in frames])
+    gy = np.array([f.imu.gyro_y_radps for f in frames])
+    assert fz.std() == pytest.approx(4e-3 * math.sqrt(250), rel=0.05)
+    assert gy.std() == pytest.approx(3.4e-4 * math.sqrt(250), rel=0.05)
+    b_acc, b_gyr = sim.sensors.accel_bias_mps2, sim.sensors.gyro_bias_radps
+    assert b_acc[1] != 0.0 and b_gyr != 0.0
+    assert fz.mean() == pytest.approx(-9.81 + b_acc[1], abs=4 * fz.std() / math.sqrt(len(fz)))
+    assert gy.mean() == pytest.approx(b_gyr, abs=4 * gy.std() / math.sqrt(len(gy)))
+
+
+def test_bias_random_walk_grows_like_sqrt_time():
+    sims = [Simulation(load("hover", ["initial.z_m=20"]), seed=s) for s in range(40)]
+    start = [s.sensors.gyro_bias_radps for s in sims]
+    for s in sims:
+        _fly(s, 2500)                      # 10 s
+    drift = np.array([s.sensors.gyro_bias_radps - b for s, b in zip(sims, start)])
+    assert drift.std() == pytest.approx(3.9e-5 * math.sqrt(10.0), rel=0.35)
+
+
+def test_gps_is_late_by_its_latency_and_at_its_rate():
+    sim = _hover_sim("sensors.gps_latency_s=0.2", "sensors.gps_rate_hz=5")
+    got = [(f.t_us, f.gps) for f in _fly(sim, 500) if f.gps]
+    assert all(t - g.sample_time_us == 200_000 for t, g in got)
+    assert [g.sample_time_us for _, g in got][:3] == [0, 200_000, 400_000]
+
+
+def test_gps_position_and_velocity_follow_the_heading():
+    home = Home(47.0, 8.0, 400.0, 90.0)            # the plane's x axis points east
+    lat, lon, alt = home.to_global(1000.0, 50.0)
+    assert lat == pytest.approx(47.0, abs=1e-9) and alt == 450.0
+    assert (lon - 8.0) * math.pi / 180 * 6378137.0 * math.cos(math.radians(47.0)) == pytest.approx(1000.0, rel=1e-9)
+    vn, ve, vd = home.vel_ned(3.0, 2.0)
+    assert vn == pytest.approx(0.0, abs=1e-12) and ve == pytest.approx(3.0) and vd == -2.0
+    north = Home(47.0, 8.0, 400.0, 0.0)
+    lat, lon, _ = north.to_global(1000.0, 0.0)
+    assert lon == 8.0 and (lat - 47.0) * math.pi / 180 * 6378137.0 == pytest.approx(1000.0, rel=1e-9)
+
+
+def test_barometer_pressure_is_isa():
+    assert isa_pressure_hpa(0.0) == pytest.approx(1013.25)
+    assert isa_pressure_hpa(1000.0) == pytest.approx(898.75, abs=0.1)
+    frames = _fly(_hover_sim(), 500)
+    alts = np.array([f.baro.alt_m for f in frames if f.baro])
+    assert len(alts) == 100 and alts.std() == pytest.approx(0.1, rel=0.25)
+    assert alts.mean() == pytest.approx(508.0, abs=0.05)
