@@ -1,0 +1,435 @@
+"""The paper's robust adaptive sliding controller (section IV) and its appendix variants.
+
+Follows ``paper-notes.md`` exactly (sign convention of eqs. 3 and 26, ``z`` up, pitch nose-up).
+
+Outer loop (eqs. 19-27)::
+
+    zt = z - z_d,  xt = x - x_d
+    s_z = zt_dot + lam_z zt,              s_x = xt_dot + lam_x xt
+    zdd_r = zdd_d - lam_z zt_dot,         xdd_r = xdd_d - lam_x xt_dot
+    Y_out = [[zdd_r + g, |zd| zd],
+             [xdd_r,     |xd| xd]]
+    a_out = [(m+m_p)/c_t, c_d/c_t]        (one vector, shared by both rows)
+    [u1, u2] = Y_out a_hat_out - [k_z sat(s_z/Phi_z), k_x sat(s_x/Phi_x)]
+    s_d = s - Phi sat(s/Phi)              (dead zone)
+    a_hat_out_dot = -Y_out^T diag(gamma_z, gamma_x) [s_dz, s_dx]
+    th_d = -atan2(u2, u1),   F_T,d = sqrt(u1^2 + u2^2)
+
+Per-axis gamma.  The paper's Table IV gives gamma_x and gamma_z but the law (eq. 23) has one
+scalar gamma on a vector shared by both rows.  We weight the *rows* (the sliding variables):
+``a_hat_out_dot = -Y_out^T diag(gamma_z, gamma_x) s_d``.  This keeps the paper's stability proof:
+with ``V = 1/2 (m+m_p)/c_t s_d^T diag(gamma_z, gamma_x) s_d + 1/2 a~^T a~`` one gets
+``V_dot = -sum_i gamma_i k_i s_d,i sat(s_i/Phi_i) <= 0`` (ideal inner loop, no wind), and for
+``gamma_x = gamma_z = gamma`` it is exactly eq. 23.  A zero gamma on one axis stops that axis
+from driving the adaptation.
+
+Inner loop (eqs. 29-33)::
+
+    tht = th - th_d,  s_th = tht_dot + lam_th tht,  thdd_r = thdd_d - lam_th tht_dot
+    Y_in = [thdd_r, sin(th)],   a_in = [I_yy/c_t, -m_p l_p g/c_t]
+    M_T,d = Y_in a_hat_in - k_th sat(s_th/Phi_th)
+    a_hat_in_dot = -gamma_th Y_in^T s_dth          (Gamma = gamma_th I)
+
+``th_d``, ``thd_d``, ``thdd_d`` come from the command filter of ``command_filter.py`` (critically
+damped, ``cmd_wn_radps``) applied to the raw ``th_d`` of eq. 26; ``ControlOutput.th_d_rad`` is the
+filtered value the inner loop tracks, ``th_d_cmd_rad`` the raw one.
+
+Mixer (eqs. 34-35, ``mixer.py``): ``T_L,d = F_T,d/2 + M_T,d/l``, ``T_R,d = F_T,d/2 - M_T,d/l``,
+then each clamped to ``[0, T_max]`` (``saturated`` flag).  This is consistent with
+``M = (T_L - T_R) l/2``: see ``mixer.py``.
+
+Adaptation is integrated with the tick's ``dt`` by explicit Euler, using the regressor and the
+sliding variables of this tick: ``a_hat(t+dt) = a_hat(t) + dt a_hat_dot(t)``.
+
+Variants (``SlidingParams.variant``, the one parameter that picks them; paper appendix):
+
+* ``'full'``        the law above, initial estimates ``init_scale`` (0.5) x true;
+* ``'nonadaptive'`` appendix B: no adaptation (whatever the gammas) and initial estimates equal
+                    to the true values of ``params.plant`` (unless ``a_hat_*0`` are given);
+* ``'linear'``      appendix C: ``a_hat_out[1] = 0`` and not adapted, ``sin(th)`` replaced by
+                    ``th`` in ``Y_in``; other estimates start at 0.5 x true and adapt.
+
+Options beyond the literal law, all off by default:
+
+* ``projection``: clip each estimate to ``[a_*_min, a_*_max]`` after each update (an estimate at
+  a bound whose rate points outward stays at the bound);
+* ``k_D_x``, ``k_D_z``, ``k_D_th``: an extra ``- k_D s`` term in ``u1``, ``u2``, ``M_T,d``;
+* ``k_th_balanced``: use ``k_th = lam_th Phi_th a_hat_in[0]`` (Slotine's balance condition
+  ``k/Phi = lam I_hat``; the literal Table IV ``k_th = 0.05`` is then ignored while
+  ``a_hat_in[0] > 0``).
+
+Safety: if any input (state, reference, dt) is non-finite, or ``dt < 0``, or a result is, the
+step returns a safe output (thrust ``a_hat_out[0] g`` split evenly, zero moment, ``th_d = 0``,
+``fault`` set, internals NaN) and returns the state unchanged.
+
+``ControlOutput.a_hat_out`` / ``a_hat_in`` are the estimates *used* in this tick's law (the
+returned state holds the updated ones).
+
+Observed behaviour worth knowing (tests/test_control.py):
+
+* With Table IV's literal ``k_th = 0.05`` (``k_th/Phi_th = 0.5`` against the balanced
+  ``lam_th I_yy = 2.5``) the inner loop alone, started 0.5 rad from a *constant* ``th_d`` with
+  0.5 x true estimates, satisfies ``V_dot = -k_th s_d sat(s/Phi) <= 0`` exactly but drains very
+  slowly: ``|s_th|`` is still about 1 rad/s after 20 s (th stalls near 0.02 rad), while with
+  ``k_th_balanced`` it enters the boundary layer after about 2.5 s and stays there.  In the
+  full closed loop (small pitch errors, moving ``th_d``) the literal gains hold and step fine.
+* The sampled law (moment held over the tick, Euler adaptation) breaks ``V_dot <= 0`` by
+  ``O(dt)``: in that pitch-only run, V falls by only about 40 % of the accumulated
+  continuous-time dissipation at 250 Hz (87 % at 1 kHz); the gap halves with ``dt``.
+* The non-finite guard does not bound *finite* nonsense: a single absurd (finite) estimator
+  sample can drive the estimates far off; turn ``projection`` on to bound them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import NamedTuple, Optional, Tuple
+
+from .command_filter import wrap_pi
+from .interface import NAN, ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState
+
+VARIANTS = ("full", "nonadaptive", "linear")
+
+_isfinite = math.isfinite
+_atan2 = math.atan2
+_sqrt = math.sqrt
+_sin = math.sin
+_exp = math.exp
+_PI = math.pi
+
+
+def sat(x: float) -> float:
+    """Saturation: ``x`` clipped to ``[-1, 1]``."""
+    if x > 1.0:
+        return 1.0
+    if x < -1.0:
+        return -1.0
+    return x
+
+
+def dead_zone(s: float, Phi: float) -> float:
+    """``s_d = s - Phi sat(s/Phi)``: zero inside the boundary layer ``|s| <= Phi``."""
+    return s - Phi * sat(s / Phi)
+
+
+def outer_regressor(
+    zdd_r: float, xdd_r: float, zd: float, xd: float, g: float, linear: bool = False
+) -> Tuple[Tuple[float, float], Tuple[float, float]]:
+    """``Y_out`` (rows z, x).  ``linear`` drops the drag column (appendix C)."""
+    if linear:
+        return ((zdd_r + g, 0.0), (xdd_r, 0.0))
+    return ((zdd_r + g, abs(zd) * zd), (xdd_r, abs(xd) * xd))
+
+
+def inner_regressor(thdd_r: float, th: float, linear: bool = False) -> Tuple[float, float]:
+    """``Y_in = [thdd_r, sin(th)]`` (``[thdd_r, th]`` for the linear variant)."""
+    return (thdd_r, th if linear else _sin(th))
+
+
+@dataclass(frozen=True, slots=True)
+class SlidingParams:
+    """Gains (Table IV defaults), variant and options of the sliding controller."""
+
+    variant: str = "full"
+    vehicle: VehicleConstants = VehicleConstants()
+    plant: PlantModel = PlantModel()  # true values: initial estimates and 'nonadaptive'
+    Phi_x: float = 0.4
+    Phi_z: float = 0.4
+    Phi_th: float = 0.1
+    lam_x: float = 2.0
+    lam_z: float = 2.0
+    lam_th: float = 6.0
+    k_x: float = 6.0
+    k_z: float = 6.0
+    k_th: float = 0.05
+    gamma_x: float = 0.2
+    gamma_z: float = 0.2
+    gamma_th: float = 2.0
+    init_scale: float = 0.5  # initial estimates = init_scale x true ('full', 'linear')
+    a_hat_out0: Optional[Tuple[float, float]] = None  # explicit initial estimates override
+    a_hat_in0: Optional[Tuple[float, float]] = None
+    cmd_wn_radps: float = 20.0  # command filter natural frequency (zeta = 1)
+    projection: bool = False
+    a_out_min: Tuple[float, float] = (0.5, 0.0)
+    a_out_max: Tuple[float, float] = (50.0, 10.0)
+    a_in_min: Tuple[float, float] = (0.01, -50.0)
+    a_in_max: Tuple[float, float] = (10.0, 50.0)
+    k_D_x: float = 0.0
+    k_D_z: float = 0.0
+    k_D_th: float = 0.0
+    k_th_balanced: bool = False
+    # derived in __post_init__
+    adapt: bool = field(init=False, default=True)
+    linear: bool = field(init=False, default=False)
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, not {self.variant!r}")
+        for name in ("Phi_x", "Phi_z", "Phi_th", "cmd_wn_radps"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0")
+        object.__setattr__(self, "adapt", self.variant != "nonadaptive")
+        object.__setattr__(self, "linear", self.variant == "linear")
+
+    def with_(self, **changes) -> "SlidingParams":
+        """A copy with some fields changed (``dataclasses.replace``)."""
+        return replace(self, **changes)
+
+
+def sliding_params(variant: str = "full", **overrides) -> SlidingParams:
+    """Defaults for ``variant`` (Table IV gains), with overrides."""
+    return SlidingParams(variant=variant, **overrides)
+
+
+class SlidingState(NamedTuple):
+    """Adaptive estimates and command-filter state (immutable)."""
+
+    a_out1: float
+    a_out2: float
+    a_in1: float
+    a_in2: float
+    th_f: float = 0.0  # command filter: th_d being tracked
+    thd_f: float = 0.0
+    filt_ready: bool = False  # False until the first tick seeds the filter with th_d
+    t_s: float = 0.0  # integrated time (for logs)
+
+
+def initial_estimates(p: SlidingParams) -> Tuple[float, float, float, float]:
+    a_out = p.plant.a_out
+    a_in = p.plant.a_in
+    scale = 1.0 if p.variant == "nonadaptive" else p.init_scale
+    ao = p.a_hat_out0 if p.a_hat_out0 is not None else (scale * a_out[0], scale * a_out[1])
+    ai = p.a_hat_in0 if p.a_hat_in0 is not None else (scale * a_in[0], scale * a_in[1])
+    a1, a2, b1, b2 = float(ao[0]), float(ao[1]), float(ai[0]), float(ai[1])
+    if p.linear:
+        a2 = 0.0
+    if p.projection:
+        a1 = min(max(a1, p.a_out_min[0]), p.a_out_max[0])
+        a2 = min(max(a2, p.a_out_min[1]), p.a_out_max[1])
+        b1 = min(max(b1, p.a_in_min[0]), p.a_in_max[0])
+        b2 = min(max(b2, p.a_in_min[1]), p.a_in_max[1])
+    return a1, a2, b1, b2
+
+
+def inner_law(
+    th: float,
+    thd: float,
+    th_d: float,
+    thd_d: float,
+    thdd_d: float,
+    b1: float,
+    b2: float,
+    p: SlidingParams,
+) -> Tuple[float, float, float, float, float, float]:
+    """Inner loop: ``(M_T,d, s_th, s_dth, b1_dot, b2_dot, thdd_r)`` (rates 0 if not adapting)."""
+    lam = p.lam_th
+    Phi = p.Phi_th
+    tht = wrap_pi(th - th_d)
+    thtd = thd - thd_d
+    s = thtd + lam * tht
+    thdd_r = thdd_d - lam * thtd
+    y2 = th if p.linear else _sin(th)
+    if p.k_th_balanced and b1 > 0.0:
+        k = lam * Phi * b1
+    else:
+        k = p.k_th
+    q = s / Phi
+    sq = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
+    M = thdd_r * b1 + y2 * b2 - k * sq - p.k_D_th * s
+    sd = s - Phi * sq
+    if p.adapt:
+        gs = p.gamma_th * sd
+        return M, s, sd, -thdd_r * gs, -y2 * gs, thdd_r
+    return M, s, sd, 0.0, 0.0, thdd_r
+
+
+class SlidingController:
+    """``interface.Controller`` for the paper's law; ``variant`` picks the default params."""
+
+    __slots__ = ("name", "variant")
+
+    def __init__(self, variant: str = "full") -> None:
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, not {variant!r}")
+        self.name = variant
+        self.variant = variant
+
+    def default_params(self) -> SlidingParams:
+        return SlidingParams(variant=self.variant)
+
+    def init_state(self, params: SlidingParams) -> SlidingState:
+        a1, a2, b1, b2 = initial_estimates(params)
+        return SlidingState(a1, a2, b1, b2, 0.0, 0.0, False, 0.0)
+
+    # ------------------------------------------------------------------------------------------
+    def _safe(self, st: SlidingState, p: SlidingParams, reason: str) -> Tuple[ControlOutput, SlidingState]:
+        veh = p.vehicle
+        F = st.a_out1 * veh.g_mps2
+        if not (_isfinite(F) and F > 0.0):
+            F = 0.0
+        half = min(0.5 * F, veh.T_max_N)
+        return (
+            ControlOutput(
+                half, half, F, 0.0, 0.0, 0.0, 0.0,
+                (NAN, NAN, NAN), (NAN, NAN, NAN),
+                (st.a_out1, st.a_out2), (st.a_in1, st.a_in2),
+                NAN, NAN, half >= veh.T_max_N, reason, NAN,
+            ),
+            st,
+        )
+
+    def step(
+        self,
+        st: SlidingState,
+        vs: VehicleState,
+        ref: Reference,
+        p: SlidingParams,
+        dt_s: float,
+    ) -> Tuple[ControlOutput, SlidingState]:
+        x = vs.x_m
+        z = vs.z_m
+        th = vs.th_rad
+        xd = vs.xd_mps
+        zd = vs.zd_mps
+        thd = vs.thd_radps
+        # One finiteness check for everything (a sum is non-finite iff some term is, barring
+        # overflow, which is also worth a fault).
+        if not _isfinite(
+            x + z + th + xd + zd + thd + dt_s
+            + ref.x_d_m + ref.xd_d_mps + ref.xdd_d_mps2 + ref.z_d_m + ref.zd_d_mps + ref.zdd_d_mps2
+        ):
+            return self._safe(st, p, "nonfinite_input")
+        if dt_s < 0.0:
+            return self._safe(st, p, "negative_dt")
+        g = p.vehicle.g_mps2
+        linear = p.linear
+
+        # ---- outer loop (eqs. 19-27) ----
+        lz = p.lam_z
+        lx = p.lam_x
+        Pz = p.Phi_z
+        Px = p.Phi_x
+        ztd = zd - ref.zd_d_mps
+        xtd = xd - ref.xd_d_mps
+        s_z = ztd + lz * (z - ref.z_d_m)
+        s_x = xtd + lx * (x - ref.x_d_m)
+        zdd_r = ref.zdd_d_mps2 - lz * ztd
+        xdd_r = ref.xdd_d_mps2 - lx * xtd
+        Yz1 = zdd_r + g
+        if linear:
+            Yz2 = 0.0
+            Yx2 = 0.0
+        else:
+            Yz2 = abs(zd) * zd
+            Yx2 = abs(xd) * xd
+        a1 = st.a_out1
+        a2 = st.a_out2
+        q = s_z / Pz
+        sz = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
+        q = s_x / Px
+        sx = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
+        u1 = Yz1 * a1 + Yz2 * a2 - p.k_z * sz - p.k_D_z * s_z
+        u2 = xdd_r * a1 + Yx2 * a2 - p.k_x * sx - p.k_D_x * s_x
+        s_dz = s_z - Pz * sz
+        s_dx = s_x - Px * sx
+        th_cmd = -_atan2(u2, u1)
+        F = _sqrt(u1 * u1 + u2 * u2)
+
+        # ---- command filter on th_d (command_filter.py, inlined for speed) ----
+        wn = p.cmd_wn_radps
+        if st.filt_ready:
+            y = st.th_f
+            yd = st.thd_f
+        else:
+            y = th_cmd
+            yd = 0.0
+        e = y - th_cmd
+        if e > _PI or e <= -_PI:
+            e = wrap_pi(e)
+        B = yd + wn * e
+        E = _exp(-wn * dt_s)
+        e1 = (e + B * dt_s) * E
+        y_next = wrap_pi(y + (e1 - e))
+        yd_next = (yd - wn * B * dt_s) * E
+        if dt_s > 0.0:
+            ydd = (yd_next - yd) / dt_s  # mean acceleration over the tick
+        else:
+            ydd = -wn * wn * e - 2.0 * wn * yd
+
+        # ---- inner loop (eqs. 29-33) ----
+        b1 = st.a_in1
+        b2 = st.a_in2
+        lt = p.lam_th
+        Pt = p.Phi_th
+        tht = th - y
+        if tht > _PI or tht <= -_PI:
+            tht = wrap_pi(tht)
+        thtd = thd - yd
+        s_th = thtd + lt * tht
+        thdd_r = ydd - lt * thtd
+        Yt2 = th if linear else _sin(th)
+        if p.k_th_balanced and b1 > 0.0:
+            kt = lt * Pt * b1
+        else:
+            kt = p.k_th
+        q = s_th / Pt
+        st_ = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
+        M = thdd_r * b1 + Yt2 * b2 - kt * st_ - p.k_D_th * s_th
+        s_dth = s_th - Pt * st_
+
+        # ---- adaptation, explicit Euler over dt ----
+        if p.adapt:
+            gz = p.gamma_z * s_dz * dt_s
+            gx = p.gamma_x * s_dx * dt_s
+            a1n = a1 - (Yz1 * gz + xdd_r * gx)
+            a2n = 0.0 if linear else a2 - (Yz2 * gz + Yx2 * gx)
+            gt = p.gamma_th * s_dth * dt_s
+            b1n = b1 - thdd_r * gt
+            b2n = b2 - Yt2 * gt
+            if p.projection:
+                lo = p.a_out_min
+                hi = p.a_out_max
+                a1n = min(max(a1n, lo[0]), hi[0])
+                if not linear:
+                    a2n = min(max(a2n, lo[1]), hi[1])
+                lo = p.a_in_min
+                hi = p.a_in_max
+                b1n = min(max(b1n, lo[0]), hi[0])
+                b2n = min(max(b2n, lo[1]), hi[1])
+        else:
+            a1n = a1
+            a2n = a2
+            b1n = b1
+            b2n = b2
+
+        # ---- mixer (eqs. 34-35) and clamp ----
+        veh = p.vehicle
+        half = 0.5 * F
+        dm = M / veh.l_m
+        TL = half + dm
+        TR = half - dm
+        if not _isfinite(TL + TR + a1n + a2n + b1n + b2n + y_next + yd_next + ydd):
+            return self._safe(st, p, "nonfinite_result")
+        Tmax = veh.T_max_N
+        satd = False
+        if TL < 0.0:
+            TL = 0.0
+            satd = True
+        elif TL > Tmax:
+            TL = Tmax
+            satd = True
+        if TR < 0.0:
+            TR = 0.0
+            satd = True
+        elif TR > Tmax:
+            TR = Tmax
+            satd = True
+
+        out = ControlOutput(
+            TL, TR, F, M, y, yd, ydd,
+            (s_x, s_z, s_th), (s_dx, s_dz, s_dth),
+            (a1, a2), (b1, b2),
+            u1, u2, satd, None, th_cmd,
+        )
+        return out, SlidingState(a1n, a2n, b1n, b2n, y_next, yd_next, True, st.t_s + dt_s)
