@@ -1,0 +1,730 @@
+"""Planar (x-z) inertial state estimator: an IMU-driven extended Kalman filter on filterpy.
+
+Frames and signs (fixed for the project): world ``x`` forward (north), ``z`` UP,
+``g = 9.81 m/s^2``; pitch ``th`` positive nose-up; body frame FRD.  The body forward axis in
+world (x, z-up) coordinates is ``(cos th, sin th)`` and the body down axis ``(sin th, -cos th)``,
+so an accelerometer specific force ``f_b = (fx, fz)`` (body x forward, body z down) maps to the
+world as::
+
+    f_wx = fx cos th + fz sin th
+    f_wz = fx sin th - fz cos th        a = f_w + (0, -g)
+
+(level and at rest: ``fx = 0, fz = -g``).  The gyro measures the pitch rate (body y, FRD).
+
+State ``x = [x, z, th, xd, zd, b_g, b_ax, b_az]`` (m, m, rad, m/s, m/s, rad/s, m/s^2, m/s^2):
+position, pitch, velocity, gyro bias and accelerometer biases on body x and z.  Measured
+``gyro = thd + b_g + noise`` and ``accel = f_b + b_a + noise``.
+
+* Prediction (every IMU sample): nonlinear kinematic model (:func:`propagate_inplace`, pitch by
+  Euler, velocity with the mid-interval pitch, position with the constant-acceleration term)
+  and its analytic Jacobian ``F``; filterpy's ``ExtendedKalmanFilter.predict`` is used for the
+  covariance ``P = F P F' + Q`` with the state step supplied by an overridden ``predict_x``
+  (filterpy's own ``predict_x`` would use ``x = F x``, wrong for this model).  ``Q`` is the
+  exact discretisation of the IMU noise densities (white-noise acceleration on each world axis;
+  the accelerometer noise is isotropic, so ``Q`` does not depend on the pitch) and of the bias
+  random walks; it is cached per ``dt``.
+* Updates: GPS position + velocity (linear ``H``) and barometric altitude, through filterpy's
+  ``ExtendedKalmanFilter.update`` (Joseph form), after a chi-square gate on the normalised
+  innovation squared (NIS).  Rejected samples are counted per sensor; after a long streak of
+  rejections the measured components are reset to the measurement (so a filter that lost
+  track cannot lock itself out).
+
+Delayed GPS ("innovation at the sample time, correction at the current time")
+    Each IMU step pushes ``(t, x)`` into a short ring buffer (``history_length_s``).  A
+    measurement stamped with its sample time ``t_s < t_now`` is compared with the buffered
+    state at ``t_s`` (linear interpolation between the two bracketing IMU frames):
+    ``y = z - H x(t_s)``.  Equivalently the measurement is shifted to the present by the
+    filter's own motion since ``t_s`` (``z + H (x_now - x(t_s))``).  ``S`` and ``K`` use the
+    current ``P`` and the correction ``K y`` is applied to the current state; the same
+    correction is added to every buffered state, so the buffer always holds the current best
+    trajectory and corrections made between ``t_s`` and now (e.g. 50 Hz baro updates) are not
+    counted twice.  Why this and not rewind-and-replay: it costs one buffer look-up per
+    measurement instead of re-running ~25 IMU steps (0.1 s latency at 250 Hz) and re-fusing the
+    baro samples in between, and its only approximation -- ignoring how ``P`` changed over the
+    latency, i.e. using ``P(now)`` instead of the cross-covariance ``P(now, t_s)`` -- is small
+    for latencies of a few tenths of a second.  The position/velocity
+    error it removes is ``v * latency`` (1 m at 10 m/s with 0.1 s latency).
+
+Robustness
+    Non-finite inputs are skipped and counted (the IMU time is not advanced, so the next
+    sample integrates over the gap).  If the state or ``P`` ever becomes non-finite the filter
+    resets to the newest finite buffered state (or level at rest at the origin) with the
+    initial covariance, and counts/reports it (``counters.nonfinite_resets``,
+    ``last_reset_reason``).
+
+Pure core: parameters in, no I/O, no MAVLink, no wall clock.  All times are float seconds on
+the caller's clock (IMU, GPS sample time and baro time on the same time base).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence, Tuple
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+__all__ = [
+    "NX",
+    "IX",
+    "IZ",
+    "ITH",
+    "IXD",
+    "IZD",
+    "IBG",
+    "IBAX",
+    "IBAZ",
+    "STATE_NAMES",
+    "EkfParams",
+    "EkfCounters",
+    "EkfHealth",
+    "Innovation",
+    "PlanarEkf",
+    "propagate_inplace",
+    "transition",
+    "transition_jacobian",
+    "process_noise",
+    "level_pitch_from_accel",
+]
+
+# State layout.
+NX = 8
+IX, IZ, ITH, IXD, IZD, IBG, IBAX, IBAZ = range(NX)
+STATE_NAMES = (
+    "x_m",
+    "z_m",
+    "th_rad",
+    "xd_mps",
+    "zd_mps",
+    "gyro_bias_radps",
+    "accel_bias_x_mps2",
+    "accel_bias_z_mps2",
+)
+
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True, slots=True)
+class EkfParams:
+    """Estimator parameters (SI units in the names; defaults = simulator sensor defaults)."""
+
+    gravity_mps2: float = 9.81
+    # IMU noise model: white-noise densities and bias random walks (continuous time).
+    gyro_noise_density_radps_rthz: float = 3.4e-4
+    gyro_bias_rw_radps2_rthz: float = 3.9e-5
+    gyro_bias_init_sigma_radps: float = 8.7e-3
+    accel_noise_density_mps2_rthz: float = 4e-3
+    accel_bias_rw_mps3_rthz: float = 6e-3
+    accel_bias_init_sigma_mps2: float = 0.196
+    # Measurement noise (1-sigma).
+    gps_pos_sigma_m: float = 0.3
+    gps_vel_sigma_mps: float = 0.1
+    baro_sigma_m: float = 0.1
+    # Innovation gate: chi-square quantile of the NIS (per measurement dimension).
+    gate_probability: float = 0.999
+    # Consecutive rejections after which the measured components are reset to the measurement.
+    gps_max_consecutive_rejects: int = 30
+    baro_max_consecutive_rejects: int = 100
+    # Delayed measurements: compare with the buffered state at the sample time.
+    delay_compensation: bool = True
+    history_length_s: float = 0.5
+    nominal_imu_dt_s: float = 0.004
+    max_imu_dt_s: float = 0.05  # longer IMU gaps are integrated as this step (and counted)
+    # Initialisation (when no initial state is given: on the first GPS sample).
+    init_level_from_accel: bool = True  # pitch from the averaged gravity direction
+    init_gyro_bias_from_rest: bool = True  # gyro bias = averaged gyro if the vehicle is at rest
+    init_average_tau_s: float = 1.0  # time constant of the pre-init IMU averages
+    init_rest_accel_tol_mps2: float = 0.7  # | |f| - g | below this counts as at rest
+    init_rest_gyro_tol_radps: float = 0.05  # |mean gyro| below this counts as at rest
+    init_pitch_sigma_rad: float = 0.2  # pitch sigma when not levelled from the accelerometer
+    init_rest_gyro_bias_sigma_radps: float = 2e-3
+    # Health / pre-arm thresholds (1-sigma).
+    converged_pos_sigma_m: float = 1.0
+    converged_vel_sigma_mps: float = 0.5
+    converged_pitch_sigma_rad: float = 0.035
+    sensor_timeout_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        positive = (
+            "gravity_mps2",
+            "gyro_noise_density_radps_rthz",
+            "accel_noise_density_mps2_rthz",
+            "gyro_bias_init_sigma_radps",
+            "accel_bias_init_sigma_mps2",
+            "gps_pos_sigma_m",
+            "gps_vel_sigma_mps",
+            "baro_sigma_m",
+            "history_length_s",
+            "nominal_imu_dt_s",
+            "max_imu_dt_s",
+            "init_average_tau_s",
+            "init_pitch_sigma_rad",
+            "init_rest_gyro_bias_sigma_radps",
+        )
+        for name in positive:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"EkfParams.{name} must be finite and > 0, got {v!r}")
+        for name in ("gyro_bias_rw_radps2_rthz", "accel_bias_rw_mps3_rthz"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"EkfParams.{name} must be finite and >= 0, got {v!r}")
+        if not 0.0 < self.gate_probability < 1.0:
+            raise ValueError("EkfParams.gate_probability must be in (0, 1)")
+        if self.gps_max_consecutive_rejects < 1 or self.baro_max_consecutive_rejects < 1:
+            raise ValueError("EkfParams.*_max_consecutive_rejects must be >= 1")
+
+
+@dataclass(slots=True)
+class EkfCounters:
+    """Event counters (monotonic; for logs and health)."""
+
+    imu_steps: int = 0
+    imu_nonfinite: int = 0
+    imu_bad_dt: int = 0  # dt <= 0 (skipped) or dt > max_imu_dt_s (clamped)
+    gps_accepted: int = 0
+    gps_rejected: int = 0
+    gps_nonfinite: int = 0
+    gps_too_old: int = 0  # sample time older than the history buffer
+    gps_resets: int = 0
+    baro_accepted: int = 0
+    baro_rejected: int = 0
+    baro_nonfinite: int = 0
+    baro_too_old: int = 0
+    baro_resets: int = 0
+    nonfinite_resets: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Innovation:
+    """One gated measurement, for logs: ``y = z - h(x(t_s))``, ``S``, NIS and the decision."""
+
+    sensor: str
+    t_s: float
+    y: np.ndarray
+    S: np.ndarray
+    nis: float
+    gate: float
+    accepted: bool
+
+
+@dataclass(frozen=True, slots=True)
+class EkfHealth:
+    """Snapshot for pre-arm checks and logs."""
+
+    initialised: bool
+    converged: bool
+    pos_sigma_m: float  # max of the x and z 1-sigma
+    vel_sigma_mps: float
+    pitch_sigma_rad: float
+    gps_fresh: bool
+    baro_fresh: bool
+    nonfinite_resets: int
+    last_reset_reason: Optional[str]
+
+
+# --------------------------------------------------------------------------------------------
+# Pure model functions
+# --------------------------------------------------------------------------------------------
+
+
+def propagate_inplace(
+    x: np.ndarray,
+    F: np.ndarray,
+    gyro_y_radps: float,
+    accel_x_mps2: float,
+    accel_z_mps2: float,
+    dt_s: float,
+    g_mps2: float,
+) -> None:
+    """One IMU step in place: ``x <- f(x, u, dt)`` and ``F <- df/dx`` evaluated at the old ``x``.
+
+    ``F`` must already hold the identity on its diagonal and zeros elsewhere except the entries
+    written here (the same entries are overwritten on every call).
+    """
+    px, pz, th, vx, vz, bg, bax, baz = x.tolist()
+    # Bias-corrected IMU.
+    w = gyro_y_radps - bg
+    fx = accel_x_mps2 - bax
+    fz = accel_z_mps2 - baz
+    # Mid-interval pitch rotates the specific force to the world frame.
+    hdt = 0.5 * dt_s
+    thm = th + w * hdt
+    c = math.cos(thm)
+    s = math.sin(thm)
+    ax = fx * c + fz * s
+    az_g = fx * s - fz * c  # world specific force z (= az + g)
+    az = az_g - g_mps2
+    hdt2 = hdt * dt_s  # dt^2 / 2
+    # State step (constant acceleration over dt).
+    th_new = th + w * dt_s
+    if th_new > math.pi:  # keep the pitch in [-pi, pi)
+        th_new -= _TWO_PI
+    elif th_new < -math.pi:
+        th_new += _TWO_PI
+    x[IX] = px + vx * dt_s + ax * hdt2
+    x[IZ] = pz + vz * dt_s + az * hdt2
+    x[ITH] = th_new
+    x[IXD] = vx + ax * dt_s
+    x[IZD] = vz + az * dt_s
+    # Jacobian: d(ax, az)/d(thm) = (-(az + g), ax); d thm/d th = 1, d thm/d bg = -dt/2;
+    # d(ax, az)/d(bax, baz) = -(c, s), -(s, -c).
+    dax_th = -az_g
+    daz_th = ax
+    dax_bg = -dax_th * hdt
+    daz_bg = -daz_th * hdt
+    F[IX, IXD] = dt_s
+    F[IZ, IZD] = dt_s
+    F[ITH, IBG] = -dt_s
+    F[IXD, ITH] = dax_th * dt_s
+    F[IXD, IBG] = dax_bg * dt_s
+    F[IXD, IBAX] = -c * dt_s
+    F[IXD, IBAZ] = -s * dt_s
+    F[IZD, ITH] = daz_th * dt_s
+    F[IZD, IBG] = daz_bg * dt_s
+    F[IZD, IBAX] = -s * dt_s
+    F[IZD, IBAZ] = c * dt_s
+    F[IX, ITH] = dax_th * hdt2
+    F[IX, IBG] = dax_bg * hdt2
+    F[IX, IBAX] = -c * hdt2
+    F[IX, IBAZ] = -s * hdt2
+    F[IZ, ITH] = daz_th * hdt2
+    F[IZ, IBG] = daz_bg * hdt2
+    F[IZ, IBAX] = -s * hdt2
+    F[IZ, IBAZ] = c * hdt2
+
+
+def transition(x: Sequence[float], imu: Tuple[float, float, float], dt_s: float,
+               g_mps2: float = 9.81) -> np.ndarray:
+    """Pure ``f(x, u, dt)``; ``imu = (gyro_y_radps, accel_x_mps2, accel_z_mps2)``."""
+    xn = np.array(x, dtype=float)
+    propagate_inplace(xn, np.eye(NX), imu[0], imu[1], imu[2], dt_s, g_mps2)
+    return xn
+
+
+def transition_jacobian(x: Sequence[float], imu: Tuple[float, float, float], dt_s: float,
+                        g_mps2: float = 9.81) -> np.ndarray:
+    """Pure ``F = df/dx`` at ``(x, u, dt)``."""
+    F = np.eye(NX)
+    propagate_inplace(np.array(x, dtype=float), F, imu[0], imu[1], imu[2], dt_s, g_mps2)
+    return F
+
+
+def process_noise(params: EkfParams, dt_s: float) -> np.ndarray:
+    """Discrete ``Q`` for one IMU step of length ``dt_s``.
+
+    Accelerometer white noise -> white-noise acceleration on each world axis (isotropic, so
+    independent of the pitch): ``[dt^3/3, dt^2/2; dt^2/2, dt] * N_a^2``; gyro white noise ->
+    pitch ``N_g^2 dt``; bias random walks -> ``N_b^2 dt``.
+    """
+    Q = np.zeros((NX, NX))
+    qa = params.accel_noise_density_mps2_rthz ** 2
+    for ip, iv in ((IX, IXD), (IZ, IZD)):
+        Q[ip, ip] = qa * dt_s ** 3 / 3.0
+        Q[ip, iv] = Q[iv, ip] = qa * dt_s ** 2 / 2.0
+        Q[iv, iv] = qa * dt_s
+    Q[ITH, ITH] = params.gyro_noise_density_radps_rthz ** 2 * dt_s
+    Q[IBG, IBG] = params.gyro_bias_rw_radps2_rthz ** 2 * dt_s
+    Q[IBAX, IBAX] = Q[IBAZ, IBAZ] = params.accel_bias_rw_mps3_rthz ** 2 * dt_s
+    return Q
+
+
+def level_pitch_from_accel(accel_x_mps2: float, accel_z_mps2: float) -> float:
+    """Pitch from the gravity direction at rest: ``fx = g sin th, fz = -g cos th``."""
+    return math.atan2(accel_x_mps2, -accel_z_mps2)
+
+
+def _chi2_ppf(p: float, dof: int) -> float:
+    # Only at construction (scipy is kept out of the hot path).
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(p, dof))
+
+
+# --------------------------------------------------------------------------------------------
+# Filter
+# --------------------------------------------------------------------------------------------
+
+
+class _ImuDrivenEKF(ExtendedKalmanFilter):
+    """filterpy EKF whose state prediction is the nonlinear IMU model (``u = (w, fx, fz, dt)``)."""
+
+    def __init__(self, g_mps2: float) -> None:
+        super().__init__(dim_x=NX, dim_z=4)
+        self.x = np.zeros(NX)
+        self.g_mps2 = g_mps2
+
+    def predict_x(self, u=0) -> None:  # noqa: D401 - filterpy hook
+        # Nonlinear x <- f(x, u, dt); also leaves F = df/dx for filterpy's P = F P F' + Q.
+        w, fx, fz, dt = u
+        propagate_inplace(self.x, self.F, w, fx, fz, dt, self.g_mps2)
+
+
+_GPS_IDX = (IX, IZ, IXD, IZD)
+
+
+class PlanarEkf:
+    """IMU-driven EKF for the planar quadrotor.
+
+    Typical use (all times in seconds on the caller's clock)::
+
+        ekf = PlanarEkf(EkfParams())           # or PlanarEkf(p, x0=..., t0_s=...)
+        ekf.predict_imu(t, gyro_y, accel_x, accel_z)        # every IMU sample
+        ekf.update_baro(t, alt_m)                           # when a baro sample arrives
+        ekf.update_gps(t_sample, x_m, z_m, xd_mps, zd_mps)  # GPS, stamped with its sample time
+        ekf.x, ekf.P, ekf.health(), ekf.last_innovation["gps"], ekf.counters
+    """
+
+    def __init__(
+        self,
+        params: EkfParams = EkfParams(),
+        x0: Optional[Sequence[float]] = None,
+        t0_s: Optional[float] = None,
+        P0: Optional[np.ndarray] = None,
+    ) -> None:
+        self.params = params
+        p = params
+        self._kf = _ImuDrivenEKF(p.gravity_mps2)
+        self.counters = EkfCounters()
+        self.last_innovation: dict[str, Innovation] = {}
+        self.last_reset_reason: Optional[str] = None
+        self.last_reset_t_s: Optional[float] = None
+        self._initialised = False
+        self._t: Optional[float] = None  # time of the current state
+        self._gyro_corr = 0.0  # last bias-corrected gyro (pitch rate)
+        # Chi-square gates per measurement dimension.
+        self._gate = {d: _chi2_ppf(p.gate_probability, d) for d in (1, 2, 3, 4)}
+        # Measurement models (linear).
+        eye = np.eye(NX)
+        self._H_gps = eye[list(_GPS_IDX)].copy()
+        self._R_gps = np.diag([p.gps_pos_sigma_m ** 2] * 2 + [p.gps_vel_sigma_mps ** 2] * 2)
+        self._H_baro = eye[[IZ]].copy()
+        self._R_baro = np.array([[p.baro_sigma_m ** 2]])
+        self._reject_streak = {"gps": 0, "baro": 0}
+        self._last_meas_t = {"gps": -math.inf, "baro": -math.inf}
+        # Process noise cache (Q depends only on dt).
+        self._q_dt = p.nominal_imu_dt_s
+        self._kf.Q = process_noise(p, self._q_dt)
+        # Ring buffer of (t, x) for delayed measurements.
+        n = max(2, int(math.ceil(p.history_length_s / p.nominal_imu_dt_s)) + 1)
+        self._hist_t = np.full(n, np.nan)
+        self._hist_x = np.zeros((n, NX))
+        self._hist_i = 0
+        # Pre-initialisation IMU averages (levelling and gyro bias at rest).
+        self._avg_n = 0
+        self._avg_acc = [0.0, 0.0]
+        self._avg_gyro = 0.0
+        self._avg_t: Optional[float] = None
+        self._last_baro: Optional[Tuple[float, float]] = None  # (t, alt) before init
+        if x0 is not None:
+            self.initialise(0.0 if t0_s is None else t0_s, x0, P0)
+            if t0_s is None:
+                self._t = None  # take the time base from the first IMU sample
+
+    # ---------------------------------------------------------------- read-only views
+    @property
+    def initialised(self) -> bool:
+        return self._initialised
+
+    @property
+    def t_s(self) -> Optional[float]:
+        """Time of the current state estimate."""
+        return self._t
+
+    @property
+    def x(self) -> np.ndarray:
+        """Copy of the state ``[x, z, th, xd, zd, b_g, b_ax, b_az]``."""
+        return self._kf.x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """Copy of the state covariance."""
+        return self._kf.P.copy()
+
+    @property
+    def P_diag(self) -> np.ndarray:
+        return self._kf.P.diagonal().copy()
+
+    @property
+    def pitch_rate_radps(self) -> float:
+        """Last bias-corrected gyro sample (pitch rate estimate)."""
+        return self._gyro_corr
+
+    # ---------------------------------------------------------------- initialisation
+    def initial_covariance(self, levelled: bool = False, gyro_from_rest: bool = False) -> np.ndarray:
+        """Default initial ``P``; when levelled, pitch and ``b_ax`` are correlated (th0 absorbs b_ax/g)."""
+        p = self.params
+        sb = p.accel_bias_init_sigma_mps2
+        s_th = sb / p.gravity_mps2 if levelled else p.init_pitch_sigma_rad
+        s_bg = p.init_rest_gyro_bias_sigma_radps if gyro_from_rest else p.gyro_bias_init_sigma_radps
+        P = np.diag([
+            p.gps_pos_sigma_m ** 2,
+            p.gps_pos_sigma_m ** 2,
+            s_th ** 2 + 1e-6,
+            p.gps_vel_sigma_mps ** 2,
+            p.gps_vel_sigma_mps ** 2,
+            s_bg ** 2,
+            sb ** 2,
+            sb ** 2,
+        ])
+        if levelled:
+            # At rest th0 = th + b_ax/g: errors e_th = b_ax/g, e_bax = -b_ax (rho ~ -1).
+            P[ITH, IBAX] = P[IBAX, ITH] = -0.99 * s_th * sb
+        return P
+
+    def initialise(self, t_s: float, x0: Sequence[float], P0: Optional[np.ndarray] = None) -> None:
+        """Start (or restart) from a given state at time ``t_s``."""
+        x0 = np.asarray(x0, dtype=float).reshape(NX)
+        if not np.all(np.isfinite(x0)) or not math.isfinite(t_s):
+            raise ValueError("initial state and time must be finite")
+        P0 = self.initial_covariance() if P0 is None else np.array(P0, dtype=float).reshape(NX, NX)
+        self._kf.x = x0.copy()
+        self._kf.P = P0.copy()
+        self._t = float(t_s)
+        self._initialised = True
+        self._hist_reset()
+
+    def _init_from_gps(self, t_sample: float, zg: np.ndarray) -> None:
+        # First GPS: position/velocity from GPS (altitude from a recent baro if available),
+        # pitch levelled from the averaged accelerometer, gyro bias from the average at rest.
+        p = self.params
+        t_now = t_sample if self._avg_t is None else max(t_sample, self._avg_t)
+        lag = t_now - t_sample
+        x0 = np.zeros(NX)
+        x0[IX] = zg[0] + zg[2] * lag
+        x0[IZ] = zg[1] + zg[3] * lag
+        x0[IXD], x0[IZD] = zg[2], zg[3]
+        levelled = gyro_rest = False
+        if self._avg_n > 0:
+            fx, fz = self._avg_acc
+            at_rest = (abs(math.hypot(fx, fz) - p.gravity_mps2) < p.init_rest_accel_tol_mps2
+                       and abs(self._avg_gyro) < p.init_rest_gyro_tol_radps)
+            if p.init_level_from_accel and at_rest:
+                x0[ITH] = level_pitch_from_accel(fx, fz)
+                levelled = True
+            if p.init_gyro_bias_from_rest and at_rest:
+                x0[IBG] = self._avg_gyro
+                gyro_rest = True
+        P0 = self.initial_covariance(levelled, gyro_rest)
+        if self._last_baro is not None and t_now - self._last_baro[0] < p.sensor_timeout_s:
+            x0[IZ] = self._last_baro[1] + zg[3] * (t_now - self._last_baro[0])
+            P0[IZ, IZ] = p.baro_sigma_m ** 2
+        self.initialise(t_now, x0, P0)
+
+    # ---------------------------------------------------------------- history buffer
+    def _hist_reset(self) -> None:
+        self._hist_t.fill(np.nan)
+        self._hist_i = 0
+        self._hist_push()
+
+    def _hist_push(self) -> None:
+        i = self._hist_i
+        self._hist_t[i] = self._t
+        self._hist_x[i] = self._kf.x
+        self._hist_i = (i + 1) % self._hist_t.shape[0]
+
+    def _state_at(self, t_s: float) -> Optional[np.ndarray]:
+        """Buffered state at ``t_s`` (interpolated); current state if ``t_s`` is not in the past."""
+        if not self.params.delay_compensation or t_s >= self._t:
+            return self._kf.x
+        ht = self._hist_t
+        older = ht <= t_s  # NaN (empty) slots compare False
+        if not older.any():
+            return None
+        j = int(np.argmax(np.where(older, ht, -np.inf)))
+        k = (j + 1) % ht.shape[0]  # the next write after j: its successor in time
+        tj, tk = ht[j], ht[k]
+        if not (tk > tj):  # j is the newest entry (cannot happen when t_s < t_now)
+            return self._hist_x[j]
+        w = (t_s - tj) / (tk - tj)
+        return self._hist_x[j] + w * (self._hist_x[k] - self._hist_x[j])
+
+    # ---------------------------------------------------------------- prediction
+    def predict_imu(self, t_s: float, gyro_y_radps: float, accel_x_mps2: float,
+                    accel_z_mps2: float) -> bool:
+        """Propagate from the previous IMU time to ``t_s`` with the sample taken at ``t_s``.
+
+        Returns True if the state was propagated (False: skipped input, first sample, or not
+        initialised yet -- before initialisation the samples feed the levelling averages).
+        """
+        # Reject non-finite input (state untouched, time not advanced).
+        if not (math.isfinite(t_s) and math.isfinite(gyro_y_radps)
+                and math.isfinite(accel_x_mps2) and math.isfinite(accel_z_mps2)):
+            self.counters.imu_nonfinite += 1
+            return False
+        if not self._initialised:
+            self._accumulate_rest(t_s, gyro_y_radps, accel_x_mps2, accel_z_mps2)
+            return False
+        if self._t is None:  # first sample after a time-less initialisation
+            self._t = t_s
+            self._hist_reset()
+            return False
+        dt = t_s - self._t
+        if dt <= 0.0:
+            self.counters.imu_bad_dt += 1
+            return False
+        p = self.params
+        if dt > p.max_imu_dt_s:
+            self.counters.imu_bad_dt += 1
+            dt = p.max_imu_dt_s
+        # Q cached per dt (timestamp jitter below 0.1 % does not trigger a recompute).
+        if abs(dt - self._q_dt) > 1e-3 * self._q_dt:
+            self._q_dt = dt
+            self._kf.Q = process_noise(p, dt)
+        kf = self._kf
+        kf.predict(u=(gyro_y_radps, accel_x_mps2, accel_z_mps2, dt))
+        self._t = t_s
+        # Non-finite guard: P.sum() is NaN/inf if any entry is (x checked the same way).
+        if not math.isfinite(float(kf.P.sum()) + float(kf.x.sum())):
+            self._recover("non-finite state after predict")
+            return False
+        self._gyro_corr = gyro_y_radps - float(kf.x[IBG])
+        self._hist_push()
+        self.counters.imu_steps += 1
+        return True
+
+    def _accumulate_rest(self, t_s: float, w: float, fx: float, fz: float) -> None:
+        # Running averages for levelling (EMA with a cumulative-mean start).
+        self._avg_n += 1
+        dt = self.params.nominal_imu_dt_s if self._avg_t is None else max(t_s - self._avg_t, 0.0)
+        a = max(1.0 / self._avg_n, min(1.0, dt / self.params.init_average_tau_s))
+        self._avg_acc[0] += a * (fx - self._avg_acc[0])
+        self._avg_acc[1] += a * (fz - self._avg_acc[1])
+        self._avg_gyro += a * (w - self._avg_gyro)
+        self._avg_t = t_s if self._avg_t is None else max(self._avg_t, t_s)
+
+    # ---------------------------------------------------------------- updates
+    def update_gps(self, t_sample_s: float, x_m: float, z_m: float, xd_mps: float,
+                   zd_mps: float) -> bool:
+        """Fuse one GPS fix stamped with its *sample* time. Returns True if fused."""
+        zg = np.array([x_m, z_m, xd_mps, zd_mps], dtype=float)
+        if not (math.isfinite(t_sample_s) and np.all(np.isfinite(zg))):
+            self.counters.gps_nonfinite += 1
+            return False
+        if not self._initialised:
+            self._init_from_gps(t_sample_s, zg)
+            self._last_meas_t["gps"] = t_sample_s
+            return True
+        return self._fuse("gps", t_sample_s, zg, self._H_gps, self._R_gps)
+
+    def update_baro(self, t_s: float, alt_m: float) -> bool:
+        """Fuse one barometric altitude (m, up) sampled at ``t_s``. Returns True if fused."""
+        if not (math.isfinite(t_s) and math.isfinite(alt_m)):
+            self.counters.baro_nonfinite += 1
+            return False
+        if not self._initialised:
+            self._last_baro = (t_s, float(alt_m))
+            return False
+        return self._fuse("baro", t_s, np.array([alt_m], dtype=float), self._H_baro, self._R_baro)
+
+    def _fuse(self, sensor: str, t_s: float, z: np.ndarray, H: np.ndarray, R: np.ndarray) -> bool:
+        c = self.counters
+        if self._t is None:  # initialised without a time and no IMU yet: adopt this time
+            self._t = t_s
+            self._hist_reset()
+        # Predicted measurement from the state at the sample time.
+        xs = self._state_at(t_s)
+        if xs is None:
+            setattr(c, sensor + "_too_old", getattr(c, sensor + "_too_old") + 1)
+            return False
+        kf = self._kf
+        hz = H @ xs
+        y = z - hz
+        S = H @ kf.P @ H.T + R
+        # Chi-square gate on the NIS.
+        if y.shape[0] == 1:
+            s00 = float(S[0, 0])
+            nis = float(y[0]) ** 2 / s00 if s00 > 0.0 else math.inf
+        else:
+            try:
+                nis = float(y @ np.linalg.solve(S, y))
+            except np.linalg.LinAlgError:
+                nis = math.inf
+        gate = self._gate[z.shape[0]]
+        accepted = nis <= gate  # False for NaN
+        self.last_innovation[sensor] = Innovation(sensor, t_s, y, S, nis, gate, accepted)
+        if not accepted:
+            setattr(c, sensor + "_rejected", getattr(c, sensor + "_rejected") + 1)
+            self._reject_streak[sensor] += 1
+            limit = (self.params.gps_max_consecutive_rejects if sensor == "gps"
+                     else self.params.baro_max_consecutive_rejects)
+            if self._reject_streak[sensor] >= limit:
+                self._reset_to_measurement(sensor, H, R, y)
+                self._last_meas_t[sensor] = t_s
+            return False
+        self._reject_streak[sensor] = 0
+        # filterpy EKF update (Joseph form) with the delay-compensated innovation y = z - H x(t_s).
+        x_before = kf.x.copy()
+        kf.update(z, HJacobian=lambda _x: H, Hx=lambda _x: hz, R=R)
+        kf.P = 0.5 * (kf.P + kf.P.T)
+        if not math.isfinite(float(kf.P.sum()) + float(kf.x.sum())):
+            self._recover(f"non-finite state after {sensor} update")
+            return False
+        # Shift the buffered trajectory by the same correction.
+        self._hist_x += kf.x - x_before
+        self._last_meas_t[sensor] = t_s
+        setattr(c, sensor + "_accepted", getattr(c, sensor + "_accepted") + 1)
+        return True
+
+    def _reset_to_measurement(self, sensor: str, H: np.ndarray, R: np.ndarray, y: np.ndarray) -> None:
+        # Too many rejections in a row: adopt the measured components (shifted to now by the
+        # filter's motion since the sample time) and decorrelate them.
+        kf = self._kf
+        dx = H.T @ y
+        x = kf.x + dx
+        idx = np.flatnonzero(H.any(axis=0))
+        P = kf.P.copy()
+        P[idx, :] = 0.0
+        P[:, idx] = 0.0
+        P[idx, idx] = np.diag(R)
+        kf.x, kf.P = x, P
+        self._hist_x += dx
+        self._reject_streak[sensor] = 0
+        setattr(self.counters, sensor + "_resets", getattr(self.counters, sensor + "_resets") + 1)
+
+    def _recover(self, reason: str) -> None:
+        # Reset to the newest finite buffered state (else level at rest at the origin).
+        n = self._hist_t.shape[0]
+        x_safe = np.zeros(NX)
+        for k in range(1, n + 1):
+            j = (self._hist_i - k) % n
+            if math.isfinite(self._hist_t[j]) and np.all(np.isfinite(self._hist_x[j])):
+                x_safe = self._hist_x[j].copy()
+                break
+        self._kf.x = x_safe
+        self._kf.P = self.initial_covariance()
+        self._kf.F = np.eye(NX)
+        self.counters.nonfinite_resets += 1
+        self.last_reset_reason = reason
+        self.last_reset_t_s = self._t
+        self._hist_reset()
+
+    # ---------------------------------------------------------------- health
+    def converged(self) -> bool:
+        """Pre-arm check: initialised and position/velocity/pitch 1-sigma below thresholds."""
+        if not self._initialised:
+            return False
+        p = self.params
+        d = self._kf.P.diagonal()
+        return bool(
+            max(d[IX], d[IZ]) < p.converged_pos_sigma_m ** 2
+            and max(d[IXD], d[IZD]) < p.converged_vel_sigma_mps ** 2
+            and d[ITH] < p.converged_pitch_sigma_rad ** 2
+        )
+
+    def health(self) -> EkfHealth:
+        d = self._kf.P.diagonal()
+        t = self._t if self._t is not None else -math.inf
+        to = self.params.sensor_timeout_s
+        return EkfHealth(
+            initialised=self._initialised,
+            converged=self.converged(),
+            pos_sigma_m=math.sqrt(max(d[IX], d[IZ])),
+            vel_sigma_mps=math.sqrt(max(d[IXD], d[IZD])),
+            pitch_sigma_rad=math.sqrt(d[ITH]),
+            gps_fresh=t - self._last_meas_t["gps"] <= to,
+            baro_fresh=t - self._last_meas_t["baro"] <= to,
+            nonfinite_resets=self.counters.nonfinite_resets,
+            last_reset_reason=self.last_reset_reason,
+        )
