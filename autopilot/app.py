@@ -1,0 +1,244 @@
+"""``tandem-autopilot``: the autopilot process.
+
+    tandem-autopilot [--sim HOST:PORT] [--scenario NAME|FILE] [--controller NAME]
+                     [--feedback estimate|truth] [--param NAME=VALUE ...] [--log FILE]
+
+It connects to the simulator (default ``127.0.0.1:4560``), opens the session with a
+``HEARTBEAT`` (repeated until the first frame arrives), and runs one tick per ``HIL_SENSOR`` on
+the simulator's clock. A frame the simulator sends again (same ``time_usec``) is answered with
+the same reply, not run twice. The session ends when the simulator says so (``HEARTBEAT`` in
+``MAV_STATE_POWEROFF``), or after ``COM_LINK_TO`` seconds of wall-clock silence.
+
+Exit codes: 0 the session ended normally, 2 bad arguments or scenario, 3 the simulator never
+came or went silent.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from dataclasses import asdict, replace
+
+from . import params as P
+from .commander.sequencer import PlanError, parse_reference, parse_start
+from .control.interface import VehicleState
+from .core import Autopilot, SensorFrame
+from .estimation.plane import PlaneFrame, pitch_from_quaternion
+from .link.hil import HilClient
+from .link.mav import mavlink
+
+EXIT_OK, EXIT_USAGE, EXIT_SILENT = 0, 2, 3
+_FIELDS_BARO_ALT = 0x800
+
+
+def _say(msg: str) -> None:
+    print(f"tandem-autopilot: {msg}", file=sys.stderr, flush=True)
+
+
+class _Stop(Exception):
+    pass
+
+
+def _on_signal(signum, frame):
+    raise _Stop()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="tandem-autopilot", description="Adaptive sliding-mode autopilot for a planar quadrotor, over MAVLink HIL.")
+    ap.add_argument("--sim", default="127.0.0.1:4560", help="simulator address HOST:PORT (default 127.0.0.1:4560)")
+    ap.add_argument("--scenario", default=None,
+                    help="scenario NAME|FILE: its [home], [initial], [start], [reference] and [autopilot] sections")
+    ap.add_argument("--controller", default=None, choices=P.CONTROLLERS, help="override the scenario's controller")
+    ap.add_argument("--feedback", default="estimate", choices=("estimate", "truth"),
+                    help="what the controller flies on: the EKF's estimate (default) or ground truth (the paper's setting)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
+    ap.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
+    ap.add_argument("--log", default=None, help="write the flight log (MCAP) to this file")
+    ap.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of the per-tick log records (default 50)")
+    ap.add_argument("--json", action="store_true", help="print the end-of-session summary as one JSON line")
+    return ap
+
+
+def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
+    """Parameters, plan and home from the scenario and the command line; raises ValueError."""
+    overrides: dict[str, float] = {}
+    foreign: dict = {}
+    home = PlaneFrame(47.397742, 8.545594, 488.0, 0.0)
+    initial = None
+    meta = {"scenario": None}
+    if args.scenario:
+        from simulator import scenario as scn   # the scenario file format (one schema for all)
+        sc = scn.load(args.scenario)
+        meta["scenario"] = sc.name
+        foreign = sc.foreign
+        h = sc.values["home"]
+        home = PlaneFrame(h["lat_deg"], h["lon_deg"], h["alt_m"], h["heading_deg"])
+        ini = sc.values["initial"]
+        if ini["z_m"] > 0.0:
+            initial = (ini["x_m"], ini["z_m"], ini["th_rad"], ini["xd_mps"], ini["zd_mps"])
+        ap_sec = foreign.get("autopilot", {})
+        for k in ap_sec:
+            if k not in ("controller", "params"):
+                raise ValueError(f"{sc.path}: key 'autopilot.{k}' = {ap_sec[k]!r}: unknown key (known: controller, params)")
+        if "controller" in ap_sec:
+            if ap_sec["controller"] not in P.CONTROLLERS:
+                raise ValueError(f"{sc.path}: key 'autopilot.controller' = {ap_sec['controller']!r}: "
+                                 f"must be one of {', '.join(P.CONTROLLERS)}")
+            overrides["CTL_TYPE"] = P.CONTROLLERS.index(ap_sec["controller"])
+        for k, v in ap_sec.get("params", {}).items():
+            try:
+                P.check(k, v)
+            except P.ParamError as e:
+                raise ValueError(f"{sc.path}: key 'autopilot.params.{k}' = {v!r}: {e}") from None
+            overrides[k] = v
+        where = sc.path
+    else:
+        where = "command line"
+    overrides.setdefault("NAV_PLANE_HDG", home.heading_deg)
+    for text in args.param:
+        if "=" not in text:
+            raise ValueError(f"--param {text!r}: expected NAME=VALUE")
+        k, v = text.split("=", 1)
+        try:
+            overrides[k.strip().upper()] = float(v)
+        except ValueError:
+            raise ValueError(f"--param {text!r}: {v!r} is not a number") from None
+    if args.controller:
+        overrides["CTL_TYPE"] = P.CONTROLLERS.index(args.controller)
+    try:
+        store = P.ParamStore(overrides)
+    except P.ParamError as e:
+        raise ValueError(f"--param: {e}") from None
+    home = PlaneFrame(home.lat_deg, home.lon_deg, home.alt_m, store["NAV_PLANE_HDG"])
+    try:
+        plan = parse_start(foreign.get("start", {}))
+        reference = parse_reference(foreign["reference"]) if "reference" in foreign else None
+    except PlanError as e:
+        raise ValueError(f"{where}: {e}") from None
+    ap = Autopilot(store, plan, reference, args.feedback, initial)
+    return ap, home, meta
+
+
+def _decode_frame(msgs: list, home: PlaneFrame) -> tuple[SensorFrame | None, list, bool]:
+    """The frame in one datagram (None if it has no HIL_SENSOR), GPS fixes, and the end flag."""
+    sensor = truth = None
+    gps = []
+    end = False
+    for m in msgs:
+        mid = m.get_msgId()
+        if mid == mavlink.MAVLINK_MSG_ID_HIL_SENSOR:
+            sensor = m
+        elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+            truth = m
+        elif mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
+            if m.fix_type >= 3:
+                x, _, z = home.to_plane(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
+                xd, _, zd = home.vel_to_plane(m.vn * 0.01, m.ve * 0.01, m.vd * 0.01)
+                gps.append((m.time_usec, x, z, xd, zd))
+        elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT and m.system_status == mavlink.MAV_STATE_POWEROFF:
+            end = True
+    if sensor is None:
+        return None, gps, end
+    vs = None
+    if truth is not None:
+        x, _, z = home.to_plane(truth.lat * 1e-7, truth.lon * 1e-7, truth.alt * 1e-3)
+        xd, _, zd = home.vel_to_plane(truth.vx * 0.01, truth.vy * 0.01, truth.vz * 0.01)
+        q = truth.attitude_quaternion
+        vs = VehicleState(x, z, pitch_from_quaternion(*q), xd, zd, truth.pitchspeed)
+    baro = sensor.pressure_alt - home.alt_m if sensor.fields_updated & _FIELDS_BARO_ALT else None
+    return SensorFrame(sensor.time_usec, sensor.ygyro, sensor.xacc, sensor.zacc, baro, (), vs), gps, end
+
+
+def run(args) -> int:
+    try:
+        ap, home, meta = _configure(args)
+    except (ValueError, KeyError) as e:
+        _say(f"error: {e}")
+        return EXIT_USAGE
+    host, _, port = args.sim.rpartition(":")
+    try:
+        link = HilClient(host or "127.0.0.1", int(port), args.system_id)
+    except (ValueError, OSError) as e:
+        _say(f"--sim {args.sim!r}: {e}")
+        return EXIT_USAGE
+    logger = None
+    if args.log:
+        from .log.flight_log import FlightLog
+        logger = FlightLog(args.log, ap, meta, args.log_rate_hz)
+    timeout = ap.store["COM_LINK_TO"]
+    outcome, code = "simulator ended the session", EXIT_OK
+    last_t = -1
+    reply = b""
+    pending_gps: list = []
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    wall0 = time.perf_counter()
+    try:
+        link.hello()
+        started = False
+        last_heard = time.perf_counter()
+        while True:
+            msgs = link.recv(0.2 if not started else timeout)
+            now = time.perf_counter()
+            if msgs is None:
+                if not started and now - last_heard < timeout:
+                    link.hello()          # the simulator may not be up yet
+                    continue
+                outcome = f"simulator silent for {timeout:g} s" if started else f"no simulator within {timeout:g} s"
+                code = EXIT_SILENT
+                break
+            last_heard = now
+            frame, gps, end = _decode_frame(msgs, home)
+            pending_gps.extend(gps)
+            if end:
+                break
+            if frame is None:
+                continue
+            started = True
+            if frame.t_us == last_t:            # a resent frame: same answer
+                link.stats.duplicate_frames += 1
+                link.send(reply)
+                continue
+            if frame.t_us < last_t:
+                link.stats.stale_frames += 1
+                continue
+            if pending_gps:                     # fixes since the last frame (normally one)
+                frame = replace(frame, gps=tuple(pending_gps))
+                pending_gps = []
+            out = ap.tick(frame)
+            reply = link.actuators(frame.t_us, out.left, out.right, out.armed)
+            link.send(reply)
+            last_t = frame.t_us
+            link.stats.frames += 1
+            if logger is not None:
+                logger.tick(frame, out)
+    except _Stop:
+        outcome = "stopped by signal"
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        link.close()
+    wall = time.perf_counter() - wall0
+    if logger is not None:
+        logger.close()
+    summary = {"outcome": outcome, "exit_code": code, "controller": ap.controller_name, "feedback": ap.feedback,
+               "sim_time_s": last_t / 1e6 if last_t >= 0 else 0.0, "wall_time_s": wall,
+               "mode": ap.commander.mode, "armed": ap.commander.armed, "faults": ap.faults,
+               "ekf": asdict(ap.ekf.counters),
+               **link.stats.as_dict(), "events": ap.commander.events + ap.events}
+    if args.json:
+        print(json.dumps(summary, default=str), flush=True)
+    else:
+        _say(f"{outcome}: {link.stats.frames} frames, mode {ap.commander.mode}, faults {ap.faults}")
+    if code == EXIT_SILENT:
+        _say(f"error: {outcome}")
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,186 @@
+"""The commander: flight mode, armed state and the trajectory source, one decision per tick.
+
+Modes (their names follow PX4's): ``STANDBY`` (disarmed on the ground), ``TAKEOFF`` (climb to
+the take-off altitude on a minimum-jerk profile), ``HOLD`` (hold a point), ``REFERENCE`` (fly a
+built-in reference such as eq. 42), ``LAND`` (descend at the landing speed until landing is
+detected), ``LANDED`` (armed on the ground until the auto-disarm delay; then ``STANDBY``).
+
+A scenario may ask for an unattended start (``[start]``): arm at ``arm_at_s``, take off to
+``takeoff_alt_m`` or start the reference at ``reference_at_s``, land at ``land_at_s``. The
+ground-station interface drives the same transitions through ``request(...)``.
+
+Landing is detected when the estimate is within ``0.5 m`` of the ground, its vertical speed
+below ``0.3 m/s``, and the reference already below the vehicle, for one second: the vehicle is
+pushing into the ground and not moving (PX4's land detector asks the same of thrust and speed).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..control.interface import Reference
+from .. import params as P
+from ..planning.reference import Descent, Hold, MinJerk, PaperCircle
+
+STANDBY, TAKEOFF, HOLD, REFERENCE, LAND, LANDED = "STANDBY", "TAKEOFF", "HOLD", "REFERENCE", "LAND", "LANDED"
+
+
+class PlanError(ValueError):
+    """A ``[start]`` or ``[reference]`` section that cannot be flown; names the key and value."""
+
+
+@dataclass(frozen=True)
+class StartPlan:
+    arm_at_s: float | None = None
+    takeoff_alt_m: float | None = None
+    reference_at_s: float | None = None
+    land_at_s: float | None = None
+
+
+def _num(section: str, d: dict, key: str, lo: float | None = None, hi: float | None = None) -> float | None:
+    if key not in d:
+        return None
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v or v in (float("inf"), float("-inf")):
+        raise PlanError(f"key '{section}.{key}' = {v!r}: must be a finite number")
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        raise PlanError(f"key '{section}.{key}' = {v!r}: must be in [{lo}, {hi}]")
+    return float(v)
+
+
+def parse_start(d: dict) -> StartPlan:
+    known = {"arm_at_s", "takeoff_alt_m", "reference_at_s", "land_at_s"}
+    for k in d:
+        if k not in known:
+            raise PlanError(f"key 'start.{k}' = {d[k]!r}: unknown key (known: {', '.join(sorted(known))})")
+    return StartPlan(_num("start", d, "arm_at_s", 0.0), _num("start", d, "takeoff_alt_m", 0.5, 1000.0),
+                     _num("start", d, "reference_at_s", 0.0), _num("start", d, "land_at_s", 0.0))
+
+
+def parse_reference(d: dict):
+    """``[reference]``: kind = "paper-circle" (eq. 42) or "setpoints" (piecewise-constant points)."""
+    kind = d.get("kind")
+    if kind == "paper-circle":
+        known = {"kind", "center_x_m", "center_z_m", "T1_s", "T2_s", "radius_m", "wobble_m"}
+        for k in d:
+            if k not in known:
+                raise PlanError(f"key 'reference.{k}' = {d[k]!r}: unknown key (known: {', '.join(sorted(known))})")
+        kw = {k: _num("reference", d, k) for k in known - {"kind"} if k in d}
+        for k in ("T1_s", "T2_s"):
+            if k in kw and not kw[k] > 0:
+                raise PlanError(f"key 'reference.{k}' = {d[k]!r}: must be > 0")
+        return PaperCircle(**kw)
+    if kind == "setpoints":
+        pts = d.get("points")
+        if not isinstance(pts, list) or not pts or not all(
+                isinstance(p, list) and len(p) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)
+                for p in pts):
+            raise PlanError(f"key 'reference.points' = {pts!r}: must be a list of [t_s, x_m, z_m]")
+        return Setpoints(tuple(sorted((float(t), float(x), float(z)) for t, x, z in pts)))
+    raise PlanError(f"key 'reference.kind' = {kind!r}: must be \"paper-circle\" or \"setpoints\"")
+
+
+@dataclass(frozen=True)
+class Setpoints:
+    """Hold (x, z) of the latest point whose time has come (a step reference)."""
+    points: tuple[tuple[float, float, float], ...]
+
+    def sample(self, t_s: float) -> Reference:
+        x, z = self.points[0][1], self.points[0][2]
+        for t, px, pz in self.points:
+            if t <= t_s:
+                x, z = px, pz
+        return Reference(x, 0.0, 0.0, z, 0.0, 0.0)
+
+
+@dataclass
+class Commander:
+    params: P.ParamStore
+    plan: StartPlan = field(default_factory=StartPlan)
+    reference: object | None = None           # a built-in reference (PaperCircle, Setpoints)
+    mode: str = STANDBY
+    armed: bool = False
+    source: object = None
+    events: list = field(default_factory=list)
+    _landed_since: float | None = None
+    _done: set = field(default_factory=set)
+
+    def _event(self, t_s: float, text: str) -> None:
+        self.events.append((t_s, text))
+
+    def _set_mode(self, t_s: float, mode: str, source) -> None:
+        if mode != self.mode:
+            self._event(t_s, f"mode {self.mode} -> {mode}")
+        self.mode, self.source = mode, source
+
+    # -- requests (from the plan, later from the ground station) -----------------------------
+    def arm(self, t_s: float) -> None:
+        if not self.armed:
+            self.armed = True
+            self._event(t_s, "armed")
+
+    def disarm(self, t_s: float) -> None:
+        if self.armed:
+            self.armed = False
+            self._event(t_s, "disarmed")
+        self._set_mode(t_s, STANDBY, None)
+
+    def takeoff(self, t_s: float, x: float, z: float, alt_m: float) -> None:
+        self.arm(t_s)
+        prof = MinJerk.for_speed(x, z, x, alt_m, t_s, self.params["NAV_TKO_SPEED"])
+        self._set_mode(t_s, TAKEOFF, prof)
+
+    def hold(self, t_s: float, x: float, z: float) -> None:
+        self._set_mode(t_s, HOLD, Hold(x, z))
+
+    def start_reference(self, t_s: float) -> None:
+        if self.reference is None:
+            return
+        self.arm(t_s)
+        ref = self.reference
+        if isinstance(ref, PaperCircle):
+            ref = PaperCircle(ref.center_x_m, ref.center_z_m, ref.T1_s, ref.T2_s, t_s, ref.radius_m, ref.wobble_m)
+        self._set_mode(t_s, REFERENCE, ref)
+
+    def land(self, t_s: float, x: float, z: float) -> None:
+        self._landed_since = None
+        self._set_mode(t_s, LAND, Descent(x, z, t_s, self.params["NAV_LAND_SPEED"]))
+
+    # -- the tick -----------------------------------------------------------------------------
+    def step(self, t_s: float, x: float, z: float, zd: float) -> Reference | None:
+        """Advance the plan and the mode machine; the reference to fly, or None when disarmed."""
+        plan = self.plan
+        if plan.arm_at_s is not None and "arm" not in self._done and t_s >= plan.arm_at_s:
+            self._done.add("arm")
+            if plan.reference_at_s is None and plan.takeoff_alt_m is not None:
+                self.takeoff(t_s, x, z, plan.takeoff_alt_m)
+            elif plan.reference_at_s is None:
+                self.arm(t_s)
+                self.hold(t_s, x, z)
+            else:
+                self.arm(t_s)
+                self.hold(t_s, x, z)
+        if plan.reference_at_s is not None and "ref" not in self._done and t_s >= plan.reference_at_s and self.armed:
+            self._done.add("ref")
+            self.start_reference(t_s)
+        if plan.land_at_s is not None and "land" not in self._done and t_s >= plan.land_at_s and self.armed:
+            self._done.add("land")
+            self.land(t_s, x, z)
+        if self.mode == TAKEOFF and t_s >= self.source.t_end_s:
+            self.hold(t_s, self.source.x1_m, self.source.z1_m)
+        if self.mode == LAND:
+            ref_z = self.source.sample(t_s).z_d_m
+            if z < 0.5 and abs(zd) < 0.3 and ref_z < z - 0.3:
+                if self._landed_since is None:
+                    self._landed_since = t_s
+                elif t_s - self._landed_since >= 1.0:
+                    self._event(t_s, "landed")
+                    self._set_mode(t_s, LANDED, Hold(x, -1.0))
+            else:
+                self._landed_since = None
+        if self.mode == LANDED:
+            delay = self.params["COM_DISARM_LAND"]
+            if delay >= 0.0 and t_s - self._landed_since - 1.0 >= delay:
+                self.disarm(t_s)
+        if not self.armed or self.source is None:
+            return None
+        return self.source.sample(t_s)

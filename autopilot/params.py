@@ -1,0 +1,138 @@
+"""The autopilot's parameters, each declared once: name (MAVLink's 16 characters), default,
+range, unit, one line of doc.
+
+The same table feeds the MAVLink parameter protocol, the scenario's ``[autopilot.params]``
+validation and the README's parameter table (``python -m autopilot.params --markdown``).
+Parameters are looked up by name only. Values are floats on the wire (``PARAM_VALUE`` REAL32);
+``kind`` says how the autopilot reads them (``int``/``bool`` values must be whole numbers).
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: float
+    lo: float
+    hi: float
+    unit: str
+    doc: str
+    kind: str = "float"   # float | int | bool
+
+
+CONTROLLERS = ("full", "nonadaptive", "linear", "pid", "lqr")
+
+_P = Param
+PARAMS: tuple[Param, ...] = (
+    # -- controller choice and the paper's gains (Table IV defaults; Table II in paper-main)
+    _P("CTL_TYPE", 0, 0, len(CONTROLLERS) - 1, "", "controller: " + ", ".join(f"{i} {n}" for i, n in enumerate(CONTROLLERS)), "int"),
+    _P("CTL_PHI_X", 0.4, 1e-3, 10.0, "m/s", "boundary layer Phi_x of s_x"),
+    _P("CTL_PHI_Z", 0.4, 1e-3, 10.0, "m/s", "boundary layer Phi_z of s_z"),
+    _P("CTL_PHI_TH", 0.1, 1e-3, 10.0, "rad/s", "boundary layer Phi_th of s_th"),
+    _P("CTL_LAM_X", 2.0, 0.01, 50.0, "1/s", "sliding-surface slope lambda_x (eq. 20)"),
+    _P("CTL_LAM_Z", 2.0, 0.01, 50.0, "1/s", "sliding-surface slope lambda_z (eq. 19)"),
+    _P("CTL_LAM_TH", 6.0, 0.01, 100.0, "1/s", "sliding-surface slope lambda_th (eq. 29)"),
+    _P("CTL_K_X", 6.0, 0.0, 100.0, "N", "robustness gain k_x (eq. 21)"),
+    _P("CTL_K_Z", 6.0, 0.0, 100.0, "N", "robustness gain k_z (eq. 21)"),
+    _P("CTL_K_TH", 0.05, 0.0, 50.0, "N m", "robustness gain k_th (eq. 30)"),
+    _P("CTL_GAM_X", 0.2, 0.0, 100.0, "", "adaptation gain gamma_x (eq. 23)"),
+    _P("CTL_GAM_Z", 0.2, 0.0, 100.0, "", "adaptation gain gamma_z (eq. 23)"),
+    _P("CTL_GAM_TH", 2.0, 0.0, 100.0, "", "adaptation gain Gamma (eq. 32)"),
+    _P("CTL_INIT_SCALE", 0.5, 0.0, 10.0, "", "initial estimates a_hat(0) = this x nominal values (paper: 0.5)"),
+    _P("CTL_CMD_WN", 20.0, 1.0, 200.0, "rad/s", "natural frequency of the th_d command filter giving thd_d, thdd_d"),
+    _P("CTL_PROJ", 0, 0, 1, "", "1: keep a_hat inside physical bounds (projection); 0: the paper's literal law", "bool"),
+    _P("CTL_KTH_BAL", 0, 0, 1, "", "1: k_th = lam_th Phi_th a_hat_in1 (Slotine's balance); 0: CTL_K_TH", "bool"),
+    _P("CTL_KD_X", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
+    _P("CTL_KD_Z", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_z term (0: the paper's law)"),
+    _P("CTL_KD_TH", 0.0, 0.0, 100.0, "N m s", "extra -k_D s_th term (0: the paper's law)"),
+    # -- the vehicle as the autopilot knows it (nominal values: initial estimates, baselines)
+    _P("VEH_ARM_L", 0.5, 0.05, 5.0, "m", "distance between the two rotors l"),
+    _P("VEH_TMAX", 80.0, 1.0, 1000.0, "N", "largest thrust of one rotor (actuator commands are fractions of it)"),
+    _P("VEH_MASS", 3.0, 0.1, 100.0, "kg", "nominal vehicle mass m"),
+    _P("VEH_PAY_MASS", 2.0, 0.0, 100.0, "kg", "nominal payload mass m_p"),
+    _P("VEH_PAY_ARM", 0.4, -5.0, 5.0, "m", "nominal payload offset l_p"),
+    _P("VEH_CT", 1.0, 0.05, 10.0, "", "nominal thrust coefficient c_t"),
+    _P("VEH_CD", 1.57, 0.0, 100.0, "kg/m", "nominal drag coefficient c_d"),
+    _P("VEH_GRAVITY", 9.81, 1.0, 30.0, "m/s^2", "gravity"),
+    # -- estimator
+    _P("EKF_GYR_NOISE", 3.4e-4, 1e-6, 1.0, "rad/s/rtHz", "gyro white-noise density"),
+    _P("EKF_GYR_BIAS_RW", 3.9e-5, 0.0, 1.0, "rad/s^2/rtHz", "gyro bias random walk"),
+    _P("EKF_ACC_NOISE", 4.0e-3, 1e-6, 10.0, "m/s^2/rtHz", "accelerometer white-noise density"),
+    _P("EKF_ACC_BIAS_RW", 6.0e-3, 0.0, 10.0, "m/s^3/rtHz", "accelerometer bias random walk"),
+    _P("EKF_GPS_P_NOISE", 0.3, 0.01, 100.0, "m", "GPS position noise (1 sigma)"),
+    _P("EKF_GPS_V_NOISE", 0.1, 0.01, 100.0, "m/s", "GPS velocity noise (1 sigma)"),
+    _P("EKF_BARO_NOISE", 0.1, 0.01, 100.0, "m", "barometer noise (1 sigma)"),
+    _P("EKF_GATE_PROB", 0.999, 0.5, 0.999999, "", "innovation gate: chi-square quantile of the NIS"),
+    _P("EKF_DELAY_COMP", 1, 0, 1, "", "1: fuse GPS against the state at its sample time", "bool"),
+    # -- navigation and flight
+    _P("NAV_PLANE_HDG", 0.0, -360.0, 360.0, "deg", "heading of the flight plane's x axis, clockwise from north"),
+    _P("NAV_TKO_SPEED", 1.0, 0.1, 10.0, "m/s", "take-off climb speed"),
+    _P("NAV_LAND_SPEED", 0.7, 0.1, 5.0, "m/s", "landing descent speed"),
+    _P("COM_DISARM_LAND", 1.0, -1.0, 60.0, "s", "disarm this long after landing is detected (-1: never)"),
+    _P("COM_LINK_TO", 10.0, 0.5, 600.0, "s", "end the session when the simulator link is silent this long (wall time)"),
+)
+
+BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}
+assert all(len(p.name) <= 16 and p.name.isupper() for p in PARAMS)
+assert len(BY_NAME) == len(PARAMS)
+
+
+class ParamError(ValueError):
+    pass
+
+
+def check(name: str, value) -> float:
+    """The value as stored, or ParamError saying why it is refused."""
+    p = BY_NAME.get(name)
+    if p is None:
+        raise ParamError(f"unknown parameter {name!r}")
+    if isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, (int, float)):
+        raise ParamError(f"{name} = {value!r}: must be a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParamError(f"{name} = {value!r}: must be finite")
+    if p.kind != "float" and not value.is_integer():
+        raise ParamError(f"{name} = {value!r}: must be a whole number")
+    if not (p.lo <= value <= p.hi):
+        raise ParamError(f"{name} = {value:g}: out of range [{p.lo:g}, {p.hi:g}] {p.unit}".rstrip())
+    return value
+
+
+class ParamStore:
+    """Current values by name; every set goes through ``check``."""
+
+    def __init__(self, overrides: dict | None = None):
+        self._v = {p.name: float(p.default) for p in PARAMS}
+        for k, v in (overrides or {}).items():
+            self.set(k, v)
+
+    def __getitem__(self, name: str) -> float:
+        return self._v[name]
+
+    def set(self, name: str, value) -> float:
+        self._v[name] = check(name, value)
+        return self._v[name]
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self._v)
+
+    def controller_name(self) -> str:
+        return CONTROLLERS[int(self._v["CTL_TYPE"])]
+
+
+def markdown_table() -> str:
+    rows = ["| name | default | range | unit | meaning |", "|---|---|---|---|---|"]
+    for p in PARAMS:
+        rows.append(f"| `{p.name}` | {p.default:g} | [{p.lo:g}, {p.hi:g}] | {p.unit} | {p.doc} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    if "--markdown" in sys.argv:
+        print(markdown_table())
