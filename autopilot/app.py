@@ -50,6 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--sim", default="127.0.0.1:4560", help="simulator address HOST:PORT (default 127.0.0.1:4560)")
     ap.add_argument("--scenario", default=None,
                     help="scenario NAME|FILE: its [home], [initial], [start], [reference] and [autopilot] sections")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="scenario override, as tandem-sim --set")
     ap.add_argument("--controller", default=None, choices=P.CONTROLLERS, help="override the scenario's controller")
     ap.add_argument("--feedback", default="estimate", choices=("estimate", "truth"),
                     help="what the controller flies on: the EKF's estimate (default) or ground truth (the paper's setting)")
@@ -57,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
     ap.add_argument("--log", default=None, help="write the flight log (MCAP) to this file")
     ap.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of the per-tick log records (default 50)")
+    ap.add_argument("--spin-us", type=float, default=2000.0,
+                    help="poll for the next frame this long before blocking (default 2000; 0: always block)")
     ap.add_argument("--json", action="store_true", help="print the end-of-session summary as one JSON line")
     return ap
 
@@ -70,7 +74,7 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
     meta = {"scenario": None}
     if args.scenario:
         from simulator import scenario as scn   # the scenario file format (one schema for all)
-        sc = scn.load(args.scenario)
+        sc = scn.load(args.scenario, args.set)
         meta["scenario"] = sc.name
         foreign = sc.foreign
         h = sc.values["home"]
@@ -154,12 +158,12 @@ def _decode_frame(msgs: list, home: PlaneFrame) -> tuple[SensorFrame | None, lis
 def run(args) -> int:
     try:
         ap, home, meta = _configure(args)
-    except (ValueError, KeyError) as e:
+    except (ValueError, KeyError) as e:   # ScenarioError is a ValueError
         _say(f"error: {e}")
         return EXIT_USAGE
     host, _, port = args.sim.rpartition(":")
     try:
-        link = HilClient(host or "127.0.0.1", int(port), args.system_id)
+        link = HilClient(host or "127.0.0.1", int(port), args.system_id, max(args.spin_us, 0.0) * 1e-6)
     except (ValueError, OSError) as e:
         _say(f"--sim {args.sim!r}: {e}")
         return EXIT_USAGE

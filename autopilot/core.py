@@ -67,7 +67,11 @@ def controller_params(name: str, ctl, store: P.ParamStore):
                        gamma_x=store["CTL_GAM_X"], gamma_z=store["CTL_GAM_Z"], gamma_th=store["CTL_GAM_TH"],
                        init_scale=store["CTL_INIT_SCALE"], cmd_wn_radps=store["CTL_CMD_WN"],
                        projection=bool(store["CTL_PROJ"]), k_th_balanced=bool(store["CTL_KTH_BAL"]),
-                       k_D_x=store["CTL_KD_X"], k_D_z=store["CTL_KD_Z"], k_D_th=store["CTL_KD_TH"])
+                       k_D_x=store["CTL_KD_X"], k_D_z=store["CTL_KD_Z"], k_D_th=store["CTL_KD_TH"],
+                       a_out_min=(store["CTL_AOUT1_MIN"], store["CTL_AOUT2_MIN"]),
+                       a_out_max=(store["CTL_AOUT1_MAX"], store["CTL_AOUT2_MAX"]),
+                       a_in_min=(store["CTL_AIN1_MIN"], store["CTL_AIN2_MIN"]),
+                       a_in_max=(store["CTL_AIN1_MAX"], store["CTL_AIN2_MAX"]))
     changes = {}
     names = getattr(base, "__dataclass_fields__", {})
     if "vehicle" in names:

@@ -45,6 +45,15 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_INIT_SCALE", 0.5, 0.0, 10.0, "", "initial estimates a_hat(0) = this x nominal values (paper: 0.5)"),
     _P("CTL_CMD_WN", 20.0, 1.0, 200.0, "rad/s", "natural frequency of the th_d command filter giving thd_d, thdd_d"),
     _P("CTL_PROJ", 0, 0, 1, "", "1: keep a_hat inside physical bounds (projection); 0: the paper's literal law", "bool"),
+    # projection bounds: the envelope payload 0-3 kg at 0-0.6 m, c_t 0.8-1.2, c_d 1-2.5 kg/m
+    _P("CTL_AOUT1_MIN", 2.5, 0.01, 1000.0, "kg", "projection: lower bound of a_hat_out1 = (m+m_p)/c_t"),
+    _P("CTL_AOUT1_MAX", 7.5, 0.01, 1000.0, "kg", "projection: upper bound of a_hat_out1"),
+    _P("CTL_AOUT2_MIN", 0.5, 0.0, 1000.0, "kg/m", "projection: lower bound of a_hat_out2 = c_d/c_t"),
+    _P("CTL_AOUT2_MAX", 3.0, 0.0, 1000.0, "kg/m", "projection: upper bound of a_hat_out2"),
+    _P("CTL_AIN1_MIN", 0.05, 0.001, 1000.0, "kg m^2", "projection: lower bound of a_hat_in1 = I_yy/c_t"),
+    _P("CTL_AIN1_MAX", 1.5, 0.001, 1000.0, "kg m^2", "projection: upper bound of a_hat_in1"),
+    _P("CTL_AIN2_MIN", -22.0, -1000.0, 1000.0, "N m", "projection: lower bound of a_hat_in2 = -m_p l_p g/c_t"),
+    _P("CTL_AIN2_MAX", 22.0, -1000.0, 1000.0, "N m", "projection: upper bound of a_hat_in2"),
     _P("CTL_KTH_BAL", 0, 0, 1, "", "1: k_th = lam_th Phi_th a_hat_in1 (Slotine's balance); 0: CTL_K_TH", "bool"),
     _P("CTL_KD_X", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
     _P("CTL_KD_Z", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_z term (0: the paper's law)"),
@@ -110,13 +119,21 @@ class ParamStore:
     def __init__(self, overrides: dict | None = None):
         self._v = {p.name: float(p.default) for p in PARAMS}
         for k, v in (overrides or {}).items():
-            self.set(k, v)
+            self._v[k] = check(k, v)
+        _check_bounds(self)       # bounds are checked as pairs once all overrides are in
 
     def __getitem__(self, name: str) -> float:
         return self._v[name]
 
     def set(self, name: str, value) -> float:
+        old = self._v.get(name)
         self._v[name] = check(name, value)
+        if name.endswith(("_MIN", "_MAX")) and name.startswith("CTL_A") and old is not None:
+            try:
+                _check_bounds(self)
+            except ParamError:
+                self._v[name] = old
+                raise
         return self._v[name]
 
     def as_dict(self) -> dict[str, float]:
@@ -124,6 +141,12 @@ class ParamStore:
 
     def controller_name(self) -> str:
         return CONTROLLERS[int(self._v["CTL_TYPE"])]
+
+
+def _check_bounds(store: "ParamStore") -> None:
+    for a in ("AOUT1", "AOUT2", "AIN1", "AIN2"):
+        if store[f"CTL_{a}_MIN"] > store[f"CTL_{a}_MAX"]:
+            raise ParamError(f"CTL_{a}_MIN = {store[f'CTL_{a}_MIN']:g} is above CTL_{a}_MAX = {store[f'CTL_{a}_MAX']:g}")
 
 
 def markdown_table() -> str:

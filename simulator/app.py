@@ -50,6 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--resend-s", type=float, default=0.05, help="lockstep: resend the frame after this much silence (default 0.05)")
     ap.add_argument("--timeout-s", type=float, default=10.0,
                     help="end with exit code 3 after this much silence from the autopilot (default 10)")
+    ap.add_argument("--log", default=None, metavar="FILE", help="write the truth log (MCAP) to FILE")
+    ap.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of /sim/truth records (default 50; 0: events only)")
+    ap.add_argument("--spin-us", type=float, default=2000.0,
+                    help="lockstep: poll for the reply this long before blocking (default 2000; 0: always block)")
     ap.add_argument("--json", action="store_true", help="print the end-of-run summary as one JSON line")
     ap.add_argument("--list-scenarios", action="store_true", help="print the built-in scenario names and exit")
     return ap
@@ -73,10 +77,20 @@ def run(args) -> int:
         return EXIT_USAGE
     sim = Simulation(sc, args.seed)
     try:
-        link = HilServer(args.host, args.port, sc.values["home"]["heading_deg"])
+        link = HilServer(args.host, args.port, sc.values["home"]["heading_deg"],
+                         0.0 if args.realtime else max(args.spin_us, 0.0) * 1e-6)
     except OSError as e:
         _say(f"cannot bind udp {args.host}:{args.port}: {e.strerror}")
         return EXIT_USAGE
+    log = None
+    if args.log:
+        from .log import TruthLog
+        try:
+            log = TruthLog(args.log, sim, args.seed, args.log_rate_hz)
+        except OSError as e:
+            _say(f"cannot write the log {args.log}: {e.strerror}")
+            link.close()
+            return EXIT_USAGE
     host, port = link.address
     print(f"tandem-sim: listening on udp {host}:{port} scenario={sc.name} seed={args.seed} "
           f"mode={'realtime' if args.realtime else 'lockstep'}", flush=True)
@@ -92,7 +106,7 @@ def run(args) -> int:
             _say(f"peer {link.peer[0]}:{link.peer[1]} connected")
             wall0 = time.perf_counter()
             loop = _realtime if args.realtime else _lockstep
-            outcome, code = loop(sim, link, cmd, counters, args)
+            outcome, code = loop(sim, link, cmd, counters, args, log)
     except _Stop:
         outcome, code = "stopped by signal", EXIT_OK
     finally:
@@ -107,6 +121,8 @@ def run(args) -> int:
         **counters, **link.stats.as_dict(), **cmd.stats.as_dict(),
         "crashed": sim.crashed, "events": sim.events,
     }
+    if log is not None:
+        log.close(summary)
     if args.json:
         print(json.dumps(summary), flush=True)
     else:
@@ -120,7 +136,7 @@ def run(args) -> int:
     return code
 
 
-def _lockstep(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dict, args) -> tuple[str, int]:
+def _lockstep(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dict, args, log) -> tuple[str, int]:
     frame = sim.frame
     link.send(link_frame(link, sim, frame))
     last_heard = time.perf_counter()
@@ -145,6 +161,8 @@ def _lockstep(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
                 applied_us = t_us
                 frame = sim.advance(*cmd.fractions())
                 counters["frames"] += 1
+                if log is not None:
+                    log.frame(frame, cmd)
                 if sim.finished:
                     return "duration reached", EXIT_OK
                 link.send(link_frame(link, sim, frame))
@@ -157,7 +175,7 @@ def _lockstep(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
                 counters["future_replies"] += 1
 
 
-def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dict, args) -> tuple[str, int]:
+def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dict, args, log) -> tuple[str, int]:
     frame = sim.frame
     link.send(link_frame(link, sim, frame))
     wall0 = time.perf_counter()
@@ -190,6 +208,8 @@ def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
             return f"autopilot silent for {args.timeout_s:g} s at t = {sim.t_s:.3f} s", EXIT_SILENT
         frame = sim.advance(*cmd.fractions())
         counters["frames"] += 1
+        if log is not None:
+            log.frame(frame, cmd)
         if sim.finished:
             return "duration reached", EXIT_OK
         link.send(link_frame(link, sim, frame))

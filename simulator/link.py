@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 import socket
+import time
 from dataclasses import dataclass
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -39,7 +40,10 @@ class LinkStats:
 
 
 class HilServer:
-    def __init__(self, host: str = "127.0.0.1", port: int = 4560, heading_deg: float = 0.0):
+    def __init__(self, host: str = "127.0.0.1", port: int = 4560, heading_deg: float = 0.0, spin_s: float = 0.0):
+        """``spin_s``: how long ``recv`` polls before it blocks (lockstep: the reply comes within
+        a few hundred microseconds, and waking a blocked process costs tens of them)."""
+        self.spin_s = spin_s
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.address = self.sock.getsockname()
@@ -81,13 +85,13 @@ class HilServer:
 
         The first datagram ever received chooses the peer.
         """
-        self.sock.settimeout(timeout_s)
         try:
-            data, addr = self.sock.recvfrom(65535)
-        except (socket.timeout, BlockingIOError):
-            return None
+            got = self._recvfrom(timeout_s)
         except ConnectionResetError:  # ICMP port unreachable from a vanished peer
             return []
+        if got is None:
+            return None
+        data, addr = got
         self.stats.datagrams_in += 1
         if self.peer is None:
             self.peer = addr
@@ -104,6 +108,26 @@ class HilServer:
             elif mid != mavlink.MAVLINK_MSG_ID_HEARTBEAT:
                 self.stats.other_messages += 1
         return out
+
+    def _recvfrom(self, timeout_s: float | None):
+        sock = self.sock
+        if self.spin_s > 0.0 and timeout_s:
+            sock.setblocking(False)
+            end = time.perf_counter() + min(self.spin_s, timeout_s)
+            while True:
+                try:
+                    return sock.recvfrom(65535)
+                except BlockingIOError:
+                    if time.perf_counter() >= end:
+                        break
+            timeout_s -= self.spin_s
+            if timeout_s <= 0.0:
+                return None
+        sock.settimeout(timeout_s)
+        try:
+            return sock.recvfrom(65535)
+        except (socket.timeout, BlockingIOError):
+            return None
 
     # -- sending -------------------------------------------------------------------------
     def encode_frame(self, t_us: int, state: tuple, f_body: tuple[float, float], imu: ImuSample,

@@ -55,6 +55,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
     "scenario": {
         "name": Field(str, "", "", "short name (defaults to the file's stem)"),
         "description": Field(str, "", "", "one line on what the scenario is for"),
+        "extends": Field(str, "", "", "a scenario (name or file, relative to this one) whose settings this one starts from"),
         "duration_s": _f(60.0, "s", "simulated time after which the simulator ends the run (0: run until stopped)", 0.0),
     },
     "simulation": {
@@ -263,9 +264,16 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     return parts, value
 
 
-def load(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
-    """Read, apply ``--set`` overrides, validate. Raises ScenarioError with one clear line."""
-    path = resolve(name_or_path)
+def _merge(base: dict, top: dict) -> dict:
+    """Tables merge key by key; everything else (values, arrays) in ``top`` replaces ``base``."""
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _read(path: str, chain: tuple[str, ...] = ()) -> dict:
+    """The TOML document at path with its ``scenario.extends`` chain resolved."""
     try:
         with open(path, "rb") as fh:
             raw = tomllib.load(fh)
@@ -273,6 +281,29 @@ def load(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> Scen
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
+    parent = raw.get("scenario", {}).get("extends") if isinstance(raw.get("scenario"), dict) else None
+    if not parent:
+        return raw
+    if not isinstance(parent, str):
+        raise ScenarioError(f"{path}: key 'scenario.extends' = {parent!r}: must be a scenario name or file")
+    local = Path(path).parent / parent
+    try:
+        base_path = str(local) if local.is_file() else resolve(parent)
+    except ScenarioError as e:
+        raise ScenarioError(f"{path}: key 'scenario.extends' = {parent!r}: {e}") from None
+    if base_path in chain or base_path == path:
+        raise ScenarioError(f"{path}: key 'scenario.extends' = {parent!r}: extends itself (cycle)")
+    base = _read(base_path, chain + (path,))
+    base.get("scenario", {}).pop("name", None)
+    merged = _merge(base, raw)
+    merged["scenario"].pop("extends", None)
+    return merged
+
+
+def load(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read (following ``extends``), apply ``--set`` overrides, validate; ScenarioError on a problem."""
+    path = resolve(name_or_path)
+    raw = _read(path)
     for text in overrides:
         parts, value = parse_override(text)
         node = raw

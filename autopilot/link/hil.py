@@ -8,9 +8,10 @@ carrying the frame's ``time_usec``; ``controls[0]`` is rotor L (front), ``contro
 from __future__ import annotations
 
 import socket
+import time
 from dataclasses import dataclass
 
-from .mav import mavlink, new_parser, pack, parse_datagram
+from .mav import FastDecoder, mavlink, new_parser, pack, parse_datagram
 
 
 @dataclass
@@ -26,31 +27,61 @@ class HilStats:
 
 
 class HilClient:
-    def __init__(self, host: str, port: int, system_id: int = 1):
+    """``spin_s``: how long ``recv`` polls the socket before it blocks. Lockstep frames come back
+    within a few hundred microseconds, and a blocked process takes tens of microseconds to wake
+    on each of the two hops, so a short poll is what lets the two-process SITL run tens of times
+    faster than real time; it costs the CPU time of the poll (0 turns it off)."""
+
+    def __init__(self, host: str, port: int, system_id: int = 1, spin_s: float = 0.002):
         self.sim = (host, port)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+        self.sock.connect(self.sim)      # one peer: no address lookup per datagram
         self.mav = new_parser(system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self.stats = HilStats()
+        self.spin_s = spin_s
+        self._fast = FastDecoder([mavlink.MAVLink_hil_state_quaternion_message, mavlink.MAVLink_hil_gps_message,
+                                  mavlink.MAVLink_hil_sensor_message, mavlink.MAVLink_heartbeat_message])
         self._act = mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * 16, 0, 0)
 
     def hello(self) -> None:
         hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC,
                                                0, 0, mavlink.MAV_STATE_BOOT, 3)
-        self.sock.sendto(pack(self.mav, hb), self.sim)
+        self.send(pack(self.mav, hb))
+
+    def _recv_bytes(self, timeout_s: float) -> bytes | None:
+        sock = self.sock
+        if self.spin_s > 0.0:
+            sock.setblocking(False)
+            end = time.perf_counter() + min(self.spin_s, timeout_s)
+            while True:
+                try:
+                    return sock.recv(65535)
+                except BlockingIOError:
+                    if time.perf_counter() >= end:
+                        break
+            timeout_s -= self.spin_s
+            if timeout_s <= 0.0:
+                return None
+        sock.settimeout(timeout_s)
+        try:
+            return sock.recv(65535)
+        except socket.timeout:
+            return None
 
     def recv(self, timeout_s: float) -> list | None:
         """The messages of one datagram from the simulator; None on timeout."""
-        self.sock.settimeout(timeout_s)
         try:
-            data, addr = self.sock.recvfrom(65535)
-        except socket.timeout:
-            return None
+            data = self._recv_bytes(timeout_s)
         except ConnectionRefusedError:   # simulator not there (yet)
             return []
+        if data is None:
+            return None
         self.stats.datagrams_in += 1
-        msgs, bad = parse_datagram(self.mav, data)
-        self.stats.bad_packets += bad
+        msgs = self._fast.decode(data)
+        if msgs is None:
+            msgs, bad = parse_datagram(self.mav, data)
+            self.stats.bad_packets += bad
         return msgs
 
     def actuators(self, time_usec: int, left: float, right: float, armed: bool) -> bytes:
@@ -62,7 +93,7 @@ class HilClient:
 
     def send(self, data: bytes) -> None:
         try:
-            self.sock.sendto(data, self.sim)
+            self.sock.send(data)
         except OSError:
             pass
 

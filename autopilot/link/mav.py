@@ -35,3 +35,63 @@ def pack(mav, msg) -> bytes:
     data = msg.pack(mav)
     mav.seq = (mav.seq + 1) % 256
     return data
+
+
+class FastDecoder:
+    """A quick path for the few message kinds that arrive 250 times a simulated second.
+
+    pymavlink's generic parser costs about 15 us a message; this one reads MAVLink 2 packets of
+    the given kinds with the dialect's own struct layout and CRC extra (the CRC is checked with
+    pymavlink's CRC), in a few microseconds. A datagram holding anything else, or anything it
+    cannot vouch for (signed packets, MAVLink 1, a bad CRC), returns None so that the caller
+    falls back to pymavlink for the whole datagram.
+    """
+
+    def __init__(self, classes):
+        from collections import namedtuple
+        self._kinds = {}
+        for c in classes:
+            fields = c.ordered_fieldnames
+            lengths = c.array_lengths
+            nt = namedtuple(c.__name__, fields)
+            kind = type(c.__name__ + "_fast", (nt,), {"__slots__": (), "_id": c.id,
+                                                     "get_msgId": lambda self: self._id})
+            self._kinds[c.id] = (c.crc_extra, c.unpacker, c.unpacker.size, kind,
+                                 any(lengths), tuple(lengths))
+
+    def decode(self, data: bytes) -> list | None:
+        out = []
+        i, n = 0, len(data)
+        kinds = self._kinds
+        crc = mavlink.x25crc
+        while i < n:
+            if data[i] != 0xFD or i + 12 > n:
+                return None
+            plen, incompat = data[i + 1], data[i + 2]
+            msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            end = i + 10 + plen + 2
+            spec = kinds.get(msgid)
+            if spec is None or incompat != 0 or end > n:
+                return None
+            extra, unpacker, size, kind, has_arrays, lengths = spec
+            c = crc(data[i + 1:i + 10 + plen])
+            c.accumulate(bytes((extra,)))
+            if c.crc != (data[end - 2] | (data[end - 1] << 8)):
+                return None
+            payload = data[i + 10:i + 10 + plen]
+            if plen < size:
+                payload = payload + bytes(size - plen)
+            vals = unpacker.unpack(payload[:size])
+            if has_arrays:
+                grouped, k = [], 0
+                for L in lengths:
+                    if L:
+                        grouped.append(list(vals[k:k + L]))
+                        k += L
+                    else:
+                        grouped.append(vals[k])
+                        k += 1
+                vals = grouped
+            out.append(kind(*vals))
+            i = end
+        return out
