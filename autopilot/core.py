@@ -11,6 +11,11 @@ paper's own setting; by default the controller flies on the EKF's estimate.
 The loop is never poisoned: a non-finite estimate or controller output is caught here, counted,
 reported as an event, and answered with a safe command (level, the hover thrust of the nominal
 model while airborne; zero thrust on the ground), and the controller state is kept.
+
+On the ground (estimate below ``GROUND_Z_M`` in take-off or landing) the pitch law does not
+adapt: the skids hold the pitch, and an inner loop adapting to that learns nonsense. The outer
+law keeps adapting: that is how the paper's controller, started at half its parameters, finds
+the thrust to lift off.
 """
 from __future__ import annotations
 
@@ -18,10 +23,13 @@ import math
 from dataclasses import dataclass, field, replace
 
 from . import params as P
-from .commander.sequencer import LANDED, Commander, StartPlan
+from .commander.sequencer import LAND, LANDED, TAKEOFF, Commander, StartPlan
 from .control.interface import PlantModel, Reference, VehicleConstants, VehicleState
 from .control.variants import make_controller
 from .estimation.ekf import EkfParams, PlanarEkf
+
+
+GROUND_Z_M = 0.15   # below this, in take-off or landing, the vehicle counts as on the ground
 
 
 @dataclass(frozen=True)
@@ -106,6 +114,9 @@ class Autopilot:
         self.ctl = make_controller(self.controller_name)
         self.ctl_params = controller_params(self.controller_name, self.ctl, self.store)
         self.ctl_state = self.ctl.init_state(self.ctl_params)
+        # on the ground the skids hold the pitch: the pitch law must not adapt to that
+        self.ctl_params_ground = (replace(self.ctl_params, gamma_th=0.0)
+                                  if hasattr(self.ctl_params, "gamma_th") else self.ctl_params)
         self.ekf = PlanarEkf(ekf_params(self.store))
         self._ekf_seeded = False
         self.commander = Commander(self.store, self.plan, self.reference)
@@ -152,7 +163,9 @@ class Autopilot:
             if vs is None or ref is None:
                 left = right = self._safe_fraction(vs)
             else:
-                out, st = self.ctl.step(self.ctl_state, vs, ref, self.ctl_params, dt)
+                on_ground = vs.z_m < GROUND_Z_M and cmd.mode in (TAKEOFF, LAND)
+                out, st = self.ctl.step(self.ctl_state, vs, ref,
+                                        self.ctl_params_ground if on_ground else self.ctl_params, dt)
                 if out.fault is not None or not (math.isfinite(out.T_L_d_N) and math.isfinite(out.T_R_d_N)):
                     self.faults += 1
                     self._event(t_s, f"controller fault ({out.fault or 'non-finite output'}): safe command")

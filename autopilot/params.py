@@ -26,13 +26,17 @@ class Param:
 
 CONTROLLERS = ("full", "nonadaptive", "linear", "pid", "lqr")
 
+# The defaults are the paper's Table IV gains with the four documented fixes that keep the
+# full controller stable in unit-intensity wind (CTL_PHI_TH 0.5, CTL_KTH_BAL 1, CTL_CMD_WN 10,
+# CTL_PROJ 1); the paper-appendix scenario sets the literal values back.
+
 _P = Param
 PARAMS: tuple[Param, ...] = (
     # -- controller choice and the paper's gains (Table IV defaults; Table II in paper-main)
     _P("CTL_TYPE", 0, 0, len(CONTROLLERS) - 1, "", "controller: " + ", ".join(f"{i} {n}" for i, n in enumerate(CONTROLLERS)), "int"),
     _P("CTL_PHI_X", 0.4, 1e-3, 10.0, "m/s", "boundary layer Phi_x of s_x"),
     _P("CTL_PHI_Z", 0.4, 1e-3, 10.0, "m/s", "boundary layer Phi_z of s_z"),
-    _P("CTL_PHI_TH", 0.1, 1e-3, 10.0, "rad/s", "boundary layer Phi_th of s_th"),
+    _P("CTL_PHI_TH", 0.5, 1e-3, 10.0, "rad/s", "boundary layer Phi_th of s_th (Table IV: 0.1; 0.5 holds the wind moment)"),
     _P("CTL_LAM_X", 2.0, 0.01, 50.0, "1/s", "sliding-surface slope lambda_x (eq. 20)"),
     _P("CTL_LAM_Z", 2.0, 0.01, 50.0, "1/s", "sliding-surface slope lambda_z (eq. 19)"),
     _P("CTL_LAM_TH", 6.0, 0.01, 100.0, "1/s", "sliding-surface slope lambda_th (eq. 29)"),
@@ -43,8 +47,8 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_GAM_Z", 0.2, 0.0, 100.0, "", "adaptation gain gamma_z (eq. 23)"),
     _P("CTL_GAM_TH", 2.0, 0.0, 100.0, "", "adaptation gain Gamma (eq. 32)"),
     _P("CTL_INIT_SCALE", 0.5, 0.0, 10.0, "", "initial estimates a_hat(0) = this x nominal values (paper: 0.5)"),
-    _P("CTL_CMD_WN", 20.0, 1.0, 200.0, "rad/s", "natural frequency of the th_d command filter giving thd_d, thdd_d"),
-    _P("CTL_PROJ", 0, 0, 1, "", "1: keep a_hat inside physical bounds (projection); 0: the paper's literal law", "bool"),
+    _P("CTL_CMD_WN", 10.0, 1.0, 200.0, "rad/s", "natural frequency of the th_d command filter giving thd_d, thdd_d (between lam_th and 1/tau)"),
+    _P("CTL_PROJ", 1, 0, 1, "", "1: keep a_hat inside the bounds CTL_A*_MIN/MAX (projection); 0: the paper's literal law", "bool"),
     # projection bounds: the envelope payload 0-3 kg at 0-0.6 m, c_t 0.8-1.2, c_d 1-2.5 kg/m
     _P("CTL_AOUT1_MIN", 2.5, 0.01, 1000.0, "kg", "projection: lower bound of a_hat_out1 = (m+m_p)/c_t"),
     _P("CTL_AOUT1_MAX", 7.5, 0.01, 1000.0, "kg", "projection: upper bound of a_hat_out1"),
@@ -54,7 +58,7 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_AIN1_MAX", 1.5, 0.001, 1000.0, "kg m^2", "projection: upper bound of a_hat_in1"),
     _P("CTL_AIN2_MIN", -22.0, -1000.0, 1000.0, "N m", "projection: lower bound of a_hat_in2 = -m_p l_p g/c_t"),
     _P("CTL_AIN2_MAX", 22.0, -1000.0, 1000.0, "N m", "projection: upper bound of a_hat_in2"),
-    _P("CTL_KTH_BAL", 0, 0, 1, "", "1: k_th = lam_th Phi_th a_hat_in1 (Slotine's balance); 0: CTL_K_TH", "bool"),
+    _P("CTL_KTH_BAL", 1, 0, 1, "", "1: k_th = lam_th Phi_th a_hat_in1 (Slotine's balance); 0: CTL_K_TH, the paper's literal law", "bool"),
     _P("CTL_KD_X", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
     _P("CTL_KD_Z", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_z term (0: the paper's law)"),
     _P("CTL_KD_TH", 0.0, 0.0, 100.0, "N m s", "extra -k_D s_th term (0: the paper's law)"),

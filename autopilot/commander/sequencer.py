@@ -151,12 +151,9 @@ class Commander:
         plan = self.plan
         if plan.arm_at_s is not None and "arm" not in self._done and t_s >= plan.arm_at_s:
             self._done.add("arm")
-            if plan.reference_at_s is None and plan.takeoff_alt_m is not None:
+            if plan.takeoff_alt_m is not None:
                 self.takeoff(t_s, x, z, plan.takeoff_alt_m)
-            elif plan.reference_at_s is None:
-                self.arm(t_s)
-                self.hold(t_s, x, z)
-            else:
+            else:                       # a start in the air: hold where the vehicle is
                 self.arm(t_s)
                 self.hold(t_s, x, z)
         if plan.reference_at_s is not None and "ref" not in self._done and t_s >= plan.reference_at_s and self.armed:

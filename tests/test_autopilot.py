@@ -1,0 +1,163 @@
+"""Autopilot pieces without the network: parameters, references, commander, decoder, plane, core."""
+import math
+
+import pytest
+
+from autopilot import params as P
+from autopilot.commander.sequencer import (HOLD, LAND, LANDED, REFERENCE, STANDBY, TAKEOFF, Commander, PlanError,
+                                           StartPlan, parse_reference, parse_start)
+from autopilot.control.interface import VehicleState
+from autopilot.core import Autopilot, SensorFrame
+from autopilot.estimation.plane import PlaneFrame, pitch_from_quaternion
+from autopilot.link.mav import FastDecoder, mavlink, new_parser, pack, parse_datagram
+from autopilot.planning.reference import Descent, MinJerk, PaperCircle
+
+
+def test_parameters_are_declared_once_with_mavlink_names():
+    assert len({p.name for p in P.PARAMS}) == len(P.PARAMS)
+    assert all(len(p.name) <= 16 and p.name.isupper() and p.lo <= p.default <= p.hi for p in P.PARAMS)
+    table = P.markdown_table()
+    assert all(table.count(f"`{p.name}`") == 1 for p in P.PARAMS)
+
+
+@pytest.mark.parametrize("name, value, why", [
+    ("CTL_K_TH", -1.0, "out of range"), ("CTL_K_TH", math.nan, "finite"), ("CTL_TYPE", 1.5, "whole number"),
+    ("NO_SUCH_PARAM", 1.0, "unknown"), ("CTL_K_X", "six", "number"),
+])
+def test_bad_parameter_values_are_refused_with_a_reason(name, value, why):
+    store = P.ParamStore()
+    old = store.as_dict()
+    with pytest.raises(P.ParamError, match=why):
+        store.set(name, value)
+    assert store.as_dict() == old
+
+
+def test_projection_bounds_are_checked_as_pairs():
+    with pytest.raises(P.ParamError, match="above"):
+        P.ParamStore({"CTL_AIN1_MIN": 2.0})
+    s = P.ParamStore({"CTL_AIN1_MIN": 2.0, "CTL_AIN1_MAX": 3.0})   # both at once: fine
+    with pytest.raises(P.ParamError):
+        s.set("CTL_AIN1_MAX", 1.0)
+    assert s["CTL_AIN1_MAX"] == 3.0
+    assert P.ParamStore({"CTL_TYPE": 3}).controller_name() == "pid"
+
+
+def test_paper_circle_is_eq_42_and_its_derivatives_are_consistent():
+    c = PaperCircle(0.0, 15.0, 20.0, 5.0, 0.0)
+    r = c.sample(0.0)
+    assert (r.x_d_m, r.z_d_m) == pytest.approx((10.2, 15.2))
+    assert r.xd_d_mps == pytest.approx(0.0) and r.zd_d_mps == pytest.approx(20 * math.pi / 20.0)
+    assert r.xdd_d_mps2 == pytest.approx(-40 * (math.pi / 20) ** 2 - 0.8 * (math.pi / 5) ** 2)
+    h = 1e-5
+    for t in (1.3, 7.7, 12.0):
+        a, b = c.sample(t - h), c.sample(t + h)
+        m = c.sample(t)
+        assert (b.x_d_m - a.x_d_m) / (2 * h) == pytest.approx(m.xd_d_mps, abs=1e-6)
+        assert (b.zd_d_mps - a.zd_d_mps) / (2 * h) == pytest.approx(m.zdd_d_mps2, abs=1e-6)
+        assert (b.xdd_d_mps2 - a.xdd_d_mps2) / (2 * h) == pytest.approx(m.xddd_d_mps3, abs=1e-5)
+        assert (b.zdd_d_mps2 - a.zdd_d_mps2) / (2 * h) == pytest.approx(m.zddd_d_mps3, abs=1e-5)
+
+
+def test_min_jerk_starts_and_ends_at_rest_with_the_asked_peak_speed():
+    mj = MinJerk.for_speed(0.0, 0.0, 0.0, 6.0, 1.0, speed_mps=1.5)
+    assert mj.T_s == pytest.approx(1.875 * 6.0 / 1.5)
+    a, e = mj.sample(1.0), mj.sample(mj.t_end_s)
+    assert (a.z_d_m, a.zd_d_mps, e.z_d_m, e.zd_d_mps) == pytest.approx((0.0, 0.0, 6.0, 0.0))
+    assert mj.sample(1.0 + mj.T_s / 2).zd_d_mps == pytest.approx(1.5)
+    d = Descent(1.0, 5.0, 0.0, 0.7)
+    assert d.sample(0.0).zd_d_mps == 0.0 and d.sample(3.0).zd_d_mps == -0.7
+    assert d.sample(3.0).z_d_m == pytest.approx(5.0 - 0.35 - 0.7 * 2.0)
+
+
+def test_start_and_reference_sections_are_validated():
+    assert parse_start({"arm_at_s": 1, "takeoff_alt_m": 5}) == StartPlan(1.0, 5.0, None, None)
+    with pytest.raises(PlanError, match="'start.arm_at'"):
+        parse_start({"arm_at": 1})
+    with pytest.raises(PlanError, match="'start.takeoff_alt_m' = -3"):
+        parse_start({"takeoff_alt_m": -3})
+    with pytest.raises(PlanError, match="'reference.kind'"):
+        parse_reference({"kind": "spiral"})
+    with pytest.raises(PlanError, match="'reference.T1_s' = 0"):
+        parse_reference({"kind": "paper-circle", "T1_s": 0})
+    assert parse_reference({"kind": "setpoints", "points": [[5, 1, 2], [0, 0, 2]]}).sample(6.0).x_d_m == 1.0
+
+
+def test_commander_takes_off_holds_lands_and_disarms():
+    store = P.ParamStore({"COM_DISARM_LAND": 0.5})
+    c = Commander(store, StartPlan(arm_at_s=1.0, takeoff_alt_m=4.0, land_at_s=20.0))
+    assert c.step(0.5, 0.0, 0.0, 0.0) is None and c.mode == STANDBY and not c.armed
+    r = c.step(1.0, 0.0, 0.0, 0.0)
+    assert c.mode == TAKEOFF and c.armed and r.z_d_m == pytest.approx(0.0)
+    t_end = c.source.t_end_s
+    c.step(t_end + 0.01, 0.0, 4.0, 0.0)
+    assert c.mode == HOLD and c.source.sample(30.0).z_d_m == 4.0
+    c.step(20.0, 0.0, 4.0, 0.0)
+    assert c.mode == LAND
+    t = 20.0
+    while c.mode == LAND and t < 40.0:     # the vehicle sits on the ground, the reference goes on down
+        t += 0.1
+        c.step(t, 0.0, 0.0, 0.0)
+    assert c.mode == LANDED
+    while c.armed and t < 45.0:
+        t += 0.1
+        c.step(t, 0.0, 0.0, 0.0)
+    assert not c.armed and c.mode == STANDBY
+    texts = [e for _, e in c.events]
+    assert "armed" in texts and "landed" in texts and "disarmed" in texts
+
+
+def test_commander_starts_the_reference_in_the_air():
+    c = Commander(P.ParamStore(), StartPlan(arm_at_s=0.0, reference_at_s=0.0),
+                  PaperCircle(0.0, 15.0, 20.0, 5.0))
+    r = c.step(0.0, 10.2, 15.2, 3.14)
+    assert c.mode == REFERENCE and r.x_d_m == pytest.approx(10.2)
+
+
+def test_fast_decoder_agrees_with_pymavlink_and_refuses_what_it_cannot_vouch_for():
+    m = new_parser(1, 51)
+    msgs = [mavlink.MAVLink_hil_state_quaternion_message(5, [0.9, 0.1, 0.2, 0.3], 0.1, 0.2, 0.3, 474000000,
+                                                         85000000, 488000, 10, -20, 30, 100, 100, 1, 2, 3),
+            mavlink.MAVLink_hil_gps_message(4, 3, 473977420, 85455940, 488000, 30, 30, 10, 10, 0, 0, 0, 10, 0, 0),
+            mavlink.MAVLink_hil_sensor_message(5, 0.1, 0.0, -9.8, 0, 0.02, 0, 0, 0, 0, 1013.1, 0, 488.3, 15.0, 0x3F, 0)]
+    data = b"".join(pack(m, x) for x in msgs)
+    kinds = [mavlink.MAVLink_hil_state_quaternion_message, mavlink.MAVLink_hil_gps_message,
+             mavlink.MAVLink_hil_sensor_message]
+    d = FastDecoder(kinds)
+    fast = d.decode(data)
+    slow, bad = parse_datagram(new_parser(1, 1), data)
+    assert bad == 0 and len(fast) == len(slow) == 3
+    for f, s in zip(fast, slow):
+        assert f.get_msgId() == s.get_msgId()
+        for name in s.ordered_fieldnames:
+            assert getattr(f, name) == getattr(s, name)
+    broken = bytearray(data)
+    broken[15] ^= 0x01
+    assert d.decode(bytes(broken)) is None                       # CRC
+    assert d.decode(data[:-3]) is None                           # truncated
+    other = pack(m, mavlink.MAVLink_statustext_message(6, b"hello", 0, 0))
+    assert d.decode(data + other) is None                        # a kind it does not know
+
+
+def test_plane_frame_projection_round_trips_and_follows_the_heading():
+    f = PlaneFrame(47.0, 8.0, 400.0, 30.0)
+    lat, lon, alt = f.to_global(120.0, 15.0, 2.0)
+    x, y, z = f.to_plane(lat, lon, alt)
+    assert (x, y, z) == pytest.approx((120.0, 2.0, 15.0), abs=1e-6)
+    vn, ve, vd = f.vel_to_ned(3.0, 1.0)
+    assert f.vel_to_plane(vn, ve, vd) == pytest.approx((3.0, 0.0, 1.0))
+    th = 0.3
+    assert pitch_from_quaternion(math.cos(th / 2), 0.0, math.sin(th / 2), 0.0) == pytest.approx(th)
+
+
+def test_a_non_finite_state_never_reaches_the_rotors():
+    ap = Autopilot(P.ParamStore(), StartPlan(arm_at_s=0.0), None, "truth", (0.0, 10.0, 0.0, 0.0, 0.0))
+    good = VehicleState(0.0, 10.0, 0.0, 0.0, 0.0, 0.0)
+    out = ap.tick(SensorFrame(0, 0.0, 0.0, -9.81, None, (), good))
+    assert out.armed and 0.0 < out.left < 1.0
+    bad = VehicleState(0.0, math.nan, 0.0, 0.0, 0.0, 0.0)
+    out = ap.tick(SensorFrame(4000, 0.0, 0.0, -9.81, None, (), bad))
+    hover = 5.0 * 9.81 / 2 / 80.0
+    assert out.left == pytest.approx(hover) and out.right == pytest.approx(hover)
+    assert ap.faults == 1 and any("non-finite" in e for _, e in ap.events)
+    out = ap.tick(SensorFrame(8000, 0.0, 0.0, -9.81, None, (), good))   # and recovers
+    assert ap.faults == 1 and math.isfinite(out.left)
