@@ -75,6 +75,7 @@ def controller_params(name: str, ctl, store: P.ParamStore):
                        gamma_x=store["CTL_GAM_X"], gamma_z=store["CTL_GAM_Z"], gamma_th=store["CTL_GAM_TH"],
                        init_scale=store["CTL_INIT_SCALE"], cmd_wn_radps=store["CTL_CMD_WN"],
                        projection=bool(store["CTL_PROJ"]), k_th_balanced=bool(store["CTL_KTH_BAL"]),
+                       airmode=bool(store["CTL_AIRMODE"]),
                        k_D_x=store["CTL_KD_X"], k_D_z=store["CTL_KD_Z"], k_D_th=store["CTL_KD_TH"],
                        a_out_min=(store["CTL_AOUT1_MIN"], store["CTL_AOUT2_MIN"]),
                        a_out_max=(store["CTL_AOUT1_MAX"], store["CTL_AOUT2_MAX"]),

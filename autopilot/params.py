@@ -59,6 +59,7 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_AIN2_MIN", -22.0, -1000.0, 1000.0, "N m", "projection: lower bound of a_hat_in2 = -m_p l_p g/c_t"),
     _P("CTL_AIN2_MAX", 22.0, -1000.0, 1000.0, "N m", "projection: upper bound of a_hat_in2"),
     _P("CTL_KTH_BAL", 1, 0, 1, "", "1: k_th = lam_th Phi_th a_hat_in1 (Slotine's balance); 0: CTL_K_TH, the paper's literal law", "bool"),
+    _P("CTL_AIRMODE", 0, 0, 1, "", "1: the mixer keeps the moment and shifts the collective (PX4 airmode); 0: eqs. 34-35 clipped per rotor", "bool"),
     _P("CTL_KD_X", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
     _P("CTL_KD_Z", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_z term (0: the paper's law)"),
     _P("CTL_KD_TH", 0.0, 0.0, 100.0, "N m s", "extra -k_D s_th term (0: the paper's law)"),

@@ -10,7 +10,10 @@ factor-of-two error; ``l`` is the rotor-to-rotor distance and each moment arm is
 (``tests/test_control.py::test_mixer_inverts_moment_definition`` checks it.)
 
 The clamp to ``[0, T_max]`` is applied per rotor afterwards, as the paper's actuators are bounded
-there; it does not try to preserve the moment over the total thrust.
+there (``clamp_thrusts``: it does not try to preserve the moment over the total thrust), or, with
+``mix_desaturate(..., airmode=True)``, the way PX4's airmode does it: the collective is shifted so
+that the moment is delivered whole (attitude before thrust), and only a moment beyond full
+differential authority is cut.
 """
 
 from __future__ import annotations
@@ -51,3 +54,52 @@ def mix_and_clamp(
     half = 0.5 * F_T_d_N
     dm = M_T_d_Nm / l_m
     return clamp_thrusts(half + dm, half - dm, T_max_N)
+
+
+def mix_desaturate(
+    F_N: float, M_Nm: float, l_m: float, T_max_N: float, airmode: bool = True
+) -> Tuple[float, float, bool, int]:
+    """Mixer (eqs. 34-35) with attitude-priority desaturation.
+
+    Returns ``(T_L, T_R, saturated, moment_sat)`` with both thrusts in ``[0, T_max]`` and
+    ``moment_sat`` = +1 / -1 when the delivered moment ``(T_L - T_R) l/2`` is less positive /
+    less negative than ``M_Nm`` (0 when the full moment is delivered).
+    """
+    half = 0.5 * F_N
+    dm = M_Nm / l_m
+    TL = half + dm
+    TR = half - dm
+    if 0.0 <= TL <= T_max_N and 0.0 <= TR <= T_max_N:
+        return TL, TR, False, 0
+    adm = abs(dm)
+    if airmode:
+        if 2.0 * adm > T_max_N:  # the moment alone does not fit: full differential authority
+            adm = 0.5 * T_max_N
+            dm = adm if dm > 0.0 else -adm
+            half = adm
+        elif half < adm:  # shift the collective up so the low rotor reaches 0
+            half = adm
+        elif half > T_max_N - adm:  # shift it down so the high rotor reaches T_max
+            half = T_max_N - adm
+        TL = half + dm
+        TR = half - dm
+    else:
+        # PX4 MC_AIRMODE = 0: the collective may only be reduced; then clip per rotor
+        hi = TL if TL > TR else TR
+        if hi > T_max_N:
+            shift = hi - T_max_N
+            if shift > half:
+                shift = half if half > 0.0 else 0.0
+            TL -= shift
+            TR -= shift
+        TL = 0.0 if TL < 0.0 else (T_max_N if TL > T_max_N else TL)
+        TR = 0.0 if TR < 0.0 else (T_max_N if TR > T_max_N else TR)
+    M_del = (TL - TR) * 0.5 * l_m
+    tol = 1e-9 * (1.0 + abs(M_Nm))
+    if M_del < M_Nm - tol:
+        msat = 1
+    elif M_del > M_Nm + tol:
+        msat = -1
+    else:
+        msat = 0
+    return TL, TR, True, msat

@@ -54,6 +54,8 @@ Options beyond the literal law, all off by default:
 * ``projection``: clip each estimate to ``[a_*_min, a_*_max]`` after each update (an estimate at
   a bound whose rate points outward stays at the bound);
 * ``k_D_x``, ``k_D_z``, ``k_D_th``: an extra ``- k_D s`` term in ``u1``, ``u2``, ``M_T,d``;
+* ``airmode``: when a rotor would leave ``[0, T_max]``, shift the collective so that the moment
+  is delivered whole (PX4's airmode, ``mixer.mix_desaturate``) instead of clipping each rotor;
 * ``k_th_balanced``: use ``k_th = lam_th Phi_th a_hat_in[0]`` (Slotine's balance condition
   ``k/Phi = lam I_hat``; the literal Table IV ``k_th = 0.05`` is then ignored while
   ``a_hat_in[0] > 0``).
@@ -87,6 +89,7 @@ from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Optional, Tuple
 
 from .command_filter import wrap_pi
+from .mixer import mix_desaturate
 from .interface import NAN, ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState
 
 VARIANTS = ("full", "nonadaptive", "linear")
@@ -159,6 +162,7 @@ class SlidingParams:
     k_D_z: float = 0.0
     k_D_th: float = 0.0
     k_th_balanced: bool = False
+    airmode: bool = False  # True: the mixer keeps the moment and shifts the collective (PX4 airmode)
     # derived in __post_init__
     adapt: bool = field(init=False, default=True)
     linear: bool = field(init=False, default=False)
@@ -413,7 +417,9 @@ class SlidingController:
             return self._safe(st, p, "nonfinite_result")
         Tmax = veh.T_max_N
         satd = False
-        if TL < 0.0:
+        if p.airmode:
+            TL, TR, satd, _ = mix_desaturate(F, M, veh.l_m, Tmax, True)
+        elif TL < 0.0:
             TL = 0.0
             satd = True
         elif TL > Tmax:
