@@ -21,6 +21,7 @@ import sys
 import time
 from dataclasses import asdict, replace
 
+from . import __version__
 from . import params as P
 from .commander.sequencer import PlanError, parse_reference, parse_start
 from .control.interface import VehicleState
@@ -57,6 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="what the controller flies on: the EKF's estimate (default) or ground truth (the paper's setting)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
     ap.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
+    ap.add_argument("--seed", default=None, help="the run's seed, recorded in the log (the autopilot has no random source)")
     ap.add_argument("--log", default=None, help="write the flight log (MCAP) to this file")
     ap.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of the per-tick log records (default 50)")
     ap.add_argument("--spin-us", type=float, default=2000.0,
@@ -170,7 +172,13 @@ def run(args) -> int:
     logger = None
     if args.log:
         from .log.flight_log import FlightLog
-        logger = FlightLog(args.log, ap, meta, args.log_rate_hz)
+        try:
+            logger = FlightLog(args.log, ap, {**meta, "seed": args.seed, "version": __version__}, args.log_rate_hz,
+                               link.stats)
+        except OSError as e:
+            _say(f"cannot write the log {args.log}: {e.strerror}")
+            link.close()
+            return EXIT_USAGE
     timeout = ap.store["COM_LINK_TO"]
     outcome, code = "simulator ended the session", EXIT_OK
     last_t = -1
@@ -224,13 +232,13 @@ def run(args) -> int:
             signal.signal(s, h)
         link.close()
     wall = time.perf_counter() - wall0
-    if logger is not None:
-        logger.close()
     summary = {"outcome": outcome, "exit_code": code, "controller": ap.controller_name, "feedback": ap.feedback,
                "sim_time_s": last_t / 1e6 if last_t >= 0 else 0.0, "wall_time_s": wall,
                "mode": ap.commander.mode, "armed": ap.commander.armed, "faults": ap.faults,
                "ekf": asdict(ap.ekf.counters),
                **link.stats.as_dict(), "events": ap.commander.events + ap.events}
+    if logger is not None:
+        logger.close(summary)
     if args.json:
         print(json.dumps(summary, default=str), flush=True)
     else:

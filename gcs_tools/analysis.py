@@ -2,14 +2,58 @@
 
 Position error is ground truth against the reference the autopilot flew, both as the autopilot
 logged them at the same tick. Phases split the flight at each plant change the simulator
-logged; ``skip_s`` leaves out the first seconds (the paper's initial adaptation transient).
+logged; ``skip_s`` leaves out the first seconds of each phase (the adaptation transient).
 """
 from __future__ import annotations
 
+import json
 import math
+from bisect import bisect_left
 from dataclasses import dataclass
+from pathlib import Path
 
 from .logs import Log
+
+# chi-square 2.5 % and 97.5 % quantiles for 1 and 4 degrees of freedom (GPS: x, z, xd, zd)
+CHI2_95 = {1: (0.000982, 5.0239), 4: (0.4844, 11.1433)}
+RECONVERGED_M = 0.25     # error below this ...
+RECONVERGED_HOLD_S = 5.0  # ... for this long counts as re-converged after a plant change
+
+
+class RunError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class Run:
+    ap: Log
+    sim: Log
+    path: str
+
+    @property
+    def name(self) -> str:
+        return Path(self.path).name
+
+
+def open_run(paths: list[str]) -> Run:
+    """A run folder (``autopilot.mcap`` and ``sim.mcap``), or the two log files in any order."""
+    files = []
+    for p in paths:
+        q = Path(p)
+        if q.is_dir():
+            files += [q / "autopilot.mcap", q / "sim.mcap"]
+        else:
+            files.append(q)
+    for f in files:
+        if not f.is_file():
+            raise RunError(f"{f}: no such log file")
+    logs = [Log(str(f)) for f in files]
+    ap = [l for l in logs if l.metadata.get("run", {}).get("program") == "tandem-autopilot"]
+    sim = [l for l in logs if l.metadata.get("run", {}).get("program") == "tandem-sim"]
+    if len(ap) != 1 or len(sim) != 1:
+        raise RunError(f"{', '.join(paths)}: need one autopilot log and one simulator log "
+                       f"(found {len(ap)} and {len(sim)})")
+    return Run(ap[0], sim[0], paths[0] if len(paths) == 1 else str(files[0].parent))
 
 
 @dataclass(frozen=True)
@@ -38,6 +82,10 @@ def _stats(errs: list) -> tuple[float | None, float | None]:
     return math.sqrt(sum(v * v for v in errs) / len(errs)), max(errs)
 
 
+def _rms(vals: list) -> float | None:
+    return math.sqrt(sum(v * v for v in vals) / len(vals)) if vals else None
+
+
 def true_parameters(plant: dict) -> dict:
     """a_out = [(m+m_p)/c_t, c_d/c_t], a_in = [I_yy/c_t, -m_p l_p g/c_t] of a /sim/plant record."""
     ct = plant["c_t"]
@@ -49,8 +97,12 @@ def change_times(sim: Log) -> list[float]:
     return [e["t_s"] for e in sim.get("/sim/events") if e["event"] == "plant_change"]
 
 
+def _bounds(changes: list[float], end_s: float) -> list[float]:
+    return [0.0] + [c for c in changes if 0.0 < c < end_s] + [end_s]
+
+
 def phases(series: Series, changes: list[float], end_s: float, skip_s: float = 0.0) -> list[dict]:
-    bounds = [0.0] + [c for c in changes if 0.0 < c < end_s] + [end_s]
+    bounds = _bounds(changes, end_s)
     out = []
     for i in range(len(bounds) - 1):
         a, b = bounds[i], bounds[i + 1]
@@ -60,6 +112,12 @@ def phases(series: Series, changes: list[float], end_s: float, skip_s: float = 0
         rms, peak = _stats(errs)
         out.append({"name": name, "t_start_s": lo, "t_end_s": b, "rms_position_error_m": rms, "max_position_error_m": peak})
     return out
+
+
+def _last_before(records: list[dict], t_s: float) -> dict | None:
+    ts = [r["t_s"] for r in records]
+    i = bisect_left(ts, t_s)
+    return records[i - 1] if i > 0 else None
 
 
 def parameter_estimates(ap: Log, sim: Log) -> dict:
@@ -72,7 +130,114 @@ def parameter_estimates(ap: Log, sim: Log) -> dict:
     return out
 
 
+def estimates_per_phase(ap: Log, sim: Log, bounds: list[float]) -> list[dict]:
+    """Estimates at the end of each phase against the truth of that phase."""
+    ctl = [r for r in ap.get("/autopilot/control") if r.get("a_hat_out")]
+    plants = sim.get("/sim/plant")
+    out = []
+    for a, b in zip(bounds, bounds[1:]):
+        c = _last_before(ctl, b + 1e-9)
+        p = _last_before(plants, a + 1e-9) or (plants[0] if plants else None)
+        if c is None or p is None:
+            continue
+        tp = true_parameters(p)
+        out.append({"t_s": c["t_s"], "a_out_hat": c["a_hat_out"], "a_in_hat": c["a_hat_in"],
+                    "a_out_true": tp["a_out"], "a_in_true": tp["a_in"],
+                    "a_out_rel_error": [(h - t) / t for h, t in zip(c["a_hat_out"], tp["a_out"])],
+                    "a_in_rel_error": [(h - t) / t for h, t in zip(c["a_hat_in"], tp["a_in"])]})
+    return out
+
+
+def reconvergence(series: Series, changes: list[float]) -> list[dict]:
+    """Time after each change until the error stays below RECONVERGED_M for RECONVERGED_HOLD_S."""
+    out = []
+    for c in changes:
+        t_ok = None
+        start = None
+        for t, e in zip(series.t_s, series.err_m):
+            if t < c:
+                continue
+            if e < RECONVERGED_M:
+                start = t if start is None else start
+                if t - start >= RECONVERGED_HOLD_S:
+                    t_ok = start
+                    break
+            else:
+                start = None
+        out.append({"t_change_s": c, "reconverged_after_s": None if t_ok is None else t_ok - c})
+    return out
+
+
+def pitch_tracking(ap: Log) -> dict:
+    truth = {r["t_s"]: r for r in ap.get("/autopilot/truth")}
+    errs = [truth[r["t_s"]]["th_rad"] - r["th_d_rad"] for r in ap.get("/autopilot/control")
+            if r.get("th_d_rad") is not None and r["t_s"] in truth]
+    return {"rms_pitch_error_rad": _rms(errs), "max_pitch_error_rad": max(map(abs, errs)) if errs else None}
+
+
+def saturation(ap: Log, sim: Log) -> dict:
+    ctl = [r for r in ap.get("/autopilot/control") if "saturated" in r]
+    tr = sim.get("/sim/truth")
+    tmax = (sim.get("/sim/plant") or [{"T_max_N": 80.0}])[0]["T_max_N"]
+    at_limit = [r for r in tr if r["armed"] and (min(r["u_L"], r["u_R"]) <= 0.0 or max(r["u_L"], r["u_R"]) >= 1.0)]
+    return {"commanded_saturation_fraction": sum(r["saturated"] for r in ctl) / len(ctl) if ctl else None,
+            "rotor_at_limit_fraction": len(at_limit) / len(tr) if tr else None, "T_max_N": tmax}
+
+
+def ekf_quality(ap: Log) -> dict:
+    truth = {r["t_s"]: r for r in ap.get("/autopilot/truth")}
+    names = ("x_m", "z_m", "th_rad", "xd_mps", "zd_mps")
+    errs = {n: [] for n in names}
+    for r in ap.get("/autopilot/estimate"):
+        t = truth.get(r["t_s"])
+        if t is None or not r["initialised"]:
+            continue
+        for i, n in enumerate(names):
+            errs[n].append(r["x"][i] - t[n])
+    out = {"rms_error": {n: _rms(v) for n, v in errs.items()}}
+    nis = {}
+    for sensor in ("gps", "baro"):
+        rows = [r for r in ap.get("/autopilot/innovation") if r["sensor"] == sensor]
+        if not rows:
+            continue
+        dof = len(rows[0]["y"])
+        lo, hi = CHI2_95.get(dof, (None, None))
+        vals = [r["nis"] for r in rows]
+        nis[sensor] = {"count": len(rows), "dof": dof, "mean_nis": sum(vals) / len(vals),
+                       "rejected": sum(1 for r in rows if not r["accepted"]),
+                       "fraction_inside_95": (sum(1 for v in vals if lo <= v <= hi) / len(vals)) if lo is not None else None}
+    out["nis"] = nis
+    return out
+
+
+def mode_segments(ap: Log, series: Series) -> list[dict]:
+    """Consecutive spans of one mode, with their position error (the legs of a flight)."""
+    refs = ap.get("/autopilot/reference")
+    segs = []
+    for r in refs:
+        if segs and segs[-1]["mode"] == r["mode"]:
+            segs[-1]["t_end_s"] = r["t_s"]
+        else:
+            segs.append({"mode": r["mode"], "t_start_s": r["t_s"], "t_end_s": r["t_s"]})
+    for s in segs:
+        e = [v for t, v in zip(series.t_s, series.err_m) if s["t_start_s"] <= t <= s["t_end_s"]]
+        s["rms_position_error_m"], s["max_position_error_m"] = _stats(e)
+    return segs
+
+
+def _summary_meta(log: Log) -> dict:
+    raw = log.metadata.get("summary", {})
+    out = {}
+    for k, v in raw.items():
+        try:
+            out[k] = json.loads(v)
+        except (TypeError, json.JSONDecodeError):
+            out[k] = v
+    return out
+
+
 def summarize(ap: Log, sim: Log, skip_s: float = 0.0) -> dict:
+    """What ``tandem fly --json`` reports from the logs."""
     s = position_errors(ap)
     end = s.t_s[-1] if s.t_s else 0.0
     rms, peak = _stats([e for t, e in zip(s.t_s, s.err_m) if t >= skip_s])
@@ -80,3 +245,33 @@ def summarize(ap: Log, sim: Log, skip_s: float = 0.0) -> dict:
             "phases": phases(s, change_times(sim), end, skip_s),
             "parameter_estimates": parameter_estimates(ap, sim),
             "crashed": any(e["event"] == "crash" for e in sim.get("/sim/events"))}
+
+
+def analyze(run: Run, skip_s: float = 0.0) -> dict:
+    """The fly summary and more: per-mode legs, re-convergence, pitch, saturation, EKF, NIS."""
+    ap, sim = run.ap, run.sim
+    out = summarize(ap, sim, skip_s)
+    s = position_errors(ap)
+    changes = change_times(sim)
+    end = s.t_s[-1] if s.t_s else 0.0
+    sim_sum, ap_meta = _summary_meta(sim), ap.metadata.get("run", {})
+    out.update({
+        "scenario": sim.metadata.get("run", {}).get("scenario"), "controller": ap_meta.get("controller"),
+        "seed": _int(sim.metadata.get("run", {}).get("seed")), "feedback": ap_meta.get("feedback"),
+        "sim_time_s": sim_sum.get("sim_time_s"), "wall_time_s": sim_sum.get("wall_time_s"),
+        "real_time_factor": sim_sum.get("real_time_factor"),
+        "legs": mode_segments(ap, s), "reconvergence": reconvergence(s, changes),
+        "estimates_per_phase": estimates_per_phase(ap, sim, _bounds(changes, end)),
+        "pitch": pitch_tracking(ap), "saturation": saturation(ap, sim), "ekf": ekf_quality(ap),
+        "logs_complete": {"autopilot": ap.complete, "simulator": sim.complete},
+        "events": [e for e in sim.get("/sim/events")] + [{"t_s": r["timestamp"]["sec"] + r["timestamp"]["nsec"] * 1e-9,
+                                                          "event": r["message"]} for r in ap.get("/autopilot/log")],
+    })
+    return out
+
+
+def _int(v):
+    try:
+        return int(v)
+    except (TypeError, ValueError):
+        return v

@@ -49,11 +49,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration-s", type=float, default=None, help="override scenario.duration_s (0: run until stopped)")
     ap.add_argument("--resend-s", type=float, default=0.05, help="lockstep: resend the frame after this much silence (default 0.05)")
     ap.add_argument("--timeout-s", type=float, default=10.0,
-                    help="end with exit code 3 after this much silence from the autopilot (default 10)")
+                    help="end with exit code 3 after this much silence from the autopilot in a session (default 10)")
+    ap.add_argument("--wait-s", type=float, default=60.0,
+                    help="end with exit code 3 if no autopilot has come after this long (default 60)")
     ap.add_argument("--log", default=None, metavar="FILE", help="write the truth log (MCAP) to FILE")
     ap.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of /sim/truth records (default 50; 0: events only)")
     ap.add_argument("--spin-us", type=float, default=2000.0,
                     help="lockstep: poll for the reply this long before blocking (default 2000; 0: always block)")
+    ap.add_argument("--progress", action="store_true",
+                    help="print 'progress T_S DURATION_S' to stderr about twice a second of wall time")
     ap.add_argument("--json", action="store_true", help="print the end-of-run summary as one JSON line")
     ap.add_argument("--list-scenarios", action="store_true", help="print the built-in scenario names and exit")
     return ap
@@ -100,8 +104,8 @@ def run(args) -> int:
     wall0 = time.perf_counter()
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        if link.recv(args.timeout_s) is None:
-            outcome, code = f"no autopilot within {args.timeout_s:g} s", EXIT_SILENT
+        if link.recv(args.wait_s) is None:
+            outcome, code = f"no autopilot within {args.wait_s:g} s", EXIT_SILENT
         else:
             _say(f"peer {link.peer[0]}:{link.peer[1]} connected")
             wall0 = time.perf_counter()
@@ -138,9 +142,12 @@ def run(args) -> int:
 
 def _lockstep(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dict, args, log) -> tuple[str, int]:
     frame = sim.frame
+    if log is not None:
+        log.frame(frame, cmd, counters)
     link.send(link_frame(link, sim, frame))
     last_heard = time.perf_counter()
     last_sent = last_heard
+    next_progress = last_heard
     applied_us = -1
     while True:
         now = time.perf_counter()
@@ -162,11 +169,14 @@ def _lockstep(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
                 frame = sim.advance(*cmd.fractions())
                 counters["frames"] += 1
                 if log is not None:
-                    log.frame(frame, cmd)
+                    log.frame(frame, cmd, counters)
                 if sim.finished:
                     return "duration reached", EXIT_OK
                 link.send(link_frame(link, sim, frame))
                 last_sent = time.perf_counter()
+                if args.progress and last_sent >= next_progress:
+                    next_progress = last_sent + 0.5
+                    print(f"progress {sim.t_s:.3f} {(sim.end_us or 0) / 1e6:.3f}", file=sys.stderr, flush=True)
             elif t_us == applied_us:
                 counters["duplicate_replies"] += 1
             elif t_us < frame.t_us:
@@ -177,6 +187,8 @@ def _lockstep(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
 
 def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dict, args, log) -> tuple[str, int]:
     frame = sim.frame
+    if log is not None:
+        log.frame(frame, cmd, counters)
     link.send(link_frame(link, sim, frame))
     wall0 = time.perf_counter()
     last_heard = wall0
@@ -209,7 +221,7 @@ def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
         frame = sim.advance(*cmd.fractions())
         counters["frames"] += 1
         if log is not None:
-            log.frame(frame, cmd)
+            log.frame(frame, cmd, counters)
         if sim.finished:
             return "duration reached", EXIT_OK
         link.send(link_frame(link, sim, frame))

@@ -120,6 +120,7 @@ class HilServer:
                 except BlockingIOError:
                     if time.perf_counter() >= end:
                         break
+                    os.sched_yield()   # an oversubscribed machine: let the peer run
             timeout_s -= self.spin_s
             if timeout_s <= 0.0:
                 return None

@@ -110,7 +110,7 @@ def test_silence_ends_the_run_with_a_clear_message_and_exit_3():
 
 
 def test_no_autopilot_at_all():
-    p, _ = start_sim("--scenario", "hover", "--timeout-s", "0.3")
+    p, _ = start_sim("--scenario", "hover", "--wait-s", "0.3")
     code, summary, err = finish(p)
     assert code == 3 and "no autopilot within 0.3 s" in err
 

@@ -7,6 +7,7 @@ carrying the frame's ``time_usec``; ``controls[0]`` is rotor L (front), ``contro
 """
 from __future__ import annotations
 
+import os
 import socket
 import time
 from dataclasses import dataclass
@@ -60,6 +61,7 @@ class HilClient:
                 except BlockingIOError:
                     if time.perf_counter() >= end:
                         break
+                    os.sched_yield()   # an oversubscribed machine: let the peer run
             timeout_s -= self.spin_s
             if timeout_s <= 0.0:
                 return None

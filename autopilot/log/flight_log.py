@@ -1,52 +1,56 @@
 """The autopilot's flight log: one MCAP file per run, JSON messages with JSON Schemas, zstd chunks.
 
-``log_time`` is simulated time (the frame's ``time_usec`` in nanoseconds). Channels:
+``log_time`` is simulated time (the frame's ``time_usec``, in nanoseconds). Channels:
 
-- ``/autopilot/estimate``: EKF state, covariance diagonal, bias estimates, pitch rate;
-- ``/autopilot/reference``: the reference the controller flies, mode and armed state;
-- ``/autopilot/truth``: ground truth as received in ``HIL_STATE_QUATERNION`` (analysis only);
+- ``/autopilot/estimate``: EKF state, covariance diagonal, pitch rate (``rate_hz``);
+- ``/autopilot/reference``: the reference flown, with mode and armed state (``rate_hz``);
+- ``/autopilot/truth``: ground truth as received in ``HIL_STATE_QUATERNION``, for analysis only;
 - ``/autopilot/control``: controller internals (``s``, ``s_delta``, ``a_hat_out``, ``a_hat_in``,
-  ``u1``, ``u2``, ``th_d``, ``F_T,d``, ``M_T,d``) and the rotor commands;
+  ``u1``, ``u2``, ``th_d``, ``F_T,d``, ``M_T,d``) and the rotor commands (``rate_hz``);
+- ``/autopilot/innovation``: every gated EKF measurement (innovation, ``S`` diagonal, NIS, gate,
+  accepted);
+- ``/autopilot/status``: once a simulated second: mode, armed, faults, EKF and link counters;
 - ``/autopilot/log``: events as ``foxglove.Log``.
 
-Per-tick channels are written at ``rate_hz`` (every n-th frame); events always.
+The writer flushes a chunk every simulated second, so a process killed with SIGKILL leaves a
+file that a linear scan reads up to the last flushed second.
 """
 from __future__ import annotations
 
 import json
 import math
 import time
+from dataclasses import asdict
 
 from mcap.writer import CompressionType, Writer
 
-from .. import params as P
+from .schemas import FOXGLOVE_LOG, obj, schema_bytes
 
-_NUM = {"type": "number"}
-_ARR = {"type": "array", "items": {"type": ["number", "null"]}}
-
-
-def _schema(title: str, props: dict) -> bytes:
-    return json.dumps({"title": title, "type": "object", "properties": props}).encode()
-
+_N = {"type": "number"}
+_NN = {"type": ["number", "null"]}
+_B = {"type": "boolean"}
+_S = {"type": "string"}
+_ARR = {"type": "array", "items": _NN}
+_OPT_ARR = {"type": ["array", "null"], "items": _NN}
 
 SCHEMAS = {
-    "/autopilot/estimate": ("tandem.Estimate", {"t_s": _NUM, "x": _ARR, "P_diag": _ARR, "thd_radps": _NUM,
-                                                "initialised": {"type": "boolean"}}),
-    "/autopilot/reference": ("tandem.Reference", {"t_s": _NUM, "mode": {"type": "string"}, "armed": {"type": "boolean"},
-                                                  "x_d_m": _NUM, "z_d_m": _NUM, "xd_d_mps": _NUM, "zd_d_mps": _NUM,
-                                                  "xdd_d_mps2": _NUM, "zdd_d_mps2": _NUM}),
-    "/autopilot/truth": ("tandem.Truth", {"t_s": _NUM, "x_m": _NUM, "z_m": _NUM, "th_rad": _NUM, "xd_mps": _NUM,
-                                          "zd_mps": _NUM, "thd_radps": _NUM}),
-    "/autopilot/control": ("tandem.Control", {"t_s": _NUM, "s": _ARR, "s_delta": _ARR, "a_hat_out": _ARR,
-                                              "a_hat_in": _ARR, "u1": _NUM, "u2": _NUM, "th_d_rad": _NUM,
-                                              "thd_d_radps": _NUM, "F_T_d_N": _NUM, "M_T_d_Nm": _NUM,
-                                              "T_L_d_N": _NUM, "T_R_d_N": _NUM, "saturated": {"type": "boolean"},
-                                              "u_L": _NUM, "u_R": _NUM}),
+    "/autopilot/estimate": obj("tandem.Estimate", {"t_s": _N, "x": _ARR, "P_diag": _ARR, "thd_radps": _N,
+                                                   "initialised": _B}),
+    "/autopilot/reference": obj("tandem.Reference", {"t_s": _N, "mode": _S, "armed": _B, "x_d_m": _N, "z_d_m": _N,
+                                                     "xd_d_mps": _N, "zd_d_mps": _N, "xdd_d_mps2": _N,
+                                                     "zdd_d_mps2": _N}, required=("t_s", "mode", "armed")),
+    "/autopilot/truth": obj("tandem.Truth", {k: _N for k in ("t_s", "x_m", "z_m", "th_rad", "xd_mps", "zd_mps",
+                                                             "thd_radps")}),
+    "/autopilot/control": obj("tandem.Control", {
+        "t_s": _N, "u_L": _N, "u_R": _N, "s": _ARR, "s_delta": _ARR, "a_hat_out": _OPT_ARR, "a_hat_in": _OPT_ARR,
+        "u1": _NN, "u2": _NN, "th_d_rad": _NN, "thd_d_radps": _NN, "F_T_d_N": _NN, "M_T_d_Nm": _NN,
+        "T_L_d_N": _NN, "T_R_d_N": _NN, "saturated": _B}, required=("t_s", "u_L", "u_R")),
+    "/autopilot/innovation": obj("tandem.Innovation", {"t_s": _N, "sensor": _S, "y": _ARR, "S_diag": _ARR,
+                                                       "nis": _N, "gate": _N, "accepted": _B}),
+    "/autopilot/status": obj("tandem.AutopilotStatus", {"t_s": _N, "mode": _S, "armed": _B, "faults": {"type": "integer"},
+                                                        "ekf": {"type": "object"}, "link": {"type": "object"}}),
+    "/autopilot/log": FOXGLOVE_LOG,
 }
-LOG_SCHEMA = {"title": "foxglove.Log", "type": "object", "properties": {
-    "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
-    "level": {"type": "integer"}, "message": {"type": "string"}, "name": {"type": "string"},
-    "file": {"type": "string"}, "line": {"type": "integer"}}}
 
 
 def _f(v):
@@ -54,47 +58,60 @@ def _f(v):
 
 
 class FlightLog:
-    def __init__(self, path: str, ap, meta: dict, rate_hz: float = 50.0):
+    def __init__(self, path: str, ap, meta: dict, rate_hz: float = 50.0, link_stats=None):
         self._fh = open(path, "wb")
-        self._w = Writer(self._fh, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        self._w = Writer(self._fh, chunk_size=1024 * 1024, compression=CompressionType.ZSTD)
         self._w.start(profile="", library="tandem-autopilot")
         self._ch = {}
-        for topic, (title, props) in SCHEMAS.items():
-            sid = self._w.register_schema(title, "jsonschema", _schema(title, props))
+        for topic, sch in SCHEMAS.items():
+            sid = self._w.register_schema(sch["title"], "jsonschema", schema_bytes(sch))
             self._ch[topic] = self._w.register_channel(topic, "json", sid)
-        sid = self._w.register_schema("foxglove.Log", "jsonschema", json.dumps(LOG_SCHEMA).encode())
-        self._ch["/autopilot/log"] = self._w.register_channel("/autopilot/log", "json", sid)
         self._w.add_metadata("run", {"wall_clock_start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                                     "scenario": str(meta.get("scenario")), "controller": ap.controller_name,
-                                     "feedback": ap.feedback, "program": "tandem-autopilot"})
+                                     "program": "tandem-autopilot", **{k: str(v) for k, v in meta.items()},
+                                     "controller": ap.controller_name, "feedback": ap.feedback})
         self._w.add_metadata("params", {k: repr(v) for k, v in ap.store.as_dict().items()})
+        self._w.flush()   # the file says what it is from the start, even if the process dies
         self._ap = ap
-        self._every = max(1, int(round(250.0 / rate_hz))) if rate_hz > 0 else 0
-        self._k = 0
+        self._link = link_stats
+        self._period_us = int(round(1e6 / rate_hz)) if rate_hz > 0 else 0
+        self._next_us = 0
+        self._next_status_us = 0
         self._events_done = 0
+        self._innov_seen = {}
 
-    def _put(self, topic: str, t_ns: int, obj: dict) -> None:
-        self._w.add_message(self._ch[topic], t_ns, json.dumps(obj, separators=(",", ":")).encode(), t_ns)
+    def _put(self, topic: str, t_ns: int, rec: dict) -> None:
+        self._w.add_message(self._ch[topic], t_ns, json.dumps(rec, separators=(",", ":")).encode(), t_ns)
 
     def tick(self, frame, out) -> None:
         ap = self._ap
-        t_ns = frame.t_us * 1000
-        t_s = frame.t_us / 1e6
+        t_us = frame.t_us
+        t_ns = t_us * 1000
+        t_s = t_us / 1e6
         evs = ap.commander.events + ap.events
-        if len(evs) != self._events_done:     # new events (rare): both lists only grow
+        if len(evs) != self._events_done:     # new events (rare): both lists only grow, in time order
             for et, text in sorted(evs)[self._events_done:]:
                 ens = int(round(et * 1e9))
                 self._put("/autopilot/log", ens, {"timestamp": {"sec": ens // 10**9, "nsec": ens % 10**9},
                                                   "level": 2, "message": text, "name": "autopilot", "file": "", "line": 0})
             self._events_done = len(evs)
-        if not self._every:
+        for sensor, inn in ap.ekf.last_innovation.items():
+            if self._innov_seen.get(sensor) is not inn:
+                self._innov_seen[sensor] = inn
+                self._put("/autopilot/innovation", t_ns, {
+                    "t_s": t_s, "sensor": sensor, "y": [float(v) for v in inn.y],
+                    "S_diag": [float(v) for v in inn.S.diagonal()], "nis": float(inn.nis), "gate": float(inn.gate),
+                    "accepted": bool(inn.accepted)})
+        if t_us >= self._next_status_us:
+            self._next_status_us = t_us + 1_000_000
+            self._put("/autopilot/status", t_ns, {"t_s": t_s, "mode": ap.commander.mode, "armed": out.armed,
+                                                  "faults": ap.faults, "ekf": asdict(ap.ekf.counters),
+                                                  "link": self._link.as_dict() if self._link else {}})
+            self._w.flush()   # a chunk a simulated second: what a SIGKILL can cost
+        if not self._period_us or t_us < self._next_us:
             return
-        self._k += 1
-        if (self._k - 1) % self._every:
-            return
+        self._next_us = t_us + self._period_us
         ekf = ap.ekf
-        self._put("/autopilot/estimate", t_ns, {"t_s": t_s, "x": [float(v) for v in ekf.x],
-                                                "P_diag": [float(v) for v in ekf.P_diag],
+        self._put("/autopilot/estimate", t_ns, {"t_s": t_s, "x": ekf.x.tolist(), "P_diag": ekf.P_diag.tolist(),
                                                 "thd_radps": ekf.pitch_rate_radps, "initialised": ekf.initialised})
         r = out.reference
         rec = {"t_s": t_s, "mode": ap.commander.mode, "armed": out.armed}
@@ -117,6 +134,8 @@ class FlightLog:
                        saturated=c.saturated)
         self._put("/autopilot/control", t_ns, rec)
 
-    def close(self) -> None:
+    def close(self, summary: dict | None = None) -> None:
+        if summary:
+            self._w.add_metadata("summary", {k: json.dumps(v, default=str) for k, v in summary.items()})
         self._w.finish()
         self._fh.close()

@@ -1,0 +1,158 @@
+"""The paper's figures for one run (and overlays of several), as PNG files, headless.
+
+- ``path.png``: the x-z path against the reference, with the scenario's obstacles (Fig. 3);
+- ``errors.png``: position error in x, z and its norm over time;
+- ``pitch.png``: ``th`` against ``th_d``;
+- ``thrust.png``: the rotor thrusts (actual, from the simulator) and their commands;
+- ``estimates.png``: the four parameter estimates against their true values (Fig. 4).
+Time plots have their background shaded by flight mode and a line at each plant change.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from . import analysis  # noqa: E402
+
+_MODE_COLOURS = {"TAKEOFF": "#e3f2fd", "HOLD": "#f1f8e9", "REFERENCE": "#ffffff", "LAND": "#fff3e0",
+                 "LANDED": "#eeeeee", "STANDBY": "#eeeeee"}
+
+
+def _shade(ax, legs, changes):
+    for leg in legs:
+        ax.axvspan(leg["t_start_s"], leg["t_end_s"], color=_MODE_COLOURS.get(leg["mode"], "#fafafa"), zorder=0, lw=0)
+    for c in changes:
+        ax.axvline(c, color="k", ls="--", lw=0.8)
+
+
+def _obstacles(sim) -> list[dict]:
+    fence = sim.metadata.get("scenario_foreign", {}).get("fence")
+    if not fence:
+        return []
+    try:
+        return [c for c in json.loads(fence).get("circles", []) if not c.get("inclusion", False)]
+    except (json.JSONDecodeError, AttributeError):
+        return []
+
+
+def _col(rows, key):
+    return [r.get(key) for r in rows]
+
+
+def plot_run(run: analysis.Run, out_dir: str) -> list[str]:
+    ap, sim = run.ap, run.sim
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    refs = [r for r in ap.get("/autopilot/reference") if "x_d_m" in r]
+    truth = ap.get("/autopilot/truth")
+    ctl = ap.get("/autopilot/control")
+    series = analysis.position_errors(ap)
+    legs = analysis.mode_segments(ap, series)
+    changes = analysis.change_times(sim)
+    title = f"{sim.metadata.get('run', {}).get('scenario', '')} / {ap.metadata.get('run', {}).get('controller', '')}"
+    files = []
+
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.plot(_col(truth, "x_m"), _col(truth, "z_m"), "C0", lw=1, label="vehicle")
+    ax.plot(_col(refs, "x_d_m"), _col(refs, "z_d_m"), "k--", lw=1, label="reference", zorder=3)
+    for c in _obstacles(sim):
+        ax.add_patch(plt.Circle((c["x_m"], c["z_m"]), c["radius_m"], color="C3", alpha=0.3))
+    ax.axhline(0.0, color="saddlebrown", lw=2)
+    ax.set(xlabel="x (m)", ylabel="z (m)", title=f"path, {title}", aspect="equal")
+    ax.legend(loc="best")
+    files.append(_save(fig, out / "path.png"))
+
+    tr = {r["t_s"]: r for r in truth}
+    t = [r["t_s"] for r in refs if r["t_s"] in tr]
+    ex = [tr[r["t_s"]]["x_m"] - r["x_d_m"] for r in refs if r["t_s"] in tr]
+    ez = [tr[r["t_s"]]["z_m"] - r["z_d_m"] for r in refs if r["t_s"] in tr]
+    fig, ax = plt.subplots(figsize=(9, 4))
+    _shade(ax, legs, changes)
+    ax.plot(t, ex, lw=0.8, label="x - x_d")
+    ax.plot(t, ez, lw=0.8, label="z - z_d")
+    ax.plot(series.t_s, series.err_m, "k", lw=0.8, label="|error|")
+    ax.set(xlabel="t (s)", ylabel="m", title=f"position error, {title}")
+    ax.legend(loc="upper right")
+    files.append(_save(fig, out / "errors.png"))
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    _shade(ax, legs, changes)
+    ax.plot(_col(truth, "t_s"), _col(truth, "th_rad"), lw=0.8, label="th")
+    c2 = [r for r in ctl if r.get("th_d_rad") is not None]
+    ax.plot(_col(c2, "t_s"), _col(c2, "th_d_rad"), "--", lw=0.8, label="th_d")
+    ax.set(xlabel="t (s)", ylabel="rad", title=f"pitch, {title}")
+    ax.legend(loc="upper right")
+    files.append(_save(fig, out / "pitch.png"))
+
+    st = sim.get("/sim/truth")
+    tmax = (sim.get("/sim/plant") or [{"T_max_N": 80.0}])[0]["T_max_N"]
+    fig, ax = plt.subplots(figsize=(9, 4))
+    _shade(ax, legs, changes)
+    ts = _col(st, "t_s")
+    ax.plot(ts, _col(st, "T_L_N"), lw=0.8, label="T_L (actual)")
+    ax.plot(ts, _col(st, "T_R_N"), lw=0.8, label="T_R (actual)")
+    ax.plot(ts, [u * tmax for u in _col(st, "u_L")], lw=0.5, alpha=0.6, label="T_L,d")
+    ax.plot(ts, [u * tmax for u in _col(st, "u_R")], lw=0.5, alpha=0.6, label="T_R,d")
+    ax.set(xlabel="t (s)", ylabel="N", title=f"rotor thrusts, {title}")
+    ax.legend(loc="upper right")
+    files.append(_save(fig, out / "thrust.png"))
+
+    c3 = [r for r in ctl if r.get("a_hat_out")]
+    plants = sim.get("/sim/plant")
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    labels = [("a_hat_out", 0, "(m+m_p)/c_t"), ("a_hat_out", 1, "c_d/c_t"), ("a_hat_in", 0, "I_yy/c_t"),
+              ("a_hat_in", 1, "-m_p l_p g/c_t")]
+    end = ts[-1] if ts else (c3[-1]["t_s"] if c3 else 1.0)
+    for ax, (key, i, lab) in zip(axes.flat, labels):
+        _shade(ax, legs, changes)
+        ax.plot(_col(c3, "t_s"), [r[key][i] for r in c3], lw=0.9, label="estimate")
+        tk = "a_out" if key == "a_hat_out" else "a_in"
+        tt, tv = [], []
+        for j, p in enumerate(plants):
+            v = analysis.true_parameters(p)[tk][i]
+            t1 = plants[j + 1]["t_s"] if j + 1 < len(plants) else end
+            tt += [p["t_s"], t1]
+            tv += [v, v]
+        ax.plot(tt, tv, "k--", lw=1, label="true")
+        ax.set(title=lab)
+    axes[1, 0].set_xlabel("t (s)")
+    axes[1, 1].set_xlabel("t (s)")
+    axes[0, 0].legend(loc="best")
+    fig.suptitle(f"parameter estimates, {title}")
+    files.append(_save(fig, out / "estimates.png"))
+    return files
+
+
+def plot_compare(runs: list[analysis.Run], out_dir: str) -> list[str]:
+    """Overlay of several runs (Fig. 9): paths and position errors."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 5))
+    for k, run in enumerate(runs):
+        refs = [r for r in run.ap.get("/autopilot/reference") if "x_d_m" in r]
+        truth = run.ap.get("/autopilot/truth")
+        if k == 0:
+            a1.plot(_col(refs, "x_d_m"), _col(refs, "z_d_m"), "k--", lw=1, label="reference")
+        label = f"{run.name} ({run.ap.metadata.get('run', {}).get('controller', '')})"
+        a1.plot(_col(truth, "x_m"), _col(truth, "z_m"), lw=0.9, label=label)
+        s = analysis.position_errors(run.ap)
+        a2.plot(s.t_s, s.err_m, lw=0.8, label=label)
+    for c in analysis.change_times(runs[0].sim):
+        a2.axvline(c, color="k", ls="--", lw=0.8)
+    a1.axhline(0.0, color="saddlebrown", lw=2)
+    a1.set(xlabel="x (m)", ylabel="z (m)", title="paths", aspect="equal")
+    a2.set(xlabel="t (s)", ylabel="m", title="position error")
+    a1.legend(loc="best", fontsize=8)
+    return [_save(fig, out / "compare.png")]
+
+
+def _save(fig, path: Path) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return str(path)
