@@ -24,16 +24,17 @@ class FlyError(RuntimeError):
     pass
 
 
-def run_dir(base: str | None, scenario: str, controller: str, seed: int) -> Path:
+def run_dir(base: str | None, scenario: str, controller: str | None, seed: int) -> Path:
     if base:
         d = Path(base)
     else:
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        d = Path("runs") / f"{stamp}-{Path(scenario).stem}-{controller}-s{seed}"
+        name = "-".join([time.strftime("%Y%m%d-%H%M%S"), Path(scenario).stem] + ([controller] if controller else [])
+                        + [f"s{seed}"])
+        d = Path("runs") / name
         n = 1
         while d.exists():
             n += 1
-            d = Path("runs") / f"{stamp}-{Path(scenario).stem}-{controller}-s{seed}-{n}"
+            d = Path("runs") / f"{name}-{n}"
     d.mkdir(parents=True, exist_ok=True)
     return d
 
@@ -56,7 +57,7 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
         out: str | None = None, sets: list[str] = (), params: list[str] = (), log_rate_hz: float = 50.0,
         timeout_s: float = 3600.0, plots: bool = True) -> dict:
     """Fly once; returns the summary (raises FlyError when a process could not start)."""
-    d = run_dir(out, scenario, controller or "scenario", seed)
+    d = run_dir(out, scenario, controller, seed)
     sim_log, ap_log = d / "sim.mcap", d / "autopilot.mcap"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     set_args = [a for s in sets for a in ("--set", s)]
