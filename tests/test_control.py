@@ -551,6 +551,28 @@ def test_balanced_k_th_and_k_D_options():
     assert kd.M_T_d_Nm == pytest.approx(base - 0.05 - 0.5 * 3.0)
 
 
+def test_u1_min_bounds_tilt_command_not_thrust():
+    # at rest on a hover point, reference xdd_d = -1: s = 0, Y_out = [[9.81, 0], [-1, 0]]
+    st = SlidingState(1.0, 0.5, 0.2, -3.0, 0.0, 0.0, False)
+    vs = VehicleState(0.0, 10.0, 0.0, 0.0, 0.0, 0.0)
+    ref = Reference(x_d_m=0.0, xd_d_mps=0.0, xdd_d_mps2=-1.0, z_d_m=10.0, zd_d_mps=0.0, zdd_d_mps2=0.0)
+    c, p, _ = ctrl("full")
+    # u1 = 9.81 * 1.0 = 9.81, u2 = -1 * 1.0 = -1: literal th_d = atan(1/9.81) = 0.101586
+    lit, _ = c.step(st, vs, ref, p, 0.004)
+    assert lit.u1 == pytest.approx(9.81) and lit.u2 == pytest.approx(-1.0)
+    assert lit.th_d_cmd_rad == pytest.approx(0.101586, abs=1e-6)
+    # u1 below u1_min = 20: th_d = atan(1/20) = 0.049958, the thrust stays sqrt(u1^2 + u2^2)
+    low, _ = c.step(st, vs, ref, p.with_(u1_min=20.0), 0.004)
+    assert low.th_d_cmd_rad == pytest.approx(0.049958, abs=1e-6)
+    assert low.th_d_rad == pytest.approx(low.th_d_cmd_rad)  # first tick seeds the filter
+    assert low.F_T_d_N == pytest.approx(math.hypot(9.81, 1.0))
+    assert low.u1 == pytest.approx(9.81)
+    # u1 above u1_min: eq. 26 unchanged
+    above, _ = c.step(st, vs, ref, p.with_(u1_min=5.0), 0.004)
+    assert above.th_d_cmd_rad == lit.th_d_cmd_rad
+    assert SlidingParams().u1_min == 0.0  # the literal law by default
+
+
 @pytest.mark.parametrize(
     "vs,ref,dt,reason",
     [

@@ -59,6 +59,13 @@ Options beyond the literal law, all off by default:
 * ``k_th_balanced``: use ``k_th = lam_th Phi_th a_hat_in[0]`` (Slotine's balance condition
   ``k/Phi = lam I_hat``; the literal Table IV ``k_th = 0.05`` is then ignored while
   ``a_hat_in[0] > 0``).
+* ``u1_min``: eq. 26 uses ``max(u1, u1_min)``: ``th_d = -atan2(u2, max(u1, u1_min))`` (``F_T,d``
+  is unchanged).  The tilt-command gain ``dth_d/du2 ~ 1/u1`` grows as the collective falls (an
+  upward wind gust along the thrust axis plus drag while descending leave ~10 N of a 40 N
+  weight), so each GPS-rate step of the estimated state became a 0.1 rad step of ``th_d``, a
+  ``thdd_d`` spike of ``wn^2`` times that through the command filter and a moment spike beyond
+  the rotors' authority ``F l/2`` at that collective; the rotors saturated and the vehicle
+  tumbled.  The bound caps that gain at ``1/u1_min`` (CTL_U1_MIN, about half the hover thrust).
 
 Safety: if any input (state, reference, dt) is non-finite, or ``dt < 0``, or a result is, the
 step returns a safe output (thrust ``a_hat_out[0] g`` split evenly, zero moment, ``th_d = 0``,
@@ -163,6 +170,7 @@ class SlidingParams:
     k_D_th: float = 0.0
     k_th_balanced: bool = False
     airmode: bool = False  # True: the mixer keeps the moment and shifts the collective (PX4 airmode)
+    u1_min: float = 0.0  # th_d = -atan2(u2, max(u1, u1_min)): bounds the tilt-command gain 1/u1
     # derived in __post_init__
     adapt: bool = field(init=False, default=True)
     linear: bool = field(init=False, default=False)
@@ -337,7 +345,9 @@ class SlidingController:
         u2 = xdd_r * a1 + Yx2 * a2 - p.k_x * sx - p.k_D_x * s_x
         s_dz = s_z - Pz * sz
         s_dx = s_x - Px * sx
-        th_cmd = -_atan2(u2, u1)
+        # eq. 26; with u1_min > 0 the pitch command uses max(u1, u1_min), so that at a low
+        # collective (dth_d/du2 = u1/F^2 ~ 1/u1) a small step in u2 is not a large step in th_d
+        th_cmd = -_atan2(u2, u1 if u1 >= p.u1_min else p.u1_min)
         F = _sqrt(u1 * u1 + u2 * u2)
 
         # ---- command filter on th_d (command_filter.py, inlined for speed) ----
