@@ -57,8 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--feedback", default="estimate", choices=("estimate", "truth"),
                     help="what the controller flies on: the EKF's estimate (default) or ground truth (the paper's setting)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
-    ap.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
+    ap.add_argument("--system-id", type=int, default=None, help="MAVLink system id (default: parameter MAV_SYS_ID, 1)")
     ap.add_argument("--seed", default=None, help="the run's seed, recorded in the log (the autopilot has no random source)")
+    ap.add_argument("--gcs", default="127.0.0.1:14550",
+                    help="ground station to send to, HOST:PORT (default 127.0.0.1:14550; 'none': no ground-station link); "
+                         "whoever else talks to the vehicle is answered too")
+    ap.add_argument("--gcs-bind", default="0.0.0.0:0",
+                    help="local address of the ground-station link, HOST:PORT (default 0.0.0.0:0, a free port)")
     ap.add_argument("--log", default=None, help="write the flight log (MCAP) to this file")
     ap.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of the per-tick log records (default 50)")
     ap.add_argument("--spin-us", type=float, default=2000.0,
@@ -165,10 +170,27 @@ def run(args) -> int:
         return EXIT_USAGE
     host, _, port = args.sim.rpartition(":")
     try:
-        link = HilClient(host or "127.0.0.1", int(port), args.system_id, max(args.spin_us, 0.0) * 1e-6)
+        link = HilClient(host or "127.0.0.1", int(port), args.system_id or 1, max(args.spin_us, 0.0) * 1e-6)
     except (ValueError, OSError) as e:
         _say(f"--sim {args.sim!r}: {e}")
         return EXIT_USAGE
+    gcs = None
+    if args.gcs != "none":
+        try:
+            gh, _, gp = args.gcs.rpartition(":")
+            bh, _, bp = args.gcs_bind.rpartition(":")
+            from .link.gcs import GcsLink
+            gcs = GcsLink(ap, home, int(ap.store["MAV_SYS_ID"]) if args.system_id is None else args.system_id,
+                          (bh or "0.0.0.0", int(bp)), (gh or "127.0.0.1", int(gp)))
+        except (ValueError, OSError) as e:
+            _say(f"--gcs {args.gcs!r} / --gcs-bind {args.gcs_bind!r}: {e}")
+            link.close()
+            return EXIT_USAGE
+        print(f"tandem-autopilot: ground-station link on udp {gcs.address[0]}:{gcs.address[1]}, "
+              f"sending to {args.gcs}", file=sys.stderr, flush=True)
+    idle = gcs.service if gcs is not None else None
+    announced_ready = False
+    next_service = 0.0
     logger = None
     if args.log:
         from .log.flight_log import FlightLog
@@ -191,7 +213,7 @@ def run(args) -> int:
         started = False
         last_heard = time.perf_counter()
         while True:
-            msgs = link.recv(0.2 if not started else timeout)
+            msgs = link.recv(0.2 if not started else timeout, idle)
             now = time.perf_counter()
             if msgs is None:
                 if not started and now - last_heard < timeout:
@@ -219,8 +241,16 @@ def run(args) -> int:
                 frame = replace(frame, gps=tuple(pending_gps))
                 pending_gps = []
             out = ap.tick(frame)
+            if not announced_ready and ap.pre_arm_failure() is None:
+                announced_ready = True
+                _say(f"ready to arm at t = {frame.t_us / 1e6:.1f} s")
             reply = link.actuators(frame.t_us, out.left, out.right, out.armed)
             link.send(reply)
+            if gcs is not None:
+                now = time.perf_counter()
+                if now >= next_service:            # the ground station at wall-clock rates
+                    next_service = now + 0.005
+                    gcs.service()
             last_t = frame.t_us
             link.stats.frames += 1
             if logger is not None:
@@ -231,6 +261,8 @@ def run(args) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         link.close()
+        if gcs is not None:
+            gcs.close()
     wall = time.perf_counter() - wall0
     summary = {"outcome": outcome, "exit_code": code, "controller": ap.controller_name, "feedback": ap.feedback,
                "sim_time_s": last_t / 1e6 if last_t >= 0 else 0.0, "wall_time_s": wall,

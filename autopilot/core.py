@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from . import params as P
-from .commander.sequencer import LAND, LANDED, TAKEOFF, Commander, StartPlan
+from .commander.sequencer import HOLD, LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
 from .control.interface import PlantModel, Reference, VehicleConstants, VehicleState
 from .control.variants import make_controller
 from .estimation.ekf import EkfParams, PlanarEkf
@@ -75,7 +75,7 @@ def controller_params(name: str, ctl, store: P.ParamStore):
                        gamma_x=store["CTL_GAM_X"], gamma_z=store["CTL_GAM_Z"], gamma_th=store["CTL_GAM_TH"],
                        init_scale=store["CTL_INIT_SCALE"], cmd_wn_radps=store["CTL_CMD_WN"],
                        projection=bool(store["CTL_PROJ"]), k_th_balanced=bool(store["CTL_KTH_BAL"]),
-                       airmode=bool(store["CTL_AIRMODE"]),
+                       airmode=bool(store["CTL_AIRMODE"]), u1_min=store["CTL_U1_MIN"],
                        k_D_x=store["CTL_KD_X"], k_D_z=store["CTL_KD_Z"], k_D_th=store["CTL_KD_TH"],
                        a_out_min=(store["CTL_AOUT1_MIN"], store["CTL_AOUT2_MIN"]),
                        a_out_max=(store["CTL_AOUT1_MAX"], store["CTL_AOUT2_MAX"]),
@@ -111,22 +111,37 @@ class Autopilot:
     faults: int = 0
 
     def __post_init__(self):
-        self.controller_name = self.store.controller_name()
-        self.ctl = make_controller(self.controller_name)
-        self.ctl_params = controller_params(self.controller_name, self.ctl, self.store)
-        self.ctl_state = self.ctl.init_state(self.ctl_params)
-        # on the ground the skids hold the pitch: the pitch law must not adapt to that
-        self.ctl_params_ground = (replace(self.ctl_params, gamma_th=0.0)
-                                  if hasattr(self.ctl_params, "gamma_th") else self.ctl_params)
+        self._configure_controller(initial=True)
         self.ekf = PlanarEkf(ekf_params(self.store))
         self._ekf_seeded = False
         self.commander = Commander(self.store, self.plan, self.reference)
         self._t_prev_us: int | None = None
         self.last: TickOutput | None = None
-        self._tmax = self.store["VEH_TMAX"]
+        self._pending: list = []       # ground-station requests, carried out at the next tick
 
     def _event(self, t_s: float, text: str) -> None:
         self.events.append((t_s, text))
+
+    @property
+    def t_us(self) -> int:
+        return self._t_prev_us or 0
+
+    def _configure_controller(self, initial: bool = False) -> None:
+        """(Re)build the controller's parameters from the registry; a new controller type starts
+        from its initial state, a gain change keeps the adaptive state."""
+        name = self.store.controller_name()
+        if initial or name != self.controller_name:
+            self.controller_name = name
+            self.ctl = make_controller(name)
+            self.ctl_params = controller_params(name, self.ctl, self.store)
+            self.ctl_state = self.ctl.init_state(self.ctl_params)
+        else:
+            self.ctl_params = controller_params(name, self.ctl, self.store)
+        # on the ground the skids hold the pitch: the pitch law must not adapt to that
+        self.ctl_params_ground = (replace(self.ctl_params, gamma_th=0.0)
+                                  if hasattr(self.ctl_params, "gamma_th") else self.ctl_params)
+        self._tmax = self.store["VEH_TMAX"]
+        self._params_version = self.store.version
 
     def _estimate(self, f: SensorFrame, t_s: float) -> VehicleState | None:
         ekf = self.ekf
@@ -147,6 +162,8 @@ class Autopilot:
 
     def tick(self, f: SensorFrame) -> TickOutput:
         t_s = f.t_us / 1e6
+        if self.store.version != self._params_version:    # a parameter was set: gains take effect now
+            self._configure_controller()
         dt = 0.004 if self._t_prev_us is None else (f.t_us - self._t_prev_us) / 1e6
         self._t_prev_us = f.t_us
         est = self._estimate(f, t_s)
@@ -156,6 +173,10 @@ class Autopilot:
             self._event(t_s, "non-finite state estimate: safe command")
             vs = None
         cmd = self.commander
+        if self._pending and vs is not None:
+            for action, kw in self._pending:
+                self._carry_out(action, kw, t_s, vs)
+            self._pending.clear()
         ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps) if vs is not None else (
             cmd.step(t_s, 0.0, 0.0, 0.0) if self.initial_state is None else None)
         out = None
@@ -176,6 +197,69 @@ class Autopilot:
                     left, right = out.T_L_d_N / self._tmax, out.T_R_d_N / self._tmax
         self.last = TickOutput(min(max(left, 0.0), 1.0), min(max(right, 0.0), 1.0), cmd.armed, ref, vs, out)
         return self.last
+
+    # -- ground-station requests ----------------------------------------------------------------
+    def pre_arm_failure(self) -> str | None:
+        """Why the vehicle may not arm now, or None."""
+        if not self.store["COM_ARM_EKF"]:
+            return None
+        h = self.ekf.health()
+        if not h.initialised:
+            return "estimator not initialised (no GPS fix yet)"
+        if not h.converged:
+            return f"estimator not converged (position sigma {h.pos_sigma_m:.2f} m, pitch sigma {h.pitch_sigma_rad:.3f} rad)"
+        if not h.gps_fresh:
+            return "no recent GPS"
+        if not h.baro_fresh:
+            return "no recent barometer"
+        return None
+
+    def airborne(self) -> bool:
+        vs = self.last.state if self.last is not None else None
+        return self.commander.armed and vs is not None and vs.z_m > 0.3
+
+    def request(self, action: str, **kw) -> tuple[bool, str]:
+        """Check a ground-station request against the latest tick; if it is accepted it is carried
+        out at the next tick. Returns (accepted, reason or what will be done)."""
+        cmd = self.commander
+        if action == "arm":
+            if cmd.armed:
+                return True, "already armed"
+            why = None if kw.get("force") else self.pre_arm_failure()
+            if why:
+                return False, f"arming refused: {why}"
+        elif action == "disarm":
+            if cmd.armed and self.airborne() and not kw.get("force"):
+                return False, "disarm refused: in flight (land first, or force)"
+        elif action == "takeoff":
+            if not cmd.armed:
+                return False, "takeoff refused: not armed"
+            if self.airborne() and cmd.mode not in (HOLD, TAKEOFF, LANDED):
+                return False, f"takeoff refused: flying in {cmd.mode}"
+        elif action in ("land", "rtl", "hold"):
+            if not self.airborne():
+                return False, f"{action} refused: not flying"
+        else:
+            return False, f"{action}: not supported"
+        self._pending.append((action, kw))
+        return True, action
+
+    def _carry_out(self, action: str, kw: dict, t_s: float, vs: VehicleState) -> None:
+        cmd = self.commander
+        if action == "arm":
+            cmd.arm(t_s)
+            if cmd.mode == STANDBY:      # armed on the ground: idle until a take-off (PX4 COM_DISARM_PRFLT)
+                cmd.idle_on_ground(t_s, vs.x_m, self.store["COM_DISARM_PRFLT"])
+        elif action == "disarm":
+            cmd.disarm(t_s)
+        elif action == "takeoff":
+            cmd.takeoff(t_s, vs.x_m, vs.z_m, kw.get("alt_m") or self.store["NAV_TKO_ALT"])
+        elif action == "land":
+            cmd.land(t_s, vs.x_m, vs.z_m)
+        elif action == "rtl":
+            cmd.rtl(t_s, vs.x_m, vs.z_m)
+        elif action == "hold":
+            cmd.hold(t_s, vs.x_m, vs.z_m)
 
     def _safe_fraction(self, vs: VehicleState | None) -> float:
         """Level, nominal hover thrust in the air; nothing on (or near) the ground."""

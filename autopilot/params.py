@@ -26,9 +26,10 @@ class Param:
 
 CONTROLLERS = ("full", "nonadaptive", "linear", "pid", "lqr")
 
-# The defaults are the paper's Table IV gains with the four documented fixes that keep the
-# full controller stable in unit-intensity wind (CTL_PHI_TH 0.5, CTL_KTH_BAL 1, CTL_CMD_WN 10,
-# CTL_PROJ 1); the paper-appendix scenario sets the literal values back.
+# The defaults are the paper's Table IV gains with the documented fixes that keep the full
+# controller stable in unit-intensity wind (CTL_PHI_TH 0.5, CTL_KTH_BAL 1, CTL_CMD_WN 8,
+# CTL_PROJ 1 with CTL_AOUT1_MIN 1.5, CTL_U1_MIN 20); the paper-appendix scenario sets the
+# literal values back.
 
 _P = Param
 PARAMS: tuple[Param, ...] = (
@@ -47,10 +48,10 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_GAM_Z", 0.2, 0.0, 100.0, "", "adaptation gain gamma_z (eq. 23)"),
     _P("CTL_GAM_TH", 2.0, 0.0, 100.0, "", "adaptation gain Gamma (eq. 32)"),
     _P("CTL_INIT_SCALE", 0.5, 0.0, 10.0, "", "initial estimates a_hat(0) = this x nominal values (paper: 0.5)"),
-    _P("CTL_CMD_WN", 10.0, 1.0, 200.0, "rad/s", "natural frequency of the th_d command filter giving thd_d, thdd_d (between lam_th and 1/tau)"),
+    _P("CTL_CMD_WN", 8.0, 1.0, 200.0, "rad/s", "natural frequency of the th_d command filter giving thd_d, thdd_d (between lam_th and 1/tau)"),
     _P("CTL_PROJ", 1, 0, 1, "", "1: keep a_hat inside the bounds CTL_A*_MIN/MAX (projection); 0: the paper's literal law", "bool"),
     # projection bounds: the envelope payload 0-3 kg at 0-0.6 m, c_t 0.8-1.2, c_d 1-2.5 kg/m
-    _P("CTL_AOUT1_MIN", 2.5, 0.01, 1000.0, "kg", "projection: lower bound of a_hat_out1 = (m+m_p)/c_t"),
+    _P("CTL_AOUT1_MIN", 1.5, 0.01, 1000.0, "kg", "projection: lower bound of a_hat_out1 = (m+m_p)/c_t (1.5: 3 kg at c_t 1.2 less a 2-sigma wind lift of 12 N)"),
     _P("CTL_AOUT1_MAX", 7.5, 0.01, 1000.0, "kg", "projection: upper bound of a_hat_out1"),
     _P("CTL_AOUT2_MIN", 0.5, 0.0, 1000.0, "kg/m", "projection: lower bound of a_hat_out2 = c_d/c_t"),
     _P("CTL_AOUT2_MAX", 3.0, 0.0, 1000.0, "kg/m", "projection: upper bound of a_hat_out2"),
@@ -60,6 +61,7 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_AIN2_MAX", 22.0, -1000.0, 1000.0, "N m", "projection: upper bound of a_hat_in2"),
     _P("CTL_KTH_BAL", 1, 0, 1, "", "1: k_th = lam_th Phi_th a_hat_in1 (Slotine's balance); 0: CTL_K_TH, the paper's literal law", "bool"),
     _P("CTL_AIRMODE", 0, 0, 1, "", "1: the mixer keeps the moment and shifts the collective (PX4 airmode); 0: eqs. 34-35 clipped per rotor", "bool"),
+    _P("CTL_U1_MIN", 20.0, 0.0, 1000.0, "N", "th_d = -atan2(u2, max(u1, this)): bounds the tilt-command gain 1/u1 at low collective (0: eq. 26)"),
     _P("CTL_KD_X", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
     _P("CTL_KD_Z", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_z term (0: the paper's law)"),
     _P("CTL_KD_TH", 0.0, 0.0, 100.0, "N m s", "extra -k_D s_th term (0: the paper's law)"),
@@ -86,7 +88,13 @@ PARAMS: tuple[Param, ...] = (
     _P("NAV_PLANE_HDG", 0.0, -360.0, 360.0, "deg", "heading of the flight plane's x axis, clockwise from north"),
     _P("NAV_TKO_SPEED", 1.0, 0.1, 10.0, "m/s", "take-off climb speed"),
     _P("NAV_LAND_SPEED", 0.7, 0.1, 5.0, "m/s", "landing descent speed"),
+    _P("NAV_TKO_ALT", 2.5, 0.5, 500.0, "m", "take-off altitude when a command gives none (PX4 MIS_TAKEOFF_ALT)"),
+    _P("NAV_RTL_ALT", 5.0, 0.5, 500.0, "m", "return-to-launch altitude (no lower than the current one; PX4 RTL_RETURN_ALT)"),
+    _P("NAV_RTL_SPEED", 2.0, 0.1, 10.0, "m/s", "return-to-launch speed"),
     _P("COM_DISARM_LAND", 1.0, -1.0, 60.0, "s", "disarm this long after landing is detected (-1: never)"),
+    _P("COM_DISARM_PRFLT", 10.0, -1.0, 600.0, "s", "disarm this long after arming if no take-off follows (-1: never)"),
+    _P("COM_ARM_EKF", 1, 0, 1, "", "1: arming needs a converged estimator and fresh GPS and baro", "bool"),
+    _P("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id towards the ground station", "int"),
     _P("COM_LINK_TO", 10.0, 0.5, 600.0, "s", "end the session when the simulator link is silent this long (wall time)"),
 )
 
@@ -122,6 +130,7 @@ class ParamStore:
     """Current values by name; every set goes through ``check``."""
 
     def __init__(self, overrides: dict | None = None):
+        self.version = 0         # grows with every accepted set: readers rebuild what they derive
         self._v = {p.name: float(p.default) for p in PARAMS}
         for k, v in (overrides or {}).items():
             self._v[k] = check(k, v)
@@ -139,6 +148,7 @@ class ParamStore:
             except ParamError:
                 self._v[name] = old
                 raise
+        self.version += 1
         return self._v[name]
 
     def as_dict(self) -> dict[str, float]:

@@ -4,6 +4,9 @@
                         [--out DIR] [--set SECTION.KEY=VALUE ...] [--param NAME=VALUE ...] [--no-plots]
     tandem analyze RUN_DIR|LOG... [--plots DIR] [--json] [--skip-s S]
     tandem compare RUN_DIR... [--plots DIR] [--json]
+    tandem sitl [SCENARIO] [--speed X | --lockstep-max] [--gcs HOST:PORT]
+    tandem arm|disarm|land|rtl|start [--force] [--connect CONN]
+    tandem takeoff ALT | mode NAME | param list|get|set|load|save ... | watch [--connect CONN]
 """
 from __future__ import annotations
 
@@ -134,6 +137,125 @@ def cmd_compare(a) -> int:
     return 0
 
 
+def cmd_sitl(a) -> int:
+    from .sitl import sitl
+    return sitl(a.scenario, None if a.lockstep_max else a.speed, a.gcs, a.seed, a.out)
+
+
+def _vehicle(a):
+    from .client import ClientError, Vehicle
+    try:
+        return Vehicle(a.connect, a.timeout)
+    except ClientError as e:
+        print(f"tandem: {e}", file=sys.stderr)
+        return None
+
+
+def _result(what: str, res) -> int:
+    from .client import m
+    code, words = res
+    print(f"{what}: {words}")
+    return 0 if code == m.MAV_RESULT_ACCEPTED else 1
+
+
+def cmd_vehicle(a) -> int:
+    from .client import ClientError
+    v = _vehicle(a)
+    if v is None:
+        return 2
+    try:
+        if a.command == "arm":
+            return _result("arm", v.arm(a.force))
+        if a.command == "disarm":
+            return _result("disarm", v.disarm(a.force))
+        if a.command == "takeoff":
+            return _result(f"takeoff to {a.alt:g} m", v.takeoff(a.alt))
+        if a.command == "land":
+            return _result("land", v.land())
+        if a.command == "rtl":
+            return _result("return to launch", v.rtl())
+        if a.command == "start":
+            return _result("mission start", v.start())
+        if a.command == "mode":
+            return _result(f"mode {a.name}", v.set_mode(a.name))
+        if a.command == "param":
+            return _param(v, a)
+        if a.command == "watch":
+            return _watch(v, a)
+    except ClientError as e:
+        print(f"tandem: {e}", file=sys.stderr)
+        return 1
+    finally:
+        v.close()
+    return 2
+
+
+def _param(v, a) -> int:
+    if a.action == "list":
+        for name, value in sorted(v.param_list().items()):
+            print(f"{name:<16} {value:g}")
+        return 0
+    if a.action == "get":
+        print(f"{a.name} {v.param_get(a.name):g}")
+        return 0
+    if a.action == "set":
+        ok, now, why = v.param_set(a.name, a.value)
+        print(f"{a.name} = {now:g}" + ("" if ok else f"  (refused: {why})"))
+        return 0 if ok else 1
+    if a.action == "save":
+        with open(a.file, "w") as fh:
+            for name, value in sorted(v.param_list().items()):
+                fh.write(f"{name} {value!r}\n")
+        print(f"saved to {a.file}")
+        return 0
+    if a.action == "load":        # 'NAME VALUE' per line, as tandem param save and MAVProxy write
+        bad = 0
+        with open(a.file) as fh:
+            for n, line in enumerate(fh, 1):
+                parts = line.split("#", 1)[0].replace(",", " ").split()
+                if not parts:
+                    continue
+                try:
+                    name, value = parts[0], float(parts[1])
+                except (IndexError, ValueError):
+                    print(f"{a.file}:{n}: expected 'NAME VALUE', got {line.strip()!r}", file=sys.stderr)
+                    bad += 1
+                    continue
+                ok, now, why = v.param_set(name, value)
+                if not ok:
+                    print(f"{a.file}:{n}: {name} = {value:g} refused: {why}", file=sys.stderr)
+                    bad += 1
+        return 0 if bad == 0 else 1
+    return 2
+
+
+def _watch(v, a) -> int:
+    import time as _t
+    from .client import mode_name
+    end = _t.monotonic() + a.seconds if a.seconds else float("inf")
+    st = {}
+    while _t.monotonic() < end:
+        msg = v.recv(["HEARTBEAT", "LOCAL_POSITION_NED", "MISSION_CURRENT", "ATTITUDE"], 1.0)
+        if msg is None:
+            continue
+        st[msg.get_type()] = msg
+        hb, lp = st.get("HEARTBEAT"), st.get("LOCAL_POSITION_NED")
+        if hb is None:
+            continue
+        armed = "ARMED" if hb.base_mode & 128 else "disarmed"
+        pos = f"x {lp.x:7.2f} z {-lp.z:6.2f} m" if lp else ""
+        t = f"t {lp.time_boot_ms / 1000:7.1f} s" if lp else ""
+        line = f"{mode_name(hb.custom_mode):<8} {armed:<8} {pos} {t}"
+        if sys.stdout.isatty():
+            print("\r" + line + "   ", end="", flush=True)
+        else:
+            print(line, flush=True)
+        for text in v.texts:
+            print(f"\n  {text}" if sys.stdout.isatty() else f"  {text}")
+        v.texts.clear()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tandem", description="Ground-station tools for the tandem SITL.")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -160,6 +282,50 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--plots", default=None, metavar="DIR", help="draw the overlay into DIR")
     co.add_argument("--json", action="store_true")
     co.set_defaults(func=cmd_compare)
+    si = sub.add_parser("sitl", help="run simulator and autopilot for a ground station until Ctrl-C")
+    si.add_argument("scenario", nargs="?", default="ground")
+    sp = si.add_mutually_exclusive_group()
+    sp.add_argument("--speed", type=float, default=1.0, help="real time times X (default 1)")
+    sp.add_argument("--lockstep-max", action="store_true", help="lockstep, as fast as the two processes go")
+    si.add_argument("--gcs", default="127.0.0.1:14550", help="where the vehicle sends its MAVLink (default 127.0.0.1:14550)")
+    si.add_argument("--seed", type=int, default=0)
+    si.add_argument("--out", default=None, help="folder for the logs (default: a new folder under ./runs/)")
+    si.set_defaults(func=cmd_sitl)
+
+    def connection_args(c, defaults=True):
+        c.add_argument("--connect", default="udpin:0.0.0.0:14550" if defaults else argparse.SUPPRESS,
+                       help="pymavlink connection (default udpin:0.0.0.0:14550)")
+        c.add_argument("--timeout", type=float, default=10.0 if defaults else argparse.SUPPRESS,
+                       help="seconds to wait for the vehicle (default 10)")
+
+    def vehicle_cmd(name, help_text, **extra):
+        c = sub.add_parser(name, help=help_text)
+        connection_args(c)
+        c.set_defaults(func=cmd_vehicle, command=name, **extra)
+        return c
+    for name, text in (("arm", "arm (pre-arm checks apply; --force skips them)"), ("disarm", "disarm (--force in flight)")):
+        vehicle_cmd(name, text).add_argument("--force", action="store_true")
+    vehicle_cmd("takeoff", "take off to ALT metres above home").add_argument("alt", type=float)
+    vehicle_cmd("land", "land where the vehicle is")
+    vehicle_cmd("rtl", "return to launch and land")
+    vehicle_cmd("start", "start the mission")
+    vehicle_cmd("mode", "set the flight mode").add_argument("name", help="HOLD, TAKEOFF, MISSION, RTL, LAND, ...")
+    pa = vehicle_cmd("param", "list, get, set, load or save parameters")
+    psub = pa.add_subparsers(dest="action", required=True)
+    connection_args(psub.add_parser("list"), False)
+    pg = psub.add_parser("get")
+    pg.add_argument("name")
+    ps = psub.add_parser("set")
+    ps.add_argument("name")
+    ps.add_argument("value", type=float)
+    pl = psub.add_parser("load")
+    pl.add_argument("file")
+    pv = psub.add_parser("save")
+    pv.add_argument("file")
+    for c in (pg, ps, pl, pv):
+        connection_args(c, False)
+    vehicle_cmd("watch", "a live status line").add_argument("--seconds", type=float, default=0.0,
+                                                            help="stop after this long (default: until Ctrl-C)")
     return ap
 
 

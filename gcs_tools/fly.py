@@ -71,6 +71,7 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
         raise FlyError(f"the simulator did not start: {(line + sim.stderr.read()).strip()}")
     port = int(line.split()[4].rsplit(":", 1)[1])
     cmd = [sys.executable, "-m", "autopilot.app", "--sim", f"127.0.0.1:{port}", "--scenario", scenario, "--seed", str(seed),
+           "--gcs", "none",
            "--feedback", feedback, "--json", "--log", str(ap_log), "--log-rate-hz", str(log_rate_hz), *set_args]
     if controller:
         cmd += ["--controller", controller]

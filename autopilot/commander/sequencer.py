@@ -2,8 +2,9 @@
 
 Modes (their names follow PX4's): ``STANDBY`` (disarmed on the ground), ``TAKEOFF`` (climb to
 the take-off altitude on a minimum-jerk profile), ``HOLD`` (hold a point), ``REFERENCE`` (fly a
-built-in reference such as eq. 42), ``LAND`` (descend at the landing speed until landing is
-detected), ``LANDED`` (armed on the ground until the auto-disarm delay; then ``STANDBY``).
+built-in reference such as eq. 42), ``RTL`` (back to x = 0 at no less than ``NAV_RTL_ALT``, then
+land), ``LAND`` (descend at the landing speed until landing is detected), ``LANDED`` (armed on
+the ground until the auto-disarm delay; then ``STANDBY``).
 
 A scenario may ask for an unattended start (``[start]``): arm at ``arm_at_s``, take off to
 ``takeoff_alt_m`` or start the reference at ``reference_at_s``, land at ``land_at_s``. The
@@ -22,6 +23,7 @@ from .. import params as P
 from ..planning.reference import Descent, Hold, MinJerk, PaperCircle
 
 STANDBY, TAKEOFF, HOLD, REFERENCE, LAND, LANDED = "STANDBY", "TAKEOFF", "HOLD", "REFERENCE", "LAND", "LANDED"
+RTL = "RTL"
 
 
 class PlanError(ValueError):
@@ -102,6 +104,7 @@ class Commander:
     source: object = None
     events: list = field(default_factory=list)
     _landed_since: float | None = None
+    _disarm_at: float | None = None
     _done: set = field(default_factory=set)
 
     def _event(self, t_s: float, text: str) -> None:
@@ -141,6 +144,16 @@ class Commander:
             ref = PaperCircle(ref.center_x_m, ref.center_z_m, ref.T1_s, ref.T2_s, t_s, ref.radius_m, ref.wobble_m)
         self._set_mode(t_s, REFERENCE, ref)
 
+    def idle_on_ground(self, t_s: float, x: float, disarm_after_s: float) -> None:
+        """Armed on the ground, rotors at idle (no thrust); disarm after the delay (< 0: never)."""
+        self._set_mode(t_s, LANDED, Hold(x, -1.0))
+        self._disarm_at = t_s + disarm_after_s if disarm_after_s >= 0.0 else None
+
+    def rtl(self, t_s: float, x: float, z: float) -> None:
+        """Return to launch: to x = 0 at no less than NAV_RTL_ALT, then land (PX4's RTL)."""
+        alt = max(z, self.params["NAV_RTL_ALT"])
+        self._set_mode(t_s, RTL, MinJerk.for_speed(x, z, 0.0, alt, t_s, self.params["NAV_RTL_SPEED"]))
+
     def land(self, t_s: float, x: float, z: float) -> None:
         self._landed_since = None
         self._set_mode(t_s, LAND, Descent(x, z, t_s, self.params["NAV_LAND_SPEED"]))
@@ -164,6 +177,8 @@ class Commander:
             self.land(t_s, x, z)
         if self.mode == TAKEOFF and t_s >= self.source.t_end_s:
             self.hold(t_s, self.source.x1_m, self.source.z1_m)
+        if self.mode == RTL and t_s >= self.source.t_end_s:
+            self.land(t_s, self.source.x1_m, self.source.z1_m)
         if self.mode == LAND:
             ref_z = self.source.sample(t_s).z_d_m
             if z < 0.5 and abs(zd) < 0.3 and ref_z < z - 0.3:
@@ -171,13 +186,11 @@ class Commander:
                     self._landed_since = t_s
                 elif t_s - self._landed_since >= 1.0:
                     self._event(t_s, "landed")
-                    self._set_mode(t_s, LANDED, Hold(x, -1.0))
+                    self.idle_on_ground(t_s, x, self.params["COM_DISARM_LAND"])
             else:
                 self._landed_since = None
-        if self.mode == LANDED:
-            delay = self.params["COM_DISARM_LAND"]
-            if delay >= 0.0 and t_s - self._landed_since - 1.0 >= delay:
-                self.disarm(t_s)
+        if self.mode == LANDED and self._disarm_at is not None and t_s >= self._disarm_at:
+            self.disarm(t_s)
         if not self.armed or self.source is None:
             return None
         return self.source.sample(t_s)

@@ -50,31 +50,44 @@ class HilClient:
                                                0, 0, mavlink.MAV_STATE_BOOT, 3)
         self.send(pack(self.mav, hb))
 
-    def _recv_bytes(self, timeout_s: float) -> bytes | None:
+    def _recv_bytes(self, timeout_s: float, idle=None) -> bytes | None:
+        """One datagram, polling first for ``spin_s``; ``idle()`` is called about every 5 ms of
+        waiting (the ground-station link is served from there)."""
         sock = self.sock
+        now = time.perf_counter()
+        end = now + timeout_s
+        next_idle = now + 0.005
         if self.spin_s > 0.0:
             sock.setblocking(False)
-            end = time.perf_counter() + min(self.spin_s, timeout_s)
+            spin_end = now + min(self.spin_s, timeout_s)
             while True:
                 try:
                     return sock.recv(65535)
                 except BlockingIOError:
-                    if time.perf_counter() >= end:
+                    now = time.perf_counter()
+                    if now >= spin_end:
                         break
+                    if idle is not None and now >= next_idle:
+                        idle()
+                        next_idle = now + 0.005
                     os.sched_yield()   # an oversubscribed machine: let the peer run
-            timeout_s -= self.spin_s
-            if timeout_s <= 0.0:
+        while True:
+            now = time.perf_counter()
+            if now >= end:
                 return None
-        sock.settimeout(timeout_s)
-        try:
-            return sock.recv(65535)
-        except socket.timeout:
-            return None
+            if idle is not None and now >= next_idle:
+                idle()
+                next_idle = now + 0.005
+            sock.settimeout(max(min(end - now, 0.005 if idle is not None else end - now), 1e-4))
+            try:
+                return sock.recv(65535)
+            except socket.timeout:
+                continue
 
-    def recv(self, timeout_s: float) -> list | None:
+    def recv(self, timeout_s: float, idle=None) -> list | None:
         """The messages of one datagram from the simulator; None on timeout."""
         try:
-            data = self._recv_bytes(timeout_s)
+            data = self._recv_bytes(timeout_s, idle)
         except ConnectionRefusedError:   # simulator not there (yet)
             return []
         if data is None:

@@ -1,0 +1,169 @@
+"""A small MAVLink ground-station client (pymavlink), the library under ``tandem arm``, ``param``...
+
+Every call has a timeout and retries, and turns result codes into words.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as m  # noqa: E402
+
+RESULTS = {m.MAV_RESULT_ACCEPTED: "accepted", m.MAV_RESULT_TEMPORARILY_REJECTED: "temporarily rejected",
+           m.MAV_RESULT_DENIED: "denied", m.MAV_RESULT_UNSUPPORTED: "unsupported", m.MAV_RESULT_FAILED: "failed",
+           m.MAV_RESULT_IN_PROGRESS: "in progress", 6: "cancelled"}
+# the vehicle's modes in PX4's custom-mode layout (main, sub)
+MODES = {"TAKEOFF": (4, 2), "HOLD": (4, 3), "LOITER": (4, 3), "MISSION": (4, 4), "AUTO": (4, 4), "RTL": (4, 5),
+         "LAND": (4, 6), "OFFBOARD": (6, 0), "POSCTL": (3, 0)}
+MODE_NAMES = {(4, 1): "READY", (4, 2): "TAKEOFF", (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND",
+              (6, 0): "OFFBOARD"}
+
+
+class ClientError(RuntimeError):
+    pass
+
+
+def mode_name(custom_mode: int) -> str:
+    return MODE_NAMES.get(((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF), f"custom {custom_mode}")
+
+
+class Vehicle:
+    def __init__(self, connect: str = "udpin:0.0.0.0:14550", timeout_s: float = 10.0, source_system: int = 255):
+        self.timeout_s = timeout_s
+        try:
+            self.conn = mavutil.mavlink_connection(connect, source_system=source_system, source_component=190,
+                                                   dialect="common")
+        except Exception as e:  # pymavlink raises bare exceptions on bad connection strings
+            raise ClientError(f"--connect {connect!r}: {e}") from None
+        hb = self._wait_heartbeat(timeout_s)
+        if hb is None:
+            raise ClientError(f"no vehicle heartbeat on {connect} within {timeout_s:g} s")
+        self.target_system, self.target_component = hb.get_srcSystem(), hb.get_srcComponent()
+        self.texts: list[str] = []
+        self._chunks: dict = {}
+
+    def _wait_heartbeat(self, timeout_s: float):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if msg is not None and msg.type != m.MAV_TYPE_GCS and msg.autopilot != m.MAV_AUTOPILOT_INVALID:
+                return msg
+            self._heartbeat()
+        return None
+
+    def _heartbeat(self) -> None:
+        self.conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
+
+    def recv(self, types, timeout_s: float):
+        """The next message of the given types, keeping any STATUSTEXT seen on the way."""
+        end = time.monotonic() + timeout_s
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return None
+            msg = self.conn.recv_match(type=list(types) + ["STATUSTEXT"], blocking=True, timeout=min(left, 0.5))
+            if msg is None:
+                continue
+            if msg.get_type() == "STATUSTEXT" and "STATUSTEXT" not in types:
+                self._text(msg)
+                continue
+            return msg
+
+    def _text(self, msg) -> None:
+        """Keep a STATUSTEXT, joining MAVLink 2 chunks (same id) into one text."""
+        tid = getattr(msg, "id", 0)
+        if tid and self._chunks.get("id") == tid and self.texts:
+            self.texts[-1] += msg.text
+        else:
+            self.texts.append(msg.text)
+        self._chunks["id"] = tid
+
+    def command(self, command: int, *params: float, retries: int = 3, ack_timeout_s: float = 1.0) -> tuple[int, str]:
+        """COMMAND_LONG with retransmissions (confirmation counts up); (result, in words)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for confirmation in range(retries + 1):
+            self.conn.mav.command_long_send(self.target_system, self.target_component, command, confirmation, *p)
+            end = time.monotonic() + ack_timeout_s
+            while time.monotonic() < end:
+                ack = self.recv(["COMMAND_ACK"], end - time.monotonic())
+                if ack is not None and ack.command == command:
+                    why = f": {self.texts[-1]}" if ack.result != m.MAV_RESULT_ACCEPTED and self.texts else ""
+                    return ack.result, RESULTS.get(ack.result, f"result {ack.result}") + why
+        raise ClientError(f"command {command}: no COMMAND_ACK after {retries + 1} tries")
+
+    def arm(self, force: bool = False):
+        return self.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196 if force else 0)
+
+    def disarm(self, force: bool = False):
+        return self.command(m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
+
+    def takeoff(self, alt_m: float):
+        return self.command(m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt_m)
+
+    def land(self):
+        return self.command(m.MAV_CMD_NAV_LAND)
+
+    def rtl(self):
+        return self.command(m.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    def start(self):
+        return self.command(m.MAV_CMD_MISSION_START)
+
+    def set_mode(self, name: str):
+        key = name.upper()
+        if key not in MODES:
+            raise ClientError(f"mode {name!r}: unknown (known: {', '.join(MODES)})")
+        main, sub = MODES[key]
+        return self.command(m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+    # -- parameters ---------------------------------------------------------------------------
+    def param_list(self, timeout_s: float = 10.0) -> dict[str, float]:
+        got: dict[int, tuple[str, float]] = {}
+        count = None
+        for _ in range(3):
+            self.conn.mav.param_request_list_send(self.target_system, self.target_component)
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end and (count is None or len(got) < count):
+                msg = self.recv(["PARAM_VALUE"], min(1.0, end - time.monotonic()))
+                if msg is None:
+                    break
+                count = msg.param_count
+                got[msg.param_index] = (msg.param_id, msg.param_value)
+            if count is not None and len(got) >= count:
+                break
+            for idx in range(count or 0):          # fetch what was lost, one by one
+                if idx not in got:
+                    self.conn.mav.param_request_read_send(self.target_system, self.target_component, b"", idx)
+        if count is None or len(got) < count:
+            raise ClientError(f"parameter list incomplete: {len(got)} of {count}")
+        return {name: value for name, value in got.values()}
+
+    def param_get(self, name: str, timeout_s: float = 3.0) -> float:
+        for _ in range(3):
+            self.conn.mav.param_request_read_send(self.target_system, self.target_component, name.encode(), -1)
+            end = time.monotonic() + timeout_s / 3
+            while time.monotonic() < end:
+                msg = self.recv(["PARAM_VALUE"], end - time.monotonic())
+                if msg is not None and msg.param_id == name:
+                    return msg.param_value
+        raise ClientError(f"parameter {name}: no answer" + (f" ({self.texts[-1]})" if self.texts else ""))
+
+    def param_set(self, name: str, value: float, timeout_s: float = 3.0) -> tuple[bool, float, str]:
+        """(accepted, value now in force, why not)."""
+        for _ in range(3):
+            n_texts = len(self.texts)
+            self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(), float(value),
+                                         m.MAV_PARAM_TYPE_REAL32)
+            end = time.monotonic() + timeout_s / 3
+            while time.monotonic() < end:
+                msg = self.recv(["PARAM_VALUE"], end - time.monotonic())
+                if msg is not None and msg.param_id == name:
+                    ok = math.isclose(msg.param_value, float(value), rel_tol=1e-6, abs_tol=1e-9)
+                    return ok, msg.param_value, ("" if ok else (self.texts[-1] if len(self.texts) > n_texts else "refused"))
+        raise ClientError(f"parameter {name}: no PARAM_VALUE after PARAM_SET")
+
+    def close(self) -> None:
+        self.conn.close()

@@ -1,0 +1,173 @@
+"""The ground-station link over real UDP: tandem sitl, pymavlink as a ground station would use it,
+and the project's own client (tandem arm, takeoff, param ...)."""
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as m  # noqa: E402
+
+from autopilot import params as P  # noqa: E402
+
+
+def _free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.fixture(scope="module")
+def sitl(tmp_path_factory):
+    port = _free_port()
+    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "ground", "--lockstep-max",
+                          "--gcs", f"127.0.0.1:{port}", "--out", str(tmp_path_factory.mktemp("sitl"))],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = p.stdout.readline()
+    assert "ready" in line, line + p.stderr.read()
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, dialect="common")
+    hb = conn.wait_heartbeat(timeout=10)
+    assert hb is not None
+    yield conn, port, hb
+    conn.close()
+    p.terminate()
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 0 and "stopped" in out, err
+
+
+def _wait(conn, kind, cond=lambda msg: True, timeout=10.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        msg = conn.recv_match(type=kind, blocking=True, timeout=0.5)
+        if msg is not None and cond(msg):
+            return msg
+    return None
+
+
+def _command(conn, cmd, *params, confirmation=0, target=1):
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(target, 1, cmd, confirmation, *p)
+    return _wait(conn, "COMMAND_ACK", lambda a: a.command == cmd, 3.0)
+
+
+def test_heartbeat_and_identity(sitl):
+    conn, _, hb = sitl
+    assert hb.type == m.MAV_TYPE_QUADROTOR and hb.autopilot == m.MAV_AUTOPILOT_GENERIC
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == m.MAV_COMP_ID_AUTOPILOT1
+    assert hb.base_mode & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not hb.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED
+    assert (hb.custom_mode >> 16) & 0xFF == 4                      # PX4 layout: AUTO
+    ack = _command(conn, m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert ack.result == m.MAV_RESULT_ACCEPTED
+    v = _wait(conn, "AUTOPILOT_VERSION")
+    assert v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MAVLINK2 and v.capabilities & m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    assert not v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MISSION_INT        # honest: no mission protocol yet
+    for kind in ("SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
+                 "HOME_POSITION"):
+        assert _wait(conn, kind, timeout=5.0) is not None, kind
+
+
+def test_commands_ack_once_unknown_unsupported_and_other_systems_ignored(sitl):
+    conn, _, _ = sitl
+    assert _command(conn, 31999).result == m.MAV_RESULT_UNSUPPORTED
+    conn.mav.command_long_send(7, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert _wait(conn, "COMMAND_ACK", timeout=1.5) is None            # for system 7: not ours, no answer
+    assert not _wait(conn, "HEARTBEAT").base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def test_parameter_protocol(sitl):
+    conn, _, _ = sitl
+    conn.mav.param_request_list_send(1, 1)
+    got = {}
+    while len(got) < len(P.PARAMS):
+        v = _wait(conn, "PARAM_VALUE", timeout=5.0)
+        assert v is not None, f"{len(got)} of {len(P.PARAMS)}"
+        assert v.param_count == len(P.PARAMS)
+        got[v.param_index] = v.param_id
+    assert [got[i] for i in range(len(P.PARAMS))] == [p.name for p in P.PARAMS]
+    conn.mav.param_request_read_send(1, 1, b"CTL_LAM_TH", -1)
+    assert _wait(conn, "PARAM_VALUE", lambda v: v.param_id == "CTL_LAM_TH").param_value == pytest.approx(6.0)
+    conn.mav.param_set_send(1, 1, b"CTL_K_X", 7.5, m.MAV_PARAM_TYPE_REAL32)
+    assert _wait(conn, "PARAM_VALUE", lambda v: v.param_id == "CTL_K_X").param_value == 7.5
+    for bad, why in ((-3.0, "out of range"), (math.nan, "finite")):   # refused: the old value, and why
+        conn.mav.param_set_send(1, 1, b"CTL_K_X", bad, m.MAV_PARAM_TYPE_REAL32)
+        value = text = None
+        end = time.monotonic() + 5.0
+        while (value is None or text is None) and time.monotonic() < end:
+            msg = conn.recv_match(type=["PARAM_VALUE", "STATUSTEXT"], blocking=True, timeout=0.5)
+            if msg is not None and msg.get_type() == "PARAM_VALUE" and msg.param_id == "CTL_K_X":
+                value = msg.param_value
+            elif msg is not None and msg.get_type() == "STATUSTEXT" and "CTL_K_X" in msg.text:
+                text = msg.text
+        assert value == 7.5 and "refused" in text and why in text
+    conn.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, m.MAV_PARAM_TYPE_REAL32)
+    assert "NO_SUCH_PARAM" in _wait(conn, "STATUSTEXT", lambda t: "NO_SUCH" in t.text).text
+
+
+def test_arm_take_off_hold_land_and_disarm(sitl):
+    conn, _, _ = sitl
+    # --lockstep-max runs simulated time ~25x faster than the wall clock: keep the vehicle armed
+    # while this script (in wall time) gets to its take-off
+    conn.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", -1.0, m.MAV_PARAM_TYPE_REAL32)
+    assert _wait(conn, "PARAM_VALUE", lambda v: v.param_id == "COM_DISARM_PRFLT").param_value == -1.0
+    ack = _command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == m.MAV_RESULT_ACCEPTED
+    ack = _command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 1, confirmation=1)   # a resend: acked again
+    assert ack.result == m.MAV_RESULT_ACCEPTED
+    assert _wait(conn, "HEARTBEAT", lambda h: h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED) is not None
+    assert _command(conn, m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 4.0).result == m.MAV_RESULT_ACCEPTED
+    assert _wait(conn, "LOCAL_POSITION_NED", lambda p: abs(p.z + 4.0) < 0.3, timeout=20) is not None
+    assert _wait(conn, "EXTENDED_SYS_STATE", lambda e: e.landed_state == m.MAV_LANDED_STATE_IN_AIR) is not None
+    ack = _command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 0)                   # disarm in flight: refused
+    assert ack.result == m.MAV_RESULT_DENIED
+    conn.mav.set_mode_send(1, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9)         # ArduCopter LAND, as MAVProxy sends
+    texts = []
+    end = time.monotonic() + 30.0
+    while time.monotonic() < end and "disarmed" not in texts:   # (a few simulated seconds: well under one of wall time)
+        t = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+        if t is not None:
+            texts.append(t.text)
+    assert "mode HOLD -> LAND" in texts and "landed" in texts and "disarmed" in texts
+    assert texts.index("mode HOLD -> LAND") < texts.index("landed") < texts.index("disarmed")
+    assert _wait(conn, "HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED) is not None
+    assert _wait(conn, "EXTENDED_SYS_STATE", lambda e: e.landed_state == m.MAV_LANDED_STATE_ON_GROUND) is not None
+
+
+def test_message_interval_is_honoured(sitl):
+    conn, _, _ = sitl
+    assert _command(conn, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_ATTITUDE, 20_000).result == m.MAV_RESULT_ACCEPTED
+    n, end = 0, time.monotonic() + 1.0
+    while time.monotonic() < end:
+        if conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.1) is not None:
+            n += 1
+    assert n >= 30                                    # 50 Hz asked (15 Hz by default)
+    _command(conn, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_ATTITUDE, 0)
+
+
+def test_the_tandem_client_commands(sitl, tmp_path):
+    _, port, _ = sitl
+    base = [sys.executable, "-m", "gcs_tools.cli"]
+    c = ["--connect", f"udpin:127.0.0.1:{port}"]
+
+    def run(*args):
+        return subprocess.run(base + list(args) + c, capture_output=True, text=True, timeout=60)
+    r = run("param", "set", "CTL_K_X", "-1")
+    assert r.returncode == 1 and "refused" in r.stdout and "range" in r.stdout
+    r = run("param", "get", "CTL_LAM_X")
+    assert r.returncode == 0 and r.stdout.split() == ["CTL_LAM_X", "2"]
+    f = tmp_path / "p.txt"
+    assert run("param", "save", str(f)).returncode == 0 and "CTL_K_TH" in f.read_text()
+    f.write_text("CTL_K_Z 6.5\nCTL_K_X bad\n")
+    r = run("param", "load", str(f))
+    assert r.returncode == 1 and "expected 'NAME VALUE'" in r.stderr
+    assert run("param", "get", "CTL_K_Z").stdout.split() == ["CTL_K_Z", "6.5"]
+    r = run("mode", "MISSION")
+    assert r.returncode == 1 and "denied" in r.stdout and "no mission" in r.stdout
+    r = run("land")
+    assert r.returncode == 1 and "not flying" in r.stdout
