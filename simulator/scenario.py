@@ -324,7 +324,7 @@ def markdown_table() -> str:
             rng = ", ".join(x for x in (lo, hi) if x)
             default = str(f.default).lower() if f.kind is bool else f.default
             rows.append(f"| `{section}.{key}` | `{default}` | {f.unit} | {rng} | {f.doc} |")
-    rows.append(f"| `plant_change[].t_s` | | s | >= 0 | time of a change; the other keys of the table are `plant` keys |")
+    rows.append("| `plant_change[].t_s` | | s | >= 0 | time of a change; the other keys of the table are `plant` keys |")
     return "\n".join(rows)
 
 

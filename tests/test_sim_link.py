@@ -101,7 +101,7 @@ def test_bad_packets_nan_and_out_of_range_controls_are_counted_not_fatal():
 def test_silence_ends_the_run_with_a_clear_message_and_exit_3():
     p, port = start_sim("--scenario", "hover", "--duration-s", "10", "--timeout-s", "0.5", "--resend-s", "0.1")
     peer = Peer(port)
-    got = peer.run(lambda k, msgs, s: [peer.actuators(s.time_usec, 0, 0)] if k < 20 else [], max_frames=21)
+    peer.run(lambda k, msgs, s: [peer.actuators(s.time_usec, 0, 0)] if k < 20 else [], max_frames=21)
     code, summary, err = finish(p)
     assert code == 3
     assert "autopilot silent for 0.5 s" in err and "Traceback" not in err

@@ -40,6 +40,7 @@ __all__ = [
     "ControlOutput",
     "Controller",
     "hover_reference",
+    "safe_output",
 ]
 
 
@@ -141,6 +142,15 @@ class ControlOutput:
             math.isfinite(v)
             for v in (self.T_L_d_N, self.T_R_d_N, self.F_T_d_N, self.M_T_d_Nm, self.th_d_rad)
         )
+
+
+def safe_output(F_N: float, T_max_N: float, reason: str, **internals) -> ControlOutput:
+    """Level, ``F_N`` split evenly (nothing if it is not a positive number), zero moment, ``fault``
+    set: what every controller answers when an input or a result is not finite."""
+    if not (math.isfinite(F_N) and F_N > 0.0):
+        F_N = 0.0
+    half = min(0.5 * F_N, T_max_N)
+    return ControlOutput(half, half, F_N, 0.0, 0.0, 0.0, 0.0, saturated=half >= T_max_N, fault=reason, **internals)
 
 
 @runtime_checkable

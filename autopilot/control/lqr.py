@@ -77,7 +77,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Tuple
 
-from .interface import ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState
+from .interface import ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState, safe_output
 from .pid import mix_desaturate
 
 __all__ = ["LQRParams", "LQRState", "LQRController", "make_lqr_controller", "lqr_design"]
@@ -205,16 +205,7 @@ class LQRController:
         return LQRState(0.0, 0.0, 0.0)
 
     def _safe(self, st: LQRState, p: LQRParams, reason: str) -> Tuple[ControlOutput, LQRState]:
-        v = p.vehicle
-        F = p.hover_thrust_N
-        if not (_isfinite(F) and F > 0.0):
-            F = 0.0
-        half = min(0.5 * F, v.T_max_N)
-        return (
-            ControlOutput(half, half, F, 0.0, 0.0, 0.0, 0.0,
-                          saturated=half >= v.T_max_N, fault=reason),
-            st,
-        )
+        return safe_output(p.hover_thrust_N, p.vehicle.T_max_N, reason), st
 
     def step(
         self, st: LQRState, vs: VehicleState, ref: Reference, p: LQRParams, dt_s: float

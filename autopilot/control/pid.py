@@ -169,7 +169,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Tuple
 
-from .interface import NAN, ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState
+from .interface import ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState, safe_output
 from .mixer import mix_desaturate
 
 __all__ = ["PIDParams", "PIDState", "PIDController", "make_pid_controller", "mix_desaturate"]
@@ -333,18 +333,10 @@ class PIDController:
         return PIDState(0.0, 0.0, 0.0, Th, 0.0, 0.0, 0.0, Th, 0.0, 0.0, 0.0, Th, 0.0, False, 0.0)
 
     def _safe(self, st: PIDState, p: PIDParams, reason: str) -> Tuple[ControlOutput, PIDState]:
-        v = p.vehicle
         F = st.hover_thrust_N
         if not (_isfinite(F) and F > 0.0):
             F = p.hover_thrust0_N
-        if not (_isfinite(F) and F > 0.0):
-            F = 0.0
-        half = min(0.5 * F, v.T_max_N)
-        return (
-            ControlOutput(half, half, F, 0.0, 0.0, 0.0, 0.0,
-                          saturated=half >= v.T_max_N, fault=reason),
-            st,
-        )
+        return safe_output(F, p.vehicle.T_max_N, reason), st
 
     def step(
         self, st: PIDState, vs: VehicleState, ref: Reference, p: PIDParams, dt_s: float

@@ -97,7 +97,7 @@ from typing import NamedTuple, Optional, Tuple
 
 from .command_filter import wrap_pi
 from .mixer import mix_desaturate
-from .interface import NAN, ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState
+from .interface import ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState, safe_output
 
 VARIANTS = ("full", "nonadaptive", "linear")
 
@@ -276,20 +276,8 @@ class SlidingController:
 
     # ------------------------------------------------------------------------------------------
     def _safe(self, st: SlidingState, p: SlidingParams, reason: str) -> Tuple[ControlOutput, SlidingState]:
-        veh = p.vehicle
-        F = st.a_out1 * veh.g_mps2
-        if not (_isfinite(F) and F > 0.0):
-            F = 0.0
-        half = min(0.5 * F, veh.T_max_N)
-        return (
-            ControlOutput(
-                half, half, F, 0.0, 0.0, 0.0, 0.0,
-                (NAN, NAN, NAN), (NAN, NAN, NAN),
-                (st.a_out1, st.a_out2), (st.a_in1, st.a_in2),
-                NAN, NAN, half >= veh.T_max_N, reason, NAN,
-            ),
-            st,
-        )
+        return (safe_output(st.a_out1 * p.vehicle.g_mps2, p.vehicle.T_max_N, reason,
+                            a_hat_out=(st.a_out1, st.a_out2), a_hat_in=(st.a_in1, st.a_in2)), st)
 
     def step(
         self,

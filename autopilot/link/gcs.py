@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from .. import params as P
 from ..commander import modes as M
