@@ -128,7 +128,7 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
         reference = parse_reference(foreign["reference"]) if "reference" in foreign else None
     except PlanError as e:
         raise ValueError(f"{where}: {e}") from None
-    ap = Autopilot(store, plan, reference, args.feedback, initial)
+    ap = Autopilot(store, plan, reference, args.feedback, initial, home)
     return ap, home, meta
 
 

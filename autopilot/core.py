@@ -107,6 +107,7 @@ class Autopilot:
     reference: object | None = None
     feedback: str = "estimate"
     initial_state: tuple | None = None      # (x, z, th, xd, zd) if the flight starts in the air
+    home: object | None = None              # the flight plane (estimation/plane.PlaneFrame) for missions
     events: list = field(default_factory=list)
     faults: int = 0
 
@@ -118,6 +119,9 @@ class Autopilot:
         self._t_prev_us: int | None = None
         self.last: TickOutput | None = None
         self._pending: list = []       # ground-station requests, carried out at the next tick
+        self.lists = {0: [], 1: [], 2: []}   # mission, fence, rally as uploaded (raw items), for download
+        self.fence: list = []
+        self.rally: list = []
 
     def _event(self, t_s: float, text: str) -> None:
         self.events.append((t_s, text))
@@ -218,12 +222,31 @@ class Autopilot:
         vs = self.last.state if self.last is not None else None
         return self.commander.armed and vs is not None and vs.z_m > 0.3
 
+    def store_list(self, mission_type: int, raws: list) -> tuple[int, str]:
+        """Validate and keep an uploaded list whole, or keep the old one: (MAV_MISSION_RESULT, text)."""
+        from .commander import mission as MI
+        if mission_type == MI.MISSION and self.commander.mode == "MISSION":
+            return MI.DENIED, "mission upload denied: the vehicle is flying the mission (switch to HOLD first)"
+        try:
+            items = MI.validate_list(mission_type, raws, self.home, self.store["NAV_XTRACK_TOL"])
+        except MI.ItemError as e:
+            return e.result, str(e)
+        self.lists[mission_type] = list(raws)
+        if mission_type == MI.MISSION:
+            self.commander.set_mission(items)
+        elif mission_type == MI.FENCE:
+            self.fence = items
+        else:
+            self.rally = items
+        return MI.ACCEPTED, f"{['mission', 'fence', 'rally'][mission_type]} of {len(raws)} items accepted"
+
     def request(self, action: str, **kw) -> tuple[bool, str]:
         """Check a ground-station request against the latest tick; if it is accepted it is carried
         out at the next tick. Returns (accepted, reason or what will be done)."""
         cmd = self.commander
+        armed = cmd.armed or any(a == "arm" for a, _ in self._pending)   # an accepted arm not yet carried out
         if action == "arm":
-            if cmd.armed:
+            if armed:
                 return True, "already armed"
             why = None if kw.get("force") else self.pre_arm_failure()
             if why:
@@ -232,13 +255,23 @@ class Autopilot:
             if cmd.armed and self.airborne() and not kw.get("force"):
                 return False, "disarm refused: in flight (land first, or force)"
         elif action == "takeoff":
-            if not cmd.armed:
+            if not armed:
                 return False, "takeoff refused: not armed"
             if self.airborne() and cmd.mode not in (HOLD, TAKEOFF, LANDED):
                 return False, f"takeoff refused: flying in {cmd.mode}"
         elif action in ("land", "rtl", "hold"):
             if not self.airborne():
                 return False, f"{action} refused: not flying"
+        elif action == "mission_start":
+            from .commander import mission as MI
+            if not armed:
+                return False, "mission start refused: not armed"
+            why = MI.startable(cmd.mission, not self.airborne())
+            if why:
+                return False, f"mission start refused: {why}"
+        elif action == "set_current":
+            if not 0 <= kw["seq"] < len(cmd.mission):
+                return False, f"set current refused: item {kw['seq']} is not in the mission of {len(cmd.mission)}"
         else:
             return False, f"{action}: not supported"
         self._pending.append((action, kw))
@@ -260,6 +293,13 @@ class Autopilot:
             cmd.rtl(t_s, vs.x_m, vs.z_m)
         elif action == "hold":
             cmd.hold(t_s, vs.x_m, vs.z_m)
+        elif action == "mission_start":
+            cmd.start_mission(t_s, vs.x_m, vs.z_m)
+        elif action == "set_current":
+            if cmd.mode == "MISSION":
+                cmd.start_mission(t_s, vs.x_m, vs.z_m, kw["seq"])
+            else:
+                cmd.mission_index = kw["seq"]
 
     def _safe_fraction(self, vs: VehicleState | None) -> float:
         """Level, nominal hover thrust in the air; nothing on (or near) the ground."""

@@ -180,6 +180,8 @@ def cmd_vehicle(a) -> int:
             return _result(f"mode {a.name}", v.set_mode(a.name))
         if a.command == "param":
             return _param(v, a)
+        if a.command in ("mission", "fence", "rally"):
+            return _mission(v, a)
         if a.command == "watch":
             return _watch(v, a)
     except ClientError as e:
@@ -226,6 +228,39 @@ def _param(v, a) -> int:
                     print(f"{a.file}:{n}: {name} = {value:g} refused: {why}", file=sys.stderr)
                     bad += 1
         return 0 if bad == 0 else 1
+    return 2
+
+
+def _mission(v, a) -> int:
+    from . import missionfile as MF
+    from .client import mission_clear, mission_download, mission_upload
+    mtype = {"mission": MF.MISSION, "fence": MF.FENCE, "rally": MF.RALLY}[a.command]
+    if a.action == "upload":
+        try:
+            lists = MF.load(a.file)
+        except MF.MissionFileError as e:
+            print(f"tandem: {e}", file=sys.stderr)
+            return 2
+        todo = [mtype] if a.command != "mission" else [t for t in (MF.MISSION, MF.FENCE, MF.RALLY) if lists[t] or t == MF.MISSION]
+        code = 0
+        for t in todo:
+            result, words = mission_upload(v, lists[t], t)
+            print(f"{['mission', 'fence', 'rally'][t]} upload of {len(lists[t])} items: {words}")
+            code = code or (0 if result == 0 else 1)
+        return code
+    if a.action == "download":
+        items = mission_download(v, mtype)
+        if a.file:
+            MF.save_wpl(a.file, items)
+            print(f"{len(items)} items saved to {a.file}")
+        else:
+            for i, it in enumerate(items):
+                print(f"{i:3d} frame {it.frame} cmd {it.command:5d} p {list(it.params)} x {it.x:.7f} y {it.y:.7f} z {it.z:.2f}")
+        return 0
+    if a.action == "clear":
+        result, words = mission_clear(v, mtype)
+        print(f"{a.command} clear: {words}")
+        return 0 if result == 0 else 1
     return 2
 
 
@@ -324,6 +359,16 @@ def build_parser() -> argparse.ArgumentParser:
     pv.add_argument("file")
     for c in (pg, ps, pl, pv):
         connection_args(c, False)
+    for kind in ("mission", "fence", "rally"):
+        mc = vehicle_cmd(kind, f"upload, download or clear the {kind} list")
+        msub = mc.add_subparsers(dest="action", required=True)
+        up = msub.add_parser("upload")
+        up.add_argument("file", help="QGC WPL 110 or QGroundControl .plan")
+        down = msub.add_parser("download")
+        down.add_argument("file", nargs="?", default=None, help="write a QGC WPL 110 file (default: print)")
+        cl = msub.add_parser("clear")
+        for c in (up, down, cl):
+            connection_args(c, False)
     vehicle_cmd("watch", "a live status line").add_argument("--seconds", type=float, default=0.0,
                                                             help="stop after this long (default: until Ctrl-C)")
     return ap

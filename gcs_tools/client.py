@@ -167,3 +167,85 @@ class Vehicle:
 
     def close(self) -> None:
         self.conn.close()
+
+
+MISSION_RESULTS = {0: "accepted", 1: "error", 2: "unsupported frame", 3: "unsupported command", 4: "no space",
+                   5: "invalid", 6: "invalid param1", 7: "invalid param2", 8: "invalid param3", 9: "invalid param4",
+                   10: "invalid param5/x", 11: "invalid param6/y", 12: "invalid param7/z", 13: "invalid sequence",
+                   14: "denied", 15: "operation cancelled"}
+
+
+def _mission_scale(frame: int) -> float:
+    return 1.0 if frame == 2 else 1e7       # MAV_FRAME_MISSION carries x, y as they are
+
+
+def mission_upload(v: Vehicle, items, mission_type: int = 0, timeout_s: float = 30.0) -> tuple[int, str]:
+    """The ground station's side of an upload: answer the vehicle's requests until its ACK."""
+    conn = v.conn
+    n_texts = len(v.texts)
+    conn.mav.mission_count_send(v.target_system, v.target_component, len(items), mission_type)
+    end = time.monotonic() + timeout_s
+    last_heard = time.monotonic()
+    while time.monotonic() < end:
+        msg = v.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], 0.5)
+        if msg is None:
+            if time.monotonic() - last_heard > 1.0:      # the count may have been lost: send it again
+                conn.mav.mission_count_send(v.target_system, v.target_component, len(items), mission_type)
+                last_heard = time.monotonic()
+            continue
+        last_heard = time.monotonic()
+        if getattr(msg, "mission_type", 0) != mission_type:
+            continue
+        if msg.get_type() == "MISSION_ACK":
+            why = f": {v.texts[-1]}" if msg.type and len(v.texts) > n_texts else ""
+            return msg.type, MISSION_RESULTS.get(msg.type, f"result {msg.type}") + why
+        if not 0 <= msg.seq < len(items):
+            continue
+        it = items[msg.seq]
+        if msg.get_type() == "MISSION_REQUEST_INT":
+            s = _mission_scale(it.frame)
+            conn.mav.mission_item_int_send(v.target_system, v.target_component, msg.seq, it.frame, it.command,
+                                           1 if msg.seq == 0 else 0, it.autocontinue, *it.params,
+                                           int(round(it.x * s)), int(round(it.y * s)), it.z, mission_type)
+        else:
+            conn.mav.mission_item_send(v.target_system, v.target_component, msg.seq, it.frame, it.command,
+                                       1 if msg.seq == 0 else 0, it.autocontinue, *it.params, it.x, it.y, it.z,
+                                       mission_type)
+    raise ClientError(f"upload of {len(items)} items: no MISSION_ACK within {timeout_s:g} s")
+
+
+def mission_download(v: Vehicle, mission_type: int = 0, timeout_s: float = 30.0) -> list:
+    from .missionfile import Item
+    conn = v.conn
+    count = None
+    for _ in range(5):
+        conn.mav.mission_request_list_send(v.target_system, v.target_component, mission_type)
+        msg = v.recv(["MISSION_COUNT"], 1.0)
+        if msg is not None and getattr(msg, "mission_type", 0) == mission_type:
+            count = msg.count
+            break
+    if count is None:
+        raise ClientError("download: no MISSION_COUNT")
+    items = []
+    end = time.monotonic() + timeout_s
+    while len(items) < count:
+        if time.monotonic() > end:
+            raise ClientError(f"download: {len(items)} of {count} items within {timeout_s:g} s")
+        conn.mav.mission_request_int_send(v.target_system, v.target_component, len(items), mission_type)
+        msg = v.recv(["MISSION_ITEM_INT"], 0.3)
+        if msg is None or msg.seq != len(items) or getattr(msg, "mission_type", 0) != mission_type:
+            continue
+        s = _mission_scale(msg.frame)
+        items.append(Item(msg.frame, msg.command, (msg.param1, msg.param2, msg.param3, msg.param4),
+                          msg.x / s, msg.y / s, msg.z, msg.autocontinue, msg.current))
+    conn.mav.mission_ack_send(v.target_system, v.target_component, 0, mission_type)
+    return items
+
+
+def mission_clear(v: Vehicle, mission_type: int = 0, timeout_s: float = 3.0) -> tuple[int, str]:
+    for _ in range(3):
+        v.conn.mav.mission_clear_all_send(v.target_system, v.target_component, mission_type)
+        msg = v.recv(["MISSION_ACK"], timeout_s / 3)
+        if msg is not None:
+            return msg.type, MISSION_RESULTS.get(msg.type, f"result {msg.type}")
+    raise ClientError("clear: no MISSION_ACK")

@@ -2,7 +2,6 @@
 and the project's own client (tandem arm, takeoff, param ...)."""
 import math
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -16,30 +15,14 @@ from pymavlink.dialects.v20 import common as m  # noqa: E402
 from autopilot import params as P  # noqa: E402
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 @pytest.fixture(scope="module")
-def sitl(tmp_path_factory):
-    port = _free_port()
-    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "ground", "--lockstep-max",
-                          "--gcs", f"127.0.0.1:{port}", "--out", str(tmp_path_factory.mktemp("sitl"))],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = p.stdout.readline()
-    assert "ready" in line, line + p.stderr.read()
+def sitl(sitl_process):
+    _, port = sitl_process
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, dialect="common")
     hb = conn.wait_heartbeat(timeout=10)
     assert hb is not None
     yield conn, port, hb
     conn.close()
-    p.terminate()
-    out, err = p.communicate(timeout=30)
-    assert p.returncode == 0 and "stopped" in out, err
 
 
 def _wait(conn, kind, cond=lambda msg: True, timeout=10.0):
@@ -67,7 +50,8 @@ def test_heartbeat_and_identity(sitl):
     assert ack.result == m.MAV_RESULT_ACCEPTED
     v = _wait(conn, "AUTOPILOT_VERSION")
     assert v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MAVLINK2 and v.capabilities & m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    assert not v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MISSION_INT        # honest: no mission protocol yet
+    assert v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MISSION_INT            # MAVSDK needs it for missions
+    assert v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE and v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
     for kind in ("SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
                  "HOME_POSITION"):
         assert _wait(conn, kind, timeout=5.0) is not None, kind
@@ -168,6 +152,6 @@ def test_the_tandem_client_commands(sitl, tmp_path):
     assert r.returncode == 1 and "expected 'NAME VALUE'" in r.stderr
     assert run("param", "get", "CTL_K_Z").stdout.split() == ["CTL_K_Z", "6.5"]
     r = run("mode", "MISSION")
-    assert r.returncode == 1 and "denied" in r.stdout and "no mission" in r.stdout
+    assert r.returncode == 1 and "denied" in r.stdout and "not armed" in r.stdout
     r = run("land")
     assert r.returncode == 1 and "not flying" in r.stdout

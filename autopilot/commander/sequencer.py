@@ -16,6 +16,7 @@ pushing into the ground and not moving (PX4's land detector asks the same of thr
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from ..control.interface import Reference
@@ -23,7 +24,7 @@ from .. import params as P
 from ..planning.reference import Descent, Hold, MinJerk, PaperCircle
 
 STANDBY, TAKEOFF, HOLD, REFERENCE, LAND, LANDED = "STANDBY", "TAKEOFF", "HOLD", "REFERENCE", "LAND", "LANDED"
-RTL = "RTL"
+RTL, MISSION = "RTL", "MISSION"
 
 
 class PlanError(ValueError):
@@ -105,6 +106,15 @@ class Commander:
     events: list = field(default_factory=list)
     _landed_since: float | None = None
     _disarm_at: float | None = None
+    mission: list = field(default_factory=list)      # validated mission Items (commander/mission.py)
+    mission_index: int = 0
+    mission_state: str = "none"                      # none, ready, active, complete
+    reached: list = field(default_factory=list)      # (t_s, seq) of items reached, for MISSION_ITEM_REACHED
+    _phase: str = ""
+    _hold_until: float = 0.0
+    _target: tuple = (0.0, 0.0)
+    _land_seq: int | None = None
+    _speed: float | None = None
     _done: set = field(default_factory=set)
 
     def _event(self, t_s: float, text: str) -> None:
@@ -144,6 +154,93 @@ class Commander:
             ref = PaperCircle(ref.center_x_m, ref.center_z_m, ref.T1_s, ref.T2_s, t_s, ref.radius_m, ref.wobble_m)
         self._set_mode(t_s, REFERENCE, ref)
 
+    # -- the mission: point to point on minimum-jerk segments (the planner will replace them) -------
+    def set_mission(self, items: list) -> None:
+        self.mission = list(items)
+        self.mission_index = 0
+        self.mission_state = "ready" if items else "none"
+
+    def start_mission(self, t_s: float, x: float, z: float, index: int | None = None) -> None:
+        if index is not None:
+            self.mission_index = index
+        self.mission_state = "active"
+        self._speed = None
+        self._set_mode(t_s, MISSION, Hold(x, z))
+        self._begin_item(t_s, x, z)
+
+    def _cruise(self) -> float:
+        return self._speed or self.params["NAV_CRUISE_SPEED"]
+
+    def _fly_to(self, t_s: float, x: float, z: float, tx: float, tz: float, speed: float) -> None:
+        self._target = (tx, tz)
+        self._phase = "fly"
+        self.source = MinJerk.for_speed(x, z, tx, tz, t_s, speed)
+
+    def _begin_item(self, t_s: float, x: float, z: float) -> None:
+        from . import mission as MI
+        while self.mission_index < len(self.mission):
+            it = self.mission[self.mission_index]
+            cmd = it.raw.command
+            if cmd == MI.DO_CHANGE_SPEED:
+                sp = it.raw.params[1]
+                self._speed = None if sp == -1 else sp
+                self._reach(t_s)
+                continue
+            if cmd == MI.NAV_RTL:
+                self._reach(t_s)
+                self.mission_state = "complete"
+                self.rtl(t_s, x, z)
+                return
+            if cmd == MI.NAV_TAKEOFF:
+                self._fly_to(t_s, x, z, x if it.x_m is None else it.x_m, it.z_m, self.params["NAV_TKO_SPEED"])
+                return
+            if cmd == MI.NAV_LAND:
+                tx = x if it.x_m is None else it.x_m
+                if abs(tx - x) > self._acceptance(it):
+                    self._fly_to(t_s, x, z, tx, z, self._cruise())
+                else:
+                    self._phase = "land"
+                return
+            tx = x if it.x_m is None else it.x_m
+            self._fly_to(t_s, x, z, tx, it.z_m, self._cruise())
+            return
+        self.mission_state = "complete"
+        self._event(t_s, "mission complete")
+        self.hold(t_s, x, z)
+
+    def _acceptance(self, it) -> float:
+        from . import mission as MI
+        r = it.raw.params[1] if it.raw.command == MI.NAV_WAYPOINT else 0.0
+        return r if r > 0.0 else self.params["NAV_ACC_RAD"]
+
+    def _reach(self, t_s: float) -> None:
+        seq = self.mission[self.mission_index].raw.seq
+        self.reached.append((t_s, seq))
+        self._event(t_s, f"mission item {seq} reached")
+        self.mission_index += 1
+
+    def _mission_step(self, t_s: float, x: float, z: float) -> None:
+        from . import mission as MI
+        it = self.mission[self.mission_index]
+        cmd = it.raw.command
+        if self._phase == "fly" and t_s >= self.source.t_end_s:
+            tx, tz = self._target
+            if math.hypot(x - tx, z - tz) <= self._acceptance(it) or t_s >= self.source.t_end_s + 10.0:
+                if cmd == MI.NAV_LAND:
+                    self._phase = "land"
+                else:
+                    self._phase = "hold"
+                    self.source = Hold(tx, tz)
+                    hold = it.raw.params[0] if cmd in (MI.NAV_WAYPOINT, MI.NAV_LOITER_TIME) else 0.0
+                    self._hold_until = t_s + hold
+                    self._reach(t_s)
+        if self._phase == "land":
+            self._land_seq = it.raw.seq
+            self.land(t_s, x, z)
+            return
+        if self._phase == "hold" and t_s >= self._hold_until:
+            self._begin_item(t_s, x, z)
+
     def idle_on_ground(self, t_s: float, x: float, disarm_after_s: float) -> None:
         """Armed on the ground, rotors at idle (no thrust); disarm after the delay (< 0: never)."""
         self._set_mode(t_s, LANDED, Hold(x, -1.0))
@@ -179,6 +276,8 @@ class Commander:
             self.hold(t_s, self.source.x1_m, self.source.z1_m)
         if self.mode == RTL and t_s >= self.source.t_end_s:
             self.land(t_s, self.source.x1_m, self.source.z1_m)
+        if self.mode == MISSION:
+            self._mission_step(t_s, x, z)
         if self.mode == LAND:
             ref_z = self.source.sample(t_s).z_d_m
             if z < 0.5 and abs(zd) < 0.3 and ref_z < z - 0.3:
@@ -186,6 +285,12 @@ class Commander:
                     self._landed_since = t_s
                 elif t_s - self._landed_since >= 1.0:
                     self._event(t_s, "landed")
+                    if self._land_seq is not None:        # a mission's land item is reached on the ground
+                        self.reached.append((t_s, self._land_seq))
+                        self._event(t_s, f"mission item {self._land_seq} reached")
+                        self._land_seq = None
+                        self.mission_index += 1
+                        self.mission_state = "complete"
                     self.idle_on_ground(t_s, x, self.params["COM_DISARM_LAND"])
             else:
                 self._landed_since = None

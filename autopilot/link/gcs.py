@@ -22,11 +22,12 @@ from .. import params as P
 from ..commander import modes as M
 from ..commander.sequencer import LAND, LANDED, STANDBY, TAKEOFF
 from .mav import mavlink, new_parser, pack, parse_datagram
+from .mission_link import MissionLink
 
 m = mavlink
-# honest: no MISSION_INT, MISSION_FENCE, MISSION_RALLY until the mission protocol exists
 CAPABILITIES = (m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+                | m.MAV_PROTOCOL_CAPABILITY_MISSION_INT | m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | m.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | m.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 # telemetry intervals in seconds (PX4's normal rates as a guide)
 DEFAULT_INTERVALS = {
     m.MAVLINK_MSG_ID_HEARTBEAT: 1.0, m.MAVLINK_MSG_ID_SYS_STATUS: 1.0, m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
@@ -48,6 +49,7 @@ class GcsStats:
     command_resends: int = 0
     params_set: int = 0
     params_refused: int = 0
+    handler_errors: int = 0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -85,6 +87,8 @@ class GcsLink:
         self._events_sent = 0
         self._text_id = 0
         self._after_ack: list = []
+        self.missions = MissionLink(self)
+        self._reached_sent = 0
         self.last_gcs_heartbeat_s: float | None = None
         self._boot = time.monotonic()
 
@@ -168,7 +172,7 @@ class GcsLink:
         if mid == m.MAVLINK_MSG_ID_HOME_POSITION:
             return self.home_position()
         if mid == m.MAVLINK_MSG_ID_MISSION_CURRENT:
-            return m.MAVLink_mission_current_message(0, 0, m.MISSION_STATE_NO_MISSION, 0)
+            return self.missions.current_message()
         return None
 
     def home_position(self):
@@ -196,6 +200,11 @@ class GcsLink:
             self._events_sent = len(evs)
         for _ in range(min(len(self._param_queue), 20)):   # paced: twenty PARAM_VALUEs per call
             self._send_param(self._param_queue.pop(0))
+        self.missions.service(now)
+        reached = self.ap.commander.reached
+        while self._reached_sent < len(reached):
+            self._send(m.MAVLink_mission_item_reached_message(reached[self._reached_sent][1]))
+            self._reached_sent += 1
 
     # -- receiving ------------------------------------------------------------------------------
     def poll(self) -> None:
@@ -212,7 +221,11 @@ class GcsLink:
             msgs, bad = parse_datagram(self.mav, data)
             self.stats.bad_packets += bad
             for msg in msgs:
-                self._handle(msg, addr)
+                try:
+                    self._handle(msg, addr)
+                except Exception as e:   # a message the link cannot handle must never stop the autopilot
+                    self.stats.handler_errors += 1
+                    self.statustext(f"{msg.get_type()} not handled: {type(e).__name__}: {e}", "error")
 
     def _for_us(self, msg) -> bool:
         ts = getattr(msg, "target_system", 0)
@@ -250,13 +263,21 @@ class GcsLink:
                 self._send_param(idx, addr)
         elif t == "PARAM_SET":
             self._param_set(msg, addr)
-        elif t == "MISSION_REQUEST_LIST":
-            self._send(m.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                       getattr(msg, "mission_type", 0), 0), addr)
         elif t == "MISSION_COUNT":
-            self._send(m.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                     m.MAV_MISSION_UNSUPPORTED, getattr(msg, "mission_type", 0), 0), addr)
-            self.statustext("mission upload: not supported yet", "warning")
+            self.missions.on_count(msg, addr)
+        elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            self.missions.on_item(msg, addr, t == "MISSION_ITEM_INT")
+        elif t == "MISSION_REQUEST_LIST":
+            self.missions.on_request_list(msg, addr)
+        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            self.missions.on_request(msg, addr, t == "MISSION_REQUEST_INT")
+        elif t == "MISSION_CLEAR_ALL":
+            self.missions.on_clear(msg, addr)
+        elif t == "MISSION_SET_CURRENT":
+            ok, why = self.missions.set_current(msg.seq)
+            if not ok:
+                self.statustext(why, "warning")
+            self._send(self.missions.current_message(), addr)
 
     # -- commands -------------------------------------------------------------------------------
     def _ack(self, msg, command: int, result: int, addr) -> None:
@@ -312,7 +333,10 @@ class GcsLink:
         if cmd == m.MAV_CMD_NAV_LOITER_UNLIM:
             return self._request("hold")
         if cmd == m.MAV_CMD_MISSION_START:
-            return self._refuse("mission start refused: no mission (mission upload is not supported yet)")
+            return self._request("mission_start")
+        if cmd == m.MAV_CMD_DO_SET_MISSION_CURRENT:
+            ok, why = self.missions.set_current(int(round(p1)))
+            return m.MAV_RESULT_ACCEPTED if ok else self._refuse(why)
         if cmd == m.MAV_CMD_DO_SET_MODE:
             main, sub = int(round(p2)), int(round(p3))
             custom = M.px4(main, sub) if sub != 0 else main   # PX4 (main, sub) or an ArduCopter number
@@ -356,7 +380,7 @@ class GcsLink:
         if want is None:
             return False, f"mode change refused: custom mode {custom_mode} is not a mode of this vehicle"
         if want == M.MISSION:
-            return False, "mode AUTO refused: no mission (mission upload is not supported yet)"
+            return self.ap.request("mission_start")
         if want == M.OFFBOARD:
             return False, "mode OFFBOARD refused: offboard setpoints are not supported yet"
         action = {M.TAKEOFF: "takeoff", M.HOLD: "hold", M.RTL: "rtl", M.LAND: "land"}[want]

@@ -1,0 +1,185 @@
+"""Mission, fence and rally items in the vertical plane: validation and the mission's flight.
+
+The vehicle flies in the vertical plane through home along ``NAV_PLANE_HDG``. Positions:
+
+- global frames (``MAV_FRAME_GLOBAL``, ``GLOBAL_RELATIVE_ALT``, their ``_INT`` forms): latitude and
+  longitude are projected onto the plane: the along-track distance is ``x``; an item more than
+  ``NAV_XTRACK_TOL`` metres off the plane is refused with ``MAV_MISSION_INVALID_PARAM6_Y``. The
+  altitude is ``z`` (AMSL in ``GLOBAL``, above home in ``GLOBAL_RELATIVE_ALT``).
+- ``MAV_FRAME_LOCAL_NED``: ``x`` north, ``y`` east, ``z`` down, metres from home (``MISSION_ITEM_INT``
+  carries x and y times 1e7, as every ground station sends them); projected the same way.
+
+Fence items are obstacles in that plane: an exclusion circle (5004) or polygon (5002, ``param1``
+vertices) is given by centre or vertices in any of the frames above, the position's along-track
+coordinate being ``x`` and its altitude ``z`` (in ``LOCAL_NED``: ``z`` down), so a circle of radius
+``param1`` is a disc in the x-z plane. Inclusion shapes (5001, 5003) bound where the vehicle may be.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+# MAV_CMD numbers
+NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 16, 19, 20, 21, 22, 178
+FENCE_POLY_IN, FENCE_POLY_EX, FENCE_CIRCLE_IN, FENCE_CIRCLE_EX, RALLY_POINT = 5001, 5002, 5003, 5004, 5100
+MISSION_CMDS = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED)
+FENCE_CMDS = (FENCE_POLY_IN, FENCE_POLY_EX, FENCE_CIRCLE_IN, FENCE_CIRCLE_EX)
+# MAV_FRAME numbers
+F_GLOBAL, F_LOCAL_NED, F_MISSION, F_GLOBAL_REL, F_GLOBAL_INT, F_GLOBAL_REL_INT = 0, 1, 2, 3, 5, 6
+GLOBAL_FRAMES = (F_GLOBAL, F_GLOBAL_REL, F_GLOBAL_INT, F_GLOBAL_REL_INT)
+# MAV_MISSION_RESULT numbers
+ACCEPTED, ERROR, UNSUPPORTED_FRAME, UNSUPPORTED, NO_SPACE, INVALID = 0, 1, 2, 3, 4, 5
+INVALID_PARAM1, INVALID_PARAM2, INVALID_PARAM3, INVALID_PARAM4 = 6, 7, 8, 9
+INVALID_PARAM5_X, INVALID_PARAM6_Y, INVALID_PARAM7, INVALID_SEQUENCE, DENIED = 10, 11, 12, 13, 14
+MAX_ITEMS = 500
+
+
+class ItemError(ValueError):
+    def __init__(self, result: int, text: str):
+        super().__init__(text)
+        self.result = result
+
+
+@dataclass(frozen=True)
+class RawItem:
+    """An item as it came over the link (positions decoded: degrees, metres)."""
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    params: tuple          # param1..param4
+    x: float               # latitude (deg) or local x (m)
+    y: float               # longitude (deg) or local y (m)
+    z: float               # altitude (m) or local z down (m)
+
+
+@dataclass(frozen=True)
+class Item:
+    """A validated item in plane coordinates."""
+    raw: RawItem
+    x_m: float | None      # along-track; None where the item has no position
+    z_m: float | None      # height above home
+
+
+def to_plane(raw: RawItem, frame_ref) -> tuple[float | None, float | None, float]:
+    """(x along-track, z above home, cross-track) of an item's position, or ItemError."""
+    if raw.frame in GLOBAL_FRAMES:
+        if not (math.isfinite(raw.x) and math.isfinite(raw.y)):
+            return None, None, 0.0
+        if abs(raw.x) > 90.0:
+            raise ItemError(INVALID_PARAM5_X, f"item {raw.seq}: latitude {raw.x:.7f} is not a latitude")
+        x, y, _ = frame_ref.to_plane(raw.x, raw.y, frame_ref.alt_m)
+        z = raw.z - frame_ref.alt_m if raw.frame in (F_GLOBAL, F_GLOBAL_INT) else raw.z
+        return x, z, y
+    if raw.frame == F_LOCAL_NED:
+        psi = math.radians(frame_ref.heading_deg)
+        c, s = math.cos(psi), math.sin(psi)
+        return raw.x * c + raw.y * s, -raw.z, -raw.x * s + raw.y * c
+    if raw.frame == F_MISSION:
+        return None, None, 0.0
+    raise ItemError(UNSUPPORTED_FRAME, f"item {raw.seq}: frame {raw.frame} is not supported "
+                                       "(global, global relative-altitude, local NED, mission)")
+
+
+def validate_mission(raw: RawItem, frame_ref, xtrack_tol_m: float) -> Item:
+    p1, p2, p3, p4 = raw.params
+    cmd = raw.command
+    if cmd not in MISSION_CMDS:
+        raise ItemError(UNSUPPORTED, f"item {raw.seq}: command {cmd} is not supported in a mission "
+                                     "(16 waypoint, 19 loiter time, 20 RTL, 21 land, 22 takeoff, 178 change speed)")
+    if cmd in (NAV_RTL, DO_CHANGE_SPEED):
+        if cmd == DO_CHANGE_SPEED and not (math.isfinite(p2) and (p2 == -1 or 0.1 <= p2 <= 10.0)):
+            raise ItemError(INVALID_PARAM2, f"item {raw.seq}: change speed {p2} m/s outside [0.1, 10] (or -1)")
+        return Item(raw, None, None)
+    x, z, cross = to_plane(raw, frame_ref)
+    if abs(cross) > xtrack_tol_m:
+        raise ItemError(INVALID_PARAM6_Y, f"item {raw.seq}: {abs(cross):.1f} m off the flight plane "
+                                          f"(tolerance {xtrack_tol_m:g} m along heading {frame_ref.heading_deg:g} deg)")
+    if cmd in (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_TAKEOFF) and (z is None or not math.isfinite(z)):
+        raise ItemError(INVALID_PARAM7, f"item {raw.seq}: no altitude")
+    if z is not None and math.isfinite(z) and not (-1.0 <= z <= 1000.0) and cmd != NAV_LAND:
+        raise ItemError(INVALID_PARAM7, f"item {raw.seq}: altitude {z:.1f} m above home outside [0, 1000]")
+    if cmd == NAV_WAYPOINT:
+        if not (math.isfinite(p1) and 0.0 <= p1 <= 3600.0):
+            raise ItemError(INVALID_PARAM1, f"item {raw.seq}: hold time {p1} s outside [0, 3600]")
+        if not (math.isfinite(p2) and 0.0 <= p2 <= 100.0):
+            raise ItemError(INVALID_PARAM2, f"item {raw.seq}: acceptance radius {p2} m outside [0, 100]")
+    if cmd == NAV_LOITER_TIME and not (math.isfinite(p1) and 0.0 <= p1 <= 3600.0):
+        raise ItemError(INVALID_PARAM1, f"item {raw.seq}: loiter time {p1} s outside [0, 3600]")
+    if cmd == NAV_TAKEOFF and not (0.5 <= z <= 500.0):
+        raise ItemError(INVALID_PARAM7, f"item {raw.seq}: take-off altitude {z:.1f} m outside [0.5, 500]")
+    return Item(raw, x, z)
+
+
+def validate_fence(items: list[RawItem], frame_ref, xtrack_tol_m: float) -> list[Item]:
+    out, i = [], 0
+    while i < len(items):
+        raw = items[i]
+        if raw.command not in FENCE_CMDS:
+            raise ItemError(UNSUPPORTED, f"fence item {raw.seq}: command {raw.command} is not a fence shape "
+                                         "(5001/5002 polygon vertices, 5003/5004 circles)")
+        x, z, cross = to_plane(raw, frame_ref)
+        if x is None:
+            raise ItemError(INVALID_PARAM5_X, f"fence item {raw.seq}: no position")
+        if abs(cross) > xtrack_tol_m:
+            raise ItemError(INVALID_PARAM6_Y, f"fence item {raw.seq}: {abs(cross):.1f} m off the flight plane")
+        if raw.command in (FENCE_CIRCLE_IN, FENCE_CIRCLE_EX):
+            if not (math.isfinite(raw.params[0]) and raw.params[0] > 0.0):
+                raise ItemError(INVALID_PARAM1, f"fence item {raw.seq}: radius {raw.params[0]} m must be > 0")
+            out.append(Item(raw, x, z))
+            i += 1
+            continue
+        n = raw.params[0]
+        if not (math.isfinite(n) and n >= 3 and n == int(n) and i + int(n) <= len(items)):
+            raise ItemError(INVALID_PARAM1, f"fence item {raw.seq}: polygon vertex count {n} is not 3 or more "
+                                            "vertices that follow")
+        for j in range(i, i + int(n)):
+            r = items[j]
+            if r.command != raw.command or r.params[0] != n:
+                raise ItemError(INVALID_SEQUENCE, f"fence item {r.seq}: polygon vertex {j - i + 1} of {int(n)} "
+                                                  f"must repeat command {raw.command} and count {int(n)}")
+            xv, zv, cv = to_plane(r, frame_ref)
+            if abs(cv) > xtrack_tol_m:
+                raise ItemError(INVALID_PARAM6_Y, f"fence item {r.seq}: {abs(cv):.1f} m off the flight plane")
+            out.append(Item(r, xv, zv))
+        i += int(n)
+    return out
+
+
+def validate_rally(raw: RawItem, frame_ref, xtrack_tol_m: float) -> Item:
+    if raw.command != RALLY_POINT:
+        raise ItemError(UNSUPPORTED, f"rally item {raw.seq}: command {raw.command} is not a rally point (5100)")
+    x, z, cross = to_plane(raw, frame_ref)
+    if x is None:
+        raise ItemError(INVALID_PARAM5_X, f"rally item {raw.seq}: no position")
+    if abs(cross) > xtrack_tol_m:
+        raise ItemError(INVALID_PARAM6_Y, f"rally item {raw.seq}: {abs(cross):.1f} m off the flight plane")
+    return Item(raw, x, z)
+
+
+MISSION, FENCE, RALLY = 0, 1, 2     # MAV_MISSION_TYPE
+
+
+def validate_list(mission_type: int, raws: list[RawItem], frame_ref, xtrack_tol_m: float) -> list[Item]:
+    """The whole list checked (ItemError with the specific MAV_MISSION_RESULT on the first fault)."""
+    if mission_type == MISSION:
+        return [validate_mission(r, frame_ref, xtrack_tol_m) for r in raws]
+    if mission_type == FENCE:
+        return validate_fence(raws, frame_ref, xtrack_tol_m)
+    if mission_type == RALLY:
+        return [validate_rally(r, frame_ref, xtrack_tol_m) for r in raws]
+    raise ItemError(UNSUPPORTED, f"mission type {mission_type} is not supported (0 mission, 1 fence, 2 rally)")
+
+
+def startable(items: list[Item], on_ground: bool) -> str | None:
+    """Why a mission cannot start now, or None."""
+    if not items:
+        return "no mission"
+    if on_ground:
+        for it in items:
+            if it.raw.command == NAV_TAKEOFF:
+                return None
+            if it.raw.command in (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LAND):
+                return f"on the ground and item {it.raw.seq} comes before any take-off"
+    return None

@@ -1,0 +1,169 @@
+"""The MAVLink mission protocol for the mission, fence and rally lists (one transfer at a time).
+
+Upload is driven by the vehicle: after ``MISSION_COUNT`` it requests each item with
+``MISSION_REQUEST_INT`` (``MISSION_REQUEST`` once the ground station has answered with legacy
+``MISSION_ITEM``), drops an out-of-order item and asks again for the one it expects, and asks
+again after ``RETRY_S`` of silence, up to ``RETRIES`` times; then it gives up with
+``MAV_MISSION_OPERATION_CANCELLED``. The list is validated whole when the last item arrives and
+replaces the old one only if every item is valid (atomic): an error ACK names the result
+(``UNSUPPORTED_FRAME``, ``INVALID_PARAM*``, ...) and a ``STATUSTEXT`` says what was wrong. A second
+``MISSION_COUNT`` during an upload starts that upload again. Download, clear, set current are
+answered as the protocol says.
+
+The retry is faster than the spec's guideline (1.5 s, then 0.25 s per item, 5 retries): 0.1 s and
+20 retries keep a 100-item upload over a link that loses one packet in five each way to a few
+seconds; a loopback or LAN answers in well under a millisecond.
+"""
+from __future__ import annotations
+
+import time
+
+from ..commander import mission as MI
+from .mav import mavlink as m
+
+RETRY_S = 0.1
+RETRIES = 20
+OPERATION_CANCELLED = 15
+_TYPES = {MI.MISSION: "mission", MI.FENCE: "fence", MI.RALLY: "rally"}
+
+
+def _raw_from_int(msg) -> MI.RawItem:
+    scale = 1.0 if msg.frame == MI.F_MISSION else 1e-7       # what every ground station sends
+    return MI.RawItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
+                      (msg.param1, msg.param2, msg.param3, msg.param4), msg.x * scale, msg.y * scale, msg.z)
+
+
+def _raw_from_float(msg) -> MI.RawItem:
+    return MI.RawItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
+                      (msg.param1, msg.param2, msg.param3, msg.param4), msg.x, msg.y, msg.z)
+
+
+class MissionLink:
+    def __init__(self, gcs):
+        self.gcs = gcs
+        self.up = None            # the upload in progress: dict(type, count, items, peer, sys, comp, next, tries, legacy)
+
+    @property
+    def ap(self):
+        return self.gcs.ap
+
+    def _send(self, msg, to=None):
+        self.gcs._send(msg, to)
+
+    def _ack(self, sysid, comp, result, mtype, to):
+        self._send(m.MAVLink_mission_ack_message(sysid, comp, result, mtype), to)
+
+    # -- upload ---------------------------------------------------------------------------------
+    def on_count(self, msg, addr) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if mtype not in _TYPES:
+            self._ack(*src, m.MAV_MISSION_UNSUPPORTED, mtype, addr)
+            self.gcs.statustext(f"mission type {mtype} is not supported (0 mission, 1 fence, 2 rally)", "warning")
+            return
+        if msg.count > MI.MAX_ITEMS:
+            self._ack(*src, m.MAV_MISSION_NO_SPACE, mtype, addr)
+            self.gcs.statustext(f"{_TYPES[mtype]} upload refused: {msg.count} items, at most {MI.MAX_ITEMS}", "warning")
+            return
+        if msg.count == 0:
+            self._commit(mtype, [], src, addr)
+            return
+        self.up = {"type": mtype, "count": msg.count, "items": [], "peer": addr, "src": src, "tries": 0,
+                   "legacy": False, "deadline": 0.0}
+        self._request_next()
+
+    def _request_next(self) -> None:
+        u = self.up
+        seq = len(u["items"])
+        cls = m.MAVLink_mission_request_message if u["legacy"] else m.MAVLink_mission_request_int_message
+        self._send(cls(*u["src"], seq, u["type"]), u["peer"])
+        u["deadline"] = time.monotonic() + RETRY_S
+
+    def on_item(self, msg, addr, is_int: bool) -> None:
+        u = self.up
+        mtype = getattr(msg, "mission_type", 0)
+        if u is None or mtype != u["type"] or (msg.get_srcSystem(), msg.get_srcComponent()) != u["src"]:
+            return                          # not part of an upload: ignore (a late duplicate)
+        if not is_int:
+            u["legacy"] = True
+        expected = len(u["items"])
+        if msg.seq != expected:             # out of sequence: drop it and ask again for the expected one
+            if msg.seq > expected:
+                self._request_next()
+            return
+        u["items"].append(_raw_from_int(msg) if is_int else _raw_from_float(msg))
+        u["tries"] = 0
+        if len(u["items"]) == u["count"]:
+            self.up = None
+            self._commit(u["type"], u["items"], u["src"], u["peer"])
+        else:
+            self._request_next()
+
+    def _commit(self, mtype, items, src, addr) -> None:
+        result, text = self.ap.store_list(mtype, items)
+        self.gcs.statustext(text, "info" if result == MI.ACCEPTED else "warning")   # the reason first, then the ACK
+        self._ack(*src, result, mtype, addr)
+
+    def service(self, now: float) -> None:
+        u = self.up
+        if u is None or now < u["deadline"]:
+            return
+        u["tries"] += 1
+        if u["tries"] > RETRIES:
+            self.up = None
+            self._ack(*u["src"], OPERATION_CANCELLED, u["type"], u["peer"])
+            self.gcs.statustext(f"{_TYPES[u['type']]} upload abandoned at item {len(u['items'])} of {u['count']}: "
+                                "the previous list stays", "warning")
+            return
+        self._request_next()
+
+    # -- download, clear, current ---------------------------------------------------------------
+    def on_request_list(self, msg, addr) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        n = len(self.ap.lists.get(mtype, []))
+        self._send(m.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), n, mtype), addr)
+
+    def on_request(self, msg, addr, is_int: bool) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        items = self.ap.lists.get(mtype, [])
+        if not 0 <= msg.seq < len(items):
+            self._ack(msg.get_srcSystem(), msg.get_srcComponent(), m.MAV_MISSION_INVALID_SEQUENCE, mtype, addr)
+            return
+        r = items[msg.seq]
+        cur = 1 if mtype == MI.MISSION and msg.seq == self.ap.commander.mission_index else 0
+        common = (msg.get_srcSystem(), msg.get_srcComponent(), r.seq, r.frame, r.command, cur, r.autocontinue,
+                  *r.params)
+        if is_int:
+            scale = 1.0 if r.frame == MI.F_MISSION else 1e7
+            self._send(m.MAVLink_mission_item_int_message(*common, int(round(r.x * scale)), int(round(r.y * scale)),
+                                                          r.z, mtype), addr)
+        else:
+            self._send(m.MAVLink_mission_item_message(*common, r.x, r.y, r.z, mtype), addr)
+
+    def on_clear(self, msg, addr) -> None:
+        mtype = getattr(msg, "mission_type", 0)
+        types = list(_TYPES) if mtype == m.MAV_MISSION_TYPE_ALL else [mtype]
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        for t in types:
+            if t not in _TYPES:
+                self._ack(*src, m.MAV_MISSION_UNSUPPORTED, mtype, addr)
+                return
+            result, text = self.ap.store_list(t, [])
+            if result != MI.ACCEPTED:
+                self._ack(*src, result, mtype, addr)
+                self.gcs.statustext(text.replace("upload", "clear"), "warning")
+                return
+        self._ack(*src, m.MAV_MISSION_ACCEPTED, mtype, addr)
+
+    def set_current(self, seq: int) -> tuple[bool, str]:
+        return self.ap.request("set_current", seq=seq)
+
+    def current_message(self):
+        c = self.ap.commander
+        n = len(c.mission)
+        state = {"none": m.MISSION_STATE_NO_MISSION, "ready": m.MISSION_STATE_NOT_STARTED,
+                 "active": m.MISSION_STATE_ACTIVE, "complete": m.MISSION_STATE_COMPLETE}[c.mission_state]
+        if c.mission_state == "active" and c.mode != "MISSION":
+            state = m.MISSION_STATE_PAUSED
+        seq = min(c.mission_index, max(n - 1, 0))
+        return m.MAVLink_mission_current_message(seq, n, state, 0)

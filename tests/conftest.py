@@ -1,0 +1,29 @@
+"""Shared fixtures: a running `tandem sitl` with a ground-station port of its own."""
+import socket
+import subprocess
+import sys
+
+import pytest
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.fixture(scope="module")
+def sitl_process(tmp_path_factory):
+    """(process, port): tandem sitl ground --lockstep-max sending to 127.0.0.1:port."""
+    port = free_udp_port()
+    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "ground", "--lockstep-max",
+                          "--gcs", f"127.0.0.1:{port}", "--out", str(tmp_path_factory.mktemp("sitl"))],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = p.stdout.readline()
+    assert "ready" in line, line + p.stderr.read()
+    yield p, port
+    p.terminate()
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 0 and "stopped" in out, err

@@ -1,0 +1,224 @@
+"""Missions, fences and rally points over real UDP: upload, download, refusals, a lossy link,
+pymavlink's mavwp, and flying a mission to completion."""
+import math
+import os
+import random
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil, mavwp  # noqa: E402
+from pymavlink.dialects.v20 import common as m  # noqa: E402
+
+from conftest import free_udp_port  # noqa: E402
+from gcs_tools import missionfile as MF  # noqa: E402
+from gcs_tools.client import Vehicle, mission_clear, mission_download, mission_upload  # noqa: E402
+
+HOME_LAT, HOME_LON, HOME_ALT = 47.397742, 8.545594, 488.0
+R = 6378137.0
+
+
+def lat_of(x_m):
+    return HOME_LAT + math.degrees(x_m / R)
+
+
+def lon_of(y_m):
+    return HOME_LON + math.degrees(y_m / (R * math.cos(math.radians(HOME_LAT))))
+
+
+def wpl(path, rows):
+    """rows: (frame, command, p1, p2, x_m_north, y_m_east, z)."""
+    lines = ["QGC WPL 110"]
+    for i, (frame, cmd, p1, p2, xn, ye, z) in enumerate(rows):
+        lines.append("\t".join(str(v) for v in (i, 0, frame, cmd, p1, p2, 0, 0, f"{lat_of(xn):.8f}",
+                                                  f"{lon_of(ye):.8f}", z, 1)))
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+MISSION = [(3, 22, 0, 0, 0.0, 0.0, 4.0),        # take off to 4 m
+           (3, 16, 0.5, 0.8, 6.0, 0.0, 5.0),    # waypoint 6 m ahead, 5 m up, hold 0.5 s
+           (3, 178, 1, 3.0, 0.0, 0.0, 0.0),     # change speed to 3 m/s
+           (3, 16, 0, 0, 12.0, 0.0, 3.0),       # waypoint
+           (3, 21, 0, 0, 12.0, 0.0, 0.0)]       # land there
+
+
+@pytest.fixture(scope="module")
+def vehicle(sitl_process):
+    _, port = sitl_process
+    v = Vehicle(f"udpin:127.0.0.1:{port}", 10.0)
+    yield v, port
+    v.close()
+
+
+def test_upload_download_compare_item_by_item(vehicle, tmp_path):
+    v, _ = vehicle
+    items = MF.load(wpl(tmp_path / "m.waypoints", MISSION))[MF.MISSION]
+    assert mission_upload(v, items) == (0, "accepted")
+    back = mission_download(v)
+    assert len(back) == len(items)
+    for a, b in zip(items, back):
+        assert (a.frame, a.command, a.autocontinue) == (b.frame, b.command, b.autocontinue)
+        assert a.params == pytest.approx(b.params) and a.z == pytest.approx(b.z)
+        assert a.x == pytest.approx(b.x, abs=2e-7) and a.y == pytest.approx(b.y, abs=2e-7)
+
+
+@pytest.mark.parametrize("row, result, words", [
+    ((3, 16, 0, 0, 10.0, 8.0, 5.0), 11, "off the flight plane"),      # 8 m cross-track: INVALID_PARAM6_Y
+    ((3, 84, 0, 0, 10.0, 0.0, 5.0), 3, "not supported"),              # VTOL takeoff: UNSUPPORTED
+    ((10, 16, 0, 0, 10.0, 0.0, 5.0), 2, "frame 10"),                  # terrain frame: UNSUPPORTED_FRAME
+    ((3, 16, -4, 0, 10.0, 0.0, 5.0), 6, "hold time"),                 # INVALID_PARAM1
+])
+def test_a_refused_item_names_its_fault_and_keeps_the_old_mission(vehicle, tmp_path, row, result, words):
+    v, _ = vehicle
+    good = MF.load(wpl(tmp_path / "g.waypoints", MISSION))[MF.MISSION]
+    assert mission_upload(v, good)[0] == 0
+    bad = MF.load(wpl(tmp_path / "b.waypoints", [MISSION[0], row]))[MF.MISSION]
+    code, text = mission_upload(v, bad)
+    assert code == result and words in text
+    assert len(mission_download(v)) == len(good)                      # atomic: the old list stays
+
+
+def test_fence_and_rally_lists_are_separate(vehicle, tmp_path):
+    v, _ = vehicle
+    plan = tmp_path / "f.plan"
+    plan.write_text('''{"fileType": "Plan", "mission": {"items": []},
+      "geoFence": {"circles": [{"circle": {"center": [%f, %f], "radius": 2.0}, "inclusion": false, "altitude": 5.0}],
+                   "polygons": [{"polygon": [[%f, %f, 1.0], [%f, %f, 1.0], [%f, %f, 3.0]], "inclusion": false}]},
+      "rallyPoints": {"points": [[%f, %f, 10.0]]}}''' % (lat_of(8), HOME_LON, lat_of(15), HOME_LON, lat_of(18),
+                                                         HOME_LON, lat_of(16), HOME_LON, lat_of(-5), HOME_LON))
+    lists = MF.load(str(plan))
+    assert mission_upload(v, lists[MF.FENCE], MF.FENCE) == (0, "accepted")
+    assert mission_upload(v, lists[MF.RALLY], MF.RALLY) == (0, "accepted")
+    assert len(mission_download(v, MF.FENCE)) == 4 and len(mission_download(v, MF.RALLY)) == 1
+    broken = [MF.Item(3, 5002, (3.0, 0, 0, 0), lat_of(1), HOME_LON, 1.0)]      # a polygon of 3 with 1 vertex
+    code, text = mission_upload(v, broken, MF.FENCE)
+    assert code == 6 and "vertex count" in text
+    assert len(mission_download(v, MF.FENCE)) == 4
+    assert mission_clear(v, MF.RALLY) == (0, "accepted") and mission_download(v, MF.RALLY) == []
+
+
+def test_second_count_mid_upload_restarts_and_a_dropped_upload_is_abandoned(vehicle):
+    v, _ = vehicle
+    conn = v.conn
+    good_len = len(mission_download(v))
+    conn.mav.mission_count_send(1, 1, 3, 0)
+    assert v.recv(["MISSION_REQUEST_INT"], 2.0).seq == 0
+    conn.mav.mission_count_send(1, 1, 3, 0)                              # again: the upload starts over
+    assert v.recv(["MISSION_REQUEST_INT"], 2.0).seq == 0
+    ack = v.recv(["MISSION_ACK"], 5.0)                                   # then silence: the vehicle gives up
+    assert ack is not None and ack.type == 15
+    assert len(mission_download(v)) == good_len
+
+
+class LossyRelay:
+    """UDP between one ground station and the vehicle, dropping and duplicating datagrams at random
+    (seeded), each way."""
+
+    def __init__(self, vehicle_addr, loss: float, dup: float, seed: int):
+        self.vehicle_addr, self.loss, self.dup = vehicle_addr, loss, dup
+        self.rng = random.Random(seed)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.client = None
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._pump, daemon=True)
+        self.thread.start()
+
+    def _pump(self):
+        while not self.stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (socket.timeout, OSError):
+                continue
+            if addr != self.vehicle_addr:
+                self.client = addr
+                dest = self.vehicle_addr
+            elif self.client is not None:
+                dest = self.client
+            else:
+                continue
+            if self.rng.random() < self.loss:
+                continue
+            self.sock.sendto(data, dest)
+            if self.rng.random() < self.dup:
+                self.sock.sendto(data, dest)
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(2)
+        self.sock.close()
+
+
+def test_uploads_complete_exactly_through_a_lossy_link(vehicle):
+    """20 % loss and 5 % duplication each way between a ground station and the vehicle."""
+    v, _ = vehicle
+    assert v.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5) is not None
+    vehicle_addr = next(iter(v.conn.clients))          # where the vehicle sends from (udpin learns it)
+    relay = LossyRelay(vehicle_addr, 0.20, 0.05, seed=7)
+    lossy = None
+    try:
+        lossy = Vehicle(f"udpout:127.0.0.1:{relay.port}", 20.0, source_system=254)
+        items = [MF.Item(3, 16, (0.0, 1.0, 0.0, 0.0), lat_of(1.0 + i), HOME_LON, 5.0 + (i % 7)) for i in range(60)]
+        t0 = time.monotonic()
+        code, words = mission_upload(lossy, items, 0, timeout_s=60.0)
+        upload_s = time.monotonic() - t0
+        assert code == 0, words
+        back = mission_download(lossy, 0, timeout_s=60.0)
+        assert [(b.command, round(b.z, 3)) for b in back] == [(a.command, round(a.z, 3)) for a in items]
+        assert all(abs(a.x - b.x) < 2e-7 and abs(a.y - b.y) < 2e-7 for a, b in zip(items, back))
+        assert upload_s < 30.0
+    finally:
+        if lossy is not None:
+            lossy.close()
+        relay.close()
+
+
+def test_pymavlink_mavwp_file_and_a_plain_upload_loop(vehicle, tmp_path):
+    """What a user script does: load a WPL file with mavwp and answer the vehicle's requests."""
+    v, _ = vehicle
+    loader = mavwp.MAVWPLoader()
+    n = loader.load(wpl(tmp_path / "u.waypoints", MISSION))
+    assert n == len(MISSION)
+    conn = v.conn
+    conn.mav.mission_count_send(1, 1, loader.count(), 0)
+    while True:
+        msg = conn.recv_match(type=["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True, timeout=5)
+        assert msg is not None
+        if msg.get_type() == "MISSION_ACK":
+            assert msg.type == m.MAV_MISSION_ACCEPTED
+            break
+        wp = loader.wp(msg.seq)          # a legacy MISSION_ITEM, as mavwp gives it
+        wp.target_system, wp.target_component = 1, 1
+        conn.mav.send(wp)
+    assert len(mission_download(v)) == len(MISSION)
+
+
+def test_fly_the_mission_to_completion(vehicle, tmp_path):
+    v, _ = vehicle
+    items = MF.load(wpl(tmp_path / "f.waypoints", MISSION))[MF.MISSION]
+    assert mission_upload(v, items)[0] == 0
+    v.param_set("COM_DISARM_PRFLT", -1)                          # lockstep-max: simulated time runs fast
+    res = v.arm()
+    assert res[0] == 0, res
+    res = v.set_mode("MISSION")
+    assert res[0] == 0, res
+    reached, disarmed = set(), False
+    end = time.monotonic() + 60
+    while time.monotonic() < end and not disarmed:
+        msg = v.recv(["MISSION_ITEM_REACHED", "HEARTBEAT"], 1.0)
+        if msg is None:
+            continue
+        if msg.get_type() == "MISSION_ITEM_REACHED":
+            reached.add(msg.seq)
+        elif not msg.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED and reached:
+            disarmed = True
+    assert reached == set(range(len(MISSION))) and disarmed
+    assert any("mission item 4 reached" in t for t in v.texts) or 4 in reached
