@@ -186,11 +186,15 @@ def mission_upload(v: Vehicle, items, mission_type: int = 0, timeout_s: float = 
     conn.mav.mission_count_send(v.target_system, v.target_component, len(items), mission_type)
     end = time.monotonic() + timeout_s
     last_heard = time.monotonic()
+    last_sent = None                 # the last item sent: sent again when the final ACK seems lost
     while time.monotonic() < end:
-        msg = v.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], 0.5)
+        msg = v.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], 0.2)
         if msg is None:
-            if time.monotonic() - last_heard > 1.0:      # the count may have been lost: send it again
-                conn.mav.mission_count_send(v.target_system, v.target_component, len(items), mission_type)
+            if time.monotonic() - last_heard > 0.5:
+                if last_sent is not None and last_sent[0] == len(items) - 1:
+                    conn.mav.send(last_sent[1])      # the vehicle answers the last item with its ACK again
+                else:                                # the count may have been lost: send it again
+                    conn.mav.mission_count_send(v.target_system, v.target_component, len(items), mission_type)
                 last_heard = time.monotonic()
             continue
         last_heard = time.monotonic()
@@ -204,13 +208,16 @@ def mission_upload(v: Vehicle, items, mission_type: int = 0, timeout_s: float = 
         it = items[msg.seq]
         if msg.get_type() == "MISSION_REQUEST_INT":
             s = _mission_scale(it.frame)
-            conn.mav.mission_item_int_send(v.target_system, v.target_component, msg.seq, it.frame, it.command,
-                                           1 if msg.seq == 0 else 0, it.autocontinue, *it.params,
-                                           int(round(it.x * s)), int(round(it.y * s)), it.z, mission_type)
+            out = m.MAVLink_mission_item_int_message(v.target_system, v.target_component, msg.seq, it.frame,
+                                                     it.command, 1 if msg.seq == 0 else 0, it.autocontinue,
+                                                     *it.params, int(round(it.x * s)), int(round(it.y * s)), it.z,
+                                                     mission_type)
         else:
-            conn.mav.mission_item_send(v.target_system, v.target_component, msg.seq, it.frame, it.command,
-                                       1 if msg.seq == 0 else 0, it.autocontinue, *it.params, it.x, it.y, it.z,
-                                       mission_type)
+            out = m.MAVLink_mission_item_message(v.target_system, v.target_component, msg.seq, it.frame, it.command,
+                                                 1 if msg.seq == 0 else 0, it.autocontinue, *it.params, it.x, it.y,
+                                                 it.z, mission_type)
+        conn.mav.send(out)
+        last_sent = (msg.seq, out)
     raise ClientError(f"upload of {len(items)} items: no MISSION_ACK within {timeout_s:g} s")
 
 

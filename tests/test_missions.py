@@ -2,11 +2,6 @@
 pymavlink's mavwp, and flying a mission to completion."""
 import math
 import os
-import random
-import socket
-import subprocess
-import sys
-import threading
 import time
 
 import pytest
@@ -15,9 +10,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil, mavwp  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
-from conftest import free_udp_port  # noqa: E402
 from gcs_tools import missionfile as MF  # noqa: E402
 from gcs_tools.client import Vehicle, mission_clear, mission_download, mission_upload  # noqa: E402
+from gcs_tools.relay import LossyRelay  # noqa: E402
 
 HOME_LAT, HOME_LON, HOME_ALT = 47.397742, 8.545594, 488.0
 R = 6378137.0
@@ -114,47 +109,6 @@ def test_second_count_mid_upload_restarts_and_a_dropped_upload_is_abandoned(vehi
     ack = v.recv(["MISSION_ACK"], 5.0)                                   # then silence: the vehicle gives up
     assert ack is not None and ack.type == 15
     assert len(mission_download(v)) == good_len
-
-
-class LossyRelay:
-    """UDP between one ground station and the vehicle, dropping and duplicating datagrams at random
-    (seeded), each way."""
-
-    def __init__(self, vehicle_addr, loss: float, dup: float, seed: int):
-        self.vehicle_addr, self.loss, self.dup = vehicle_addr, loss, dup
-        self.rng = random.Random(seed)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
-        self.port = self.sock.getsockname()[1]
-        self.client = None
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._pump, daemon=True)
-        self.thread.start()
-
-    def _pump(self):
-        while not self.stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (socket.timeout, OSError):
-                continue
-            if addr != self.vehicle_addr:
-                self.client = addr
-                dest = self.vehicle_addr
-            elif self.client is not None:
-                dest = self.client
-            else:
-                continue
-            if self.rng.random() < self.loss:
-                continue
-            self.sock.sendto(data, dest)
-            if self.rng.random() < self.dup:
-                self.sock.sendto(data, dest)
-
-    def close(self):
-        self.stop.set()
-        self.thread.join(2)
-        self.sock.close()
 
 
 def test_uploads_complete_exactly_through_a_lossy_link(vehicle):

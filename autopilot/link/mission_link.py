@@ -3,16 +3,18 @@
 Upload is driven by the vehicle: after ``MISSION_COUNT`` it requests each item with
 ``MISSION_REQUEST_INT`` (``MISSION_REQUEST`` once the ground station has answered with legacy
 ``MISSION_ITEM``), drops an out-of-order item and asks again for the one it expects, and asks
-again after ``RETRY_S`` of silence, up to ``RETRIES`` times; then it gives up with
+again after ``MIS_RETRY_S`` of silence, up to ``RETRIES`` times; then it gives up with
 ``MAV_MISSION_OPERATION_CANCELLED``. The list is validated whole when the last item arrives and
 replaces the old one only if every item is valid (atomic): an error ACK names the result
 (``UNSUPPORTED_FRAME``, ``INVALID_PARAM*``, ...) and a ``STATUSTEXT`` says what was wrong. A second
 ``MISSION_COUNT`` during an upload starts that upload again. Download, clear, set current are
 answered as the protocol says.
 
-The retry is faster than the spec's guideline (1.5 s, then 0.25 s per item, 5 retries): 0.1 s and
+The retry is faster than the spec's guideline (1.5 s, then 0.25 s per item, 5 retries): 0.05 s and
 20 retries keep a 100-item upload over a link that loses one packet in five each way to a few
-seconds; a loopback or LAN answers in well under a millisecond.
+seconds; a loopback or LAN answers in well under a millisecond (raise ``MIS_RETRY_S`` on a slow
+radio link). If the final ACK is lost, the ground station's repeated last item is answered with
+it again.
 """
 from __future__ import annotations
 
@@ -21,7 +23,6 @@ import time
 from ..commander import mission as MI
 from .mav import mavlink as m
 
-RETRY_S = 0.1
 RETRIES = 20
 OPERATION_CANCELLED = 15
 _TYPES = {MI.MISSION: "mission", MI.FENCE: "fence", MI.RALLY: "rally"}
@@ -41,7 +42,8 @@ def _raw_from_float(msg) -> MI.RawItem:
 class MissionLink:
     def __init__(self, gcs):
         self.gcs = gcs
-        self.up = None            # the upload in progress: dict(type, count, items, peer, sys, comp, next, tries, legacy)
+        self.up = None            # the upload in progress: dict(type, count, items, peer, src, tries, legacy, deadline)
+        self.done = None          # the last finished upload (src, type, count, result): its ACK may be lost
 
     @property
     def ap(self):
@@ -77,13 +79,17 @@ class MissionLink:
         seq = len(u["items"])
         cls = m.MAVLink_mission_request_message if u["legacy"] else m.MAVLink_mission_request_int_message
         self._send(cls(*u["src"], seq, u["type"]), u["peer"])
-        u["deadline"] = time.monotonic() + RETRY_S
+        u["deadline"] = time.monotonic() + self.ap.store["MIS_RETRY_S"]
 
     def on_item(self, msg, addr, is_int: bool) -> None:
         u = self.up
         mtype = getattr(msg, "mission_type", 0)
-        if u is None or mtype != u["type"] or (msg.get_srcSystem(), msg.get_srcComponent()) != u["src"]:
-            return                          # not part of an upload: ignore (a late duplicate)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if u is None or mtype != u["type"] or src != u["src"]:
+            d = self.done                   # the last item again: our ACK was lost, send it again
+            if u is None and d is not None and d[:2] == (src, mtype) and msg.seq == d[2] - 1:
+                self._ack(*src, d[3], mtype, addr)
+            return                          # otherwise not part of an upload: a late duplicate
         if not is_int:
             u["legacy"] = True
         expected = len(u["items"])
@@ -103,6 +109,7 @@ class MissionLink:
         result, text = self.ap.store_list(mtype, items)
         self.gcs.statustext(text, "info" if result == MI.ACCEPTED else "warning")   # the reason first, then the ACK
         self._ack(*src, result, mtype, addr)
+        self.done = (src, mtype, len(items), result)
 
     def service(self, now: float) -> None:
         u = self.up

@@ -1,0 +1,76 @@
+"""Mission upload speed: a 100-item mission on loopback and through a relay losing 20 % each way.
+
+    python bench/mission_upload.py [--items 100] [--repeat 5]
+
+Starts ``tandem sitl ground --lockstep-max`` on free ports and uploads with the project's client
+(``gcs_tools.client.mission_upload``), checking each upload by downloading it again. Targets
+(issue 4): under 1 s of wall time on loopback, under 5 s at 20 % loss. Prints medians and the
+worst, and their ratio to the targets.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from gcs_tools.client import Vehicle, mission_download, mission_upload  # noqa: E402
+from gcs_tools.missionfile import Item  # noqa: E402
+from gcs_tools.relay import LossyRelay  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--items", type=int, default=100)
+    ap.add_argument("--repeat", type=int, default=5)
+    a = ap.parse_args()
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "ground", "--lockstep-max", "--gcs",
+                          f"127.0.0.1:{port}", "--out", "runs/bench-mission-upload"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if "ready" not in p.stdout.readline():
+        sys.exit(f"sitl did not start: {p.stderr.read()}")
+    lat0, lon0 = 47.397742, 8.545594
+    items = [Item(3, 16, (0.0, 1.0, 0.0, 0.0), lat0 + math.degrees((1.0 + i) / 6378137.0), lon0, 5.0 + i % 9)
+             for i in range(a.items)]
+    try:
+        v = Vehicle(f"udpin:127.0.0.1:{port}", 10.0)
+        results = {}
+        for name, loss in (("loopback", 0.0), ("20 % loss each way", 0.20)):
+            times = []
+            for k in range(a.repeat):
+                relay = None
+                client = v
+                if loss:
+                    v.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+                    relay = LossyRelay(next(iter(v.conn.clients)), loss, 0.0, seed=k)
+                    client = Vehicle(f"udpout:127.0.0.1:{relay.port}", 20.0, source_system=250 - k)
+                t0 = time.perf_counter()
+                code, words = mission_upload(client, items, 0, timeout_s=120.0)
+                times.append(time.perf_counter() - t0)
+                if code != 0 or len(mission_download(client, 0, 120.0)) != a.items:
+                    sys.exit(f"{name}: upload failed: {words}")
+                if relay is not None:
+                    client.close()
+                    relay.close()
+            results[name] = times
+    finally:
+        p.terminate()
+        p.wait(30)
+    for (name, times), target in zip(results.items(), (1.0, 5.0)):
+        med = statistics.median(times)
+        print(f"{a.items}-item upload, {name}: median {med:.3f} s, worst {max(times):.3f} s over {a.repeat} "
+              f"(target < {target:g} s: median/target {med / target:.2f})")
+
+
+if __name__ == "__main__":
+    main()
