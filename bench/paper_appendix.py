@@ -50,7 +50,7 @@ def one(config: str, feedback: str, wind: float, seed: int, out: Path) -> dict:
     scenario, controller = CONFIGS[config]
     d = out / f"{config}-{feedback}-w{wind:g}-s{seed}"
     s = fly(scenario, controller=controller, seed=seed, feedback=feedback, out=str(d),
-            sets=[f"wind.intensity={wind}"])
+            sets=[f"wind.intensity={wind}"], plots=False)
     ap, sim = Log(s["logs"]["autopilot"]), Log(s["logs"]["simulator"])
     skip = analysis.summarize(ap, sim, skip_s=20.0)
     return {"config": config, "feedback": feedback, "wind": wind, "seed": seed,
