@@ -170,6 +170,7 @@ from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Tuple
 
 from .interface import ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState, safe_output
+from .command_filter import wrap_pi
 from .mixer import mix_desaturate
 
 __all__ = ["PIDParams", "PIDState", "PIDController", "make_pid_controller", "mix_desaturate"]
@@ -306,15 +307,6 @@ class PIDState(NamedTuple):
     acc_z_sp_prev: float  # vertical acceleration setpoint of the previous tick (updateHoverThrust)
     ready: bool = False  # False until the first tick seeds the filters
     t_s: float = 0.0
-
-
-def _wrap_pi(a: float) -> float:
-    if -_PI < a <= _PI:
-        return a
-    a = math.fmod(a + _PI, _TWO_PI)
-    if a <= 0.0:
-        a += _TWO_PI
-    return a - _PI
 
 
 class PIDController:
@@ -462,7 +454,7 @@ class PIDController:
         # ---- attitude P -> rate setpoint ----
         e_th = th_d - th
         if e_th > _PI or e_th <= -_PI:
-            e_th = _wrap_pi(e_th)
+            e_th = wrap_pi(e_th)
         q_sp = Katt * e_th
         if q_sp > qmax:
             q_sp = qmax
