@@ -155,3 +155,33 @@ def test_the_tandem_client_commands(sitl, tmp_path):
     assert r.returncode == 1 and "denied" in r.stdout and "not armed" in r.stdout
     r = run("land")
     assert r.returncode == 1 and "not flying" in r.stdout
+
+
+def test_ground_station_loss_while_flying_returns_to_launch(sitl):
+    conn, _, _ = sitl
+    for name, value in ((b"COM_GCS_TO", 1.0), (b"COM_GCSL_ACT", 2.0), (b"COM_DISARM_PRFLT", -1.0)):
+        conn.mav.param_set_send(1, 1, name, value, m.MAV_PARAM_TYPE_REAL32)
+        assert _wait(conn, "PARAM_VALUE", lambda v: v.param_id == name.decode()).param_value == value
+
+    def beat():
+        conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
+    beat()
+    assert _command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
+    beat()
+    assert _command(conn, m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 3.0).result == m.MAV_RESULT_ACCEPTED
+    end = time.monotonic() + 20
+    while time.monotonic() < end:                 # climb while the ground station keeps beating
+        beat()
+        p = conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.3)
+        if p is not None and abs(p.z + 3.0) < 0.3:
+            break
+    texts = []
+    end = time.monotonic() + 30                   # now silence: lost after 1 s, then RTL and landing
+    while time.monotonic() < end and "disarmed" not in texts:
+        t = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+        if t is not None:
+            texts.append(t.text)
+    assert "ground station lost: rtl" in texts and "mode HOLD -> RTL" in texts and "disarmed" in texts
+    beat()
+    assert _wait(conn, "STATUSTEXT", lambda t: t.text == "ground station regained") is not None
+    conn.mav.param_set_send(1, 1, b"COM_GCSL_ACT", 0.0, m.MAV_PARAM_TYPE_REAL32)

@@ -90,6 +90,7 @@ class GcsLink:
         self.missions = MissionLink(self)
         self._reached_sent = 0
         self.last_gcs_heartbeat_s: float | None = None
+        self.gcs_lost = False
         self._boot = time.monotonic()
 
     def fileno(self) -> int:
@@ -201,10 +202,26 @@ class GcsLink:
         for _ in range(min(len(self._param_queue), 20)):   # paced: twenty PARAM_VALUEs per call
             self._send_param(self._param_queue.pop(0))
         self.missions.service(now)
+        self._check_gcs_loss(now)
         reached = self.ap.commander.reached
         while self._reached_sent < len(reached):
             self._send(m.MAVLink_mission_item_reached_message(reached[self._reached_sent][1]))
             self._reached_sent += 1
+
+    def _check_gcs_loss(self, now: float) -> None:
+        """A ground station that sent heartbeats and went quiet for COM_GCS_TO is lost (wall time:
+        the one place the autopilot's behaviour depends on it); COM_GCSL_ACT says what to do."""
+        last = self.last_gcs_heartbeat_s
+        if last is None or self.gcs_lost or now - last < self.ap.store["COM_GCS_TO"]:
+            return
+        self.gcs_lost = True
+        act = int(self.ap.store["COM_GCSL_ACT"])
+        what = ("nothing", "hold", "rtl", "land")[act]
+        if act and self.ap.airborne():
+            ok, why = self.ap.request(what)
+            self.ap._event(self.ap.t_us / 1e6, f"ground station lost: {what}" + ("" if ok else f" refused ({why})"))
+        else:
+            self.ap._event(self.ap.t_us / 1e6, "ground station lost")
 
     # -- receiving ------------------------------------------------------------------------------
     def poll(self) -> None:
@@ -239,6 +256,9 @@ class GcsLink:
         if t == "HEARTBEAT":
             if msg.type == m.MAV_TYPE_GCS:
                 self.last_gcs_heartbeat_s = time.monotonic()
+                if self.gcs_lost:
+                    self.gcs_lost = False
+                    self.statustext("ground station regained")
             return
         if not self._for_us(msg):
             return
