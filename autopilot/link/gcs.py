@@ -4,6 +4,9 @@ It sends to a default address (``127.0.0.1:14550``) and to whoever talks to it. 
 wall time whatever the simulation speed: that is what a ground station expects, and the one
 place where the autopilot reads the wall clock (link timing only, never control).
 
+``PROTOCOL_VERSION`` (300) is not in pymavlink's common dialect: a request for it is answered
+``UNSUPPORTED``, which MAVSDK and QGroundControl take as MAVLink 2 without negotiation.
+
 Served: heartbeat; telemetry (``SYS_STATUS``, ``EXTENDED_SYS_STATE``, ``ATTITUDE``,
 ``LOCAL_POSITION_NED``, ``GLOBAL_POSITION_INT``, ``HOME_POSITION``, ``MISSION_CURRENT``) at PX4's
 rates, changeable with ``MAV_CMD_SET_MESSAGE_INTERVAL``; ``STATUSTEXT`` on events; the command
@@ -61,6 +64,11 @@ class _Cached:
     result: int
     confirmation: int
     wall_s: float
+
+
+def _int(v: float, default: int = 0) -> int:
+    """A command parameter as a whole number; NaN (MAVSDK's 'unused') and inf give the default."""
+    return int(round(v)) if math.isfinite(v) else default
 
 
 def _param_type(p: P.Param) -> int:
@@ -335,8 +343,8 @@ class GcsLink:
     def _run_command(self, msg, cmd: int, p, is_int: bool) -> int:
         p1, p2, p3, p4, (x, y, z) = p
         if cmd == m.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = int(round(p2)) == FORCE_MAGIC
-            return self._request("arm" if p1 >= 0.5 else "disarm", force=force)
+            force = _int(p2) == FORCE_MAGIC
+            return self._request("arm" if _int(p1) == 1 else "disarm", force=force)
         if cmd == m.MAV_CMD_NAV_TAKEOFF:
             alt = None
             if z is not None and math.isfinite(z) and z != 0.0:
@@ -355,20 +363,20 @@ class GcsLink:
         if cmd == m.MAV_CMD_MISSION_START:
             return self._request("mission_start")
         if cmd == m.MAV_CMD_DO_SET_MISSION_CURRENT:
-            ok, why = self.missions.set_current(int(round(p1)))
+            ok, why = self.missions.set_current(_int(p1, -1))
             return m.MAV_RESULT_ACCEPTED if ok else self._refuse(why)
         if cmd == m.MAV_CMD_DO_SET_MODE:
-            main, sub = int(round(p2)), int(round(p3))
+            main, sub = _int(p2), _int(p3)
             custom = M.px4(main, sub) if sub != 0 else main   # PX4 (main, sub) or an ArduCopter number
             ok, why = self._set_mode(custom)
             return m.MAV_RESULT_ACCEPTED if ok else self._refuse(why)
         if cmd == m.MAV_CMD_REQUEST_MESSAGE:
-            return self._request_message(int(round(p1)), msg)
+            return self._request_message(_int(p1, -1), msg)
         if cmd == m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._after_ack.append(self._autopilot_version())
             return m.MAV_RESULT_ACCEPTED
         if cmd == m.MAV_CMD_SET_MESSAGE_INTERVAL:
-            mid, us = int(round(p1)), p2
+            mid, us = _int(p1, -1), p2 if math.isfinite(p2) else 0.0
             if mid not in DEFAULT_INTERVALS:
                 return self._refuse(f"message interval: message {mid} is not streamed")
             self.intervals[mid] = DEFAULT_INTERVALS[mid] if us == 0 else (0.0 if us < 0 else us / 1e6)
@@ -378,8 +386,6 @@ class GcsLink:
     def _request_message(self, mid: int, msg) -> int:
         if mid == m.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             self._after_ack.append(self._autopilot_version())
-        elif mid == m.MAVLINK_MSG_ID_PROTOCOL_VERSION:
-            self._after_ack.append(m.MAVLink_protocol_version_message(200, 100, 200, bytes(8), bytes(8)))
         elif mid == m.MAVLINK_MSG_ID_HOME_POSITION:
             self._after_ack.append(self.home_position())
         elif mid in DEFAULT_INTERVALS:
