@@ -5,7 +5,8 @@
 - ``/sim/truth``: state at full precision, actual rotor thrusts, rotor commands, armed, wind force
   and moment (``rate_hz``);
 - ``/sim/pose``: the vehicle as ``foxglove.FrameTransform`` (``world`` -> ``vehicle``; world x
-  forward, y left, z up, so Foxglove's 3D panel shows the flight in the x-z plane) (``rate_hz``);
+  forward, y left, z up, so Foxglove's 3D panel shows the flight in the x-z plane) (``rate_hz``,
+  at most 50 Hz);
 - ``/sim/plant``: every plant parameter, at the start and after each change;
 - ``/sim/events``: plant changes, touch-downs, crashes; ``/sim/log``: the same as ``foxglove.Log``;
 - ``/sim/link``: once a simulated second, the link counters.
@@ -51,6 +52,16 @@ SCHEMAS = {
 }
 
 
+# The per-frame records, formatted directly (about 3x cheaper than json.dumps, and fixed
+# precision compresses better): micrometres, microradians, 10 uN. Values are finite by
+# construction; a non-finite one falls back to json.dumps with null.
+_TRUTH_FMT = ('{"t_s":%.6f,"x_m":%.6f,"z_m":%.6f,"th_rad":%.7f,"xd_mps":%.6f,"zd_mps":%.6f,"thd_radps":%.7f,'
+              '"T_L_N":%.5f,"T_R_N":%.5f,"u_L":%.6f,"u_R":%.6f,"armed":%s,"F_W_N":%.5f,"M_W_Nm":%.5f}')
+_POSE_FMT = ('{"timestamp":{"sec":%d,"nsec":%d},"parent_frame_id":"world","child_frame_id":"vehicle",'
+             '"translation":{"x":%.6f,"y":0.0,"z":%.6f},"rotation":{"x":0.0,"y":%.8f,"z":0.0,"w":%.8f}}')
+POSE_MAX_HZ = 50.0   # the 3D view needs no more, whatever the truth rate
+
+
 class TruthLog:
     def __init__(self, path: str, sim, seed: int, rate_hz: float):
         self._fh = open(path, "wb")
@@ -70,6 +81,8 @@ class TruthLog:
         self._sim = sim
         self._period_us = int(round(1e6 / rate_hz)) if rate_hz > 0 else 0
         self._next_us = 0
+        self._next_pose_us = 0
+        self._pose_period_us = max(self._period_us, int(round(1e6 / POSE_MAX_HZ)))
         self._next_link_us = 0
         self._events = 0
         self.plant(0)
@@ -108,16 +121,24 @@ class TruthLog:
         self._next_us = t_us + self._period_us
         s = frame.state
         uL, uR = cmd.fractions()
-        self._put("/sim/truth", t_us, {
-            "t_s": t_us / 1e6, "x_m": s[0], "z_m": s[1], "th_rad": s[2], "xd_mps": s[3], "zd_mps": s[4],
-            "thd_radps": s[5], "T_L_N": s[6], "T_R_N": s[7], "u_L": uL, "u_R": uR, "armed": cmd.armed,
-            "F_W_N": frame.F_W_N, "M_W_Nm": frame.M_W_Nm})
-        ns = t_us * 1000
+        t_s = t_us / 1e6
+        vals = (t_s, *s, uL, uR, frame.F_W_N, frame.M_W_Nm)
+        t_ns = t_us * 1000
+        if math.isfinite(sum(vals)):
+            self._w.add_message(self._ch["/sim/truth"], t_ns, (_TRUTH_FMT % (
+                t_s, s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], uL, uR, "true" if cmd.armed else "false",
+                frame.F_W_N, frame.M_W_Nm)).encode(), t_ns)
+        else:
+            self._put("/sim/truth", t_us, {k: (v if math.isfinite(v) else None) for k, v in zip(
+                ("t_s", "x_m", "z_m", "th_rad", "xd_mps", "zd_mps", "thd_radps", "T_L_N", "T_R_N", "u_L", "u_R",
+                 "F_W_N", "M_W_Nm"), vals)} | {"armed": cmd.armed})
+            return
+        if t_us < self._next_pose_us:
+            return
+        self._next_pose_us = t_us + self._pose_period_us
         h = -0.5 * s[2]   # nose-up pitch is a negative rotation about the left-pointing y axis
-        self._put("/sim/pose", t_us, {"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9},
-                                      "parent_frame_id": "world", "child_frame_id": "vehicle",
-                                      "translation": {"x": s[0], "y": 0.0, "z": s[1]},
-                                      "rotation": {"x": 0.0, "y": math.sin(h), "z": 0.0, "w": math.cos(h)}})
+        self._w.add_message(self._ch["/sim/pose"], t_ns, (_POSE_FMT % (
+            t_ns // 10**9, t_ns % 10**9, s[0], s[1], math.sin(h), math.cos(h))).encode(), t_ns)
 
     def close(self, summary: dict) -> None:
         self._w.add_metadata("summary", {k: json.dumps(v) for k, v in summary.items()})

@@ -59,7 +59,7 @@ def test_foxglove_pose_matches_the_truth(step_run):
     assert len(truth) == len(pose) > 100
     for t, p in zip(truth[::50], pose[::50]):
         assert p["translation"] == {"x": t["x_m"], "y": 0.0, "z": t["z_m"]}
-        assert 2 * math.atan2(-p["rotation"]["y"], p["rotation"]["w"]) == pytest.approx(t["th_rad"])
+        assert 2 * math.atan2(-p["rotation"]["y"], p["rotation"]["w"]) == pytest.approx(t["th_rad"], abs=2e-7)  # microradians
 
 
 def test_analyze_and_figures(step_run, tmp_path):
