@@ -9,7 +9,8 @@
   at most 50 Hz);
 - ``/sim/plant``: every plant parameter, at the start and after each change;
 - ``/sim/events``: plant changes, touch-downs, crashes; ``/sim/log``: the same as ``foxglove.Log``;
-- ``/sim/link``: once a simulated second, the link counters.
+- ``/sim/link``: once a simulated second, the link counters;
+- ``/sim/scene``: the scenario's obstacles (``[fence]``) as ``foxglove.SceneUpdate``, at the start.
 
 A chunk is flushed every simulated second, so a killed simulator leaves a readable file.
 """
@@ -49,6 +50,21 @@ SCHEMAS = {
                                       "message": {"type": "string"}, "name": {"type": "string"},
                                       "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0}}),
     "/sim/link": _obj("tandem.SimLink", {"t_s": _N, "counters": {"type": "object"}}),
+    "/sim/scene": _obj("foxglove.SceneUpdate", {
+        "deletions": {"type": "array"},
+        "entities": {"type": "array", "items": _obj("foxglove.SceneEntity", {
+            "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
+            "lifetime": _TIME, "frame_locked": {"type": "boolean"},
+            "cylinders": {"type": "array", "items": _obj("foxglove.CylinderPrimitive", {
+                "pose": _obj("foxglove.Pose", {"position": _VEC3, "orientation": _QUAT}), "size": _VEC3,
+                "bottom_scale": _N, "top_scale": _N,
+                "color": _obj("foxglove.Color", {"r": _N, "g": _N, "b": _N, "a": _N})})},
+            "lines": {"type": "array", "items": _obj("foxglove.LinePrimitive", {
+                "type": {"type": "integer", "enum": [0, 1, 2]}, "pose": _obj("foxglove.Pose", {"position": _VEC3, "orientation": _QUAT}),
+                "thickness": _N, "scale_invariant": {"type": "boolean"},
+                "points": {"type": "array", "items": _VEC3},
+                "color": _obj("foxglove.Color", {"r": _N, "g": _N, "b": _N, "a": _N}),
+                "colors": {"type": "array"}, "indices": {"type": "array"}})}})}}),
 }
 
 
@@ -86,6 +102,39 @@ class TruthLog:
         self._next_link_us = 0
         self._events = 0
         self.plant(0)
+        self._scene(sc.foreign.get("fence", {}))
+
+    def _scene(self, fence: dict) -> None:
+        """The scenario's obstacles (its [fence] circles and polygons in the x-z plane) for Foxglove's
+        3D panel: a circle is a thin cylinder whose axis is the plane's normal (world y)."""
+        if not isinstance(fence, dict):
+            return
+        zero = {"sec": 0, "nsec": 0}
+        red = {"r": 0.9, "g": 0.2, "b": 0.2, "a": 0.5}
+        axis_y = {"x": math.sin(math.pi / 4), "y": 0.0, "z": 0.0, "w": math.cos(math.pi / 4)}   # z axis -> world y
+        cyl, lines = [], []
+        for c in fence.get("circles", []) if isinstance(fence.get("circles"), list) else []:
+            try:
+                x, z, r = float(c["x_m"]), float(c["z_m"]), float(c["radius_m"])
+            except (KeyError, TypeError, ValueError):
+                continue
+            cyl.append({"pose": {"position": {"x": x, "y": 0.0, "z": z}, "orientation": axis_y},
+                        "size": {"x": 2 * r, "y": 2 * r, "z": 0.2}, "bottom_scale": 1.0, "top_scale": 1.0,
+                        "color": red if not c.get("inclusion") else {"r": 0.2, "g": 0.8, "b": 0.2, "a": 0.2}})
+        for poly in fence.get("polygons", []) if isinstance(fence.get("polygons"), list) else []:
+            try:
+                pts = [{"x": float(v[0]), "y": 0.0, "z": float(v[1])} for v in poly["vertices"]]
+            except (KeyError, TypeError, ValueError, IndexError):
+                continue
+            lines.append({"type": 1, "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                                              "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                          "thickness": 0.1, "scale_invariant": False, "points": pts, "color": red,
+                          "colors": [], "indices": []})
+        if not cyl and not lines:
+            return
+        self._put("/sim/scene", 0, {"deletions": [], "entities": [{
+            "timestamp": zero, "frame_id": "world", "id": "obstacles", "lifetime": zero, "frame_locked": True,
+            "cylinders": cyl, "lines": lines}]})
 
     def _put(self, topic: str, t_us: int, rec: dict) -> None:
         t_ns = t_us * 1000

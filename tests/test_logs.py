@@ -26,7 +26,8 @@ STEP = str(Path(__file__).parent / "data" / "step.toml")
 def step_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("run")
     s = fly(STEP, seed=2, out=str(d), sets=["scenario.duration_s=12", "wind.intensity=1",
-                                        "plant_change=[{t_s = 11.0, c_t = 0.95}]"])
+                                        "plant_change=[{t_s = 11.0, c_t = 0.95}]",
+                                        "fence.circles=[{x_m = 8.0, z_m = 6.0, radius_m = 1.0}]"])
     assert s["problems"] == []
     return s
 
@@ -51,6 +52,13 @@ def test_every_channel_round_trips_and_validates_against_its_schema(step_run):
     # the project's own reader gives the same messages
     ap = Log(step_run["logs"]["autopilot"])
     assert ap.complete and len(ap.get("/autopilot/estimate")) == len(ap.times_ns["/autopilot/estimate"])
+
+
+def test_scene_shows_the_scenario_obstacles(step_run):
+    scene = Log(step_run["logs"]["simulator"]).get("/sim/scene")
+    assert len(scene) == 1
+    (cyl,) = scene[0]["entities"][0]["cylinders"]
+    assert cyl["pose"]["position"] == {"x": 8.0, "y": 0.0, "z": 6.0} and cyl["size"]["x"] == 2.0
 
 
 def test_foxglove_pose_matches_the_truth(step_run):
