@@ -225,6 +225,26 @@ def mode_segments(ap: Log, series: Series) -> list[dict]:
     return segs
 
 
+def mission_timings(ap: Log, series: Series) -> list[dict]:
+    """Each mission item reached (from the autopilot's events), with the leg that led to it: its
+    duration and position error since the previous item (or since the mission started)."""
+    out = []
+    start = None
+    for r in ap.get("/autopilot/log"):
+        t = r["timestamp"]["sec"] + r["timestamp"]["nsec"] * 1e-9
+        msg = r["message"]
+        if msg.endswith("-> MISSION") and start is None:
+            start = t
+        if msg.startswith("mission item ") and msg.endswith(" reached"):
+            seq = int(msg.split()[2])
+            t0 = start if start is not None else (out[-1]["t_s"] if out else 0.0)
+            errs = [e for ts, e in zip(series.t_s, series.err_m) if t0 <= ts <= t]
+            rms, peak = _stats(errs)
+            out.append({"seq": seq, "t_s": t, "leg_s": t - t0, "rms_position_error_m": rms, "max_position_error_m": peak})
+            start = t
+    return out
+
+
 def _summary_meta(log: Log) -> dict:
     raw = log.metadata.get("summary", {})
     out = {}
@@ -248,7 +268,8 @@ def summarize(ap: Log, sim: Log, skip_s: float = 0.0) -> dict:
 
 
 def analyze(run: Run, skip_s: float = 0.0) -> dict:
-    """The fly summary and more: per-mode legs, re-convergence, pitch, saturation, EKF, NIS."""
+    """The fly summary and more: per-mode legs, mission item timings, re-convergence, pitch,
+    saturation, EKF, NIS."""
     ap, sim = run.ap, run.sim
     out = summarize(ap, sim, skip_s)
     s = position_errors(ap)
@@ -260,7 +281,8 @@ def analyze(run: Run, skip_s: float = 0.0) -> dict:
         "seed": _int(sim.metadata.get("run", {}).get("seed")), "feedback": ap_meta.get("feedback"),
         "sim_time_s": sim_sum.get("sim_time_s"), "wall_time_s": sim_sum.get("wall_time_s"),
         "real_time_factor": sim_sum.get("real_time_factor"),
-        "legs": mode_segments(ap, s), "reconvergence": reconvergence(s, changes),
+        "legs": mode_segments(ap, s), "mission_items": mission_timings(ap, s),
+        "reconvergence": reconvergence(s, changes),
         "estimates_per_phase": estimates_per_phase(ap, sim, _bounds(changes, end)),
         "pitch": pitch_tracking(ap), "saturation": saturation(ap, sim), "ekf": ekf_quality(ap),
         "logs_complete": {"autopilot": ap.complete, "simulator": sim.complete},

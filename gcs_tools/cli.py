@@ -88,6 +88,9 @@ def cmd_analyze(a) -> int:
               f"  peak {_fmt(p['max_position_error_m'])}")
     for leg in s["legs"]:
         print(f"  leg {leg['mode']:<10} {leg['t_start_s']:7.1f}-{leg['t_end_s']:7.1f} s  RMS {_fmt(leg['rms_position_error_m'])}")
+    for it in s["mission_items"]:
+        print(f"  mission item {it['seq']} reached at {it['t_s']:.1f} s after a {it['leg_s']:.1f} s leg, "
+              f"RMS {_fmt(it['rms_position_error_m'])}")
     for r in s["reconvergence"]:
         v = r["reconverged_after_s"]
         print(f"  re-converged {'after ' + format(v, '.1f') + ' s' if v is not None else 'never'} from the change at {r['t_change_s']:.1f} s")

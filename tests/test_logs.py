@@ -134,7 +134,7 @@ def _synthetic(tmp_path) -> analysis.Run:
         w.add_message(ch[topic], int(t * 1e9), json.dumps(rec).encode(), int(t * 1e9))
 
     fh, w, ch = writer(tmp_path / "autopilot.mcap", ["/autopilot/reference", "/autopilot/truth", "/autopilot/control",
-                                                     "/autopilot/estimate", "/autopilot/innovation"],
+                                                     "/autopilot/estimate", "/autopilot/innovation", "/autopilot/log"],
                        {"program": "tandem-autopilot", "controller": "full", "feedback": "truth"})
     for k in range(0, 2001):
         t = k * 0.01
@@ -147,6 +147,9 @@ def _synthetic(tmp_path) -> analysis.Run:
         if k % 10 == 0:
             put(w, ch, "/autopilot/innovation", t, {"t_s": t, "sensor": "baro", "y": [0.1], "nis": 1.0 if k % 20 else 6.0,
                                                     "gate": 10.8, "accepted": True})
+    for t, text in ((2.0, "mode HOLD -> MISSION"), (6.0, "mission item 0 reached"), (15.0, "mission item 1 reached")):
+        put(w, ch, "/autopilot/log", t, {"timestamp": {"sec": int(t), "nsec": 0}, "level": 2, "message": text,
+                                         "name": "autopilot", "file": "", "line": 0})
     w.finish()
     fh.close()
     fh, w, ch = writer(tmp_path / "sim.mcap", ["/sim/plant", "/sim/events", "/sim/truth"], {"program": "tandem-sim"})
@@ -167,6 +170,9 @@ def test_metrics_against_a_synthetic_run_with_known_answers(tmp_path):
     assert before["t_end_s"] == 10.0 and after["max_position_error_m"] == pytest.approx(0.1)
     assert s["rms_position_error_m"] == pytest.approx(math.sqrt((1000 * 0.09 + 1001 * 0.01) / 2001))
     assert s["reconvergence"] == [{"t_change_s": 10.0, "reconverged_after_s": 0.0}]
+    (m0, m1) = s["mission_items"]
+    assert (m0["seq"], m0["t_s"], m0["leg_s"]) == (0, 6.0, 4.0) and m0["rms_position_error_m"] == pytest.approx(0.3)
+    assert (m1["seq"], m1["leg_s"]) == (1, 9.0) and m1["max_position_error_m"] == pytest.approx(0.3)
     assert s["pitch"]["rms_pitch_error_rad"] == pytest.approx(0.02)
     assert s["saturation"]["commanded_saturation_fraction"] == pytest.approx(501 / 2001)
     assert s["ekf"]["rms_error"]["x_m"] == pytest.approx(0.05)
