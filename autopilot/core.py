@@ -91,6 +91,23 @@ def controller_params(name: str, ctl, store: P.ParamStore):
 
 
 @dataclass
+class OffboardSetpoint:
+    """The latest SET_POSITION_TARGET_LOCAL_NED, in plane coordinates; a field the message
+    masks is taken from the vehicle (position) or zero (velocity, acceleration)."""
+    x_m: float | None = None
+    z_m: float | None = None
+    xd_mps: float | None = None
+    zd_mps: float | None = None
+    xdd_mps2: float | None = None
+    zdd_mps2: float | None = None
+    here: tuple = (0.0, 0.0)          # where the vehicle was when the setpoint came
+
+    def sample(self, t_s: float) -> Reference:
+        return Reference(self.here[0] if self.x_m is None else self.x_m, self.xd_mps or 0.0, self.xdd_mps2 or 0.0,
+                         self.here[1] if self.z_m is None else self.z_m, self.zd_mps or 0.0, self.zdd_mps2 or 0.0)
+
+
+@dataclass
 class TickOutput:
     left: float
     right: float
@@ -120,6 +137,8 @@ class Autopilot:
         self.last: TickOutput | None = None
         self._pending: list = []       # ground-station requests, carried out at the next tick
         self.lists = {0: [], 1: [], 2: []}   # mission, fence, rally as uploaded (raw items), for download
+        self.offboard_sp: OffboardSetpoint | None = None
+        self.offboard_wall_s = -1e9          # when the last setpoint came (wall clock: a link timer)
         self.fence: list = []
         self.rally: list = []
 
@@ -269,6 +288,11 @@ class Autopilot:
             why = MI.startable(cmd.mission, not self.airborne())
             if why:
                 return False, f"mission start refused: {why}"
+        elif action == "offboard":
+            if not armed:
+                return False, "offboard refused: not armed"
+            if self.offboard_sp is None or kw["now_s"] - self.offboard_wall_s > self.store["COM_OF_LOSS_T"]:
+                return False, "offboard refused: no recent SET_POSITION_TARGET_LOCAL_NED (send setpoints first)"
         elif action == "set_current":
             if not 0 <= kw["seq"] < len(cmd.mission):
                 return False, f"set current refused: item {kw['seq']} is not in the mission of {len(cmd.mission)}"
@@ -295,6 +319,8 @@ class Autopilot:
             cmd.hold(t_s, vs.x_m, vs.z_m)
         elif action == "mission_start":
             cmd.start_mission(t_s, vs.x_m, vs.z_m)
+        elif action == "offboard":
+            cmd.offboard(t_s, self.offboard_sp)
         elif action == "set_current":
             if cmd.mode == "MISSION":
                 cmd.start_mission(t_s, vs.x_m, vs.z_m, kw["seq"])

@@ -157,6 +157,41 @@ def test_the_tandem_client_commands(sitl, tmp_path):
     assert r.returncode == 1 and "not flying" in r.stdout
 
 
+def test_offboard_setpoints_fly_the_vehicle_and_their_loss_holds(sitl):
+    conn, _, _ = sitl
+    for name, value in ((b"COM_DISARM_PRFLT", -1.0), (b"COM_OF_LOSS_T", 0.5)):
+        conn.mav.param_set_send(1, 1, name, value, m.MAV_PARAM_TYPE_REAL32)
+        assert _wait(conn, "PARAM_VALUE", lambda v: v.param_id == name.decode()).param_value == value
+
+    def setpoint(x, z):
+        conn.mav.set_position_target_local_ned_send(0, 1, 1, m.MAV_FRAME_LOCAL_NED, 0b0000_1111_1111_1000,
+                                                    x, 0.0, -z, 0, 0, 0, 0, 0, 0, 0, 0)
+    conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
+    assert _command(conn, m.MAV_CMD_DO_SET_MODE, 1 | 128, 6, 0).result == m.MAV_RESULT_DENIED   # no setpoints yet
+    assert _command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
+    setpoint(0.0, 3.0)
+    assert _command(conn, m.MAV_CMD_DO_SET_MODE, 1 | 128, 6, 0).result == m.MAV_RESULT_ACCEPTED   # PX4 OFFBOARD
+    end = time.monotonic() + 20
+    reached = False
+    while time.monotonic() < end and not reached:          # stream setpoints at ~20 Hz: 3 m up, then 2 m ahead
+        target = (0.0, 3.0) if time.monotonic() < end - 15 else (2.0, 3.0)
+        setpoint(*target)
+        conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
+        p = conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.05)
+        reached = p is not None and target == (2.0, 3.0) and abs(p.x - 2.0) < 0.3 and abs(p.z + 3.0) < 0.3
+    assert reached
+    texts = []
+    end = time.monotonic() + 5                              # the stream stops: hold
+    while time.monotonic() < end and "offboard setpoints lost: hold" not in texts:
+        conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
+        t = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.2)
+        if t is not None:
+            texts.append(t.text)
+    assert "offboard setpoints lost: hold" in texts
+    assert _command(conn, m.MAV_CMD_NAV_LAND).result == m.MAV_RESULT_ACCEPTED
+    assert _wait(conn, "HEARTBEAT", lambda h: not h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, timeout=30) is not None
+
+
 def test_ground_station_loss_while_flying_returns_to_launch(sitl):
     conn, _, _ = sitl
     for name, value in ((b"COM_GCS_TO", 1.0), (b"COM_GCSL_ACT", 2.0), (b"COM_DISARM_PRFLT", -1.0)):

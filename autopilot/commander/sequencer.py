@@ -24,7 +24,7 @@ from .. import params as P
 from ..planning.reference import Descent, Hold, MinJerk, PaperCircle
 
 STANDBY, TAKEOFF, HOLD, REFERENCE, LAND, LANDED = "STANDBY", "TAKEOFF", "HOLD", "REFERENCE", "LAND", "LANDED"
-RTL, MISSION = "RTL", "MISSION"
+RTL, MISSION, OFFBOARD = "RTL", "MISSION", "OFFBOARD"
 
 
 class PlanError(ValueError):
@@ -240,6 +240,10 @@ class Commander:
             return
         if self._phase == "hold" and t_s >= self._hold_until:
             self._begin_item(t_s, x, z)
+
+    def offboard(self, t_s: float, source) -> None:
+        """Fly the ground station's setpoints (``source.sample(t)``, see core.OffboardSetpoint)."""
+        self._set_mode(t_s, OFFBOARD, source)
 
     def idle_on_ground(self, t_s: float, x: float, disarm_after_s: float) -> None:
         """Armed on the ground, rotors at idle (no thrust); disarm after the delay (< 0: never)."""

@@ -211,10 +211,46 @@ class GcsLink:
             self._send_param(self._param_queue.pop(0))
         self.missions.service(now)
         self._check_gcs_loss(now)
+        self._check_offboard_loss(now)
         reached = self.ap.commander.reached
         while self._reached_sent < len(reached):
             self._send(m.MAVLink_mission_item_reached_message(reached[self._reached_sent][1]))
             self._reached_sent += 1
+
+    def _setpoint(self, msg) -> None:
+        """Offboard: a LOCAL_NED position, velocity and acceleration target, projected onto the plane."""
+        if msg.coordinate_frame != m.MAV_FRAME_LOCAL_NED:
+            self.statustext(f"setpoint ignored: frame {msg.coordinate_frame} (only LOCAL_NED, 1)", "warning")
+            return
+        mask = msg.type_mask
+        home = self.home
+        psi = math.radians(home.heading_deg)
+        c, s = math.cos(psi), math.sin(psi)
+
+        def along(n, e, d, bit):
+            if mask & bit or not all(map(math.isfinite, (n, e, d))):
+                return None, None
+            return n * c + e * s, -d
+        from ..core import OffboardSetpoint
+        vs = self.ap.last.state if self.ap.last is not None else None
+        x, z = along(msg.x, msg.y, msg.z, m.POSITION_TARGET_TYPEMASK_X_IGNORE)
+        xd, zd = along(msg.vx, msg.vy, msg.vz, m.POSITION_TARGET_TYPEMASK_VX_IGNORE)
+        xdd, zdd = along(msg.afx, msg.afy, msg.afz, m.POSITION_TARGET_TYPEMASK_AX_IGNORE)
+        here = (vs.x_m, vs.z_m) if vs is not None else (0.0, 0.0)
+        sp = OffboardSetpoint(x, z, xd, zd, xdd, zdd, here)
+        if self.ap.offboard_sp is not None and self.ap.commander.mode == "OFFBOARD" and x is None:
+            sp = OffboardSetpoint(x, z, xd, zd, xdd, zdd, self.ap.offboard_sp.here)
+        self.ap.offboard_sp = sp
+        self.ap.offboard_wall_s = time.monotonic()
+        if self.ap.commander.mode == "OFFBOARD":
+            self.ap.commander.source = sp     # the new setpoint takes over at once
+
+    def _check_offboard_loss(self, now: float) -> None:
+        ap = self.ap
+        if ap.commander.mode == "OFFBOARD" and now - ap.offboard_wall_s > ap.store["COM_OF_LOSS_T"]:
+            ok, why = ap.request("hold") if ap.airborne() else ap.request("land")
+            ap._event(ap.t_us / 1e6, "offboard setpoints lost: hold" if ok else f"offboard setpoints lost ({why})")
+            ap.offboard_wall_s = now + 1e9     # once
 
     def _check_gcs_loss(self, now: float) -> None:
         """A ground station that sent heartbeats and went quiet for COM_GCS_TO is lost (wall time:
@@ -291,6 +327,8 @@ class GcsLink:
                 self._send_param(idx, addr)
         elif t == "PARAM_SET":
             self._param_set(msg, addr)
+        elif t == "SET_POSITION_TARGET_LOCAL_NED":
+            self._setpoint(msg)
         elif t == "MISSION_COUNT":
             self.missions.on_count(msg, addr)
         elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
@@ -367,7 +405,10 @@ class GcsLink:
             return m.MAV_RESULT_ACCEPTED if ok else self._refuse(why)
         if cmd == m.MAV_CMD_DO_SET_MODE:
             main, sub = _int(p2), _int(p3)
-            custom = M.px4(main, sub) if sub != 0 else main   # PX4 (main, sub) or an ArduCopter number
+            # PX4 (main, sub) when a sub mode is given or the base mode carries the armed flag (MAVSDK
+            # sends 1|128 when armed); otherwise an ArduCopter number (pymavlink and MAVProxy send 1)
+            px4_style = sub != 0 or (_int(p1) & m.MAV_MODE_FLAG_SAFETY_ARMED)
+            custom = M.px4(main, sub) if px4_style else main
             ok, why = self._set_mode(custom)
             return m.MAV_RESULT_ACCEPTED if ok else self._refuse(why)
         if cmd == m.MAV_CMD_REQUEST_MESSAGE:
@@ -408,7 +449,7 @@ class GcsLink:
         if want == M.MISSION:
             return self.ap.request("mission_start")
         if want == M.OFFBOARD:
-            return False, "mode OFFBOARD refused: offboard setpoints are not supported yet"
+            return self.ap.request("offboard", now_s=time.monotonic())
         action = {M.TAKEOFF: "takeoff", M.HOLD: "hold", M.RTL: "rtl", M.LAND: "land"}[want]
         return self.ap.request(action)
 
