@@ -359,26 +359,11 @@ class SlidingController:
         else:
             ydd = -wn * wn * e - 2.0 * wn * yd
 
-        # ---- inner loop (eqs. 29-33) ----
+        # ---- inner loop (eqs. 29-33): the same inner_law the unit tests check ----
         b1 = st.a_in1
         b2 = st.a_in2
-        lt = p.lam_th
-        Pt = p.Phi_th
-        tht = th - y
-        if tht > _PI or tht <= -_PI:
-            tht = wrap_pi(tht)
-        thtd = thd - yd
-        s_th = thtd + lt * tht
-        thdd_r = ydd - lt * thtd
+        M, s_th, s_dth, _, _, thdd_r = inner_law(th, thd, y, yd, ydd, b1, b2, p)
         Yt2 = th if linear else _sin(th)
-        if p.k_th_balanced and b1 > 0.0:
-            kt = lt * Pt * b1
-        else:
-            kt = p.k_th
-        q = s_th / Pt
-        st_ = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
-        M = thdd_r * b1 + Yt2 * b2 - kt * st_ - p.k_D_th * s_th
-        s_dth = s_th - Pt * st_
 
         # ---- adaptation, explicit Euler over dt ----
         if p.adapt:
