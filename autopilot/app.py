@@ -4,7 +4,8 @@
                      [--feedback estimate|truth] [--param NAME=VALUE ...] [--log FILE]
 
 It connects to the simulator (default ``127.0.0.1:4560``), opens the session with a
-``HEARTBEAT`` (repeated until the first frame arrives), and runs one tick per ``HIL_SENSOR`` on
+``HEARTBEAT`` (repeated until the first frame arrives, for ``--wait-s``; the ground-station
+link is served meanwhile, so parameters and missions can be set before the clock starts), and runs one tick per ``HIL_SENSOR`` on
 the simulator's clock. A frame the simulator sends again (same ``time_usec``) is answered with
 the same reply, not run twice. The session ends when the simulator says so (``HEARTBEAT`` in
 ``MAV_STATE_POWEROFF``), or after ``COM_LINK_TO`` seconds of wall-clock silence.
@@ -64,6 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "whoever else talks to the vehicle is answered too")
     ap.add_argument("--gcs-bind", default="0.0.0.0:0",
                     help="local address of the ground-station link, HOST:PORT (default 0.0.0.0:0, a free port)")
+    ap.add_argument("--wait-s", type=float, default=60.0,
+                    help="wait this long (wall time) for the simulator's first frame, serving the ground station "
+                         "meanwhile (default 60; 0: for ever)")
+    ap.add_argument("--gcs-setup", action="store_true",
+                    help="leave the scenario's [autopilot] parameters to the ground station (tandem fly sets them "
+                         "over MAVLink before the simulator starts); they are still checked")
     ap.add_argument("--log", default=None, help="write the flight log (MCAP) to this file")
     ap.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of the per-tick log records (default 50)")
     ap.add_argument("--spin-us", type=float, default=2000.0,
@@ -97,13 +104,15 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
             if ap_sec["controller"] not in P.CONTROLLERS:
                 raise ValueError(f"{sc.path}: key 'autopilot.controller' = {ap_sec['controller']!r}: "
                                  f"must be one of {', '.join(P.CONTROLLERS)}")
-            overrides["CTL_TYPE"] = P.CONTROLLERS.index(ap_sec["controller"])
+            if not args.gcs_setup:
+                overrides["CTL_TYPE"] = P.CONTROLLERS.index(ap_sec["controller"])
         for k, v in ap_sec.get("params", {}).items():
             try:
                 P.check(k, v)
             except P.ParamError as e:
                 raise ValueError(f"{sc.path}: key 'autopilot.params.{k}' = {v!r}: {e}") from None
-            overrides[k] = v
+            if not args.gcs_setup or k in P.BOOT_ONLY:
+                overrides[k] = v
         where = sc.path
     else:
         where = "command line"
@@ -211,18 +220,21 @@ def run(args) -> int:
     try:
         link.hello()
         started = False
-        last_heard = time.perf_counter()
         while True:
             msgs = link.recv(0.2 if not started else timeout, idle)
             now = time.perf_counter()
-            if msgs is None:
-                if not started and now - last_heard < timeout:
-                    link.hello()          # the simulator may not be up yet
+            if not started:
+                if args.wait_s > 0 and now - wall0 > args.wait_s:
+                    outcome, code = f"no simulator within {args.wait_s:g} s", EXIT_SILENT
+                    break
+                if msgs is None:
+                    link.hello()          # the simulator may not be up yet (about every 0.2 s)
                     continue
-                outcome = f"simulator silent for {timeout:g} s" if started else f"no simulator within {timeout:g} s"
-                code = EXIT_SILENT
+                if not msgs:              # refused: nobody on the simulator's port yet
+                    continue
+            elif msgs is None:
+                outcome, code = f"simulator silent for {timeout:g} s", EXIT_SILENT
                 break
-            last_heard = now
             frame, gps, end = _decode_frame(msgs, home)
             pending_gps.extend(gps)
             if end:

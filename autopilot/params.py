@@ -25,6 +25,9 @@ class Param:
 
 
 CONTROLLERS = ("full", "nonadaptive", "linear", "pid", "lqr")
+# read once when the autopilot starts (the flight plane, the link's identity): a ground station
+# cannot change them in flight; give them with --param or in the scenario
+BOOT_ONLY = ("NAV_PLANE_HDG", "MAV_SYS_ID")
 
 # The defaults are the paper's Table IV gains with the documented fixes that keep the full
 # controller stable in unit-intensity wind (CTL_PHI_TH 0.5, CTL_KTH_BAL 1, CTL_CMD_WN 8,

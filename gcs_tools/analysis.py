@@ -256,6 +256,22 @@ def _summary_meta(log: Log) -> dict:
     return out
 
 
+def flown_controller(ap: Log) -> str | None:
+    """The controller in force when the vehicle first armed (a ground station may set CTL_TYPE after
+    the log opened, never while armed): the last /autopilot/params record before that, else the
+    start-up metadata."""
+    from autopilot.params import CONTROLLERS
+    recs = ap.get("/autopilot/params")
+    if recs:
+        armed_t = next((r["t_s"] for r in ap.get("/autopilot/reference") if r.get("armed")), math.inf)
+        rec = ([r for r in recs if r["t_s"] <= armed_t] or recs[:1])[-1]
+        try:
+            return CONTROLLERS[int(rec["params"]["CTL_TYPE"])]
+        except (KeyError, ValueError, IndexError, TypeError):
+            pass
+    return ap.metadata.get("run", {}).get("controller")
+
+
 def summarize(ap: Log, sim: Log, skip_s: float = 0.0) -> dict:
     """What ``tandem fly --json`` reports from the logs."""
     s = position_errors(ap)
@@ -277,7 +293,7 @@ def analyze(run: Run, skip_s: float = 0.0) -> dict:
     end = s.t_s[-1] if s.t_s else 0.0
     sim_sum, ap_meta = _summary_meta(sim), ap.metadata.get("run", {})
     out.update({
-        "scenario": sim.metadata.get("run", {}).get("scenario"), "controller": ap_meta.get("controller"),
+        "scenario": sim.metadata.get("run", {}).get("scenario"), "controller": flown_controller(ap),
         "seed": _int(sim.metadata.get("run", {}).get("seed")), "feedback": ap_meta.get("feedback"),
         "sim_time_s": sim_sum.get("sim_time_s"), "wall_time_s": sim_sum.get("wall_time_s"),
         "real_time_factor": sim_sum.get("real_time_factor"),

@@ -43,6 +43,14 @@ def cmd_fly(a) -> int:
         if pe.get("a_out_hat"):
             print(f"  a_hat_out {[round(v, 3) for v in pe['a_out_hat']]} (true {[round(v, 3) for v in pe.get('a_out_true', [])]})")
             print(f"  a_hat_in  {[round(v, 3) for v in pe['a_in_hat']]} (true {[round(v, 3) for v in pe.get('a_in_true', [])]})")
+        g = s.get("ground_station") or {}
+        if g:
+            up = ", ".join(f"{k} {n}" for k, n in g["uploaded"].items() if n) or "nothing"
+            started = {"scenario": "the scenario's [start]", "ground station": "this ground station",
+                       "none": "nobody (no mission, no [start])"}[g["start"]]
+            print(f"  ground station: {g['params_set']} parameters set, uploaded {up}; started by {started}"
+                  + (f"; mission items reached {len(g['reached'])}/{g['mission_items']}" if g["mission_items"] else "")
+                  + ("; landed and disarmed" if g["landed"] else ""))
         print(f"  logs: {s['logs']['autopilot']}, {s['logs']['simulator']}")
         if s.get("plots"):
             print(f"  plots: {', '.join(s['plots'])}")

@@ -30,24 +30,35 @@ def mode_name(custom_mode: int) -> str:
     return MODE_NAMES.get(((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF), f"custom {custom_mode}")
 
 
+def open_connection(connect: str, source_system: int = 255):
+    try:
+        return mavutil.mavlink_connection(connect, source_system=source_system, source_component=190, dialect="common")
+    except Exception as e:  # pymavlink raises bare exceptions on bad connection strings
+        raise ClientError(f"--connect {connect!r}: {e}") from None
+
+
+def local_port(conn) -> int:
+    """The UDP port a ``udpin:HOST:0`` connection was given."""
+    return conn.port.getsockname()[1]
+
+
 class Vehicle:
-    def __init__(self, connect: str = "udpin:0.0.0.0:14550", timeout_s: float = 10.0, source_system: int = 255):
+    def __init__(self, connect: str = "udpin:0.0.0.0:14550", timeout_s: float = 10.0, source_system: int = 255,
+                 conn=None, alive=None):
+        """``conn``: an open connection (from ``open_connection``) instead of ``connect``; ``alive()``:
+        while waiting for the heartbeat, False gives up early (the vehicle's process ended)."""
         self.timeout_s = timeout_s
-        try:
-            self.conn = mavutil.mavlink_connection(connect, source_system=source_system, source_component=190,
-                                                   dialect="common")
-        except Exception as e:  # pymavlink raises bare exceptions on bad connection strings
-            raise ClientError(f"--connect {connect!r}: {e}") from None
-        hb = self._wait_heartbeat(timeout_s)
+        self.conn = conn if conn is not None else open_connection(connect, source_system)
+        hb = self._wait_heartbeat(timeout_s, alive)
         if hb is None:
             raise ClientError(f"no vehicle heartbeat on {connect} within {timeout_s:g} s")
         self.target_system, self.target_component = hb.get_srcSystem(), hb.get_srcComponent()
         self.texts: list[str] = []
         self._chunks: dict = {}
 
-    def _wait_heartbeat(self, timeout_s: float):
+    def _wait_heartbeat(self, timeout_s: float, alive=None):
         end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
+        while time.monotonic() < end and (alive is None or alive()):
             msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
             if msg is not None and msg.type != m.MAV_TYPE_GCS and msg.autopilot != m.MAV_AUTOPILOT_INVALID:
                 return msg
@@ -118,6 +129,11 @@ class Vehicle:
             raise ClientError(f"mode {name!r}: unknown (known: {', '.join(MODES)})")
         main, sub = MODES[key]
         return self.command(m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+
+    def set_interval(self, message_id: int, rate_hz: float):
+        """MAV_CMD_SET_MESSAGE_INTERVAL (rate 0: the default, below 0: off)."""
+        us = 0.0 if rate_hz == 0 else (-1.0 if rate_hz < 0 else 1e6 / rate_hz)
+        return self.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, us)
 
     # -- parameters ---------------------------------------------------------------------------
     def param_list(self, timeout_s: float = 10.0) -> dict[str, float]:

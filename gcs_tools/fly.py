@@ -1,23 +1,48 @@
-"""``tandem fly``: start the simulator and the autopilot over UDP, fly a scenario, summarise.
+"""``tandem fly``: a ground station that starts the simulator and the autopilot, flies a scenario
+over MAVLink, and summarises the flight from the logs.
 
 Both programs run as processes of their own (``python -m simulator.app``, ``python -m
-autopilot.app``, the same as ``tandem-sim`` and ``tandem-autopilot``), the simulator on a free
-port. Each writes its MCAP log into the run's folder (``./runs/<time>-<scenario>-<controller>-s<seed>``
+autopilot.app``, the same as ``tandem-sim`` and ``tandem-autopilot``). In order:
+
+1. the autopilot starts first, with its ground-station link towards this process; it serves that
+   link while it waits for the simulator, so its clock has not started yet;
+2. over MAVLink: the scenario's parameters (``PARAM_SET``, each checked against the
+   ``PARAM_VALUE`` that comes back), then its fence, rally points and mission (the mission
+   protocol, ``gcs_tools.scenario_plan`` says how the scenario's sections become items);
+3. the simulator starts (lockstep, as fast as the two processes go); from here on simulated time
+   runs;
+4. a scenario with ``[start]`` arms and starts itself at the simulated times it gives, which is
+   deterministic; otherwise, with a mission, this ground station waits for the vehicle's pre-arm
+   checks (``SYS_STATUS``), arms and sends ``MAV_CMD_MISSION_START`` (when those commands land
+   depends on the wall clock, so such a flight is repeatable to a few ticks, not bit for bit);
+5. it follows ``MISSION_CURRENT`` and ``MISSION_ITEM_REACHED`` on the progress bar, and once the
+   vehicle has landed and disarmed (or the scenario's duration is reached) stops both processes.
+
+Each writes its MCAP log into the run's folder (``./runs/<time>-<scenario>-<controller>-s<seed>``
 unless ``--out`` says otherwise); the summary is computed from those logs.
 """
 from __future__ import annotations
 
 import json
 import os
+import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
 
+from autopilot.params import CONTROLLERS
+
 from . import analysis
+from .client import ClientError, Vehicle, local_port, mission_upload, mode_name, open_connection
 from .logs import Log
+from .missionfile import FENCE, MISSION, RALLY, save_wpl
 from .progress import Progress
+from .scenario_plan import GroundPlan, ScenarioPlanError, from_scenario
+
+PREARM_CHECK = 0x10000000      # MAV_SYS_STATUS_PREARM_CHECK: the vehicle's pre-arm checks pass
 
 
 class FlyError(RuntimeError):
@@ -48,57 +73,237 @@ def _follow(stream, lines: list, bar: Progress) -> None:
             except ValueError:
                 continue
             bar.total = total or bar.total
-            bar.update(t)
+            bar.update(t, bar.note() if callable(getattr(bar, "note", None)) else "")
         else:
             lines.append(line)
+
+
+def _free_udp_port() -> int:
+    """A free UDP port on loopback for the simulator (taken back at once: the simulator binds it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _collect(stream, lines: list) -> None:
+    for line in stream:
+        lines.append(line)
+
+
+def _stop(*procs) -> None:
+    for p in procs:
+        if p is not None and p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in procs:
+        if p is None:
+            continue
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def set_params(v, params: dict[str, float]) -> int:
+    """PARAM_SET each, checking the PARAM_VALUE that comes back; sets refused because of another
+    parameter (a MIN above its MAX) are tried again once the rest are in. Returns how many."""
+    todo = dict(params)
+    why: dict[str, str] = {}
+    for _ in range(3):
+        for name, value in list(todo.items()):
+            ok, now, text = v.param_set(name, value)
+            if ok:
+                del todo[name]
+            else:
+                why[name] = f"{text} (in force: {now:g})"
+        if not todo:
+            return len(params)
+    name = next(iter(todo))
+    raise FlyError(f"the vehicle refused {name} = {todo[name]:g}: {why[name]}")
+
+
+LIST_NAMES = {MISSION: "mission", FENCE: "fence", RALLY: "rally"}
+
+
+def _setup(v, plan: GroundPlan, d: Path, scenario_path: str) -> dict:
+    """Parameters, then fence, rally and mission, over MAVLink, before the simulator starts."""
+    n = set_params(v, plan.params)
+    uploaded = {}
+    for kind in (FENCE, RALLY, MISSION):
+        items = plan.lists[kind]
+        uploaded[LIST_NAMES[kind]] = len(items)
+        if not items:
+            continue
+        result, words = mission_upload(v, items, kind, timeout_s=20.0)
+        if result != 0:
+            raise FlyError(f"the vehicle refused the {LIST_NAMES[kind]} of {scenario_path}: {words}")
+    if plan.mission:
+        save_wpl(str(d / "mission.waypoints"), plan.mission)   # the same items, for `tandem mission upload`
+    return {"params_set": n, "uploaded": uploaded}
+
+
+class _Follow:
+    """What the ground station has seen of the flight."""
+
+    def __init__(self, n_items: int):
+        self.n_items = n_items
+        self.ready = self.armed = self.was_armed = False
+        self.mode = "?"
+        self.current = None
+        self.reached: list[int] = []
+        self.landed_state = None
+
+    def note(self) -> str:
+        item = f" item {self.current + 1}/{self.n_items}" if self.n_items and self.current is not None else ""
+        return f"{self.mode}{' armed' if self.armed else ''}{item}"
+
+    def see(self, msg) -> None:
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            self.armed = bool(msg.base_mode & 128)
+            self.was_armed |= self.armed
+            self.mode = mode_name(msg.custom_mode)
+        elif t == "SYS_STATUS":
+            self.ready = bool(msg.onboard_control_sensors_health & PREARM_CHECK)
+        elif t == "MISSION_CURRENT":
+            self.current = msg.seq
+        elif t == "MISSION_ITEM_REACHED":
+            if msg.seq not in self.reached:
+                self.reached.append(msg.seq)
+        elif t == "EXTENDED_SYS_STATE":
+            self.landed_state = msg.landed_state
+
+
+FOLLOW_TYPES = ["HEARTBEAT", "SYS_STATUS", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "EXTENDED_SYS_STATE"]
+
+
+def _arm_and_start(v, f: _Follow, has_mission: bool, wait_s: float = 30.0) -> str | None:
+    """Wait for the vehicle's pre-arm checks, arm, start the mission; None, or what went wrong."""
+    end = time.monotonic() + wait_s
+    while not f.ready:
+        if time.monotonic() > end:
+            return f"the vehicle was not ready to arm within {wait_s:g} s" + (f" ({v.texts[-1]})" if v.texts else "")
+        msg = v.recv(FOLLOW_TYPES, 0.1)
+        if msg is not None:
+            f.see(msg)
+    result, words = v.arm()
+    if result != 0:
+        return f"the vehicle refused to arm: {words}"
+    if has_mission:
+        result, words = v.start()
+        if result != 0:
+            return f"the vehicle refused to start the mission: {words}"
+    return None
 
 
 def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: str = "estimate",
         out: str | None = None, sets: list[str] = (), params: list[str] = (), log_rate_hz: float = 50.0,
         timeout_s: float = 3600.0, plots: bool = True) -> dict:
-    """Fly once; returns the summary (raises FlyError when a process could not start)."""
+    """Fly once as a ground station; returns the summary (raises FlyError when the flight could not
+    be set up: a bad scenario, a process that did not start, a refusal by the vehicle)."""
+    from simulator import scenario as scn
+    try:
+        sc = scn.load(scenario, list(sets))
+    except scn.ScenarioError as e:
+        raise FlyError(str(e)) from None
+    extra = list(params) + ([f"CTL_TYPE={CONTROLLERS.index(controller)}"] if controller else [])
+    try:
+        plan = from_scenario(sc, extra)
+    except ScenarioPlanError as e:
+        raise FlyError(str(e)) from None
+    unattended = "start" in sc.foreign          # the scenario arms and starts itself (deterministic)
     d = run_dir(out, scenario, controller, seed)
     sim_log, ap_log = d / "sim.mcap", d / "autopilot.mcap"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     set_args = [a for s in sets for a in ("--set", s)]
-    sim = subprocess.Popen([sys.executable, "-m", "simulator.app", "--scenario", scenario, "--seed", str(seed),
-                            "--port", "0", "--json", "--progress", "--log", str(sim_log),
-                            "--log-rate-hz", str(log_rate_hz), *set_args],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    line = sim.stdout.readline()
-    if "listening on udp" not in line:
-        sim.wait(10)
-        raise FlyError(f"the simulator did not start: {(line + sim.stderr.read()).strip()}")
-    port = int(line.split()[4].rsplit(":", 1)[1])
-    cmd = [sys.executable, "-m", "autopilot.app", "--sim", f"127.0.0.1:{port}", "--scenario", scenario, "--seed", str(seed),
-           "--gcs", "none",
+    try:
+        gcs_conn = open_connection("udpin:127.0.0.1:0")
+    except ClientError as e:
+        raise FlyError(str(e)) from None
+    sim_port = _free_udp_port()
+    cmd = [sys.executable, "-m", "autopilot.app", "--sim", f"127.0.0.1:{sim_port}", "--scenario", scenario,
+           "--seed", str(seed), "--gcs", f"127.0.0.1:{local_port(gcs_conn)}", "--gcs-setup", "--wait-s", "60",
            "--feedback", feedback, "--json", "--log", str(ap_log), "--log-rate-hz", str(log_rate_hz), *set_args]
-    if controller:
-        cmd += ["--controller", controller]
-    for p in params:
-        cmd += ["--param", p]
+    for k, val in plan.boot_params.items():
+        cmd += ["--param", f"{k}={val!r}"]
     wall0 = time.perf_counter()
     ap = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    ap_err_lines: list[str] = []
+    ap_out_lines: list[str] = []
+    collectors = [threading.Thread(target=_collect, args=(ap.stderr, ap_err_lines), daemon=True),
+                  threading.Thread(target=_collect, args=(ap.stdout, ap_out_lines), daemon=True)]
+    for t in collectors:
+        t.start()
+    sim = None
+    try:
+        try:
+            v = Vehicle(conn=gcs_conn, timeout_s=30.0, alive=lambda: ap.poll() is None)
+        except ClientError as e:
+            ap.poll()
+            raise FlyError(f"the autopilot did not answer: {_last_line(''.join(ap_err_lines)) or e}") from None
+        gs = _setup(v, plan, d, sc.path)
+        sim = subprocess.Popen([sys.executable, "-m", "simulator.app", "--scenario", scenario, "--seed", str(seed),
+                                "--port", str(sim_port), "--json", "--progress", "--log", str(sim_log),
+                                "--log-rate-hz", str(log_rate_hz), *set_args],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        line = sim.stdout.readline()
+        if "listening on udp" not in line:
+            sim.wait(10)
+            raise FlyError(f"the simulator did not start: {(line + sim.stderr.read()).strip()}")
+    except BaseException:
+        _stop(sim, ap)
+        gcs_conn.close()
+        raise
+    follow = _Follow(len(plan.mission))
+    for mid, hz in ((0, 20.0), (1, 50.0), (245, 20.0), (42, 20.0)):   # HEARTBEAT, SYS_STATUS, EXT_SYS_STATE, MISSION_CURRENT
+        try:
+            v.set_interval(mid, hz)
+        except ClientError:
+            pass
     bar = Progress(f"flying {Path(scenario).stem}", 1.0, " s")
+    bar.note = follow.note
     sim_err_lines: list[str] = []
+    sim_out_lines: list[str] = []
     reader = threading.Thread(target=_follow, args=(sim.stderr, sim_err_lines, bar), daemon=True)
     reader.start()
+    collectors.append(threading.Thread(target=_collect, args=(sim.stdout, sim_out_lines), daemon=True))
+    collectors[-1].start()
+    problems: list[str] = []
+    started = unattended or not plan.mission
+    gs["start"] = "scenario" if unattended else ("ground station" if plan.mission else "none")
+    end = time.monotonic() + timeout_s
     try:
-        sim_out = sim.stdout.read()
-        sim.wait(timeout=timeout_s)
-        ap_out, ap_err = ap.communicate(timeout=30)
-    except subprocess.TimeoutExpired:
-        sim.kill()
-        ap.kill()
-        raise FlyError(f"the flight did not end within {timeout_s:g} s") from None
+        while sim.poll() is None:
+            if time.monotonic() > end:
+                problems.append(f"the flight did not end within {timeout_s:g} s")
+                break
+            if not started:
+                started = True
+                why = _arm_and_start(v, follow, bool(plan.mission))
+                if why:
+                    problems.append(why)
+                    break
+            msg = v.recv(FOLLOW_TYPES, 0.1)
+            if msg is None:
+                continue
+            follow.see(msg)
+            if follow.was_armed and not follow.armed:
+                break                  # landed and disarmed: the flight is over
     finally:
+        _stop(sim)
+        try:
+            ap.wait(30)
+        except subprocess.TimeoutExpired:
+            _stop(ap)
         reader.join(timeout=5)
         bar.close()
-    sim_err = "".join(sim_err_lines)
+        v.close()
     wall = time.perf_counter() - wall0
-    sim_sum = _last_json(sim_out)
-    ap_sum = _last_json(ap_out)
-    problems = []
+    for t in collectors:           # both processes have ended: their pipes are at EOF
+        t.join(timeout=5)
+    sim_sum = _last_json("".join(sim_out_lines))
+    ap_sum = _last_json("".join(ap_out_lines))
+    sim_err, ap_err = "".join(sim_err_lines), "".join(ap_err_lines)
     if sim.returncode != 0:
         problems.append(f"tandem-sim exited {sim.returncode}: {_last_line(sim_err)}")
     if ap.returncode != 0:
@@ -115,6 +320,9 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
             from .plots import plot_run
             summary["plots"] = plot_run(run, str(d))
     summary["crashed"] = bool((sim_sum or {}).get("crashed", summary.get("crashed", False)))
+    gs.update({"mission_items": len(plan.mission), "reached": follow.reached, "was_armed": follow.was_armed,
+               "landed": follow.was_armed and not follow.armed, "statustext": v.texts[-20:]})
+    summary["ground_station"] = gs
     summary["logs"] = {"autopilot": str(ap_log), "simulator": str(sim_log)}
     summary["exit_codes"] = {"simulator": sim.returncode, "autopilot": ap.returncode}
     summary["problems"] = problems

@@ -123,9 +123,12 @@ class EkfParams:
     baro_sigma_m: float = 0.1
     # Innovation gate: chi-square quantile of the NIS (per measurement dimension).
     gate_probability: float = 0.999
-    # Consecutive rejections after which the measured components are reset to the measurement.
-    gps_max_consecutive_rejects: int = 30
-    baro_max_consecutive_rejects: int = 100
+    # Consecutive rejections after which the measured components are reset to the measurement:
+    # half a second of each sensor (GPS at 10 Hz, baro at 50 Hz). A touchdown stops the vehicle
+    # within one IMU sample, which the filter cannot see; it must not then reject the sensors for
+    # long while it believes it is still descending through the ground.
+    gps_max_consecutive_rejects: int = 5
+    baro_max_consecutive_rejects: int = 25
     # Delayed measurements: compare with the buffered state at the sample time.
     delay_compensation: bool = True
     history_length_s: float = 0.5

@@ -138,6 +138,8 @@ class GcsLink:
         if c.mode not in (STANDBY,):
             base |= m.MAV_MODE_FLAG_AUTO_ENABLED | m.MAV_MODE_FLAG_GUIDED_ENABLED | m.MAV_MODE_FLAG_STABILIZE_ENABLED
         state = m.MAV_STATE_ACTIVE if c.armed else m.MAV_STATE_STANDBY
+        if self.ap.last is None:
+            state = m.MAV_STATE_BOOT          # no frame from the simulator yet
         if self.ap.faults and c.armed:
             state = m.MAV_STATE_CRITICAL
         return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_GENERIC, base,
@@ -156,6 +158,8 @@ class GcsLink:
             healthy = m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             healthy |= m.MAV_SYS_STATUS_SENSOR_GPS if h.gps_fresh else 0
             healthy |= m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE if h.baro_fresh else 0
+            present |= m.MAV_SYS_STATUS_PREARM_CHECK          # QGroundControl's "ready to fly"
+            healthy |= m.MAV_SYS_STATUS_PREARM_CHECK if ap.last is not None and ap.pre_arm_failure() is None else 0
             return m.MAVLink_sys_status_message(present, present, healthy, 0, 16000, -1, -1, 0, 0, 0, 0, 0, 0)
         if mid == m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             c = ap.commander
@@ -421,6 +425,7 @@ class GcsLink:
             if mid not in DEFAULT_INTERVALS:
                 return self._refuse(f"message interval: message {mid} is not streamed")
             self.intervals[mid] = DEFAULT_INTERVALS[mid] if us == 0 else (0.0 if us < 0 else us / 1e6)
+            self._next[mid] = 0.0        # the new rate from now, not after the old period
             return m.MAV_RESULT_ACCEPTED
         return m.MAV_RESULT_UNSUPPORTED
 
@@ -467,6 +472,12 @@ class GcsLink:
             self.statustext(f"PARAM_SET refused: no parameter {name!r}", "warning")
             return
         idx = [p.name for p in P.PARAMS].index(name)
+        if name in P.BOOT_ONLY:
+            self.stats.params_refused += 1
+            self.statustext(f"PARAM_SET refused: {name} is read at start-up only (give it with --param or in the scenario)",
+                            "warning")
+            self._send_param(idx)
+            return
         if name == "CTL_TYPE" and self.ap.commander.armed:
             self.stats.params_refused += 1
             self.statustext("PARAM_SET refused: CTL_TYPE cannot change while armed", "warning")

@@ -9,6 +9,8 @@
   ``u1``, ``u2``, ``th_d``, ``F_T,d``, ``M_T,d``) and the rotor commands (``rate_hz``);
 - ``/autopilot/innovation``: every gated EKF measurement (innovation, ``S`` diagonal, NIS, gate,
   accepted);
+- ``/autopilot/params``: every parameter, when the flight starts and after each change (a ground
+  station's ``PARAM_SET``); the ``params`` metadata holds the values at start-up;
 - ``/autopilot/status``: once a simulated second: mode, armed, faults, EKF and link counters;
 - ``/autopilot/log``: events as ``foxglove.Log``.
 
@@ -49,6 +51,8 @@ SCHEMAS = {
                                                        "nis": _N, "gate": _N, "accepted": _B}),
     "/autopilot/status": obj("tandem.AutopilotStatus", {"t_s": _N, "mode": _S, "armed": _B, "faults": {"type": "integer"},
                                                         "ekf": {"type": "object"}, "link": {"type": "object"}}),
+    "/autopilot/params": obj("tandem.Params", {"t_s": _N, "params": {"type": "object",
+                                                                     "additionalProperties": _N}}),
     "/autopilot/log": FOXGLOVE_LOG,
 }
 
@@ -91,6 +95,7 @@ class FlightLog:
         self._next_status_us = 0
         self._events_done = 0
         self._innov_seen = {}
+        self._params_version = None
 
     def _put(self, topic: str, t_ns: int, rec: dict) -> None:
         self._w.add_message(self._ch[topic], t_ns, json.dumps(rec, separators=(",", ":")).encode(), t_ns)
@@ -100,6 +105,9 @@ class FlightLog:
         t_us = frame.t_us
         t_ns = t_us * 1000
         t_s = t_us / 1e6
+        if ap.store.version != self._params_version:   # the first tick, and after every accepted set
+            self._params_version = ap.store.version
+            self._put("/autopilot/params", t_ns, {"t_s": t_s, "params": ap.store.as_dict()})
         evs = ap.commander.events + ap.events
         if len(evs) != self._events_done:     # new events (rare): both lists only grow, in time order
             for et, text in sorted(evs)[self._events_done:]:

@@ -1,0 +1,230 @@
+"""What a scenario asks of its ground station: parameters, mission, fence and rally, as MAVLink items.
+
+``tandem fly`` (and ``tandem sitl --upload``) read these sections of a scenario and send them to
+the vehicle over MAVLink, as a user's ground station would:
+
+- ``[autopilot]``: ``controller`` becomes ``CTL_TYPE``, ``params`` the other ``PARAM_SET``\\ s.
+  Parameters read at start-up only (``NAV_PLANE_HDG``, ``MAV_SYS_ID``) go on the autopilot's
+  command line instead.
+- ``[mission] items``: a list of ``{command = ..., ...}`` in plane coordinates (``x_m`` forward
+  along the flight plane, ``z_m`` up from home):
+
+  ============  ===============================================================  =========
+  command       keys                                                             MAV_CMD
+  ============  ===============================================================  =========
+  takeoff       ``z_m``; ``x_m`` (default: where the vehicle starts)             22
+  waypoint      ``x_m``, ``z_m``; ``acceptance_radius_m``, ``hold_s`` (0)         16
+  loiter_time   ``x_m``, ``z_m``, ``time_s``                                     19
+  change_speed  ``speed_mps``                                                    178
+  land          ``x_m`` (default: the previous item's)                           21
+  rtl           (none)                                                           20
+  ============  ===============================================================  =========
+
+- ``[fence]``: ``circles = [{x_m, z_m, radius_m, inclusion}]`` and
+  ``polygons = [{vertices = [[x_m, z_m], ...], inclusion}]``: obstacles (exclusion) and bounds
+  (inclusion) in the x-z plane.
+- ``[rally]``: ``points = [{x_m, z_m}]``.
+
+Items are sent in ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``: latitude and longitude of the point
+``x_m`` along the plane from home, altitude ``z_m`` above home (README, "The vertical plane").
+Every fault is a ``ScenarioPlanError`` naming the file, the key and the value.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from autopilot import params as P
+from autopilot.estimation.plane import PlaneFrame
+
+from .missionfile import FENCE, MISSION, RALLY, Item
+
+F_GLOBAL_REL_INT = 6
+_MISSION_KEYS = {
+    "takeoff": ({"z_m"}, {"x_m"}),
+    "waypoint": ({"x_m", "z_m"}, {"acceptance_radius_m", "hold_s"}),
+    "loiter_time": ({"x_m", "z_m", "time_s"}, set()),
+    "change_speed": ({"speed_mps"}, set()),
+    "land": (set(), {"x_m"}),
+    "rtl": (set(), set()),
+}
+
+
+class ScenarioPlanError(ValueError):
+    pass
+
+
+@dataclass
+class GroundPlan:
+    params: dict[str, float] = field(default_factory=dict)        # PARAM_SET, in this order
+    boot_params: dict[str, float] = field(default_factory=dict)   # the autopilot's --param
+    lists: dict[int, list[Item]] = field(default_factory=lambda: {MISSION: [], FENCE: [], RALLY: []})
+
+    @property
+    def mission(self) -> list[Item]:
+        return self.lists[MISSION]
+
+
+def _number(where: str, key: str, v, lo: float = -math.inf, hi: float = math.inf) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ScenarioPlanError(f"{where}: key '{key}' = {v!r}: must be a finite number")
+    if not lo <= v <= hi:
+        raise ScenarioPlanError(f"{where}: key '{key}' = {v!r}: out of range [{lo:g}, {hi:g}]")
+    return float(v)
+
+
+def _table(where: str, key: str, v) -> dict:
+    if not isinstance(v, dict):
+        raise ScenarioPlanError(f"{where}: key '{key}' = {v!r}: must be a table")
+    return v
+
+
+def _list(where: str, key: str, v) -> list:
+    if not isinstance(v, list):
+        raise ScenarioPlanError(f"{where}: key '{key}' = {v!r}: must be a list")
+    return v
+
+
+def _only(where: str, section: str, d: dict, known: set) -> None:
+    for k in d:
+        if k not in known:
+            raise ScenarioPlanError(f"{where}: key '{section}.{k}' = {d[k]!r}: unknown key "
+                                    f"(known: {', '.join(sorted(known))})")
+
+
+def params_of(sc, extra: list[str] = ()) -> tuple[dict[str, float], dict[str, float]]:
+    """(PARAM_SETs, start-up parameters) from the scenario's [autopilot] and ``NAME=VALUE`` texts."""
+    where = sc.path
+    sec = _table(where, "autopilot", sc.foreign.get("autopilot", {}))
+    _only(where, "autopilot", sec, {"controller", "params"})
+    out: dict[str, float] = {}
+    if "controller" in sec:
+        if sec["controller"] not in P.CONTROLLERS:
+            raise ScenarioPlanError(f"{where}: key 'autopilot.controller' = {sec['controller']!r}: "
+                                    f"must be one of {', '.join(P.CONTROLLERS)}")
+        out["CTL_TYPE"] = float(P.CONTROLLERS.index(sec["controller"]))
+    for k, v in _table(where, "autopilot.params", sec.get("params", {})).items():
+        try:
+            out[k] = float(P.check(k, v))
+        except P.ParamError as e:
+            raise ScenarioPlanError(f"{where}: key 'autopilot.params.{k}' = {v!r}: {e}") from None
+    for text in extra:
+        if "=" not in text:
+            raise ScenarioPlanError(f"--param {text!r}: expected NAME=VALUE")
+        k, v = (s.strip() for s in text.split("=", 1))
+        k = k.upper()
+        try:
+            out[k] = float(P.check(k, float(v)))
+        except ValueError as e:      # ParamError is a ValueError; so is float('x')
+            raise ScenarioPlanError(f"--param {text!r}: {e}") from None
+    boot = {k: v for k, v in out.items() if k in P.BOOT_ONLY}
+    return {k: v for k, v in out.items() if k not in P.BOOT_ONLY}, boot
+
+
+def frame_of(sc, boot: dict[str, float]) -> PlaneFrame:
+    h = sc.values["home"]
+    return PlaneFrame(h["lat_deg"], h["lon_deg"], h["alt_m"], boot.get("NAV_PLANE_HDG", h["heading_deg"]))
+
+
+def _item(frame: PlaneFrame, command: int, params: tuple, x_m: float, z_m: float) -> Item:
+    lat, lon, _ = frame.to_global(x_m, z_m)
+    return Item(F_GLOBAL_REL_INT, command, tuple(float(p) for p in params), lat, lon, float(z_m))
+
+
+def mission_of(sc, frame: PlaneFrame) -> list[Item]:
+    where = sc.path
+    sec = _table(where, "mission", sc.foreign.get("mission", {}))
+    _only(where, "mission", sec, {"items"})
+    items: list[Item] = []
+    x_prev = float(sc.values["initial"]["x_m"])
+    for i, it in enumerate(_list(where, "mission.items", sec.get("items", []))):
+        key = f"mission.items[{i}]"
+        it = _table(where, key, it)
+        cmd = it.get("command")
+        if cmd not in _MISSION_KEYS:
+            raise ScenarioPlanError(f"{where}: key '{key}.command' = {cmd!r}: must be one of "
+                                    f"{', '.join(_MISSION_KEYS)}")
+        need, may = _MISSION_KEYS[cmd]
+        for k in need:
+            if k not in it:
+                raise ScenarioPlanError(f"{where}: key '{key}.{k}' is missing (a {cmd} needs {', '.join(sorted(need))})")
+        _only(where, key, it, need | may | {"command"})
+        num = {k: _number(where, f"{key}.{k}", it[k]) for k in it if k != "command"}
+        x = num.get("x_m", x_prev)
+        if cmd == "takeoff":
+            items.append(_item(frame, 22, (0, 0, 0, math.nan), x, num["z_m"]))
+        elif cmd == "waypoint":
+            items.append(_item(frame, 16, (num.get("hold_s", 0.0), num.get("acceptance_radius_m", 0.0), 0, math.nan),
+                               x, num["z_m"]))
+        elif cmd == "loiter_time":
+            items.append(_item(frame, 19, (num["time_s"], 0, 0, math.nan), x, num["z_m"]))
+        elif cmd == "change_speed":
+            items.append(Item(2, 178, (1.0, num["speed_mps"], -1.0, 0.0), 0.0, 0.0, 0.0))
+        elif cmd == "land":
+            items.append(_item(frame, 21, (0, 0, 0, math.nan), x, 0.0))
+        else:
+            items.append(Item(2, 20, (0.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0))
+        x_prev = x
+    return items
+
+
+def fence_of(sc, frame: PlaneFrame) -> list[Item]:
+    where = sc.path
+    sec = _table(where, "fence", sc.foreign.get("fence", {}))
+    _only(where, "fence", sec, {"circles", "polygons"})
+    items: list[Item] = []
+    for i, c in enumerate(_list(where, "fence.circles", sec.get("circles", []))):
+        key = f"fence.circles[{i}]"
+        c = _table(where, key, c)
+        _only(where, key, c, {"x_m", "z_m", "radius_m", "inclusion"})
+        for k in ("x_m", "z_m", "radius_m"):
+            if k not in c:
+                raise ScenarioPlanError(f"{where}: key '{key}.{k}' is missing")
+        r = _number(where, f"{key}.radius_m", c["radius_m"], 1e-3)
+        inc = c.get("inclusion", False)
+        if not isinstance(inc, bool):
+            raise ScenarioPlanError(f"{where}: key '{key}.inclusion' = {inc!r}: must be true or false")
+        items.append(_item(frame, 5003 if inc else 5004, (r, 0, 0, 0), _number(where, f"{key}.x_m", c["x_m"]),
+                           _number(where, f"{key}.z_m", c["z_m"])))
+    for i, poly in enumerate(_list(where, "fence.polygons", sec.get("polygons", []))):
+        key = f"fence.polygons[{i}]"
+        poly = _table(where, key, poly)
+        _only(where, key, poly, {"vertices", "inclusion"})
+        verts = _list(where, f"{key}.vertices", poly.get("vertices"))
+        if len(verts) < 3:
+            raise ScenarioPlanError(f"{where}: key '{key}.vertices' = {verts!r}: a polygon needs 3 or more vertices")
+        inc = poly.get("inclusion", False)
+        if not isinstance(inc, bool):
+            raise ScenarioPlanError(f"{where}: key '{key}.inclusion' = {inc!r}: must be true or false")
+        for k, v in enumerate(verts):
+            if not isinstance(v, list) or len(v) != 2:
+                raise ScenarioPlanError(f"{where}: key '{key}.vertices[{k}]' = {v!r}: expected [x_m, z_m]")
+            items.append(_item(frame, 5001 if inc else 5002, (len(verts), 0, 0, 0),
+                               _number(where, f"{key}.vertices[{k}][0]", v[0]),
+                               _number(where, f"{key}.vertices[{k}][1]", v[1])))
+    return items
+
+
+def rally_of(sc, frame: PlaneFrame) -> list[Item]:
+    where = sc.path
+    sec = _table(where, "rally", sc.foreign.get("rally", {}))
+    _only(where, "rally", sec, {"points"})
+    items = []
+    for i, pt in enumerate(_list(where, "rally.points", sec.get("points", []))):
+        key = f"rally.points[{i}]"
+        pt = _table(where, key, pt)
+        _only(where, key, pt, {"x_m", "z_m"})
+        for k in ("x_m", "z_m"):
+            if k not in pt:
+                raise ScenarioPlanError(f"{where}: key '{key}.{k}' is missing")
+        items.append(_item(frame, 5100, (0, 0, 0, 0), _number(where, f"{key}.x_m", pt["x_m"]),
+                           _number(where, f"{key}.z_m", pt["z_m"])))
+    return items
+
+
+def from_scenario(sc, extra_params: list[str] = ()) -> GroundPlan:
+    """Everything the ground station sends for this scenario (ScenarioPlanError on a fault)."""
+    params, boot = params_of(sc, extra_params)
+    frame = frame_of(sc, boot)
+    return GroundPlan(params, boot, {MISSION: mission_of(sc, frame), FENCE: fence_of(sc, frame),
+                                     RALLY: rally_of(sc, frame)})
