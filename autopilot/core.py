@@ -224,6 +224,8 @@ class Autopilot:
     # -- ground-station requests ----------------------------------------------------------------
     def pre_arm_failure(self) -> str | None:
         """Why the vehicle may not arm now, or None."""
+        if self.last is None:
+            return "no sensor data yet (waiting for the simulator)"
         if not self.store["COM_ARM_EKF"]:
             return None
         h = self.ekf.health()
