@@ -171,6 +171,22 @@ def _decode_frame(msgs: list, home: PlaneFrame) -> tuple[SensorFrame | None, lis
     return SensorFrame(sensor.time_usec, sensor.ygyro, sensor.xacc, sensor.zacc, baro, (), vs), gps, end
 
 
+def _hold_for_ground_station(ap: Autopilot, gcs, hold_s: float) -> float:
+    """COM_RDY_HOLD_S: the vehicle has just become ready to arm. Before the reply to this frame
+    goes out (so, in lockstep, with the simulator's clock stopped), serve the ground station until
+    it has armed the vehicle and given it something to do, or ``hold_s`` of wall time has passed.
+    Its commands are then carried out at the next tick, whatever the wall clock did: a flight
+    started by a ground station repeats bit for bit. Returns the wall time held."""
+    if hold_s <= 0.0:
+        return 0.0
+    t0 = time.perf_counter()
+    end = t0 + hold_s
+    while not ap.tasked() and time.perf_counter() < end:
+        gcs.service()
+        time.sleep(0.0005)
+    return time.perf_counter() - t0
+
+
 def run(args) -> int:
     try:
         ap, home, meta = _configure(args)
@@ -217,6 +233,8 @@ def run(args) -> int:
     pending_gps: list = []
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     wall0 = time.perf_counter()
+    held_s = 0.0
+    was_armed = False
     try:
         link.hello()
         started = False
@@ -256,8 +274,19 @@ def run(args) -> int:
             if not announced_ready and ap.pre_arm_failure() is None:
                 announced_ready = True
                 _say(f"ready to arm at t = {frame.t_us / 1e6:.1f} s")
+                if gcs is not None:           # in lockstep the simulator waits for this reply
+                    held_s += _hold_for_ground_station(ap, gcs, ap.store["COM_RDY_HOLD_S"])
             reply = link.actuators(frame.t_us, out.left, out.right, out.armed)
             link.send(reply)
+            was_armed |= out.armed
+            if was_armed and not out.armed and ap.store["COM_END_DISARM"]:
+                link.end()                    # the simulator stops after this frame
+                outcome = "the vehicle disarmed: session ended (COM_END_DISARM)"
+                last_t = frame.t_us
+                link.stats.frames += 1
+                if logger is not None:
+                    logger.tick(frame, out)
+                break
             if gcs is not None:
                 now = time.perf_counter()
                 if now >= next_service:            # the ground station at wall-clock rates
@@ -278,7 +307,7 @@ def run(args) -> int:
     wall = time.perf_counter() - wall0
     summary = {"outcome": outcome, "exit_code": code, "controller": ap.controller_name, "feedback": ap.feedback,
                "sim_time_s": last_t / 1e6 if last_t >= 0 else 0.0, "wall_time_s": wall,
-               "mode": ap.commander.mode, "armed": ap.commander.armed, "faults": ap.faults,
+               "mode": ap.commander.mode, "armed": ap.commander.armed, "faults": ap.faults, "clock_held_s": held_s,
                "ekf": asdict(ap.ekf.counters),
                **link.stats.as_dict(), "events": ap.commander.events + ap.events}
     if logger is not None:

@@ -239,6 +239,12 @@ class Autopilot:
             return "no recent barometer"
         return None
 
+    def tasked(self) -> bool:
+        """Armed (or about to be) and given something to do: a flying mode, or a request for one."""
+        if any(a not in ("arm", "disarm", "set_current") for a, _ in self._pending):
+            return True
+        return self.commander.armed and self.commander.mode not in (STANDBY, LANDED)
+
     def airborne(self) -> bool:
         vs = self.last.state if self.last is not None else None
         return self.commander.armed and vs is not None and vs.z_m > 0.3

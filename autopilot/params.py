@@ -106,6 +106,10 @@ PARAMS: tuple[Param, ...] = (
     _P("MIS_RETRY_S", 0.05, 0.01, 10.0, "s", "mission upload: ask again for an item after this much silence (wall time; raise it on slow radios)"),
     _P("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id towards the ground station", "int"),
     _P("COM_LINK_TO", 10.0, 0.5, 600.0, "s", "end the session when the simulator link is silent this long (wall time)"),
+    _P("COM_RDY_HOLD_S", 0.0, 0.0, 9.0, "s", "lockstep: when first ready to arm, stop the clock until a ground station "
+       "has armed the vehicle and given it something to do, at most this long (wall time; 0: never; tandem fly: 5)"),
+    _P("COM_END_DISARM", 0, 0, 1, "", "1: end the simulation session when the vehicle disarms after having been armed "
+       "(tandem fly)", "bool"),
 )
 
 BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}

@@ -11,12 +11,17 @@ autopilot.app``, the same as ``tandem-sim`` and ``tandem-autopilot``). In order:
    protocol, ``gcs_tools.scenario_plan`` says how the scenario's sections become items);
 3. the simulator starts (lockstep, as fast as the two processes go); from here on simulated time
    runs;
-4. a scenario with ``[start]`` arms and starts itself at the simulated times it gives, which is
-   deterministic; otherwise, with a mission, this ground station waits for the vehicle's pre-arm
-   checks (``SYS_STATUS``), arms and sends ``MAV_CMD_MISSION_START`` (when those commands land
-   depends on the wall clock, so such a flight is repeatable to a few ticks, not bit for bit);
-5. it follows ``MISSION_CURRENT`` and ``MISSION_ITEM_REACHED`` on the progress bar, and once the
-   vehicle has landed and disarmed (or the scenario's duration is reached) stops both processes.
+4. a scenario with ``[start]`` arms and starts itself at the simulated times it gives; otherwise,
+   with a mission, this ground station waits for the vehicle's pre-arm checks (``SYS_STATUS``),
+   arms and sends ``MAV_CMD_MISSION_START``. So that this does not depend on the wall clock, it
+   sets ``COM_RDY_HOLD_S``: the vehicle stops the lockstep clock at the tick it becomes ready
+   until it is armed and started, and carries both out at the next tick;
+5. it follows ``MISSION_CURRENT`` and ``MISSION_ITEM_REACHED`` on the progress bar; with
+   ``COM_END_DISARM`` set, the vehicle ends the simulator's session at the frame it disarms after
+   landing (or the scenario's duration is reached), and both processes exit.
+
+Every step is thus tied to simulated time: the same scenario and seed give the same flight, bit
+for bit, whoever started it.
 
 Each writes its MCAP log into the run's folder (``./runs/<time>-<scenario>-<controller>-s<seed>``
 unless ``--out`` says otherwise); the summary is computed from those logs.
@@ -212,6 +217,11 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
     except ScenarioPlanError as e:
         raise FlyError(str(e)) from None
     unattended = "start" in sc.foreign          # the scenario arms and starts itself (deterministic)
+    # the session ends at the frame the vehicle disarms; when this ground station arms and starts,
+    # the clock waits for it at the moment the vehicle becomes ready (see the module's docstring)
+    plan.params.setdefault("COM_END_DISARM", 1.0)
+    if not unattended and plan.mission:
+        plan.params.setdefault("COM_RDY_HOLD_S", 5.0)
     d = run_dir(out, scenario, controller, seed)
     sim_log, ap_log = d / "sim.mcap", d / "autopilot.mcap"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -287,8 +297,12 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
             if msg is None:
                 continue
             follow.see(msg)
-            if follow.was_armed and not follow.armed:
-                break                  # landed and disarmed: the flight is over
+            if follow.was_armed and not follow.armed:   # landed and disarmed: the flight is over,
+                try:                                    # and the vehicle ends the session itself
+                    sim.wait(10)
+                except subprocess.TimeoutExpired:
+                    pass
+                break
     finally:
         _stop(sim)
         try:
@@ -320,8 +334,11 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
             from .plots import plot_run
             summary["plots"] = plot_run(run, str(d))
     summary["crashed"] = bool((sim_sum or {}).get("crashed", summary.get("crashed", False)))
-    gs.update({"mission_items": len(plan.mission), "reached": follow.reached, "was_armed": follow.was_armed,
-               "landed": follow.was_armed and not follow.armed, "statustext": v.texts[-20:]})
+    events = [e[1] if isinstance(e, (list, tuple)) else e for e in (ap_sum or {}).get("events", [])]
+    landed = "landed" in events and (ap_sum or {}).get("armed") is False
+    reached = [int(e.split()[2]) for e in events if e.startswith("mission item ") and e.endswith(" reached")]
+    gs.update({"mission_items": len(plan.mission), "reached": sorted(set(reached) | set(follow.reached)),
+               "was_armed": follow.was_armed or "armed" in events, "landed": landed, "statustext": v.texts[-20:]})
     summary["ground_station"] = gs
     summary["logs"] = {"autopilot": str(ap_log), "simulator": str(sim_log)}
     summary["exit_codes"] = {"simulator": sim.returncode, "autopilot": ap.returncode}

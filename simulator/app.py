@@ -7,7 +7,10 @@ Lockstep (the default): frame k+1 is computed only once the ``HIL_ACTUATOR_CONTR
 silence, and after ``--timeout-s`` the run ends with exit code 3. Real time: frames are paced to
 the wall clock times ``--speed`` and the latest reply is used.
 
-Exit codes: 0 the run ended (its duration reached, or SIGINT/SIGTERM), 2 bad scenario or
+The autopilot may end the session itself with a ``HEARTBEAT`` in ``MAV_STATE_POWEROFF`` (it does
+when it disarms and ``COM_END_DISARM`` is set): the run ends after the frame it last answered.
+
+Exit codes: 0 the run ended (its duration reached, the autopilot ended it, or SIGINT/SIGTERM), 2 bad scenario or
 arguments, 3 the autopilot went silent or never came.
 """
 from __future__ import annotations
@@ -183,6 +186,8 @@ def _lockstep(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
                 counters["late_replies"] += 1
             else:
                 counters["future_replies"] += 1
+        if link.peer_ended:
+            return "the autopilot ended the session", EXIT_OK
 
 
 def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dict, args, log) -> tuple[str, int]:
@@ -216,6 +221,8 @@ def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
                     counters["future_replies"] += 1
             if time.perf_counter() >= deadline:
                 break
+        if link.peer_ended:
+            return "the autopilot ended the session", EXIT_OK
         if time.perf_counter() - last_heard >= args.timeout_s:
             return f"autopilot silent for {args.timeout_s:g} s at t = {sim.t_s:.3f} s", EXIT_SILENT
         frame = sim.advance(*cmd.fractions())

@@ -48,6 +48,7 @@ class HilServer:
         self.sock.bind((host, port))
         self.address = self.sock.getsockname()
         self.peer: tuple | None = None
+        self.peer_ended = False        # the autopilot sent HEARTBEAT in MAV_STATE_POWEROFF
         self.stats = LinkStats()
         self.mav = mavlink.MAVLink(None, srcSystem=SIM_SYSTEM_ID, srcComponent=SIM_COMPONENT_ID)
         self.mav.robust_parsing = True
@@ -105,7 +106,10 @@ class HilServer:
                 out.append((msg.time_usec, msg.controls, msg.mode))
             elif mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
                 self.stats.bad_packets += 1
-            elif mid != mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                if msg.system_status == mavlink.MAV_STATE_POWEROFF:
+                    self.peer_ended = True     # the autopilot ends the session
+            else:
                 self.stats.other_messages += 1
         return out
 

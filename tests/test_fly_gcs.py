@@ -108,9 +108,11 @@ def test_fly_uploads_arms_starts_follows_and_lands(tmp_path):
     assert s["problems"] == [] and not s["crashed"], s
     g = s["ground_station"]
     assert g["start"] == "ground station" and g["uploaded"] == {"fence": 1, "rally": 0, "mission": 3}
-    assert g["params_set"] == 3                      # CTL_TYPE, CTL_LAM_TH, NAV_CRUISE_SPEED
-    assert sorted(g["reached"]) == [0, 1, 2] and g["landed"]
-    assert s["sim_time_s"] < 60.0                    # stopped after landing, before the duration
+    # CTL_TYPE, CTL_LAM_TH, NAV_CRUISE_SPEED, and the ground station's COM_END_DISARM, COM_RDY_HOLD_S
+    assert g["params_set"] == 5
+    assert g["reached"] == [0, 1, 2] and g["landed"]
+    assert s["sim_time_s"] < 60.0                    # the vehicle ended the session when it disarmed
+    assert s["exit_codes"] == {"simulator": 0, "autopilot": 0}
     ap = Log(s["logs"]["autopilot"])
     first = ap.get("/autopilot/params")[0]["params"]  # in force when the clock started
     assert first["CTL_LAM_TH"] == 5.5 and first["NAV_CRUISE_SPEED"] == 3.0
@@ -149,3 +151,17 @@ def test_ground_station_link_works_before_the_simulator_starts(tmp_path):
     finally:
         ap.terminate()
         ap.wait(10)
+
+
+def test_a_flight_started_by_the_ground_station_repeats_bit_for_bit(tmp_path):
+    """The clock waits for the ground station when the vehicle becomes ready (COM_RDY_HOLD_S), and
+    the vehicle ends the session at the frame it disarms (COM_END_DISARM): twice the same flight."""
+    path = _write(tmp_path, MINI)
+    runs = [fly(path, seed=3, out=str(tmp_path / f"run{i}"), plots=False, timeout_s=120) for i in (0, 1)]
+    assert all(r["problems"] == [] and r["ground_station"]["landed"] for r in runs)
+    assert runs[0]["sim_time_s"] == runs[1]["sim_time_s"]
+    for log, channels in (("autopilot", ("/autopilot/truth", "/autopilot/control", "/autopilot/log")),
+                          ("simulator", ("/sim/truth", "/sim/events"))):
+        a, b = (Log(r["logs"][log]) for r in runs)
+        for ch in channels:
+            assert a.get(ch) and a.get(ch) == b.get(ch), ch
