@@ -4,7 +4,7 @@
                         [--out DIR] [--set SECTION.KEY=VALUE ...] [--param NAME=VALUE ...] [--no-plots]
     tandem analyze RUN_DIR|LOG... [--plots DIR] [--json] [--skip-s S]
     tandem compare RUN_DIR... [--plots DIR] [--json]
-    tandem sitl [SCENARIO] [--speed X | --lockstep-max] [--gcs HOST:PORT]
+    tandem sitl [SCENARIO] [--speed X | --lockstep-max] [--gcs HOST:PORT] [--no-upload]
     tandem arm|disarm|land|rtl|start [--force] [--connect CONN]
     tandem takeoff ALT | mode NAME | param list|get|set|load|save ... | watch [--connect CONN]
 """
@@ -150,7 +150,7 @@ def cmd_compare(a) -> int:
 
 def cmd_sitl(a) -> int:
     from .sitl import sitl
-    return sitl(a.scenario, None if a.lockstep_max else a.speed, a.gcs, a.seed, a.out)
+    return sitl(a.scenario, None if a.lockstep_max else a.speed, a.gcs, a.seed, a.out, upload=not a.no_upload)
 
 
 def _vehicle(a):
@@ -336,6 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("--gcs", default="127.0.0.1:14550", help="where the vehicle sends its MAVLink (default 127.0.0.1:14550)")
     si.add_argument("--seed", type=int, default=0)
     si.add_argument("--out", default=None, help="folder for the logs (default: a new folder under ./runs/)")
+    si.add_argument("--no-upload", action="store_true",
+                    help="do not upload the scenario's [fence], [rally] and [mission] once the vehicle is ready")
     si.set_defaults(func=cmd_sitl)
 
     def connection_args(c, defaults=True):

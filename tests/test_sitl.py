@@ -73,3 +73,26 @@ def test_a_process_that_fails_makes_fly_fail(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert p.returncode != 0
     assert "wind.intensity" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_sitl_uploads_the_scenario_s_lists_for_the_ground_station(tmp_path):
+    """`tandem sitl paper-main`: its obstacles and mission are on the vehicle when it says ready."""
+    from conftest import free_udp_port
+    from gcs_tools.client import Vehicle, mission_download
+    from gcs_tools.missionfile import FENCE, MISSION
+    port = free_udp_port()
+    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "paper-main", "--lockstep-max",
+                          "--gcs", f"127.0.0.1:{port}", "--out", str(tmp_path / "sitl")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stdout.readline()
+        assert "ready" in line and "uploaded the scenario fence of 3, mission of 5" in line, line + p.stderr.read()
+        v = Vehicle(f"udpin:127.0.0.1:{port}", timeout_s=10)
+        mission = mission_download(v, MISSION)
+        assert [it.command for it in mission] == [22, 16, 16, 16, 21]
+        assert [it.params[0] for it in mission_download(v, FENCE)] == [2.0, 2.5, 1.5]
+        v.close()
+    finally:
+        p.terminate()
+        out, err = p.communicate(timeout=30)
+    assert p.returncode == 0 and "stopped" in out, err
