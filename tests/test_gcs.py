@@ -52,6 +52,10 @@ def test_heartbeat_and_identity(sitl):
     assert v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MAVLINK2 and v.capabilities & m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     assert v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MISSION_INT            # MAVSDK needs it for missions
     assert v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE and v.capabilities & m.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    import autopilot.link.mav  # noqa: F401  (declares PROTOCOL_VERSION, which pymavlink's dialect lacks)
+    assert _command(conn, m.MAV_CMD_REQUEST_PROTOCOL_VERSION).result == m.MAV_RESULT_ACCEPTED
+    pv = _wait(conn, "PROTOCOL_VERSION")
+    assert pv is not None and (pv.version, pv.min_version, pv.max_version) == (200, 200, 200)
     for kind in ("SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
                  "HOME_POSITION"):
         assert _wait(conn, kind, timeout=5.0) is not None, kind

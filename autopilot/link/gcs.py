@@ -4,8 +4,9 @@ It sends to a default address (``127.0.0.1:14550``) and to whoever talks to it. 
 wall time whatever the simulation speed: that is what a ground station expects, and the one
 place where the autopilot reads the wall clock (link timing only, never control).
 
-``PROTOCOL_VERSION`` (300) is not in pymavlink's common dialect: a request for it is answered
-``UNSUPPORTED``, which MAVSDK and QGroundControl take as MAVLink 2 without negotiation.
+``PROTOCOL_VERSION`` (300; not in pymavlink's common dialect, declared in ``link/mav.py``) answers
+``MAV_CMD_REQUEST_PROTOCOL_VERSION`` and ``MAV_CMD_REQUEST_MESSAGE(300)``: MAVLink 2 only (version
+and max 200, min 200), as QGroundControl asks before it settles on MAVLink 2.
 
 Served: heartbeat; telemetry (``SYS_STATUS``, ``EXTENDED_SYS_STATE``, ``ATTITUDE``,
 ``LOCAL_POSITION_NED``, ``GLOBAL_POSITION_INT``, ``HOME_POSITION``, ``MISSION_CURRENT``) at PX4's
@@ -24,7 +25,8 @@ from dataclasses import dataclass
 from .. import params as P
 from ..commander import modes as M
 from ..commander.sequencer import LAND, LANDED, STANDBY, TAKEOFF
-from .mav import mavlink, new_parser, pack, parse_datagram
+from .mav import (MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message, mavlink, new_parser, pack,
+                  parse_datagram)
 from .mission_link import MissionLink
 
 m = mavlink
@@ -160,6 +162,9 @@ class GcsLink:
             healthy |= m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE if h.baro_fresh else 0
             present |= m.MAV_SYS_STATUS_PREARM_CHECK          # QGroundControl's "ready to fly"
             healthy |= m.MAV_SYS_STATUS_PREARM_CHECK if ap.last is not None and ap.pre_arm_failure() is None else 0
+            # no geofence is enforced (fence items are obstacles), so none can fail: healthy, as ArduPilot
+            # reports an absent fence; a 0 here is read by MAVProxy as "fence breach"
+            healthy |= m.MAV_SYS_STATUS_GEOFENCE
             return m.MAVLink_sys_status_message(present, present, healthy, 0, 16000, -1, -1, 0, 0, 0, 0, 0, 0)
         if mid == m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             c = ap.commander
@@ -417,6 +422,8 @@ class GcsLink:
             return m.MAV_RESULT_ACCEPTED if ok else self._refuse(why)
         if cmd == m.MAV_CMD_REQUEST_MESSAGE:
             return self._request_message(_int(p1, -1), msg)
+        if cmd == m.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            return self._request_message(MAVLINK_MSG_ID_PROTOCOL_VERSION, msg)
         if cmd == m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._after_ack.append(self._autopilot_version())
             return m.MAV_RESULT_ACCEPTED
@@ -432,6 +439,8 @@ class GcsLink:
     def _request_message(self, mid: int, msg) -> int:
         if mid == m.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             self._after_ack.append(self._autopilot_version())
+        elif mid == MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            self._after_ack.append(MAVLink_protocol_version_message(200, 200, 200))
         elif mid == m.MAVLINK_MSG_ID_HOME_POSITION:
             self._after_ack.append(self.home_position())
         elif mid in DEFAULT_INTERVALS:

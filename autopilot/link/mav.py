@@ -7,6 +7,48 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402,F401
 
 
+class MAVLink_protocol_version_message(mavlink.MAVLink_message):
+    """``PROTOCOL_VERSION`` (300): the MAVLink versions this vehicle speaks. Defined by the MAVLink
+    spec (id 300, 22 bytes, CRC extra 217: version, min_version, max_version as uint16, then the
+    first 8 bytes of the spec's and the library's git hashes) but missing from pymavlink's common
+    dialect, so declared here in the generated classes' form and registered for decoding."""
+
+    id = 300
+    msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
+    ordered_fieldnames = fieldnames
+    fieldtypes = ["uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: dict = {}
+    fieldenums_by_name: dict = {}
+    fieldunits_by_name: dict = {}
+    native_format = bytearray(b"<HHHBB")
+    orders = [0, 1, 2, 3, 4]
+    lengths = [1, 1, 1, 8, 8]
+    array_lengths = [0, 0, 0, 8, 8]
+    crc_extra = 217
+    unpacker = __import__("struct").Struct("<HHH8B8B")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, version: int, min_version: int, max_version: int, spec_version_hash=bytes(8),
+                 library_version_hash=bytes(8)):
+        mavlink.MAVLink_message.__init__(self, self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self._instance_field = self.instance_field
+        self._instance_offset = self.instance_offset
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+        self.spec_version_hash, self.library_version_hash = spec_version_hash, library_version_hash
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.version, self.min_version, self.max_version,
+                                                                  *self.spec_version_hash, *self.library_version_hash),
+                          force_mavlink1=force_mavlink1)
+
+
+mavlink.mavlink_map.setdefault(MAVLink_protocol_version_message.id, MAVLink_protocol_version_message)
+MAVLINK_MSG_ID_PROTOCOL_VERSION = MAVLink_protocol_version_message.id
+
+
 def new_parser(system_id: int, component_id: int):
     mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
     mav.robust_parsing = True
