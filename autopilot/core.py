@@ -241,7 +241,7 @@ class Autopilot:
 
     def tasked(self) -> bool:
         """Armed (or about to be) and given something to do: a flying mode, or a request for one."""
-        if any(a not in ("arm", "disarm", "set_current") for a, _ in self._pending):
+        if any(a not in ("arm", "disarm", "set_current", "change_speed") for a, _ in self._pending):
             return True
         return self.commander.armed and self.commander.mode not in (STANDBY, LANDED)
 
@@ -289,6 +289,18 @@ class Autopilot:
         elif action in ("land", "rtl", "hold"):
             if not self.airborne():
                 return False, f"{action} refused: not flying"
+        elif action == "change_speed":
+            sp = kw.get("speed_mps")
+            if sp is not None and not 0.1 <= sp <= 10.0:
+                return False, f"change speed refused: {sp:g} m/s outside [0.1, 10]"
+        elif action == "goto":
+            if not self.airborne():
+                return False, "reposition refused: not flying (take off first)"
+            if kw.get("z_m") is not None and not 0.5 <= kw["z_m"] <= 1000.0:
+                return False, f"reposition refused: altitude {kw['z_m']:.1f} m above home outside [0.5, 1000]"
+            sp = kw.get("speed_mps")
+            if sp is not None and not 0.1 <= sp <= 10.0:
+                return False, f"reposition refused: speed {sp:g} m/s outside [0.1, 10]"
         elif action == "mission_start":
             from .commander import mission as MI
             if not armed:
@@ -325,6 +337,12 @@ class Autopilot:
             cmd.rtl(t_s, vs.x_m, vs.z_m)
         elif action == "hold":
             cmd.hold(t_s, vs.x_m, vs.z_m)
+        elif action == "change_speed":    # missions and repositions from now (-1: NAV_CRUISE_SPEED)
+            cmd.set_speed(kw.get("speed_mps"))
+        elif action == "goto":        # a position not given stays where the vehicle is
+            tx = vs.x_m if kw.get("x_m") is None else kw["x_m"]
+            tz = vs.z_m if kw.get("z_m") is None else kw["z_m"]
+            cmd.goto(t_s, vs.x_m, vs.z_m, tx, tz, kw.get("speed_mps") or cmd.cruise_speed())
         elif action == "mission_start":
             cmd.start_mission(t_s, vs.x_m, vs.z_m)
         elif action == "offboard":

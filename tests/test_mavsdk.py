@@ -8,7 +8,7 @@ import pytest
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.plugins.action import Action  # noqa: E402
+from mavsdk.plugins.action import Action, ActionError, ActionResult  # noqa: E402
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E402
 from mavsdk.plugins.mission_raw import MissionItem as MissionRawItem  # noqa: E402
 from mavsdk.plugins.mission_raw import MissionRaw, MissionRawError, MissionRawResult  # noqa: E402
@@ -215,5 +215,62 @@ def test_mavsdk_mission_upload_download_fly_rtl(sitl_process):
             time.sleep(0.1)
         assert t.landed_state() == LandedState.ON_GROUND
         assert any("landed" in x for x in texts) and any("disarmed" in x for x in texts), texts
+    finally:
+        m.destroy()
+
+
+def test_mavsdk_mission_with_delay_camera_and_gimbal_items_then_goto_and_speed(sitl_process):
+    """What MAVSDK adds for loiter_time_s (NAV_DELAY 93), a gimbal pitch (1000/1001) and a photo
+    (2000) is accepted: the delay holds, the payload items are passed over with a STATUSTEXT.
+    Then Action.goto_location (DO_REPOSITION, AMSL altitude) moves the vehicle in the plane and
+    set_current_speed (DO_CHANGE_SPEED) is taken; land."""
+    _, port = sitl_process
+    m, s = _connect(port)
+    try:
+        Param(s).set_param_float("COM_DISARM_PRFLT", -1.0)
+        t, a, mission = Telemetry(s), Action(s), Mission(s)
+        texts = []
+        t.subscribe_status_text(lambda st, _: texts.append(st.text))
+        t.set_rate_position(50.0)
+        plan = [MissionItem(_lat(0.0), HOME_LON, 4.0, acceptance_radius_m=1.0,
+                            vehicle_action=MissionItem.VehicleAction.TAKEOFF),
+                MissionItem(_lat(4.0), HOME_LON, 5.0, acceptance_radius_m=0.5, loiter_time_s=2.0,
+                            gimbal_pitch_deg=-30.0, camera_action=MissionItem.CameraAction.TAKE_PHOTO)]
+        mission.set_return_to_launch_after_mission(False)
+        mission.upload_mission(MissionPlan(plan))
+        commands = [it.command for it in MissionRaw(s).download_mission()]
+        assert 93 in commands and 2000 in commands and (1000 in commands or 1001 in commands), commands
+        a.arm()
+        mission.start_mission()
+        end = time.monotonic() + 60
+        while time.monotonic() < end and not mission.is_mission_finished():
+            time.sleep(0.05)
+        assert mission.is_mission_finished(), texts
+        passed = [x for x in texts if "passed over" in x]
+        assert any("command 2000" in x and "camera" in x for x in passed), texts
+        assert any("gimbal" in x for x in passed), texts
+        p = t.position()
+        assert abs(math.radians(p.latitude_deg - HOME_LAT) * R - 4.0) < 0.8 and abs(p.relative_altitude_m - 5.0) < 0.8
+
+        a.set_current_speed(1.5)
+        home_amsl = p.absolute_altitude_m - p.relative_altitude_m
+        a.goto_location(_lat(9.0), HOME_LON, home_amsl + 3.0, 0.0)   # 9 m ahead, 3 m up
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            p = t.position()
+            if abs(math.radians(p.latitude_deg - HOME_LAT) * R - 9.0) < 0.4 and abs(p.relative_altitude_m - 3.0) < 0.4:
+                break
+            time.sleep(0.05)
+        assert abs(math.radians(p.latitude_deg - HOME_LAT) * R - 9.0) < 0.4 and abs(p.relative_altitude_m - 3.0) < 0.4
+        east = HOME_LON + math.degrees(10.0 / (R * math.cos(math.radians(HOME_LAT))))
+        with pytest.raises(ActionError) as denied:                     # 10 m off the plane: denied
+            a.goto_location(_lat(9.0), east, home_amsl + 3.0, 0.0)
+        assert denied.value.result == ActionResult.COMMAND_DENIED
+        assert any("off the flight plane" in x for x in texts[-5:]), texts
+        a.land()
+        end = time.monotonic() + 30
+        while time.monotonic() < end and t.armed():
+            time.sleep(0.1)
+        assert not t.armed()
     finally:
         m.destroy()

@@ -176,3 +176,48 @@ def test_fly_the_mission_to_completion(vehicle, tmp_path):
             disarmed = True
     assert reached == set(range(len(MISSION))) and disarmed
     assert any("mission item 4 reached" in t for t in v.texts) or 4 in reached
+
+
+def test_pause_continue_change_speed_and_flight_termination(vehicle, tmp_path):
+    """DO_PAUSE_CONTINUE holds where the vehicle is and resumes the current item; DO_CHANGE_SPEED
+    is taken; DO_FLIGHTTERMINATION cuts the rotors in flight (this test runs last: it drops the
+    vehicle)."""
+    v, _ = vehicle
+    rows = [(3, 22, 0, 0, 0.0, 0.0, 3.0), (3, 16, 0, 0.5, 14.0, 0.0, 3.0), (3, 21, 0, 0, 14.0, 0.0, 0.0)]
+    assert mission_upload(v, MF.load(wpl(tmp_path / "p.waypoints", rows))[MF.MISSION])[0] == 0
+    v.param_set("COM_DISARM_PRFLT", -1)
+    assert v.command(m.MAV_CMD_DO_CHANGE_SPEED, 1, 20.0)[0] == m.MAV_RESULT_DENIED            # outside [0.1, 10]
+    assert v.arm()[0] == 0 and v.start()[0] == 0
+
+    def north():
+        msg = v.recv(["LOCAL_POSITION_NED"], 2.0)
+        return msg.x if msg is not None else math.nan
+
+    end = time.monotonic() + 30
+    while time.monotonic() < end and not (2.0 < north() < 8.0):   # on its way to the waypoint
+        pass
+    assert v.command(m.MAV_CMD_DO_PAUSE_CONTINUE, 0)[0] == m.MAV_RESULT_ACCEPTED
+    time.sleep(0.3)                                                # several simulated seconds
+    x0 = north()
+    time.sleep(0.5)
+    assert abs(north() - x0) < 0.5 and x0 < 12.0                   # holding, short of the waypoint
+    hb = v.recv(["HEARTBEAT"], 3.0)
+    assert ((hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF) == (4, 3)   # PX4 AUTO.LOITER
+    assert v.command(m.MAV_CMD_DO_PAUSE_CONTINUE, 1)[0] == m.MAV_RESULT_ACCEPTED
+    assert v.command(m.MAV_CMD_DO_CHANGE_SPEED, 1, 3.0)[0] == m.MAV_RESULT_ACCEPTED
+    reached = set()
+    end = time.monotonic() + 30
+    while time.monotonic() < end and 1 not in reached:
+        msg = v.recv(["MISSION_ITEM_REACHED"], 1.0)
+        if msg is not None:
+            reached.add(msg.seq)
+    assert 1 in reached and abs(north() - 14.0) < 1.0
+    assert v.command(m.MAV_CMD_DO_FLIGHTTERMINATION, 1)[0] == m.MAV_RESULT_ACCEPTED
+    hb = None
+    end = time.monotonic() + 5
+    while time.monotonic() < end:
+        hb = v.recv(["HEARTBEAT"], 1.0)
+        if hb is not None and not hb.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED:
+            break
+    assert hb is not None and not hb.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED
+    assert any("flight termination" in t for t in v.texts)

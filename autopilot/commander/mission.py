@@ -22,7 +22,16 @@ from dataclasses import dataclass
 # MAV_CMD numbers
 NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 16, 19, 20, 21, 22, 178
 FENCE_POLY_IN, FENCE_POLY_EX, FENCE_CIRCLE_IN, FENCE_CIRCLE_EX, RALLY_POINT = 5001, 5002, 5003, 5004, 5100
-MISSION_CMDS = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED)
+NAV_DELAY = 93
+# payload and heading commands ground stations put into missions (MAVSDK's gimbal and camera
+# actions, QGroundControl's ROI and yaw): accepted and passed over, as the vehicle has no
+# camera or gimbal and keeps the plane's heading; each is reported when passed
+PASSED_OVER = {115: "yaw", 195: "region of interest", 197: "region of interest", 201: "region of interest",
+               203: "camera", 204: "mount", 205: "mount", 206: "camera trigger", 214: "camera trigger",
+               530: "camera", 531: "camera", 532: "camera", 1000: "gimbal", 1001: "gimbal",
+               2000: "camera", 2001: "camera", 2500: "video", 2501: "video"}
+MISSION_CMDS = (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED, NAV_DELAY,
+                *PASSED_OVER)
 FENCE_CMDS = (FENCE_POLY_IN, FENCE_POLY_EX, FENCE_CIRCLE_IN, FENCE_CIRCLE_EX)
 # MAV_FRAME numbers
 F_GLOBAL, F_LOCAL_NED, F_MISSION, F_GLOBAL_REL, F_GLOBAL_INT, F_GLOBAL_REL_INT = 0, 1, 2, 3, 5, 6
@@ -87,7 +96,15 @@ def validate_mission(raw: RawItem, frame_ref, xtrack_tol_m: float) -> Item:
     cmd = raw.command
     if cmd not in MISSION_CMDS:
         raise ItemError(UNSUPPORTED, f"item {raw.seq}: command {cmd} is not supported in a mission "
-                                     "(16 waypoint, 19 loiter time, 20 RTL, 21 land, 22 takeoff, 178 change speed)")
+                                     "(16 waypoint, 19 loiter time, 20 RTL, 21 land, 22 takeoff, 93 delay, "
+                                     "178 change speed; camera, gimbal, ROI and yaw commands are passed over)")
+    if cmd in PASSED_OVER:
+        return Item(raw, None, None)
+    if cmd == NAV_DELAY:
+        if not (math.isfinite(p1) and 0.0 <= p1 <= 3600.0):
+            raise ItemError(INVALID_PARAM1, f"item {raw.seq}: delay {p1} s outside [0, 3600] "
+                                            "(a time of day, -1, is not supported)")
+        return Item(raw, None, None)
     if cmd in (NAV_RTL, DO_CHANGE_SPEED):
         if cmd == DO_CHANGE_SPEED and not (math.isfinite(p2) and (p2 == -1 or 0.1 <= p2 <= 10.0)):
             raise ItemError(INVALID_PARAM2, f"item {raw.seq}: change speed {p2} m/s outside [0.1, 10] (or -1)")
@@ -180,6 +197,6 @@ def startable(items: list[Item], on_ground: bool) -> str | None:
         for it in items:
             if it.raw.command == NAV_TAKEOFF:
                 return None
-            if it.raw.command in (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LAND):
+            if it.raw.command in (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LAND, NAV_DELAY):
                 return f"on the ground and item {it.raw.seq} comes before any take-off"
     return None

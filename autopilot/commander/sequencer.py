@@ -112,7 +112,7 @@ class Commander:
     reached: list = field(default_factory=list)      # (t_s, seq) of items reached, for MISSION_ITEM_REACHED
     _phase: str = ""
     _hold_until: float = 0.0
-    _target: tuple = (0.0, 0.0)
+    _target: tuple | None = None        # where the last mission segment went
     _land_seq: int | None = None
     _speed: float | None = None
     _done: set = field(default_factory=set)
@@ -145,6 +145,10 @@ class Commander:
     def hold(self, t_s: float, x: float, z: float) -> None:
         self._set_mode(t_s, HOLD, Hold(x, z))
 
+    def goto(self, t_s: float, x: float, z: float, tx: float, tz: float, speed_mps: float | None = None) -> None:
+        """Fly to (tx, tz) on a minimum-jerk segment and hold there (PX4's reposition: mode HOLD)."""
+        self._set_mode(t_s, HOLD, MinJerk.for_speed(x, z, tx, tz, t_s, speed_mps or self.params["NAV_CRUISE_SPEED"]))
+
     def start_reference(self, t_s: float) -> None:
         if self.reference is None:
             return
@@ -163,13 +167,24 @@ class Commander:
     def start_mission(self, t_s: float, x: float, z: float, index: int | None = None) -> None:
         if index is not None:
             self.mission_index = index
+        if self.mission_index >= len(self.mission):   # a finished mission starts again from its first item
+            self.mission_index = 0
+        if self.mission_index == 0:                    # from the start: the cruise speed; a resume keeps it
+            self._speed = None
         self.mission_state = "active"
-        self._speed = None
+        self._target = None
         self._set_mode(t_s, MISSION, Hold(x, z))
         self._begin_item(t_s, x, z)
 
     def _cruise(self) -> float:
         return self._speed or self.params["NAV_CRUISE_SPEED"]
+
+    def cruise_speed(self) -> float:
+        return self._cruise()
+
+    def set_speed(self, speed_mps: float | None) -> None:
+        """MAV_CMD_DO_CHANGE_SPEED from a ground station (None: back to NAV_CRUISE_SPEED)."""
+        self._speed = speed_mps
 
     def _fly_to(self, t_s: float, x: float, z: float, tx: float, tz: float, speed: float) -> None:
         self._target = (tx, tz)
@@ -186,6 +201,18 @@ class Commander:
                 self._speed = None if sp == -1 else sp
                 self._reach(t_s)
                 continue
+            if cmd in MI.PASSED_OVER:
+                self._event(t_s, f"mission item {it.raw.seq}: command {cmd} passed over "
+                                 f"(no {MI.PASSED_OVER[cmd]} on this vehicle)")
+                self._reach(t_s)
+                continue
+            if cmd == MI.NAV_DELAY:     # hold where the last item left the vehicle
+                tx, tz = self._target if self._target is not None else (x, z)
+                self.source = Hold(tx, tz)
+                self._phase = "hold"
+                self._hold_until = t_s + it.raw.params[0]
+                self._reach(t_s)
+                return
             if cmd == MI.NAV_RTL:
                 self._reach(t_s)
                 self.mission_state = "complete"
@@ -221,9 +248,9 @@ class Commander:
 
     def _mission_step(self, t_s: float, x: float, z: float) -> None:
         from . import mission as MI
-        it = self.mission[self.mission_index]
-        cmd = it.raw.command
         if self._phase == "fly" and t_s >= self.source.t_end_s:
+            it = self.mission[self.mission_index]      # (in "hold" the index is already the next item's)
+            cmd = it.raw.command
             tx, tz = self._target
             if math.hypot(x - tx, z - tz) <= self._acceptance(it) or t_s >= self.source.t_end_s + 10.0:
                 if cmd == MI.NAV_LAND:
@@ -235,7 +262,7 @@ class Commander:
                     self._hold_until = t_s + hold
                     self._reach(t_s)
         if self._phase == "land":
-            self._land_seq = it.raw.seq
+            self._land_seq = self.mission[self.mission_index].raw.seq
             self.land(t_s, x, z)
             return
         if self._phase == "hold" and t_s >= self._hold_until:

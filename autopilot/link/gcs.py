@@ -407,6 +407,23 @@ class GcsLink:
             return self._request("rtl")
         if cmd == m.MAV_CMD_NAV_LOITER_UNLIM:
             return self._request("hold")
+        if cmd == m.MAV_CMD_DO_FLIGHTTERMINATION:  # rotors off at once, wherever the vehicle is (PX4)
+            if not (math.isfinite(p1) and p1 > 0.5):
+                return m.MAV_RESULT_ACCEPTED
+            self.ap._event(self.ap.t_us / 1e6, "flight termination: rotors off")
+            return self._request("disarm", force=True)
+        if cmd == m.MAV_CMD_DO_REPOSITION:
+            return self._reposition(msg, p1, x, y, z, is_int)
+        if cmd == m.MAV_CMD_DO_PAUSE_CONTINUE:     # PX4: pause holds, continue resumes the mission
+            if _int(p1, -1) == 0:
+                return self._request("hold")
+            if _int(p1, -1) == 1:
+                return self._request("mission_start")
+            return self._refuse(f"pause/continue refused: param1 = {p1} (0 pause, 1 continue)")
+        if cmd == m.MAV_CMD_DO_CHANGE_SPEED:
+            if not math.isfinite(p2) or p2 == -2:
+                return m.MAV_RESULT_ACCEPTED      # "no change"
+            return self._request("change_speed", speed_mps=None if p2 == -1 else float(p2))
         if cmd == m.MAV_CMD_MISSION_START:
             return self._request("mission_start")
         if cmd == m.MAV_CMD_DO_SET_MISSION_CURRENT:
@@ -435,6 +452,22 @@ class GcsLink:
             self._next[mid] = 0.0        # the new rate from now, not after the old period
             return m.MAV_RESULT_ACCEPTED
         return m.MAV_RESULT_UNSUPPORTED
+
+    def _reposition(self, msg, speed, x, y, z, is_int: bool) -> int:
+        """DO_REPOSITION: fly to a global position projected onto the plane, then hold (PX4)."""
+        lat, lon = (x * 1e-7, y * 1e-7) if is_int else (x, y)
+        tx = tz = None
+        if math.isfinite(lat) and math.isfinite(lon) and not (lat == 0.0 and lon == 0.0):
+            px, cross, _ = self.home.to_plane(lat, lon, self.home.alt_m)
+            tol = self.ap.store["NAV_XTRACK_TOL"]
+            if abs(cross) > tol:
+                return self._refuse(f"reposition refused: {abs(cross):.1f} m off the flight plane (tolerance {tol:g} m)")
+            tx = px
+        if z is not None and math.isfinite(z):
+            relative = is_int and msg.frame in (m.MAV_FRAME_GLOBAL_RELATIVE_ALT, m.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+            tz = z if relative or z < self.home.alt_m - 100.0 else z - self.home.alt_m   # as for take-off
+        sp = float(speed) if math.isfinite(speed) and speed > 0.0 else None
+        return self._request("goto", x_m=tx, z_m=tz, speed_mps=sp)
 
     def _request_message(self, mid: int, msg) -> int:
         if mid == m.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
