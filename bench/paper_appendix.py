@@ -1,7 +1,7 @@
 """The paper's appendix, reproduced in the two-process SITL and turned into numbers.
 
     python bench/paper_appendix.py [--seeds 0-4] [--controllers full-literal,full,nonadaptive,linear,pid]
-                                   [--feedback truth,estimate] [--wind 1,0] [--out DIR] [--markdown]
+                                   [--feedback truth,estimate] [--wind 1,0] [--out DIR] [--json FILE]
 
 Each run is ``tandem fly`` (simulator and autopilot as processes over UDP, both logging): the
 ``paper-appendix`` scenario (Table III plant with its change at 150 s, eq. 42, Table IV gains)

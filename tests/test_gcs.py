@@ -224,3 +224,16 @@ def test_ground_station_loss_while_flying_returns_to_launch(sitl):
     beat()
     assert _wait(conn, "STATUSTEXT", lambda t: t.text == "ground station regained") is not None
     conn.mav.param_set_send(1, 1, b"COM_GCSL_ACT", 0.0, m.MAV_PARAM_TYPE_REAL32)
+
+
+def test_mavlink_ftp_is_refused_at_once(sitl):
+    """MAVLink FTP is not served: an open is answered with a NAK (FileNotFound) straight away, so
+    clients that try FTP first fall back without waiting for their timeout."""
+    import struct
+    conn, _, _ = sitl
+    req = struct.pack("<HBBBBBBI", 41, 0, 4, 0, 0, 0, 0, 0) + b"@PARAM/param.pck"   # OpenFileRO
+    conn.mav.file_transfer_protocol_send(0, 1, 1, list(req.ljust(251, b"\0")))
+    reply = _wait(conn, "FILE_TRANSFER_PROTOCOL", timeout=3.0)
+    assert reply is not None and reply.target_system == 255
+    seq, session, opcode, size, req_opcode = struct.unpack_from("<HBBBB", bytes(reply.payload))
+    assert (seq, opcode, size, req_opcode, bytes(reply.payload)[12]) == (42, 129, 1, 4, 10)

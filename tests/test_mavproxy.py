@@ -255,8 +255,9 @@ def session(monitor, tmp_path_factory):
     """One MAVProxy session for the module, commands on its standard input, as a user's script pipes them."""
     _, vport = monitor
     mp = MAVProxy([f"--master=udpout:127.0.0.1:{vport}", "--no-state"], tmp_path_factory.mktemp("mavproxy"))
-    # MAVProxy first tries MAVLink FTP for the parameters (the vehicle does not serve it), gives up
-    # after some seconds (about 10 with 1.8.75) and reads them with PARAM_REQUEST_LIST
+    # MAVProxy first tries MAVLink FTP for the parameters; the vehicle does not serve it and says so
+    # with a NAK at once, so MAVProxy reads them with PARAM_REQUEST_LIST (about 2 s, not its 10 s
+    # FTP timeout)
     mp.expect(r"Received (\d+) parameters", timeout=90)
     yield mp
     mp.close()

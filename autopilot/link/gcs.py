@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 import time
 from dataclasses import dataclass
 
@@ -42,6 +43,10 @@ DEFAULT_INTERVALS = {
 }
 _SEVERITY = {"info": m.MAV_SEVERITY_INFO, "notice": m.MAV_SEVERITY_NOTICE, "warning": m.MAV_SEVERITY_WARNING,
              "error": m.MAV_SEVERITY_ERROR}
+# MAVLink FTP (the header of FILE_TRANSFER_PROTOCOL's payload): opcodes and error codes used
+FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS, FTP_ACK, FTP_NAK = 1, 2, 128, 129
+FTP_OPENS_AND_LISTS = (3, 4, 11, 16)          # ListDirectory, OpenFileRO, OpenFileWO, ListDirectoryWithTime
+FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 FORCE_MAGIC = 21196   # MAV_CMD_COMPONENT_ARM_DISARM param2: force
 
 
@@ -54,6 +59,7 @@ class GcsStats:
     command_resends: int = 0
     params_set: int = 0
     params_refused: int = 0
+    ftp_refused: int = 0          # MAVLink FTP requests answered with a NAK (not served)
     handler_errors: int = 0
 
     def as_dict(self) -> dict:
@@ -348,11 +354,33 @@ class GcsLink:
             self.missions.on_request(msg, addr, t == "MISSION_REQUEST_INT")
         elif t == "MISSION_CLEAR_ALL":
             self.missions.on_clear(msg, addr)
+        elif t == "FILE_TRANSFER_PROTOCOL":
+            self._ftp(msg, addr)
         elif t == "MISSION_SET_CURRENT":
             ok, why = self.missions.set_current(msg.seq)
             if not ok:
                 self.statustext(why, "warning")
             self._send(self.missions.current_message(), addr)
+
+    def _ftp(self, msg, addr) -> None:
+        """MAVLink FTP is not served: every request is answered at once with a NAK (FileNotFound
+        for an open or a listing, UnknownCommand otherwise; sessions are acknowledged closed), so
+        clients that try it first (MAVProxy's parameter download, QGroundControl's metadata) fall
+        back to the plain protocols without waiting out their timeouts."""
+        data = bytes(msg.payload)
+        if len(data) < 12:
+            return
+        seq, session, opcode = struct.unpack_from("<HBB", data)
+        offset = struct.unpack_from("<I", data, 8)[0]
+        if opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS):
+            reply, size, body = FTP_ACK, 0, b""
+        else:
+            err = FTP_ERR_FILE_NOT_FOUND if opcode in FTP_OPENS_AND_LISTS else FTP_ERR_UNKNOWN_COMMAND
+            reply, size, body = FTP_NAK, 1, bytes([err])
+        payload = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, reply, size, opcode, 0, 0, offset) + body
+        self.stats.ftp_refused += 1
+        self._send(m.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                            payload.ljust(251, b"\0")), addr)
 
     # -- commands -------------------------------------------------------------------------------
     def _ack(self, msg, command: int, result: int, addr) -> None:
