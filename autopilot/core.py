@@ -13,9 +13,10 @@ reported as an event, and answered with a safe command (level, the hover thrust 
 model while airborne; zero thrust on the ground), and the controller state is kept.
 
 On the ground (estimate below ``GROUND_Z_M`` in take-off or landing) the pitch law does not
-adapt: the skids hold the pitch, and an inner loop adapting to that learns nonsense. The outer
-law keeps adapting: that is how the paper's controller, started at half its parameters, finds
-the thrust to lift off.
+adapt: the skids hold the pitch, and an inner loop adapting to that learns nonsense. In take-off
+the outer law keeps adapting: that is how the paper's controller, started at half its
+parameters, finds the thrust to lift off. After a touch-down in LAND it stops too: the ground
+carries the weight, and the estimates the flight learned are kept for the next take-off.
 """
 from __future__ import annotations
 
@@ -163,6 +164,10 @@ class Autopilot:
         # on the ground the skids hold the pitch: the pitch law must not adapt to that
         self.ctl_params_ground = (replace(self.ctl_params, gamma_th=0.0)
                                   if hasattr(self.ctl_params, "gamma_th") else self.ctl_params)
+        # after a touch-down the ground carries the weight: the outer law must not learn that either
+        # (it drove a_hat_out to its floor while LAND waited for the land detector)
+        self.ctl_params_landed = (replace(self.ctl_params_ground, gamma_x=0.0, gamma_z=0.0)
+                                  if hasattr(self.ctl_params, "gamma_x") else self.ctl_params_ground)
         self._tmax = self.store["VEH_TMAX"]
         self._params_version = self.store.version
 
@@ -209,8 +214,9 @@ class Autopilot:
                 left = right = self._safe_fraction(vs)
             else:
                 on_ground = vs.z_m < GROUND_Z_M and cmd.mode in (TAKEOFF, LAND)
-                out, st = self.ctl.step(self.ctl_state, vs, ref,
-                                        self.ctl_params_ground if on_ground else self.ctl_params, dt)
+                params = (self.ctl_params if not on_ground else
+                          self.ctl_params_landed if cmd.mode == LAND else self.ctl_params_ground)
+                out, st = self.ctl.step(self.ctl_state, vs, ref, params, dt)
                 if out.fault is not None or not (math.isfinite(out.T_L_d_N) and math.isfinite(out.T_R_d_N)):
                     self.faults += 1
                     self._event(t_s, f"controller fault ({out.fault or 'non-finite output'}): safe command")

@@ -96,3 +96,20 @@ def test_sitl_uploads_the_scenario_s_lists_for_the_ground_station(tmp_path):
         p.terminate()
         out, err = p.communicate(timeout=30)
     assert p.returncode == 0 and "stopped" in out, err
+
+
+def test_the_outer_law_stops_adapting_after_touch_down(tmp_path):
+    """hover: take off, hold, land. Once the estimate is on the ground in LAND, the ground carries
+    the weight and neither law adapts: the estimates learned in flight are kept."""
+    s = fly("hover", out=str(tmp_path / "h"), plots=False)
+    assert s["problems"] == [] and s["ground_station"]["landed"]
+    ap = Log(s["logs"]["autopilot"])
+    mode = {r["t_s"]: r["mode"] for r in ap.get("/autopilot/reference")}
+    est = {r["t_s"]: r["x"][1] for r in ap.get("/autopilot/estimate")}
+    down = [r for r in ap.get("/autopilot/control")
+            if mode.get(r["t_s"]) == "LAND" and est.get(r["t_s"], 1.0) < 0.15 and r.get("a_hat_out")]
+    assert len(down) >= 5, len(down)
+    assert all(r["a_hat_out"] == down[0]["a_hat_out"] and r["a_hat_in"] == down[0]["a_hat_in"] for r in down)
+    flying = [r["a_hat_out"] for r in ap.get("/autopilot/control")
+              if mode.get(r["t_s"]) in ("TAKEOFF", "HOLD", "LAND") and est.get(r["t_s"], 0.0) > 0.5 and r.get("a_hat_out")]
+    assert len({tuple(a) for a in flying}) > 1            # in the air it does adapt
