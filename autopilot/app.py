@@ -292,6 +292,8 @@ def run(args) -> int:
                 if now >= next_service:            # the ground station at wall-clock rates
                     next_service = now + 0.005
                     gcs.service()
+                elif now - gcs.last_rx_s < 0.05:   # a conversation (an upload, a download): answer each
+                    gcs.poll()                     # message at tick rate, not every 5 ms
             last_t = frame.t_us
             link.stats.frames += 1
             if logger is not None:

@@ -103,7 +103,7 @@ PARAMS: tuple[Param, ...] = (
     _P("COM_GCS_TO", 3.0, 0.5, 600.0, "s", "ground station lost after this long without its HEARTBEAT (wall time; MAVSDK uses 3 s)"),
     _P("COM_GCSL_ACT", 2, 0, 3, "", "on ground-station loss while flying: 0 nothing, 1 hold, 2 return to launch, 3 land", "int"),
     _P("COM_OF_LOSS_T", 0.5, 0.05, 60.0, "s", "offboard: hold when no setpoint has come for this long (wall time, PX4 COM_OF_LOSS_T)"),
-    _P("MIS_RETRY_S", 0.05, 0.01, 10.0, "s", "mission upload: ask again for an item after this much silence (wall time; raise it on slow radios)"),
+    _P("MIS_RETRY_S", 0.02, 0.005, 10.0, "s", "mission upload: ask again for an item after this much silence (wall time; SITL loopback answers in 0.1 ms: raise it on a radio link)"),
     _P("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id towards the ground station", "int"),
     _P("COM_LINK_TO", 10.0, 0.5, 600.0, "s", "end the session when the simulator link is silent this long (wall time)"),
     _P("COM_RDY_HOLD_S", 0.0, 0.0, 9.0, "s", "lockstep: when first ready to arm, stop the clock until a ground station "

@@ -97,6 +97,7 @@ class GcsLink:
         self.mav = new_parser(system_id, m.MAV_COMP_ID_AUTOPILOT1)
         self.stats = GcsStats()
         self.intervals = dict(DEFAULT_INTERVALS)
+        self.last_rx_s = -1e9          # wall time (perf_counter) of the last datagram from a ground station
         self._next: dict[int, float] = {}
         self._cache: dict[tuple, _Cached] = {}
         self._param_queue: list[int] = []
@@ -292,6 +293,7 @@ class GcsLink:
             except OSError:
                 return
             self.stats.datagrams_in += 1
+            self.last_rx_s = time.perf_counter()
             if addr not in self.peers:
                 self.peers.append(addr)
             msgs, bad = parse_datagram(self.mav, data)

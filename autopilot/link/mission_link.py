@@ -10,10 +10,11 @@ replaces the old one only if every item is valid (atomic): an error ACK names th
 ``MISSION_COUNT`` during an upload starts that upload again. Download, clear, set current are
 answered as the protocol says.
 
-The retry is faster than the spec's guideline (1.5 s, then 0.25 s per item, 5 retries): 0.05 s and
-20 retries keep a 100-item upload over a link that loses one packet in five each way to a few
+The retry is faster than the spec's guideline (1.5 s, then 0.25 s per item, 5 retries): 0.02 s and
+20 retries keep a 100-item upload over a link that loses one packet in five each way to about two
 seconds; a loopback or LAN answers in well under a millisecond (raise ``MIS_RETRY_S`` on a slow
-radio link). If the final ACK is lost, the ground station's repeated last item is answered with
+radio link). While a conversation is going on (a datagram from the ground station in the last
+50 ms) the autopilot reads its link every tick, so each answer goes out within a tick. If the final ACK is lost, the ground station's repeated last item is answered with
 it again.
 """
 from __future__ import annotations
