@@ -254,6 +254,10 @@ def run(args) -> int:
                 outcome, code = f"simulator silent for {timeout:g} s", EXIT_SILENT
                 break
             frame, gps, end = _decode_frame(msgs, home)
+            if len(msgs) > 2:                   # a frame with a GPS fix: kept as sent for GPS_RAW_INT
+                for mm in msgs:
+                    if mm.get_msgId() == mavlink.MAVLINK_MSG_ID_HIL_GPS:
+                        ap.gps_raw = mm
             pending_gps.extend(gps)
             if end:
                 break

@@ -136,6 +136,7 @@ class Autopilot:
         self.commander = Commander(self.store, self.plan, self.reference)
         self._t_prev_us: int | None = None
         self.last: TickOutput | None = None
+        self.gps_raw = None                  # the latest HIL_GPS as received (for GPS_RAW_INT)
         self._pending: list = []       # ground-station requests, carried out at the next tick
         self.lists = {0: [], 1: [], 2: []}   # mission, fence, rally as uploaded (raw items), for download
         self.offboard_sp: OffboardSetpoint | None = None

@@ -56,6 +56,11 @@ def test_heartbeat_and_identity(sitl):
     assert _command(conn, m.MAV_CMD_REQUEST_PROTOCOL_VERSION).result == m.MAV_RESULT_ACCEPTED
     pv = _wait(conn, "PROTOCOL_VERSION")
     assert pv is not None and (pv.version, pv.min_version, pv.max_version) == (200, 200, 200)
+    gps = _wait(conn, "GPS_RAW_INT", timeout=5.0)                 # what QGroundControl and MAVProxy show
+    assert gps is not None and gps.fix_type >= 3 and gps.satellites_visible > 0
+    assert abs(gps.lat * 1e-7 - 47.397742) < 1e-4 and abs(gps.lon * 1e-7 - 8.545594) < 1e-4
+    hud = _wait(conn, "VFR_HUD", timeout=5.0)
+    assert hud is not None and abs(hud.alt - 488.0) < 1.0 and hud.throttle == 0
     for kind in ("SYS_STATUS", "EXTENDED_SYS_STATE", "ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
                  "HOME_POSITION"):
         assert _wait(conn, kind, timeout=5.0) is not None, kind

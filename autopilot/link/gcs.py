@@ -39,7 +39,7 @@ DEFAULT_INTERVALS = {
     m.MAVLINK_MSG_ID_HEARTBEAT: 1.0, m.MAVLINK_MSG_ID_SYS_STATUS: 1.0, m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     m.MAVLINK_MSG_ID_ATTITUDE: 1 / 15, m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.2,
     m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.2, m.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
-    m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0, m.MAVLINK_MSG_ID_GPS_RAW_INT: 0.2, m.MAVLINK_MSG_ID_VFR_HUD: 0.25,
 }
 _SEVERITY = {"info": m.MAV_SEVERITY_INFO, "notice": m.MAV_SEVERITY_NOTICE, "warning": m.MAV_SEVERITY_WARNING,
              "error": m.MAV_SEVERITY_ERROR}
@@ -179,8 +179,20 @@ class GcsLink:
                       else m.MAV_LANDED_STATE_TAKEOFF if c.mode == TAKEOFF
                       else m.MAV_LANDED_STATE_LANDING if c.mode == LAND else m.MAV_LANDED_STATE_IN_AIR)
             return m.MAVLink_extended_sys_state_message(m.MAV_VTOL_STATE_MC, landed)
+        if mid == m.MAVLINK_MSG_ID_GPS_RAW_INT:
+            g = ap.gps_raw
+            if g is None:
+                return None
+            return m.MAVLink_gps_raw_int_message(g.time_usec, g.fix_type, g.lat, g.lon, g.alt, g.eph, g.epv,
+                                                 g.vel, g.cog, g.satellites_visible)
         if vs is None:
             return None
+        if mid == m.MAVLINK_MSG_ID_VFR_HUD:      # no airspeed sensor: ground speed in both fields
+            gs = abs(vs.xd_mps)
+            hdg = int(round(self.home.heading_deg + (180.0 if vs.xd_mps < -0.1 else 0.0))) % 360
+            out = ap.last
+            throttle = int(round(50.0 * (out.left + out.right))) if out is not None and out.armed else 0
+            return m.MAVLink_vfr_hud_message(gs, gs, hdg, throttle, self.home.alt_m + vs.z_m, vs.zd_mps)
         if mid == m.MAVLINK_MSG_ID_ATTITUDE:
             return m.MAVLink_attitude_message(tb, 0.0, vs.th_rad, math.radians(self.home.heading_deg), 0.0, vs.thd_radps, 0.0)
         n, e, d = self.home.vel_to_ned(vs.x_m, vs.z_m)   # position: the same rotation as velocity
@@ -437,6 +449,9 @@ class GcsLink:
             return self._request("rtl")
         if cmd == m.MAV_CMD_NAV_LOITER_UNLIM:
             return self._request("hold")
+        if cmd == m.MAV_CMD_DO_SET_HOME:
+            return self._refuse("set home refused: home is the origin of the flight plane, fixed at start-up "
+                                "(the scenario's [home])")
         if cmd == m.MAV_CMD_DO_FLIGHTTERMINATION:  # rotors off at once, wherever the vehicle is (PX4)
             if not (math.isfinite(p1) and p1 > 0.5):
                 return m.MAV_RESULT_ACCEPTED
