@@ -9,8 +9,8 @@ place where the autopilot reads the wall clock (link timing only, never control)
 and max 200, min 200), as QGroundControl asks before it settles on MAVLink 2.
 
 Served: heartbeat; telemetry (``SYS_STATUS``, ``EXTENDED_SYS_STATE``, ``ATTITUDE``,
-``LOCAL_POSITION_NED``, ``GLOBAL_POSITION_INT``, ``HOME_POSITION``, ``MISSION_CURRENT``) at PX4's
-rates, changeable with ``MAV_CMD_SET_MESSAGE_INTERVAL``; ``STATUSTEXT`` on events; the command
+``LOCAL_POSITION_NED``, ``GLOBAL_POSITION_INT``, ``HOME_POSITION``, ``MISSION_CURRENT``,
+``GPS_RAW_INT``, ``VFR_HUD``) at PX4's rates, changeable with ``MAV_CMD_SET_MESSAGE_INTERVAL``; ``STATUSTEXT`` on events; the command
 protocol (one ``COMMAND_ACK`` per command, a resend acknowledged again, not run twice, unknown
 commands ``UNSUPPORTED``); ``SET_MODE``; the parameter protocol over the one registry. Messages
 for another system id are ignored, as MAVLink routing says.
