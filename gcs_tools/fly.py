@@ -78,7 +78,7 @@ def _follow(stream, lines: list, bar: Progress) -> None:
             except ValueError:
                 continue
             bar.total = total or bar.total
-            bar.update(t, bar.note() if callable(getattr(bar, "note", None)) else "")
+            bar.update(t)
         else:
             lines.append(line)
 
@@ -95,7 +95,7 @@ def _collect(stream, lines: list) -> None:
         lines.append(line)
 
 
-def _stop(*procs) -> None:
+def stop_processes(*procs) -> None:
     for p in procs:
         if p is not None and p.poll() is None:
             p.send_signal(signal.SIGTERM)
@@ -261,7 +261,7 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
             sim.wait(10)
             raise FlyError(f"the simulator did not start: {(line + sim.stderr.read()).strip()}")
     except BaseException:
-        _stop(sim, ap)
+        stop_processes(sim, ap)
         gcs_conn.close()
         raise
     follow = _Follow(len(plan.mission))
@@ -270,8 +270,7 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
             v.set_interval(mid, hz)
         except ClientError:
             pass
-    bar = Progress(f"flying {Path(scenario).stem}", 1.0, " s")
-    bar.note = follow.note
+    bar = Progress(f"flying {Path(scenario).stem}", 1.0, " s", note=follow.note)
     sim_err_lines: list[str] = []
     sim_out_lines: list[str] = []
     reader = threading.Thread(target=_follow, args=(sim.stderr, sim_err_lines, bar), daemon=True)
@@ -304,11 +303,11 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
                     pass
                 break
     finally:
-        _stop(sim)
+        stop_processes(sim)
         try:
             ap.wait(30)
         except subprocess.TimeoutExpired:
-            _stop(ap)
+            stop_processes(ap)
         reader.join(timeout=5)
         bar.close()
         v.close()

@@ -14,7 +14,7 @@ import threading
 import time
 from pathlib import Path
 
-from .fly import run_dir
+from .fly import run_dir, stop_processes
 
 
 def _upload_scenario_lists(scenario: str, vehicle_addr: str) -> str:
@@ -126,14 +126,7 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str = "127.0.
             print(f"tandem sitl: a process ended (simulator {sim.poll()}, autopilot {ap.poll()})", file=sys.stderr)
             code = 1
     finally:
-        for p in (ap, sim):
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        for p in (ap, sim):
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_processes(ap, sim)
         for s, h in old.items():
             signal.signal(s, h)
     print(f"tandem sitl: stopped; logs in {Path(d)}", flush=True)

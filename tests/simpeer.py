@@ -6,7 +6,6 @@ import os
 import socket
 import subprocess
 import sys
-import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402

@@ -5,7 +5,6 @@ ground-station link before the simulator is there."""
 import math
 import subprocess
 import sys
-import time
 
 import pytest
 
