@@ -5,8 +5,8 @@
 
 It connects to the simulator (default ``127.0.0.1:4560``), opens the session with a
 ``HEARTBEAT`` (repeated until the first frame arrives, for ``--wait-s``; the ground-station
-link is served meanwhile, so parameters and missions can be set before the clock starts), and runs one tick per ``HIL_SENSOR`` on
-the simulator's clock. A frame the simulator sends again (same ``time_usec``) is answered with
+link is served meanwhile, so parameters and missions can be set before the clock starts), and
+runs one tick per ``HIL_SENSOR`` on the simulator's clock. A frame the simulator sends again (same ``time_usec``) is answered with
 the same reply, not run twice. The session ends when the simulator says so (``HEARTBEAT`` in
 ``MAV_STATE_POWEROFF``), or after ``COM_LINK_TO`` seconds of wall-clock silence.
 
@@ -283,15 +283,8 @@ def run(args) -> int:
             reply = link.actuators(frame.t_us, out.left, out.right, out.armed)
             link.send(reply)
             was_armed |= out.armed
-            if was_armed and not out.armed and ap.store["COM_END_DISARM"]:
-                link.end()                    # the simulator stops after this frame
-                outcome = "the vehicle disarmed: session ended (COM_END_DISARM)"
-                last_t = frame.t_us
-                link.stats.frames += 1
-                if logger is not None:
-                    logger.tick(frame, out)
-                break
-            if gcs is not None:
+            end_session = was_armed and not out.armed and ap.store["COM_END_DISARM"]
+            if gcs is not None and not end_session:
                 now = time.perf_counter()
                 if now >= next_service:            # the ground station at wall-clock rates
                     next_service = now + 0.005
@@ -302,6 +295,10 @@ def run(args) -> int:
             link.stats.frames += 1
             if logger is not None:
                 logger.tick(frame, out)
+            if end_session:
+                link.end()                    # the simulator stops after this frame
+                outcome = "the vehicle disarmed: session ended (COM_END_DISARM)"
+                break
     except _Stop:
         outcome = "stopped by signal"
     finally:

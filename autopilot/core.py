@@ -349,7 +349,7 @@ class Autopilot:
         elif action == "goto":        # a position not given stays where the vehicle is
             tx = vs.x_m if kw.get("x_m") is None else kw["x_m"]
             tz = vs.z_m if kw.get("z_m") is None else kw["z_m"]
-            cmd.goto(t_s, vs.x_m, vs.z_m, tx, tz, kw.get("speed_mps") or cmd.cruise_speed())
+            cmd.goto(t_s, vs.x_m, vs.z_m, tx, tz, kw.get("speed_mps"))
         elif action == "mission_start":
             cmd.start_mission(t_s, vs.x_m, vs.z_m)
         elif action == "offboard":

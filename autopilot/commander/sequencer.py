@@ -147,7 +147,7 @@ class Commander:
 
     def goto(self, t_s: float, x: float, z: float, tx: float, tz: float, speed_mps: float | None = None) -> None:
         """Fly to (tx, tz) on a minimum-jerk segment and hold there (PX4's reposition: mode HOLD)."""
-        self._set_mode(t_s, HOLD, MinJerk.for_speed(x, z, tx, tz, t_s, speed_mps or self.params["NAV_CRUISE_SPEED"]))
+        self._set_mode(t_s, HOLD, MinJerk.for_speed(x, z, tx, tz, t_s, speed_mps or self.cruise_speed()))
 
     def start_reference(self, t_s: float) -> None:
         if self.reference is None:
@@ -176,11 +176,9 @@ class Commander:
         self._set_mode(t_s, MISSION, Hold(x, z))
         self._begin_item(t_s, x, z)
 
-    def _cruise(self) -> float:
-        return self._speed or self.params["NAV_CRUISE_SPEED"]
-
     def cruise_speed(self) -> float:
-        return self._cruise()
+        """The mission's last DO_CHANGE_SPEED (or a ground station's), else NAV_CRUISE_SPEED."""
+        return self._speed or self.params["NAV_CRUISE_SPEED"]
 
     def set_speed(self, speed_mps: float | None) -> None:
         """MAV_CMD_DO_CHANGE_SPEED from a ground station (None: back to NAV_CRUISE_SPEED)."""
@@ -224,12 +222,12 @@ class Commander:
             if cmd == MI.NAV_LAND:
                 tx = x if it.x_m is None else it.x_m
                 if abs(tx - x) > self._acceptance(it):
-                    self._fly_to(t_s, x, z, tx, z, self._cruise())
+                    self._fly_to(t_s, x, z, tx, z, self.cruise_speed())
                 else:
                     self._phase = "land"
                 return
             tx = x if it.x_m is None else it.x_m
-            self._fly_to(t_s, x, z, tx, it.z_m, self._cruise())
+            self._fly_to(t_s, x, z, tx, it.z_m, self.cruise_speed())
             return
         self.mission_state = "complete"
         self._event(t_s, "mission complete")
