@@ -23,7 +23,7 @@ from autopilot.control.interface import (
     VehicleState,
     hover_reference,
 )
-from autopilot.control.lqr import LQRController, LQRParams, LQRState, lqr_design
+from autopilot.control.lqr import LQRController, LQRParams, lqr_design
 from autopilot.control.pid import PIDController, PIDParams, PIDState, mix_desaturate
 from autopilot.control.variants import available_controllers, make_controller
 from simulator.plant import PlantParams, commanded_thrust_N, derive, step_frame

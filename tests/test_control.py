@@ -445,7 +445,7 @@ def test_closed_loop_hold_and_x_step(name):
     by_t = {round(t, 3): (X, st) for t, X, st in log}
     X8, _ = by_t[7.996]
     assert abs(X8[0]) < 0.05 and abs(X8[1] - 15.0) < 0.1  # held the point (from 0.5 x true)
-    X_end, st = log[-1][1], log[-1][2]
+    X_end = log[-1][1]
     # a few seconds after the 1 m step in x: inside the boundary layer |xt| <= Phi/lam = 0.2
     assert abs(X_end[0] - 1.0) < 0.05
     assert abs(X_end[1] - 15.0) < 0.1

@@ -7,7 +7,7 @@ import time
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil, mavwp  # noqa: E402
+from pymavlink import mavwp  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
 from gcs_tools import missionfile as MF  # noqa: E402
