@@ -27,7 +27,7 @@ from . import params as P
 from .commander.sequencer import PlanError, parse_reference, parse_start
 from .control.interface import VehicleState
 from .core import Autopilot, SensorFrame
-from .estimation.plane import PlaneFrame, pitch_from_quaternion
+from tandem_common.geo import PlaneFrame, pitch_from_quaternion
 from .link.hil import HilClient
 from .link.mav import mavlink
 

@@ -125,7 +125,7 @@ class Autopilot:
     reference: object | None = None
     feedback: str = "estimate"
     initial_state: tuple | None = None      # (x, z, th, xd, zd) if the flight starts in the air
-    home: object | None = None              # the flight plane (estimation/plane.PlaneFrame) for missions
+    home: object | None = None              # the flight plane (tandem_common.geo.PlaneFrame) for missions
     events: list = field(default_factory=list)
     faults: int = 0
 

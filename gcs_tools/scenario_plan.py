@@ -35,7 +35,7 @@ import math
 from dataclasses import dataclass, field
 
 from autopilot import params as P
-from autopilot.estimation.plane import PlaneFrame
+from tandem_common.geo import PlaneFrame
 
 from .missionfile import FENCE, MISSION, RALLY, Item
 

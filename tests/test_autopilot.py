@@ -8,7 +8,7 @@ from autopilot.commander.sequencer import (HOLD, LAND, LANDED, REFERENCE, STANDB
                                            StartPlan, parse_reference, parse_start)
 from autopilot.control.interface import VehicleState
 from autopilot.core import Autopilot, SensorFrame
-from autopilot.estimation.plane import PlaneFrame, pitch_from_quaternion
+from tandem_common.geo import PlaneFrame, pitch_from_quaternion
 from autopilot.link.mav import FastDecoder, mavlink, new_parser, pack, parse_datagram
 from autopilot.planning.reference import Descent, MinJerk, PaperCircle
 

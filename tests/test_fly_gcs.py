@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from autopilot.commander import mission as MI
-from autopilot.estimation.plane import PlaneFrame
+from tandem_common.geo import PlaneFrame
 from gcs_tools import scenario_plan as SP
 from gcs_tools.client import Vehicle, local_port, mission_download, mission_upload, open_connection
 from gcs_tools.fly import FlyError, fly

@@ -23,8 +23,7 @@ from ..control.interface import Reference
 from .. import params as P
 from ..planning.reference import Descent, Hold, MinJerk, PaperCircle
 
-STANDBY, TAKEOFF, HOLD, REFERENCE, LAND, LANDED = "STANDBY", "TAKEOFF", "HOLD", "REFERENCE", "LAND", "LANDED"
-RTL, MISSION, OFFBOARD = "RTL", "MISSION", "OFFBOARD"
+from tandem_common.modes import HOLD, LAND, LANDED, MISSION, OFFBOARD, REFERENCE, RTL, STANDBY, TAKEOFF, Mode  # noqa: F401
 
 
 class PlanError(ValueError):
@@ -100,7 +99,7 @@ class Commander:
     params: P.ParamStore
     plan: StartPlan = field(default_factory=StartPlan)
     reference: object | None = None           # a built-in reference (PaperCircle, Setpoints)
-    mode: str = STANDBY
+    mode: Mode = STANDBY
     armed: bool = False
     source: object = None
     events: list = field(default_factory=list)

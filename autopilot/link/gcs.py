@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass
 
 from .. import params as P
-from ..commander import modes as M
+from tandem_common import modes as M
 from ..commander.sequencer import LAND, LANDED, STANDBY, TAKEOFF
 from .mav import (MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message, mavlink, new_parser, pack,
                   parse_datagram)

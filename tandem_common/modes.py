@@ -1,4 +1,8 @@
-"""Flight-mode numbers as ground stations send and read them.
+"""The flight modes, one vocabulary for the vehicle and every tool, and their MAVLink numbers.
+
+``Mode`` names the vehicle's modes (PX4's names; ``str`` values, so ``Mode.HOLD == "HOLD"`` and
+logs and JSON carry the plain name). ``STANDBY`` is disarmed on the ground, ``LANDED`` armed on the
+ground at idle, ``REFERENCE`` a built-in reference such as the paper's eq. 42 circle.
 
 The vehicle reports PX4's custom-mode layout (``custom_mode = main << 16 | sub << 24``), which
 MAVSDK and QGroundControl read for a generic autopilot. It accepts PX4's layout and ArduCopter's
@@ -7,9 +11,23 @@ mode numbers (what pymavlink and MAVProxy send for a non-PX4 autopilot): a custo
 """
 from __future__ import annotations
 
-from .sequencer import HOLD, LAND, LANDED, REFERENCE, STANDBY, TAKEOFF
+from enum import StrEnum
 
-MISSION, RTL, OFFBOARD = "MISSION", "RTL", "OFFBOARD"
+
+class Mode(StrEnum):
+    STANDBY = "STANDBY"
+    TAKEOFF = "TAKEOFF"
+    HOLD = "HOLD"
+    REFERENCE = "REFERENCE"
+    MISSION = "MISSION"
+    RTL = "RTL"
+    LAND = "LAND"
+    LANDED = "LANDED"
+    OFFBOARD = "OFFBOARD"
+
+
+STANDBY, TAKEOFF, HOLD, REFERENCE, MISSION = Mode.STANDBY, Mode.TAKEOFF, Mode.HOLD, Mode.REFERENCE, Mode.MISSION
+RTL, LAND, LANDED, OFFBOARD = Mode.RTL, Mode.LAND, Mode.LANDED, Mode.OFFBOARD
 
 # PX4 main modes and AUTO sub-modes
 PX4_MANUAL, PX4_ALTCTL, PX4_POSCTL, PX4_AUTO, PX4_ACRO, PX4_OFFBOARD, PX4_STABILIZED = 1, 2, 3, 4, 5, 6, 7
