@@ -1,4 +1,4 @@
-"""The paper's nonlinear planar-quadrotor plant (eq. 2, signs of paper-notes) with rotor lag.
+"""The paper's nonlinear planar-quadrotor plant (eq. 2, signs of docs/conventions.md) with rotor lag.
 
 Pure functions on plain floats: the state is a tuple
 

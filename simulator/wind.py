@@ -2,7 +2,7 @@
 
 One white-noise source ``nu`` of power spectral density ``intensity`` (unit by default: what
 Simulink's band-limited white noise gives at noise power 1) drives every filter
-``k/(a2 s^2 + a1 s + 1)`` of the force sum and of the moment sum (paper-notes). The filters are
+``k/(a2 s^2 + a1 s + 1)`` of the force sum and of the moment sum (docs/conventions.md). The filters are
 linear, so over one frame of length dt the state propagates exactly as
 
     w[k+1] = Ad w[k] + e[k],   Ad = expm(A dt),   e ~ N(0, Qd),   Qd = int_0^dt e^As b q b' e^A's ds

@@ -49,7 +49,7 @@ def test_true_parameter_vectors():
     assert TRUE.I_yy_kgm2 == pytest.approx(3.0 * 0.25 / 8 + 2.0 * 0.16)  # 0.414
     assert TRUE.I_yy_kgm2 == pytest.approx(0.41375)
     assert TRUE.a_out == pytest.approx((5.0, 1.57))
-    assert TRUE.a_in == pytest.approx((0.41375, -2.0 * 0.4 * 9.81))  # g included (notes)
+    assert TRUE.a_in == pytest.approx((0.41375, -2.0 * 0.4 * 9.81))  # g included (docs/conventions.md)
 
 
 def test_sat():

@@ -1,4 +1,4 @@
-"""The plant of eq. 2 (paper-notes signs), rotor lag, thrust limits, ground, RK4."""
+"""The plant of eq. 2 (signs of docs/conventions.md), rotor lag, thrust limits, ground, RK4."""
 import math
 
 import pytest

@@ -1,6 +1,6 @@
 """Shared types of every controller in ``autopilot.control`` (adaptive laws and baselines).
 
-Frames and signs follow the design notes (``paper-notes.md``):
+Frames and signs follow ``docs/conventions.md``:
 
 * world ``x`` forward (north), ``z`` UP (MAVLink NED down = ``-z``), ``g = 9.81 m/s^2``;
 * ``th`` is pitch, positive nose-up; the plant reads

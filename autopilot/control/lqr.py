@@ -1,6 +1,6 @@
 """Baseline 'lqr': LQR about hover with integral action on ``x`` and ``z`` (second peer).
 
-Frames and signs follow ``paper-notes.md`` (``z`` up, pitch ``th`` positive nose-up).
+Frames and signs follow ``docs/conventions.md`` (``z`` up, pitch ``th`` positive nose-up).
 
 Model (eq. 3 of the paper, the linearisation of eq. 2 about hover ``th = 0``, ``F = m g/c_t``,
 zero velocity, drag terms vanish there), nominal parameters from ``params.plant``

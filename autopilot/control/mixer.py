@@ -2,7 +2,7 @@
 
     T_L,d = F_T,d/2 + M_T,d/l,     T_R,d = F_T,d/2 - M_T,d/l
 
-Consistency with the plant (paper-notes: ``M = (T_L - T_R) l/2``, rotors at +-l/2): the mixer
+Consistency with the plant (docs/conventions.md: ``M = (T_L - T_R) l/2``, rotors at +-l/2): the mixer
 gives ``T_L,d - T_R,d = 2 M_T,d/l``, hence ``(T_L,d - T_R,d) l/2 = M_T,d`` and
 ``T_L,d + T_R,d = F_T,d``.  So dividing by ``l`` (not ``l/2``) in eqs. 34-35 is exactly the
 inverse of the paper's own moment definition ``M_T,d = (T_L,d - T_R,d) l/2``: there is no

@@ -1,7 +1,7 @@
 """Baseline 'pid': a planar port of PX4's multicopter cascade (position -> velocity -> thrust
 vector -> attitude -> rate -> mixer), as a fair peer for the paper's adaptive controller.
 
-Frames and signs follow ``paper-notes.md`` (``z`` up, pitch ``th`` positive nose-up, rotor L at
+Frames and signs follow ``docs/conventions.md`` (``z`` up, pitch ``th`` positive nose-up, rotor L at
 ``+x``).  PX4 works in NED; every formula below is PX4's, rewritten for ``z`` up.
 
 Structure (PX4 source it ports, v1.14)

@@ -1,6 +1,6 @@
 """The paper's robust adaptive sliding controller (section IV) and its appendix variants.
 
-Follows ``paper-notes.md`` exactly (sign convention of eqs. 3 and 26, ``z`` up, pitch nose-up).
+Follows ``docs/conventions.md`` exactly (sign convention of eqs. 3 and 26, ``z`` up, pitch nose-up).
 
 Outer loop (eqs. 19-27)::
 
