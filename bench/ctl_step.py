@@ -122,6 +122,51 @@ def same(a: list, b: list) -> bool:
     return all(key(x) == key(y) for x, y in zip(a, b))
 
 
+# (helper, call as the step makes it, the same computation written inline)
+CALLS = (
+    ("boundary_layer", "q, sd = boundary_layer(s, Phi)",
+     "q = s / Phi\nq = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)\nsd = s - Phi * q"),
+    ("outer_regressor", "(a, b), (c, d) = outer_regressor(zdd_r, xdd_r, zd, xd, g, False)",
+     "a = zdd_r + g\nb = abs(zd) * zd\nc = xdd_r\nd = abs(xd) * xd"),
+    ("inner_regressor", "a, b = inner_regressor(thdd_r, th, False)", "a = thdd_r\nb = _sin(th)"),
+    ("filter_step", "y0, yd0, ydd, y1, yd1 = filter_step(y, yd, u, wn, dt)",
+     "e = y - u\nif e > _PI or e <= -_PI: e = wrap_pi(e)\nB = yd + wn * e\nE = _exp(-wn * dt)\n"
+     "e1 = (e + B * dt) * E\ny1 = wrap_pi(y + (e1 - e))\nyd1 = (yd - wn * B * dt) * E\n"
+     "ydd = (yd1 - yd) / dt if dt > 0.0 else -wn * wn * e - 2.0 * wn * yd"),
+    ("mix", "TL, TR = mix(F, M, l)", "half = 0.5 * F\ndm = M / l\nTL = half + dm\nTR = half - dm"),
+    ("clamp_thrusts", "TL1, TR1, sd = clamp_thrusts(TL, TR, Tmax)",
+     "sd = False\nTL1 = TL\nTR1 = TR\nif TL1 < 0.0: TL1 = 0.0; sd = True\n"
+     "elif TL1 > Tmax: TL1 = Tmax; sd = True\nif TR1 < 0.0: TR1 = 0.0; sd = True\n"
+     "elif TR1 > Tmax: TR1 = Tmax; sd = True"),
+)
+# how often SlidingController.step calls each (boundary_layer: s_z, s_x and inner_law's s_th;
+# inner_regressor: inner_law and the adaptation)
+PER_STEP = {"boundary_layer": 3, "outer_regressor": 1, "inner_regressor": 2, "filter_step": 1,
+            "mix": 1, "clamp_thrusts": 1}
+CALL_SETUP = """
+import math
+from autopilot.control.sliding import boundary_layer, outer_regressor, inner_regressor
+from autopilot.control.command_filter import filter_step, wrap_pi
+from autopilot.control.mixer import mix, clamp_thrusts
+_sin, _exp, _PI = math.sin, math.exp, math.pi
+s, Phi, zdd_r, xdd_r, zd, xd, g, thdd_r, th = 0.7, 0.4, 0.3, -0.2, 0.5, -1.1, 9.81, 0.4, 0.05
+y, yd, u, wn, dt, F, M, l, TL, TR, Tmax = 0.05, 0.1, 0.07, 8.0, 0.004, 49.0, 0.3, 0.5, 25.1, 23.9, 80.0
+"""
+
+
+def call_costs(reps: int, number: int = 20000) -> dict:
+    """Per helper: (us per call, us for the same lines inline), medians of ``reps``."""
+    import timeit
+    out = {}
+    for name, call, inline in CALLS:
+        tc, ti = [], []
+        for _ in range(reps):
+            tc.append(timeit.timeit(call, CALL_SETUP, number=number) / number * 1e6)
+            ti.append(timeit.timeit(inline, CALL_SETUP, number=number) / number * 1e6)
+        out[name] = (statistics.median(tc), statistics.median(ti))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=5000)
@@ -141,6 +186,7 @@ def main(argv=None) -> int:
     if args.against:
         header += f"{'change':>9}  outputs"
     print(header)
+    steps = {}
     for name in NAMES:
         ctl = make_controller(name)
         p = registry_params(name, ctl)
@@ -160,6 +206,14 @@ def main(argv=None) -> int:
             outs = [run(*b) for b in built.values()]
             line += f"{100.0 * (now - old) / old:>+8.1f}%  {'SAME' if same(*outs) else 'DIFFER'}"
         print(line)
+        steps[name] = med["now"]
+    full_us = statistics.median(steps[n] for n in ("full", "nonadaptive", "linear"))
+    print(f"\nhelper calls of the sliding step (median sliding step {full_us:.2f} us; a call's cost is"
+          " its time less the same lines inline)")
+    print(f"{'helper':<17}{'calls/step':>11}{'call us':>9}{'inline us':>10}{'cost us':>9}{'% of step':>10}")
+    for name, (tc, ti) in call_costs(args.reps).items():
+        n = PER_STEP[name]
+        print(f"{name:<17}{n:>11}{tc:>9.3f}{ti:>10.3f}{tc - ti:>9.3f}{100.0 * n * (tc - ti) / full_us:>9.1f}%")
     return 0
 
 

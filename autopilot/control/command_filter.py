@@ -34,6 +34,7 @@ from typing import NamedTuple, Tuple
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
+_exp = math.exp
 
 
 def wrap_pi(a: float) -> float:
@@ -58,13 +59,18 @@ def filter_step(
 
     The first three are the outputs at the start of the tick, the last two the state at its end.
     """
-    e = wrap_pi(y - u)
+    e = y - u
+    if e > _PI or e <= -_PI:  # wrap_pi(e), called only when it has something to do
+        e = wrap_pi(e)
     B = y_dot + wn * e
-    E = math.exp(-wn * dt)
+    E = _exp(-wn * dt)
     e1 = (e + B * dt) * E
     yd1 = (y_dot - wn * B * dt) * E
     if dt > 0.0:
         y_ddot = (yd1 - y_dot) / dt
     else:
         y_ddot = -wn * wn * e - 2.0 * wn * y_dot
-    return y, y_dot, y_ddot, wrap_pi(y + (e1 - e)), yd1
+    y1 = y + (e1 - e)
+    if y1 > _PI or y1 <= -_PI:
+        y1 = wrap_pi(y1)
+    return y, y_dot, y_ddot, y1, yd1

@@ -59,7 +59,7 @@ Resulting gains (defaults; rows dF, M; columns x, z, th, xd, zd, thd, i_x, i_z):
     K_F = [  0,     50.86,  0,      0,     24.67, 0,     0,    20.0]
     K_M = [-11.45,  0,     38.26,  -8.39,  0,     5.715, -4.0,  0  ]
 
-Mixer: the same attitude-priority desaturation as the 'pid' baseline (``pid.mix_desaturate``,
+Mixer: the same attitude-priority desaturation as the 'pid' baseline (``mixer.mix_desaturate``,
 airmode-like: the collective is shifted so that the full moment fits; only a moment beyond full
 differential authority is reduced).
 
@@ -78,7 +78,8 @@ from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Tuple
 
 from .interface import ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState, safe_output
-from .pid import mix_desaturate
+from .command_filter import wrap_pi
+from .mixer import mix_desaturate
 
 __all__ = ["LQRParams", "LQRState", "LQRController", "make_lqr_controller", "lqr_design"]
 
@@ -87,7 +88,6 @@ _atan2 = math.atan2
 _sqrt = math.sqrt
 _sin = math.sin
 _PI = math.pi
-_TWO_PI = 2.0 * math.pi
 
 STATE_NAMES = ("x", "z", "th", "xd", "zd", "thd", "i_x", "i_z")
 
@@ -254,8 +254,7 @@ class LQRController:
             ez = -emax
         eth = vs.th_rad - th_r
         if eth > _PI or eth <= -_PI:
-            eth = math.fmod(eth + _PI, _TWO_PI)
-            eth = eth + _TWO_PI - _PI if eth <= 0.0 else eth - _PI
+            eth = wrap_pi(eth)
         exd = vs.xd_mps - ref.xd_d_mps
         ezd = vs.zd_mps - ref.zd_d_mps
         ethd = vs.thd_radps - thd_r
@@ -268,12 +267,8 @@ class LQRController:
                     + M7 * iz)
 
         # ---- mixer with attitude-priority desaturation ----
-        half = 0.5 * F
-        dm = M / l
-        TL = half + dm
-        TR = half - dm
-        if 0.0 <= TL <= Tmax and 0.0 <= TR <= Tmax:
-            satd = False
+        TL, TR, satd, _ = mix_desaturate(F, M, l, Tmax, airmode)
+        if not satd:
             # ---- integral action (conditional integration: only while unsaturated) ----
             if -vband < exd < vband:
                 ix += ex * dt_s
@@ -287,8 +282,6 @@ class LQRController:
                 iz = imax
             elif iz < -imax:
                 iz = -imax
-        else:
-            TL, TR, satd, _ = mix_desaturate(F, M, l, Tmax, airmode)
 
         if not _isfinite(TL + TR + F + M + ix + iz):
             return self._safe(st, p, "nonfinite_result")

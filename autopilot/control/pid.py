@@ -467,15 +467,7 @@ class PIDController:
         M = S * (Kq * e_q + rint - Dq * qdf + FFq * q_sp)
 
         # ---- mixer with attitude-priority desaturation ----
-        half = 0.5 * F
-        dm = M / l
-        TL = half + dm
-        TR = half - dm
-        msat = 0
-        if 0.0 <= TL <= Tmax and 0.0 <= TR <= Tmax:
-            satd = False
-        else:
-            TL, TR, satd, msat = mix_desaturate(F, M, l, Tmax, airmode)
+        TL, TR, satd, msat = mix_desaturate(F, M, l, Tmax, airmode)
 
         # ---- rate integrator (PX4): i_factor, frozen toward the saturated side, clamped ----
         e_i = e_q

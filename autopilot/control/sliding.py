@@ -95,8 +95,8 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Optional, Tuple
 
-from .command_filter import wrap_pi
-from .mixer import mix_desaturate
+from .command_filter import filter_step, wrap_pi
+from .mixer import clamp_thrusts, mix, mix_desaturate
 from .interface import ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState, safe_output
 
 VARIANTS = ("full", "nonadaptive", "linear")
@@ -105,8 +105,6 @@ _isfinite = math.isfinite
 _atan2 = math.atan2
 _sqrt = math.sqrt
 _sin = math.sin
-_exp = math.exp
-_PI = math.pi
 
 
 def sat(x: float) -> float:
@@ -118,9 +116,17 @@ def sat(x: float) -> float:
     return x
 
 
+def boundary_layer(s: float, Phi: float) -> Tuple[float, float]:
+    """``(sat(s/Phi), s - Phi sat(s/Phi))``: the robustness term's switch and the dead-zone
+    sliding variable ``s_d`` of one loop, in one call (what the step uses for every loop)."""
+    q = s / Phi
+    q = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)  # sat, without a second call
+    return q, s - Phi * q
+
+
 def dead_zone(s: float, Phi: float) -> float:
     """``s_d = s - Phi sat(s/Phi)``: zero inside the boundary layer ``|s| <= Phi``."""
-    return s - Phi * sat(s / Phi)
+    return boundary_layer(s, Phi)[1]
 
 
 def outer_regressor(
@@ -241,15 +247,13 @@ def inner_law(
     thtd = thd - thd_d
     s = thtd + lam * tht
     thdd_r = thdd_d - lam * thtd
-    y2 = th if p.linear else _sin(th)
+    _, y2 = inner_regressor(thdd_r, th, p.linear)
     if p.k_th_balanced and b1 > 0.0:
         k = lam * Phi * b1
     else:
         k = p.k_th
-    q = s / Phi
-    sq = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
+    sq, sd = boundary_layer(s, Phi)
     M = thdd_r * b1 + y2 * b2 - k * sq - p.k_D_th * s
-    sd = s - Phi * sq
     if p.adapt:
         gs = p.gamma_th * sd
         return M, s, sd, -thdd_r * gs, -y2 * gs, thdd_r
@@ -316,63 +320,38 @@ class SlidingController:
         s_x = xtd + lx * (x - ref.x_d_m)
         zdd_r = ref.zdd_d_mps2 - lz * ztd
         xdd_r = ref.xdd_d_mps2 - lx * xtd
-        Yz1 = zdd_r + g
-        if linear:
-            Yz2 = 0.0
-            Yx2 = 0.0
-        else:
-            Yz2 = abs(zd) * zd
-            Yx2 = abs(xd) * xd
+        (Yz1, Yz2), (Yx1, Yx2) = outer_regressor(zdd_r, xdd_r, zd, xd, g, linear)
         a1 = st.a_out1
         a2 = st.a_out2
-        q = s_z / Pz
-        sz = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
-        q = s_x / Px
-        sx = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
+        sz, s_dz = boundary_layer(s_z, Pz)
+        sx, s_dx = boundary_layer(s_x, Px)
         u1 = Yz1 * a1 + Yz2 * a2 - p.k_z * sz - p.k_D_z * s_z
-        u2 = xdd_r * a1 + Yx2 * a2 - p.k_x * sx - p.k_D_x * s_x
-        s_dz = s_z - Pz * sz
-        s_dx = s_x - Px * sx
+        u2 = Yx1 * a1 + Yx2 * a2 - p.k_x * sx - p.k_D_x * s_x
         # eq. 26; with u1_min > 0 the pitch command uses max(u1, u1_min), so that at a low
         # collective (dth_d/du2 = u1/F^2 ~ 1/u1) a small step in u2 is not a large step in th_d
         th_cmd = -_atan2(u2, u1 if u1 >= p.u1_min else p.u1_min)
         F = _sqrt(u1 * u1 + u2 * u2)
 
-        # ---- command filter on th_d (command_filter.py, inlined for speed) ----
-        wn = p.cmd_wn_radps
+        # ---- command filter on th_d (command_filter.py); the first tick seeds it at th_d ----
         if st.filt_ready:
-            y = st.th_f
-            yd = st.thd_f
+            y, yd, ydd, y_next, yd_next = filter_step(st.th_f, st.thd_f, th_cmd, p.cmd_wn_radps, dt_s)
         else:
-            y = th_cmd
-            yd = 0.0
-        e = y - th_cmd
-        if e > _PI or e <= -_PI:
-            e = wrap_pi(e)
-        B = yd + wn * e
-        E = _exp(-wn * dt_s)
-        e1 = (e + B * dt_s) * E
-        y_next = wrap_pi(y + (e1 - e))
-        yd_next = (yd - wn * B * dt_s) * E
-        if dt_s > 0.0:
-            ydd = (yd_next - yd) / dt_s  # mean acceleration over the tick
-        else:
-            ydd = -wn * wn * e - 2.0 * wn * yd
+            y, yd, ydd, y_next, yd_next = filter_step(th_cmd, 0.0, th_cmd, p.cmd_wn_radps, dt_s)
 
         # ---- inner loop (eqs. 29-33): the same inner_law the unit tests check ----
         b1 = st.a_in1
         b2 = st.a_in2
         M, s_th, s_dth, _, _, thdd_r = inner_law(th, thd, y, yd, ydd, b1, b2, p)
-        Yt2 = th if linear else _sin(th)
+        Yt1, Yt2 = inner_regressor(thdd_r, th, linear)
 
         # ---- adaptation, explicit Euler over dt ----
         if p.adapt:
             gz = p.gamma_z * s_dz * dt_s
             gx = p.gamma_x * s_dx * dt_s
-            a1n = a1 - (Yz1 * gz + xdd_r * gx)
+            a1n = a1 - (Yz1 * gz + Yx1 * gx)
             a2n = 0.0 if linear else a2 - (Yz2 * gz + Yx2 * gx)
             gt = p.gamma_th * s_dth * dt_s
-            b1n = b1 - thdd_r * gt
+            b1n = b1 - Yt1 * gt
             b2n = b2 - Yt2 * gt
             if p.projection:
                 lo = p.a_out_min
@@ -392,28 +371,13 @@ class SlidingController:
 
         # ---- mixer (eqs. 34-35) and clamp ----
         veh = p.vehicle
-        half = 0.5 * F
-        dm = M / veh.l_m
-        TL = half + dm
-        TR = half - dm
+        TL, TR = mix(F, M, veh.l_m)
         if not _isfinite(TL + TR + a1n + a2n + b1n + b2n + y_next + yd_next + ydd):
             return self._safe(st, p, "nonfinite_result")
-        Tmax = veh.T_max_N
-        satd = False
         if p.airmode:
-            TL, TR, satd, _ = mix_desaturate(F, M, veh.l_m, Tmax, True)
-        elif TL < 0.0:
-            TL = 0.0
-            satd = True
-        elif TL > Tmax:
-            TL = Tmax
-            satd = True
-        if TR < 0.0:
-            TR = 0.0
-            satd = True
-        elif TR > Tmax:
-            TR = Tmax
-            satd = True
+            TL, TR, satd, _ = mix_desaturate(F, M, veh.l_m, veh.T_max_N, True)
+        else:
+            TL, TR, satd = clamp_thrusts(TL, TR, veh.T_max_N)
 
         out = ControlOutput(
             TL, TR, F, M, y, yd, ydd,
