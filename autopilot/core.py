@@ -25,8 +25,8 @@ from dataclasses import dataclass, field, replace
 
 from . import params as P
 from .commander.sequencer import HOLD, LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
-from .control.interface import PlantModel, Reference, VehicleConstants, VehicleState
-from .control.variants import make_controller
+from .control.interface import PlantModel, Reference, VehicleState
+from .control import registry
 from .estimation.ekf import EkfParams, PlanarEkf
 
 
@@ -65,30 +65,8 @@ def nominal_model(store: P.ParamStore) -> PlantModel:
 
 
 def controller_params(name: str, ctl, store: P.ParamStore):
-    """The controller's parameter object from the registry (the sliding family maps every CTL_*)."""
-    base = ctl.default_params()
-    vehicle = VehicleConstants(l_m=store["VEH_ARM_L"], T_max_N=store["VEH_TMAX"], g_mps2=store["VEH_GRAVITY"])
-    if name in ("full", "nonadaptive", "linear"):
-        return replace(base, variant=name, vehicle=vehicle, plant=nominal_model(store),
-                       Phi_x=store["CTL_PHI_X"], Phi_z=store["CTL_PHI_Z"], Phi_th=store["CTL_PHI_TH"],
-                       lam_x=store["CTL_LAM_X"], lam_z=store["CTL_LAM_Z"], lam_th=store["CTL_LAM_TH"],
-                       k_x=store["CTL_K_X"], k_z=store["CTL_K_Z"], k_th=store["CTL_K_TH"],
-                       gamma_x=store["CTL_GAM_X"], gamma_z=store["CTL_GAM_Z"], gamma_th=store["CTL_GAM_TH"],
-                       init_scale=store["CTL_INIT_SCALE"], cmd_wn_radps=store["CTL_CMD_WN"],
-                       projection=bool(store["CTL_PROJ"]), k_th_balanced=bool(store["CTL_KTH_BAL"]),
-                       airmode=bool(store["CTL_AIRMODE"]), u1_min=store["CTL_U1_MIN"],
-                       k_D_x=store["CTL_KD_X"], k_D_z=store["CTL_KD_Z"], k_D_th=store["CTL_KD_TH"],
-                       a_out_min=(store["CTL_AOUT1_MIN"], store["CTL_AOUT2_MIN"]),
-                       a_out_max=(store["CTL_AOUT1_MAX"], store["CTL_AOUT2_MAX"]),
-                       a_in_min=(store["CTL_AIN1_MIN"], store["CTL_AIN2_MIN"]),
-                       a_in_max=(store["CTL_AIN1_MAX"], store["CTL_AIN2_MAX"]))
-    changes = {}
-    names = getattr(base, "__dataclass_fields__", {})
-    if "vehicle" in names:
-        changes["vehicle"] = vehicle
-    if "plant" in names:
-        changes["plant"] = nominal_model(store)
-    return replace(base, **changes) if changes else base
+    """The controller's parameter object from the registry (``control/registry.py`` maps them)."""
+    return registry.controller_params(name, ctl, store)
 
 
 @dataclass
@@ -157,7 +135,7 @@ class Autopilot:
         name = self.store.controller_name()
         if initial or name != self.controller_name:
             self.controller_name = name
-            self.ctl = make_controller(name)
+            self.ctl = registry.make_controller(name)
             self.ctl_params = controller_params(name, self.ctl, self.store)
             self.ctl_state = self.ctl.init_state(self.ctl_params)
         else:

@@ -88,8 +88,8 @@ def flight(ctl, params, iface, n: int, seed: int = 0) -> list:
 def registry_params(name: str, ctl):
     """The controller's parameters as the autopilot builds them from the registry's defaults."""
     from autopilot import params as P
-    from autopilot.core import controller_params
-    return controller_params(name, ctl, P.ParamStore())
+    from autopilot.control import registry
+    return registry.controller_params(name, ctl, P.ParamStore())
 
 
 def as_class(p, cls):
