@@ -54,6 +54,10 @@ M           2 N m       keeps the fastest design pole at -5.5 rad/s, well below 
                         change (I_yy 0.184, c_t 0.92)
 ==========  ==========  ==================================================================
 
+The deviations are the autopilot's registry parameters LQR_DEV_X ... LQR_DEV_M, the limits
+LQR_POS_ERR_MAX, LQR_INT_MAX, LQR_INT_VBAND, LQR_TILT_MAX (degrees), LQR_AIRMODE (``registry.LQR``
+maps them); a parameter set in flight re-solves ``K`` for the next tick.
+
 Resulting gains (defaults; rows dF, M; columns x, z, th, xd, zd, thd, i_x, i_z)::
 
     K_F = [  0,     50.86,  0,      0,     24.67, 0,     0,    20.0]

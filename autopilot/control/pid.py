@@ -135,6 +135,12 @@ IMU_DGYRO_CUTOFF       30 Hz               30 Hz            kept
 MC_AIRMODE             0 (disabled)        1 (roll/pitch)   see the mixer
 =====================  ==================  ===============  ==========================================
 
+Each "chosen" value is the default of the autopilot's registry parameter of that name
+(``autopilot/params.py``; ``registry.PID`` maps it to its ``PIDParams`` field, degrees to radians
+for MPC_TILTMAX_AIR and MC_PITCHRATE_MAX); what PX4 has no parameter for is ``PID_*``: the
+velocity-integrator bounds PID_VINT_MAX_X/Z, the hover-thrust estimator PID_HTE_* and the torque
+scale PID_TORQUE_SCL.  A parameter set in flight takes effect at the next tick.
+
 Pitch loop.  Linearised about hover (payload stiffness ``m_p l_p g = 7.85 N m/rad``, nominal
 ``I_yy = 0.414``, rotor lag ``tau = 0.05 s``, D on a 30 Hz-filtered derivative).  The payload
 makes the pitch open-loop unstable (pole ``+sqrt(7.85/0.414) = +4.4 rad/s``), so the rate
