@@ -237,7 +237,7 @@ def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
 def link_frame(link: HilServer, sim: Simulation, frame) -> bytes:
     s = frame.state
     return link.encode_frame(frame.t_us, s, frame.f_body, frame.imu, frame.baro, frame.gps,
-                             sim.home.to_global(s[0], s[1]), sim.home.vel_ned(s[3], s[4]))
+                             sim.home.to_global(s[0], s[1]), sim.home.vel_to_ned(s[3], s[4], 0.0))
 
 
 def main(argv: list[str] | None = None) -> int:

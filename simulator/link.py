@@ -1,4 +1,4 @@
-"""The simulator's side of the MAVLink 2 HIL link over UDP (the one module importing pymavlink here).
+"""The simulator's side of the MAVLink 2 HIL link over UDP (the simulator's one user of ``tandem_common.mavlink``).
 
 Each frame goes out as one datagram holding ``HIL_STATE_QUATERNION`` (ground truth), ``HIL_GPS``
 when a fix is delivered, and ``HIL_SENSOR`` last; a MAVLink parser reads the three in turn. The
@@ -14,10 +14,9 @@ import socket
 import time
 from dataclasses import dataclass
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from tandem_common.mavlink import mavlink, new_parser, pack, parse_datagram
 
-from .sensors import BaroSample, GpsFix, ImuSample  # noqa: E402
+from .sensors import BaroSample, GpsFix, ImuSample
 
 SIM_SYSTEM_ID = 1
 SIM_COMPONENT_ID = mavlink.MAV_COMP_ID_USER1  # not the autopilot's component 1
@@ -50,8 +49,7 @@ class HilServer:
         self.peer: tuple | None = None
         self.peer_ended = False        # the autopilot sent HEARTBEAT in MAV_STATE_POWEROFF
         self.stats = LinkStats()
-        self.mav = mavlink.MAVLink(None, srcSystem=SIM_SYSTEM_ID, srcComponent=SIM_COMPONENT_ID)
-        self.mav.robust_parsing = True
+        self.mav = new_parser(SIM_SYSTEM_ID, SIM_COMPONENT_ID)
         self._last = b""
         self._yaw = math.radians(heading_deg)
         self._cog_cdeg = int(round((heading_deg % 360.0) * 100.0))
@@ -67,18 +65,8 @@ class HilServer:
 
     # -- receiving -----------------------------------------------------------------------
     def _parse(self, data: bytes) -> list:
-        m = self.mav
-        # each datagram stands alone: never let a truncated one swallow the next
-        m.buf = bytearray()
-        m.buf_index = 0
-        m.expected_length = mavlink.HEADER_LEN_V1 + 2
-        try:
-            msgs = m.parse_buffer(data) or []
-        except Exception:  # pymavlink raises on some malformed input even in robust mode
-            self.stats.bad_packets += 1
-            return []
-        if m.buf_len() > 0:  # a truncated packet left behind
-            self.stats.bad_packets += 1
+        msgs, bad = parse_datagram(self.mav, data)   # each datagram stands alone
+        self.stats.bad_packets += bad
         return msgs
 
     def recv(self, timeout_s: float | None) -> list[tuple[int, list, int]] | None:
@@ -104,8 +92,6 @@ class HilServer:
             mid = msg.get_msgId()
             if mid == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
                 out.append((msg.time_usec, msg.controls, msg.mode))
-            elif mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
-                self.stats.bad_packets += 1
             elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
                 if msg.system_status == mavlink.MAV_STATE_POWEROFF:
                     self.peer_ended = True     # the autopilot ends the session
@@ -159,8 +145,7 @@ class HilServer:
         tr.true_airspeed = tr.ind_airspeed = min(int(speed), 65535)
         tr.xacc = _i16(f_body[0] * GRAVITY_MG)
         tr.zacc = _i16(f_body[1] * GRAVITY_MG)
-        parts = [tr.pack(mav)]
-        mav.seq = (mav.seq + 1) % 256
+        parts = [pack(mav, tr)]
         if gps is not None:
             g = self._gps
             g.time_usec = gps.sample_time_us
@@ -174,8 +159,7 @@ class HilServer:
             gs = math.hypot(vn, ve)
             g.vel = min(int(round(gs * 100.0)), 65534)
             g.cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0)) % 36000 if gs > 0.2 else self._cog_cdeg
-            parts.append(g.pack(mav))
-            mav.seq = (mav.seq + 1) % 256
+            parts.append(pack(mav, g))
         s = self._sensor
         s.time_usec = t_us
         s.xacc, s.zacc, s.ygyro = imu.fx_mps2, imu.fz_mps2, imu.gyro_y_radps
@@ -184,8 +168,7 @@ class HilServer:
             s.abs_pressure, s.pressure_alt, s.temperature = baro.pressure_hpa, baro.alt_m, baro.temperature_degc
             fields |= FIELDS_BARO
         s.fields_updated = fields
-        parts.append(s.pack(mav))
-        mav.seq = (mav.seq + 1) % 256
+        parts.append(pack(mav, s))
         return b"".join(parts)
 
     def send(self, datagram: bytes) -> None:
@@ -211,9 +194,7 @@ class HilServer:
         st = mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_NOTICE, text[:50].encode(), 0, 0)
         hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                                mavlink.MAV_STATE_POWEROFF, 3)
-        data = st.pack(mav)
-        mav.seq = (mav.seq + 1) % 256
-        data += hb.pack(mav)
+        data = pack(mav, st) + pack(mav, hb)
         self._sendto(data)
 
 

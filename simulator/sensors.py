@@ -18,8 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-EARTH_RADIUS_M = 6378137.0
-
+from tandem_common.geo import PlaneFrame
 
 class NormalStream:
     """Standard normal numbers from a seeded generator, drawn in blocks (numpy per draw is slow)."""
@@ -90,33 +89,10 @@ def isa_temperature_degc(alt_m: float) -> float:
     return 15.0 - 0.0065 * alt_m
 
 
-@dataclass(frozen=True)
-class Home:
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
-    heading_deg: float
-
-    def to_global(self, x_m: float, z_m: float, y_m: float = 0.0) -> tuple[float, float, float]:
-        """Plane coordinates (x along the heading, z up, y cross-track to the right) to
-        latitude, longitude, altitude (flat earth about home: centimetres over kilometres)."""
-        psi = math.radians(self.heading_deg)
-        north = x_m * math.cos(psi) - y_m * math.sin(psi)
-        east = x_m * math.sin(psi) + y_m * math.cos(psi)
-        lat = self.lat_deg + math.degrees(north / EARTH_RADIUS_M)
-        lon = self.lon_deg + math.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(self.lat_deg))))
-        return lat, lon, self.alt_m + z_m
-
-    def vel_ned(self, xd_mps: float, zd_mps: float, yd_mps: float = 0.0) -> tuple[float, float, float]:
-        psi = math.radians(self.heading_deg)
-        c, s = math.cos(psi), math.sin(psi)
-        return xd_mps * c - yd_mps * s, xd_mps * s + yd_mps * c, -zd_mps
-
-
 class Sensors:
     """All sensor models; ``sample(...)`` once per frame gives what is new in that frame."""
 
-    def __init__(self, p: SensorParams, home: Home, frame_rate_hz: int, seeds: np.random.SeedSequence):
+    def __init__(self, p: SensorParams, home: PlaneFrame, frame_rate_hz: int, seeds: np.random.SeedSequence):
         self.p = p
         self.home = home
         imu_ss, gps_ss, baro_ss = seeds.spawn(3)
@@ -172,7 +148,7 @@ class Sensors:
             n = self._n_gps
             sd, vsd = self._gps_sd, self._gps_vsd
             lat, lon, alt = self.home.to_global(x + sd * n(), z + sd * n(), sd * n())
-            vn, ve, vd = self.home.vel_ned(xd + vsd * n(), zd + vsd * n(), vsd * n())
+            vn, ve, vd = self.home.vel_to_ned(xd + vsd * n(), zd + vsd * n(), vsd * n())
             self._gps_queue.append(GpsFix(t_us, lat, lon, alt, (vn, ve, vd),
                                           max(self._gps_sd, 0.01), max(self._gps_sd, 0.01)))
         gps = None

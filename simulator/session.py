@@ -11,10 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tandem_common.sections import home_frame
+
 from . import plant
-from .faults import PlantChanges
+from .plant_changes import PlantChanges
 from .scenario import Scenario
-from .sensors import BaroSample, GpsFix, Home, ImuSample, SensorParams, Sensors
+from .sensors import BaroSample, GpsFix, ImuSample, SensorParams, Sensors
 from .wind import Wind
 
 
@@ -44,7 +46,7 @@ class Simulation:
         self.crash_speed_mps = sim["crash_speed_mps"]
         duration = v["scenario"]["duration_s"]
         self.end_us = int(round(duration * 1e6)) if duration > 0 else None
-        self.home = Home(**v["home"])
+        self.home = home_frame(scenario)
         wind_ss, sensor_ss = np.random.SeedSequence(seed).spawn(2)
         w = v["wind"]
         self._steady = (w["steady_x_mps"], w["steady_z_mps"])

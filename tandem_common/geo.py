@@ -27,6 +27,8 @@ class PlaneFrame:
         return north * c + east * s, -north * s + east * c, alt_m - self.alt_m
 
     def to_global(self, x_m: float, z_m: float, y_m: float = 0.0) -> tuple[float, float, float]:
+        """Plane coordinates (x along the heading, z up, y cross-track to the right) to
+        latitude, longitude, altitude (flat earth about home: centimetres over kilometres)."""
         psi = math.radians(self.heading_deg)
         c, s = math.cos(psi), math.sin(psi)
         north, east = x_m * c - y_m * s, x_m * s + y_m * c
@@ -40,9 +42,16 @@ class PlaneFrame:
         c, s = math.cos(psi), math.sin(psi)
         return vn * c + ve * s, -vn * s + ve * c, -vd
 
-    def vel_to_ned(self, xd: float, zd: float) -> tuple[float, float, float]:
+    def vel_to_ned(self, xd: float, zd: float, yd: float | None = None) -> tuple[float, float, float]:
+        """Plane velocity (xd along the heading, zd up, yd cross-track to the right) to NED.
+
+        Without ``yd`` the cross-track terms are left out rather than added as zeros, so that
+        both forms compute what their callers always computed, to the sign of a zero."""
         psi = math.radians(self.heading_deg)
-        return xd * math.cos(psi), xd * math.sin(psi), -zd
+        if yd is None:
+            return xd * math.cos(psi), xd * math.sin(psi), -zd
+        c, s = math.cos(psi), math.sin(psi)
+        return xd * c - yd * s, xd * s + yd * c, -zd
 
 
 def pitch_from_quaternion(w: float, x: float, y: float, z: float) -> float:

@@ -1,10 +1,9 @@
-"""The autopilot's one import of pymavlink: the MAVLink 2 common dialect and a parser helper."""
+"""The autopilot's MAVLink: the dialect and datagram helpers of ``tandem_common.mavlink`` (the
+autopilot's one import of it), the ``PROTOCOL_VERSION`` message pymavlink lacks, and a fast
+decoder for the HIL link's frequent messages."""
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402,F401
+from tandem_common.mavlink import mavlink, new_parser, pack, parse_datagram  # noqa: F401
 
 
 class MAVLink_protocol_version_message(mavlink.MAVLink_message):
@@ -47,36 +46,6 @@ class MAVLink_protocol_version_message(mavlink.MAVLink_message):
 
 mavlink.mavlink_map.setdefault(MAVLink_protocol_version_message.id, MAVLink_protocol_version_message)
 MAVLINK_MSG_ID_PROTOCOL_VERSION = MAVLink_protocol_version_message.id
-
-
-def new_parser(system_id: int, component_id: int):
-    mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-    mav.robust_parsing = True
-    return mav
-
-
-def parse_datagram(mav, data: bytes) -> tuple[list, int]:
-    """Messages of one UDP datagram and the number of bad packets in it (never raises).
-
-    Each datagram stands alone: a truncated packet must not swallow the next datagram.
-    """
-    mav.buf = bytearray()
-    mav.buf_index = 0
-    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-    try:
-        msgs = mav.parse_buffer(data) or []
-    except Exception:
-        return [], 1
-    bad = sum(1 for m in msgs if m.get_msgId() == mavlink.MAVLINK_MSG_ID_BAD_DATA)
-    if mav.buf_len() > 0:
-        bad += 1
-    return [m for m in msgs if m.get_msgId() != mavlink.MAVLINK_MSG_ID_BAD_DATA], bad
-
-
-def pack(mav, msg) -> bytes:
-    data = msg.pack(mav)
-    mav.seq = (mav.seq + 1) % 256
-    return data
 
 
 class FastDecoder:

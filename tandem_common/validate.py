@@ -1,0 +1,38 @@
+"""One check for the numbers every program reads from files, command lines and the wire:
+"a finite number, optionally in a range", with one wording for its errors.
+
+    number(v, "key 'plant.m_kg'", lo=0.0, lo_open=True, unit="kg", error=ScenarioError)
+
+raises ``error("key 'plant.m_kg' = -1.0: out of range (0, inf) kg")``. The three ways to fail:
+
+- ``NAME = VALUE: must be a finite number`` (not a number, a boolean, NaN or infinite);
+- ``NAME = VALUE: must be a whole number`` (``whole=True`` and a fraction);
+- ``NAME = VALUE: out of range [lo, hi] UNIT`` (``(`` for an open lower bound, ``inf`` for none).
+
+``NAME`` is the caller's: ``key 'section.key'`` for scenario files, the bare parameter name for
+parameters. Callers that know the file prefix it (``path: key '...' = ...``).
+"""
+from __future__ import annotations
+
+import math
+
+
+def interval(lo: float | None, hi: float | None, lo_open: bool = False) -> str:
+    """``[lo, hi]`` in the wording of the range errors (``inf`` for a missing bound)."""
+    left = "(-inf" if lo is None else f"{'(' if lo_open else '['}{lo:g}"
+    right = "inf)" if hi is None else f"{hi:g}]"
+    return f"{left}, {right}"
+
+
+def number(value, name: str, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
+           unit: str = "", whole: bool = False, error: type[Exception] = ValueError) -> float:
+    """``value`` as a float if it is a finite number (not a bool) within [lo, hi] (``lo_open``:
+    above lo), a whole number if ``whole``; else ``error`` naming ``name`` and the value."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise error(f"{name} = {value!r}: must be a finite number")
+    if whole and not float(value).is_integer():
+        raise error(f"{name} = {value!r}: must be a whole number")
+    v = float(value)
+    if (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and v > hi):
+        raise error(f"{name} = {value!r}: out of range {interval(lo, hi, lo_open)}{' ' + unit if unit else ''}")
+    return v
