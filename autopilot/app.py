@@ -27,6 +27,7 @@ from . import params as P
 from .commander.sequencer import PlanError, parse_reference, parse_start
 from .control.interface import VehicleState
 from .core import Autopilot, SensorFrame
+from tandem_common import sections
 from tandem_common.geo import PlaneFrame, pitch_from_quaternion
 from .link.hil import HilClient
 from .link.mav import mavlink
@@ -87,26 +88,17 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
     initial = None
     meta = {"scenario": None}
     if args.scenario:
-        from simulator import scenario as scn   # the scenario file format (one schema for all)
-        sc = scn.load(args.scenario, args.set)
+        sc = sections.load(args.scenario, args.set)   # the shared sections; the others are other programs'
         meta["scenario"] = sc.name
         foreign = sc.foreign
-        h = sc.values["home"]
-        home = PlaneFrame(h["lat_deg"], h["lon_deg"], h["alt_m"], h["heading_deg"])
+        home = sections.home_frame(sc)
         ini = sc.values["initial"]
         if ini["z_m"] > 0.0:
             initial = (ini["x_m"], ini["z_m"], ini["th_rad"], ini["xd_mps"], ini["zd_mps"])
-        ap_sec = foreign.get("autopilot", {})
-        for k in ap_sec:
-            if k not in ("controller", "params"):
-                raise ValueError(f"{sc.path}: key 'autopilot.{k}' = {ap_sec[k]!r}: unknown key (known: controller, params)")
-        if "controller" in ap_sec:
-            if ap_sec["controller"] not in P.CONTROLLERS:
-                raise ValueError(f"{sc.path}: key 'autopilot.controller' = {ap_sec['controller']!r}: "
-                                 f"must be one of {', '.join(P.CONTROLLERS)}")
-            if not args.gcs_setup:
-                overrides["CTL_TYPE"] = P.CONTROLLERS.index(ap_sec["controller"])
-        for k, v in ap_sec.get("params", {}).items():
+        ap_sec = sections.autopilot_section(sc)
+        if ap_sec.controller is not None and not args.gcs_setup:
+            overrides["CTL_TYPE"] = ap_sec.ctl_type()
+        for k, v in ap_sec.params.items():
             try:
                 P.check(k, v)
             except P.ParamError as e:
@@ -118,13 +110,8 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
         where = "command line"
     overrides.setdefault("NAV_PLANE_HDG", home.heading_deg)
     for text in args.param:
-        if "=" not in text:
-            raise ValueError(f"--param {text!r}: expected NAME=VALUE")
-        k, v = text.split("=", 1)
-        try:
-            overrides[k.strip().upper()] = float(v)
-        except ValueError:
-            raise ValueError(f"--param {text!r}: {v!r} is not a number") from None
+        k, v = sections.param_assignment(text)
+        overrides[k] = v
     if args.controller:
         overrides["CTL_TYPE"] = P.CONTROLLERS.index(args.controller)
     try:

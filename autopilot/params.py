@@ -8,9 +8,10 @@ Parameters are looked up by name only. Values are floats on the wire (``PARAM_VA
 """
 from __future__ import annotations
 
-import math
 import sys
 from dataclasses import dataclass
+
+from tandem_common.validate import number
 
 
 @dataclass(frozen=True)
@@ -24,10 +25,10 @@ class Param:
     kind: str = "float"   # float | int | bool
 
 
-CONTROLLERS = ("full", "nonadaptive", "linear", "pid", "lqr")
+from tandem_common.controllers import CONTROLLERS  # noqa: E402  (CTL_TYPE numbers, shared with the ground station)
 # read once when the autopilot starts (the flight plane, the link's identity): a ground station
 # cannot change them in flight; give them with --param or in the scenario
-BOOT_ONLY = ("NAV_PLANE_HDG", "MAV_SYS_ID")
+from tandem_common.sections import BOOT_ONLY  # noqa: E402,F401
 
 # The defaults are the paper's Table IV gains with the documented fixes that keep the full
 # controller stable in unit-intensity wind (CTL_PHI_TH 0.5, CTL_KTH_BAL 1, CTL_CMD_WN 8,
@@ -128,16 +129,7 @@ def check(name: str, value) -> float:
         raise ParamError(f"unknown parameter {name!r}")
     if isinstance(value, bool):
         value = float(value)
-    if not isinstance(value, (int, float)):
-        raise ParamError(f"{name} = {value!r}: must be a number")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ParamError(f"{name} = {value!r}: must be finite")
-    if p.kind != "float" and not value.is_integer():
-        raise ParamError(f"{name} = {value!r}: must be a whole number")
-    if not (p.lo <= value <= p.hi):
-        raise ParamError(f"{name} = {value:g}: out of range [{p.lo:g}, {p.hi:g}] {p.unit}".rstrip())
-    return value
+    return number(value, name, p.lo, p.hi, unit=p.unit, whole=p.kind != "float", error=ParamError)
 
 
 class ParamStore:

@@ -260,7 +260,7 @@ def flown_controller(ap: Log) -> str | None:
     """The controller in force when the vehicle first armed (a ground station may set CTL_TYPE after
     the log opened, never while armed): the last /autopilot/params record before that, else the
     start-up metadata."""
-    from autopilot.params import CONTROLLERS
+    from tandem_common.controllers import CONTROLLERS
     recs = ap.get("/autopilot/params")
     if recs:
         armed_t = next((r["t_s"] for r in ap.get("/autopilot/reference") if r.get("armed")), math.inf)

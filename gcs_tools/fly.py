@@ -38,7 +38,7 @@ import threading
 import time
 from pathlib import Path
 
-from autopilot.params import CONTROLLERS
+from tandem_common.controllers import CONTROLLERS
 
 from . import analysis
 from .client import ClientError, Vehicle, local_port, mission_upload, mode_name, open_connection

@@ -5,7 +5,9 @@ the vehicle over MAVLink, as a user's ground station would:
 
 - ``[autopilot]``: ``controller`` becomes ``CTL_TYPE``, ``params`` the other ``PARAM_SET``\\ s.
   Parameters read at start-up only (``NAV_PLANE_HDG``, ``MAV_SYS_ID``) go on the autopilot's
-  command line instead.
+  command line instead. Here they are checked to be numbers; which names exist and their ranges
+  the vehicle checks (it answers each ``PARAM_SET``, and refuses a scenario with a bad one when it
+  starts).
 - ``[mission] items``: a list of ``{command = ..., ...}`` in plane coordinates (``x_m`` forward
   along the flight plane, ``z_m`` up from home):
 
@@ -34,8 +36,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from autopilot import params as P
+from tandem_common import sections
 from tandem_common.geo import PlaneFrame
+from tandem_common.validate import number
 
 from .missionfile import FENCE, MISSION, RALLY, Item
 
@@ -65,12 +68,11 @@ class GroundPlan:
         return self.lists[MISSION]
 
 
-def _number(where: str, key: str, v, lo: float = -math.inf, hi: float = math.inf) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ScenarioPlanError(f"{where}: key '{key}' = {v!r}: must be a finite number")
-    if not lo <= v <= hi:
-        raise ScenarioPlanError(f"{where}: key '{key}' = {v!r}: out of range [{lo:g}, {hi:g}]")
-    return float(v)
+def _number(where: str, key: str, v, lo: float | None = None, hi: float | None = None) -> float:
+    try:
+        return number(v, f"key '{key}'", lo, hi)
+    except ValueError as e:
+        raise ScenarioPlanError(f"{where}: {e}") from None
 
 
 def _table(where: str, key: str, v) -> dict:
@@ -94,36 +96,23 @@ def _only(where: str, section: str, d: dict, known: set) -> None:
 
 def params_of(sc, extra: list[str] = ()) -> tuple[dict[str, float], dict[str, float]]:
     """(PARAM_SETs, start-up parameters) from the scenario's [autopilot] and ``NAME=VALUE`` texts."""
-    where = sc.path
-    sec = _table(where, "autopilot", sc.foreign.get("autopilot", {}))
-    _only(where, "autopilot", sec, {"controller", "params"})
-    out: dict[str, float] = {}
-    if "controller" in sec:
-        if sec["controller"] not in P.CONTROLLERS:
-            raise ScenarioPlanError(f"{where}: key 'autopilot.controller' = {sec['controller']!r}: "
-                                    f"must be one of {', '.join(P.CONTROLLERS)}")
-        out["CTL_TYPE"] = float(P.CONTROLLERS.index(sec["controller"]))
-    for k, v in _table(where, "autopilot.params", sec.get("params", {})).items():
-        try:
-            out[k] = float(P.check(k, v))
-        except P.ParamError as e:
-            raise ScenarioPlanError(f"{where}: key 'autopilot.params.{k}' = {v!r}: {e}") from None
-    for text in extra:
-        if "=" not in text:
-            raise ScenarioPlanError(f"--param {text!r}: expected NAME=VALUE")
-        k, v = (s.strip() for s in text.split("=", 1))
-        k = k.upper()
-        try:
-            out[k] = float(P.check(k, float(v)))
-        except ValueError as e:      # ParamError is a ValueError; so is float('x')
-            raise ScenarioPlanError(f"--param {text!r}: {e}") from None
-    boot = {k: v for k, v in out.items() if k in P.BOOT_ONLY}
-    return {k: v for k, v in out.items() if k not in P.BOOT_ONLY}, boot
+    try:
+        sec = sections.autopilot_section(sc)
+        out: dict[str, float] = {}
+        if sec.controller is not None:
+            out["CTL_TYPE"] = float(sec.ctl_type())
+        out.update(sec.params)
+        for text in extra:
+            k, v = sections.param_assignment(text)
+            out[k] = v
+    except ValueError as e:      # ScenarioError is a ValueError; so are param_assignment's
+        raise ScenarioPlanError(str(e)) from None
+    boot = {k: v for k, v in out.items() if k in sections.BOOT_ONLY}
+    return {k: v for k, v in out.items() if k not in sections.BOOT_ONLY}, boot
 
 
 def frame_of(sc, boot: dict[str, float]) -> PlaneFrame:
-    h = sc.values["home"]
-    return PlaneFrame(h["lat_deg"], h["lon_deg"], h["alt_m"], boot.get("NAV_PLANE_HDG", h["heading_deg"]))
+    return sections.home_frame(sc, boot.get("NAV_PLANE_HDG"))
 
 
 def _item(frame: PlaneFrame, command: int, params: tuple, x_m: float, z_m: float) -> Item:

@@ -21,20 +21,11 @@ import math
 import time
 from dataclasses import asdict
 
-from mcap.writer import CompressionType, Writer
+from tandem_common.mcap_log import FOXGLOVE_LOG, NUMBER as _N, QUATERNION as _QUAT, TIME as _TIME, VECTOR3 as _VEC3
+from tandem_common.mcap_log import obj as _obj, open_json_log
 
 from . import __version__
 
-
-def _obj(title: str, props: dict, required=None) -> dict:
-    return {"title": title, "type": "object", "properties": props,
-            "required": list(props if required is None else required)}
-
-
-_N = {"type": "number"}
-_TIME = _obj("time", {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}})
-_VEC3 = _obj("foxglove.Vector3", {"x": _N, "y": _N, "z": _N})
-_QUAT = _obj("foxglove.Quaternion", {"x": _N, "y": _N, "z": _N, "w": _N})
 SCHEMAS = {
     "/sim/truth": _obj("tandem.SimTruth", {**{k: _N for k in (
         "t_s", "x_m", "z_m", "th_rad", "xd_mps", "zd_mps", "thd_radps", "T_L_N", "T_R_N", "u_L", "u_R",
@@ -46,9 +37,7 @@ SCHEMAS = {
         "t_s", "l_m", "m_kg", "m_p_kg", "l_p_m", "c_t", "c_d_kg_per_m", "tau_s", "T_max_N", "g_mps2", "I_yy_kgm2")}),
     "/sim/events": _obj("tandem.SimEvent", {"event": {"type": "string", "enum": ["plant_change", "touchdown", "crash"]},
                                             "t_s": _N}),
-    "/sim/log": _obj("foxglove.Log", {"timestamp": _TIME, "level": {"type": "integer", "minimum": 0, "maximum": 5},
-                                      "message": {"type": "string"}, "name": {"type": "string"},
-                                      "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0}}),
+    "/sim/log": FOXGLOVE_LOG,
     "/sim/link": _obj("tandem.SimLink", {"t_s": _N, "counters": {"type": "object"}}),
     "/sim/scene": _obj("foxglove.SceneUpdate", {
         "deletions": {"type": "array"},
@@ -80,13 +69,7 @@ POSE_MAX_HZ = 50.0   # the 3D view needs no more, whatever the truth rate
 
 class TruthLog:
     def __init__(self, path: str, sim, seed: int, rate_hz: float):
-        self._fh = open(path, "wb")
-        self._w = Writer(self._fh, chunk_size=1024 * 1024, compression=CompressionType.ZSTD)
-        self._w.start(profile="", library="tandem-sim")
-        self._ch = {}
-        for topic, sch in SCHEMAS.items():
-            sid = self._w.register_schema(sch["title"], "jsonschema", json.dumps(sch).encode())
-            self._ch[topic] = self._w.register_channel(topic, "json", sid)
+        self._fh, self._w, self._ch = open_json_log(path, "tandem-sim", SCHEMAS)
         sc = sim.scenario
         self._w.add_metadata("run", {"wall_clock_start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                      "scenario": sc.name, "scenario_path": sc.path, "seed": str(seed),

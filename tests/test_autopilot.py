@@ -21,8 +21,9 @@ def test_parameters_are_declared_once_with_mavlink_names():
 
 
 @pytest.mark.parametrize("name, value, why", [
-    ("CTL_K_TH", -1.0, "out of range"), ("CTL_K_TH", math.nan, "finite"), ("CTL_TYPE", 1.5, "whole number"),
-    ("NO_SUCH_PARAM", 1.0, "unknown"), ("CTL_K_X", "six", "number"),
+    ("CTL_K_TH", -1.0, r"CTL_K_TH = -1.0: out of range \[0, 50\] N m"), ("CTL_K_TH", math.nan, "nan: must be a finite number"),
+    ("CTL_TYPE", 1.5, "1.5: must be a whole number"), ("NO_SUCH_PARAM", 1.0, "unknown"),
+    ("CTL_K_X", "six", "'six': must be a finite number"),
 ])
 def test_bad_parameter_values_are_refused_with_a_reason(name, value, why):
     store = P.ParamStore()
@@ -73,7 +74,7 @@ def test_start_and_reference_sections_are_validated():
     assert parse_start({"arm_at_s": 1, "takeoff_alt_m": 5}) == StartPlan(1.0, 5.0, None, None)
     with pytest.raises(PlanError, match="'start.arm_at'"):
         parse_start({"arm_at": 1})
-    with pytest.raises(PlanError, match="'start.takeoff_alt_m' = -3"):
+    with pytest.raises(PlanError, match=r"'start.takeoff_alt_m' = -3: out of range \[0.5, 1000\]"):
         parse_start({"takeoff_alt_m": -3})
     with pytest.raises(PlanError, match="'reference.kind'"):
         parse_reference({"kind": "spiral"})

@@ -75,7 +75,7 @@ def test_scenario_plan_heading_is_a_start_up_parameter(tmp_path):
     (("x_m = 6.0, ", ""), "mission.items[1].x_m' is missing"),
     (("z_m = 4.0,", "z_m = 4.0, speed = 2,"), "mission.items[1].speed' = 2: unknown key"),
     (("radius_m = 1.0", 'radius_m = "big"'), "fence.circles[0].radius_m' = 'big': must be a finite number"),
-    (("CTL_LAM_TH = 5.5", "CTL_LAM_TH = -1.0"), "autopilot.params.CTL_LAM_TH' = -1.0"),
+    (("CTL_LAM_TH = 5.5", 'CTL_LAM_TH = "steep"'), "autopilot.params.CTL_LAM_TH' = 'steep': must be a finite number"),
     (('controller = "full"', 'controller = "fast"'), "autopilot.controller' = 'fast'"),
 ])
 def test_scenario_plan_errors_name_file_key_and_value(tmp_path, edit, words):
@@ -92,6 +92,18 @@ def test_fly_bad_scenario_is_a_clear_error_before_anything_starts(tmp_path):
     r = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "fly", path, "--out", str(tmp_path / "run2")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 1 and "mission.items[2].command' = 'hover'" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_fly_parameter_out_of_range_is_refused_by_the_vehicle_naming_file_key_and_value(tmp_path):
+    # the ground station checks only that parameters are numbers (it does not import the autopilot);
+    # the autopilot checks names and ranges of the scenario it is started with, before anything flies
+    path = _write(tmp_path, MINI.replace("CTL_LAM_TH = 5.5", "CTL_LAM_TH = -1.0"))
+    plan = SP.from_scenario(scn.load(path))
+    assert plan.params["CTL_LAM_TH"] == -1.0
+    with pytest.raises(FlyError) as e:
+        fly(path, out=str(tmp_path / "run"), plots=False, timeout_s=60)
+    msg = str(e.value)
+    assert path in msg and "autopilot.params.CTL_LAM_TH' = -1.0" in msg and "out of range [0.01, 100] 1/s" in msg
 
 
 def test_fly_refused_mission_names_the_vehicle_s_reason(tmp_path):

@@ -290,7 +290,7 @@ def test_mavproxy_param_set_show_fetch_and_a_refusal(session, monitor):
     assert float(session.expect(PROMPT + name + r"\s+(\S+)\s*$", mark).group(1)) == pytest.approx(3.5)
 
     mark = session.send(f"param set {name} 50")                                 # out of range [0.1, 10]: refused
-    session.expect(rf"AP: PARAM_SET refused: {name} = 50: out of range", mark)
+    session.expect(rf"AP: PARAM_SET refused: {name} = 50(\.0)?: out of range \[0\.1, 10\]", mark)
     session.expect(rf"Failed to set {name} to 50 \(invalid returned value 3\.5\)", mark)
     mark = session.send(f"param show {name}")
     assert float(session.expect(PROMPT + name + r"\s+(\S+)\s*$", mark).group(1)) == pytest.approx(3.5)

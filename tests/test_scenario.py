@@ -26,19 +26,20 @@ def test_builtin_scenarios_load_and_carry_what_the_paper_says():
 
 
 @pytest.mark.parametrize("text, key, value_text, why", [
-    ("[wind]\nintensity = -1.0\n", "wind.intensity", "-1.0", ">= 0"),
-    ("[plant]\nm_kg = \"heavy\"\n", "plant.m_kg", "'heavy'", "must be a number"),
+    ("[wind]\nintensity = -1.0\n", "wind.intensity", "-1.0", "out of range [0, 10000] 1/Hz"),
+    ("[scenario]\nduration_s = -5\n", "scenario.duration_s", "-5", "out of range [0, inf) s"),
+    ("[plant]\nm_kg = \"heavy\"\n", "plant.m_kg", "'heavy'", "must be a finite number"),
     ("[plant]\nmass = 3.0\n", "plant.mass", "3.0", "unknown key"),
     ("[simulation]\nphysics_rate_hz = 1000\nframe_rate_hz = 300\n", "simulation.physics_rate_hz", "1000",
      "exact multiple"),
-    ("[simulation]\nframe_rate_hz = 2.5\n", "simulation.frame_rate_hz", "2.5", "integer"),
+    ("[simulation]\nframe_rate_hz = 2.5\n", "simulation.frame_rate_hz", "2.5", "must be a whole number"),
     ("[windd]\nintensity = 1.0\n", "windd", "intensity", "unknown section"),
     ("[[plant_change]]\nt_s = 5.0\nmass = 1.0\n", "plant_change[0].mass", "1.0", "not a plant parameter"),
     ("[[plant_change]]\nm_p_kg = 1.0\n", "plant_change[0].t_s", "", "missing"),
-    ("[[plant_change]]\nt_s = 5.0\nc_t = 0.0\n", "plant_change[0].c_t", "0.0", "> 0"),
+    ("[[plant_change]]\nt_s = 5.0\nc_t = 0.0\n", "plant_change[0].c_t", "0.0", "out of range (0, 10]"),
     ("[wind]\nforce_filters = [[1.0, 2.0, -1.0]]\n", "wind.force_filters", "-1.0", "not stable"),
     ("[sensors]\nnoiseless = 1\n", "sensors.noiseless", "1", "true or false"),
-    ("[initial]\nz_m = nan\n", "initial.z_m", "nan", "finite"),
+    ("[initial]\nz_m = nan\n", "initial.z_m", "nan", "must be a finite number"),
 ])
 def test_errors_name_file_key_and_value(tmp_path, text, key, value_text, why):
     path = _write(tmp_path, text)

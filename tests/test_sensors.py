@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from simulator.scenario import load
-from simulator.sensors import Home, isa_pressure_hpa
+from simulator.sensors import isa_pressure_hpa
+from tandem_common.geo import PlaneFrame
 from simulator.session import Simulation
 
 
@@ -61,13 +62,15 @@ def test_gps_is_late_by_its_latency_and_at_its_rate():
 
 
 def test_gps_position_and_velocity_follow_the_heading():
-    home = Home(47.0, 8.0, 400.0, 90.0)            # the plane's x axis points east
+    home = PlaneFrame(47.0, 8.0, 400.0, 90.0)      # the plane's x axis points east
     lat, lon, alt = home.to_global(1000.0, 50.0)
     assert lat == pytest.approx(47.0, abs=1e-9) and alt == 450.0
     assert (lon - 8.0) * math.pi / 180 * 6378137.0 * math.cos(math.radians(47.0)) == pytest.approx(1000.0, rel=1e-9)
-    vn, ve, vd = home.vel_ned(3.0, 2.0)
+    vn, ve, vd = home.vel_to_ned(3.0, 2.0)
     assert vn == pytest.approx(0.0, abs=1e-12) and ve == pytest.approx(3.0) and vd == -2.0
-    north = Home(47.0, 8.0, 400.0, 0.0)
+    vn, ve, vd = home.vel_to_ned(3.0, 2.0, 1.0)     # 1 m/s cross-track, to the right of east: south
+    assert vn == pytest.approx(-1.0) and ve == pytest.approx(3.0) and vd == -2.0
+    north = PlaneFrame(47.0, 8.0, 400.0, 0.0)
     lat, lon, _ = north.to_global(1000.0, 0.0)
     assert lon == 8.0 and (lat - 47.0) * math.pi / 180 * 6378137.0 == pytest.approx(1000.0, rel=1e-9)
 

@@ -24,6 +24,7 @@ from .. import params as P
 from ..planning.reference import Descent, Hold, MinJerk, PaperCircle
 
 from tandem_common.modes import HOLD, LAND, LANDED, MISSION, OFFBOARD, REFERENCE, RTL, STANDBY, TAKEOFF, Mode  # noqa: F401
+from tandem_common.validate import number
 
 
 class PlanError(ValueError):
@@ -41,12 +42,7 @@ class StartPlan:
 def _num(section: str, d: dict, key: str, lo: float | None = None, hi: float | None = None) -> float | None:
     if key not in d:
         return None
-    v = d[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v or v in (float("inf"), float("-inf")):
-        raise PlanError(f"key '{section}.{key}' = {v!r}: must be a finite number")
-    if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise PlanError(f"key '{section}.{key}' = {v!r}: must be in [{lo}, {hi}]")
-    return float(v)
+    return number(d[key], f"key '{section}.{key}'", lo, hi, error=PlanError)
 
 
 def parse_start(d: dict) -> StartPlan:

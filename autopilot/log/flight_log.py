@@ -24,9 +24,7 @@ import math
 import time
 from dataclasses import asdict
 
-from mcap.writer import CompressionType, Writer
-
-from .schemas import FOXGLOVE_LOG, obj, schema_bytes
+from tandem_common.mcap_log import FOXGLOVE_LOG, obj, open_json_log
 
 _N = {"type": "number"}
 _NN = {"type": ["number", "null"]}
@@ -76,13 +74,7 @@ _CTL_FMT = ('{"t_s":%.6f,"u_L":%.6f,"u_R":%.6f,"s":[%.6f,%.6f,%.6f],"s_delta":[%
 
 class FlightLog:
     def __init__(self, path: str, ap, meta: dict, rate_hz: float = 50.0, link_stats=None):
-        self._fh = open(path, "wb")
-        self._w = Writer(self._fh, chunk_size=1024 * 1024, compression=CompressionType.ZSTD)
-        self._w.start(profile="", library="tandem-autopilot")
-        self._ch = {}
-        for topic, sch in SCHEMAS.items():
-            sid = self._w.register_schema(sch["title"], "jsonschema", schema_bytes(sch))
-            self._ch[topic] = self._w.register_channel(topic, "json", sid)
+        self._fh, self._w, self._ch = open_json_log(path, "tandem-autopilot", SCHEMAS)
         self._w.add_metadata("run", {"wall_clock_start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                      "program": "tandem-autopilot", **{k: str(v) for k, v in meta.items()},
                                      "controller": ap.controller_name, "feedback": ap.feedback})
