@@ -84,7 +84,7 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
     """Parameters, plan and home from the scenario and the command line; raises ValueError."""
     overrides: dict[str, float] = {}
     foreign: dict = {}
-    home = PlaneFrame(47.397742, 8.545594, 488.0, 0.0)
+    home = sections.DEFAULT_HOME
     initial = None
     meta = {"scenario": None}
     if args.scenario:

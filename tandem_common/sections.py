@@ -39,6 +39,8 @@ INITIAL_FIELDS: dict[str, Field] = {
     "T_R_N": num(-1.0, "N", "initial thrust of rotor R (rear); -1: as T_L_N", -1.0),
 }
 
+DEFAULT_HOME = PlaneFrame(*(f.default for f in HOME_FIELDS.values()))   # a scenario without [home]
+
 SHARED: Schema = {"scenario": SCENARIO_FIELDS, "home": HOME_FIELDS, "initial": INITIAL_FIELDS}
 
 # Parameters the autopilot reads once, when it starts (the flight plane, the link's identity): a
