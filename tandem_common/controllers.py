@@ -7,9 +7,3 @@ from __future__ import annotations
 
 CONTROLLERS: tuple[str, ...] = ("full", "nonadaptive", "linear", "pid", "lqr")
 
-
-def ctl_type(name: str) -> int:
-    """The ``CTL_TYPE`` number of a controller name (ValueError naming the known ones)."""
-    if name not in CONTROLLERS:
-        raise ValueError(f"{name!r}: must be one of {', '.join(CONTROLLERS)}")
-    return CONTROLLERS.index(name)
