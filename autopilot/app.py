@@ -102,7 +102,7 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
             try:
                 P.check(k, v)
             except P.ParamError as e:
-                raise ValueError(f"{sc.path}: key 'autopilot.params.{k}' = {v!r}: {e}") from None
+                raise ValueError(f"{sc.path}: key 'autopilot.params.{k}' = {v!r}: {getattr(e, 'why', e)}") from None
             if not args.gcs_setup or k in P.BOOT_ONLY:
                 overrides[k] = v
         where = sc.path

@@ -10,7 +10,8 @@ raises ``error("key 'plant.m_kg' = -1.0: out of range (0, inf) kg")``. The three
 - ``NAME = VALUE: out of range [lo, hi] UNIT`` (``(`` for an open lower bound, ``inf`` for none).
 
 ``NAME`` is the caller's: ``key 'section.key'`` for scenario files, the bare parameter name for
-parameters. Callers that know the file prefix it (``path: key '...' = ...``).
+parameters. Callers that know the file prefix it (``path: key '...' = ...``); the exception's
+``why`` holds the reason alone.
 """
 from __future__ import annotations
 
@@ -28,11 +29,15 @@ def number(value, name: str, lo: float | None = None, hi: float | None = None, *
            unit: str = "", whole: bool = False, error: type[Exception] = ValueError) -> float:
     """``value`` as a float if it is a finite number (not a bool) within [lo, hi] (``lo_open``:
     above lo), a whole number if ``whole``; else ``error`` naming ``name`` and the value."""
+    why = None
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise error(f"{name} = {value!r}: must be a finite number")
-    if whole and not float(value).is_integer():
-        raise error(f"{name} = {value!r}: must be a whole number")
-    v = float(value)
-    if (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and v > hi):
-        raise error(f"{name} = {value!r}: out of range {interval(lo, hi, lo_open)}{' ' + unit if unit else ''}")
-    return v
+        why = "must be a finite number"
+    elif whole and not float(value).is_integer():
+        why = "must be a whole number"
+    elif (lo is not None and (value <= lo if lo_open else value < lo)) or (hi is not None and value > hi):
+        why = f"out of range {interval(lo, hi, lo_open)}{' ' + unit if unit else ''}"
+    if why is not None:
+        e = error(f"{name} = {value!r}: {why}")
+        e.why = why           # the reason alone, for a caller that names the key its own way
+        raise e
+    return float(value)

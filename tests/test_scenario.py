@@ -80,3 +80,33 @@ def test_markdown_table_lists_every_key_once():
     for section, fields in scn.SCHEMA.items():
         for key in fields:
             assert table.count(f"`{section}.{key}`") == 1
+
+
+def test_every_program_words_a_bad_number_the_same(tmp_path):
+    """One check (tandem_common.validate.number) behind the scenario's fields, the autopilot's
+    parameters and [start], and the ground station's mission items."""
+    from autopilot import params as P
+    from autopilot.commander.sequencer import PlanError, parse_start
+    from gcs_tools import scenario_plan as SP
+    from tandem_common.validate import number
+
+    with pytest.raises(ValueError, match=r"^x = nan: must be a finite number$"):
+        number(float("nan"), "x")
+    with pytest.raises(ValueError, match=r"^x = True: must be a finite number$"):
+        number(True, "x")
+    with pytest.raises(ValueError, match=r"^x = -1: out of range \[0, inf\) m$"):
+        number(-1, "x", 0.0, unit="m")
+    with pytest.raises(ValueError, match=r"^x = 0.0: out of range \(0, 10\]$"):
+        number(0.0, "x", 0.0, 10.0, lo_open=True)
+    assert number(3, "x", 0, 3) == 3.0 and isinstance(number(3, "x"), float)
+
+    path = _write(tmp_path, "[initial]\nz_m = inf\n")
+    with pytest.raises(scn.ScenarioError, match=r"key 'initial.z_m' = inf: must be a finite number$"):
+        scn.load(path)
+    with pytest.raises(P.ParamError, match=r"^CTL_K_X = inf: must be a finite number$"):
+        P.check("CTL_K_X", float("inf"))
+    with pytest.raises(PlanError, match=r"^key 'start.arm_at_s' = inf: must be a finite number$"):
+        parse_start({"arm_at_s": float("inf")})
+    path = _write(tmp_path, '[mission]\nitems = [{ command = "takeoff", z_m = inf }]\n')
+    with pytest.raises(SP.ScenarioPlanError, match=r"key 'mission.items\[0\].z_m' = inf: must be a finite number$"):
+        SP.from_scenario(scn.load(path))
