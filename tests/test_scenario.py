@@ -26,19 +26,20 @@ def test_builtin_scenarios_load_and_carry_what_the_paper_says():
 
 
 @pytest.mark.parametrize("text, key, value_text, why", [
-    ("[wind]\nintensity = -1.0\n", "wind.intensity", "-1.0", ">= 0"),
-    ("[plant]\nm_kg = \"heavy\"\n", "plant.m_kg", "'heavy'", "must be a number"),
+    ("[wind]\nintensity = -1.0\n", "wind.intensity", "-1.0", "out of range [0, 10000] 1/Hz"),
+    ("[scenario]\nduration_s = -5\n", "scenario.duration_s", "-5", "out of range [0, inf) s"),
+    ("[plant]\nm_kg = \"heavy\"\n", "plant.m_kg", "'heavy'", "must be a finite number"),
     ("[plant]\nmass = 3.0\n", "plant.mass", "3.0", "unknown key"),
     ("[simulation]\nphysics_rate_hz = 1000\nframe_rate_hz = 300\n", "simulation.physics_rate_hz", "1000",
      "exact multiple"),
-    ("[simulation]\nframe_rate_hz = 2.5\n", "simulation.frame_rate_hz", "2.5", "integer"),
+    ("[simulation]\nframe_rate_hz = 2.5\n", "simulation.frame_rate_hz", "2.5", "must be a whole number"),
     ("[windd]\nintensity = 1.0\n", "windd", "intensity", "unknown section"),
     ("[[plant_change]]\nt_s = 5.0\nmass = 1.0\n", "plant_change[0].mass", "1.0", "not a plant parameter"),
     ("[[plant_change]]\nm_p_kg = 1.0\n", "plant_change[0].t_s", "", "missing"),
-    ("[[plant_change]]\nt_s = 5.0\nc_t = 0.0\n", "plant_change[0].c_t", "0.0", "> 0"),
+    ("[[plant_change]]\nt_s = 5.0\nc_t = 0.0\n", "plant_change[0].c_t", "0.0", "out of range (0, 10]"),
     ("[wind]\nforce_filters = [[1.0, 2.0, -1.0]]\n", "wind.force_filters", "-1.0", "not stable"),
     ("[sensors]\nnoiseless = 1\n", "sensors.noiseless", "1", "true or false"),
-    ("[initial]\nz_m = nan\n", "initial.z_m", "nan", "finite"),
+    ("[initial]\nz_m = nan\n", "initial.z_m", "nan", "must be a finite number"),
 ])
 def test_errors_name_file_key_and_value(tmp_path, text, key, value_text, why):
     path = _write(tmp_path, text)
@@ -79,3 +80,33 @@ def test_markdown_table_lists_every_key_once():
     for section, fields in scn.SCHEMA.items():
         for key in fields:
             assert table.count(f"`{section}.{key}`") == 1
+
+
+def test_every_program_words_a_bad_number_the_same(tmp_path):
+    """One check (tandem_common.validate.number) behind the scenario's fields, the autopilot's
+    parameters and [start], and the ground station's mission items."""
+    from autopilot import params as P
+    from autopilot.commander.sequencer import PlanError, parse_start
+    from gcs_tools import scenario_plan as SP
+    from tandem_common.validate import number
+
+    with pytest.raises(ValueError, match=r"^x = nan: must be a finite number$"):
+        number(float("nan"), "x")
+    with pytest.raises(ValueError, match=r"^x = True: must be a finite number$"):
+        number(True, "x")
+    with pytest.raises(ValueError, match=r"^x = -1: out of range \[0, inf\) m$"):
+        number(-1, "x", 0.0, unit="m")
+    with pytest.raises(ValueError, match=r"^x = 0.0: out of range \(0, 10\]$"):
+        number(0.0, "x", 0.0, 10.0, lo_open=True)
+    assert number(3, "x", 0, 3) == 3.0 and isinstance(number(3, "x"), float)
+
+    path = _write(tmp_path, "[initial]\nz_m = inf\n")
+    with pytest.raises(scn.ScenarioError, match=r"key 'initial.z_m' = inf: must be a finite number$"):
+        scn.load(path)
+    with pytest.raises(P.ParamError, match=r"^CTL_K_X = inf: must be a finite number$"):
+        P.check("CTL_K_X", float("inf"))
+    with pytest.raises(PlanError, match=r"^key 'start.arm_at_s' = inf: must be a finite number$"):
+        parse_start({"arm_at_s": float("inf")})
+    path = _write(tmp_path, '[mission]\nitems = [{ command = "takeoff", z_m = inf }]\n')
+    with pytest.raises(SP.ScenarioPlanError, match=r"key 'mission.items\[0\].z_m' = inf: must be a finite number$"):
+        SP.from_scenario(scn.load(path))
