@@ -16,6 +16,21 @@ import sys
 
 CONTROLLERS = ("full", "nonadaptive", "linear", "pid", "lqr")
 
+SITL_HELP = """Start simulator and autopilot and keep them running for any ground station (QGroundControl,
+MAVProxy, MAVSDK, the tandem client commands) until Ctrl-C.
+
+Several vehicles side by side: --instance N gives each its own ports and system id, as PX4 SITL
+instances do:
+
+  what                                   instance N   instance 0
+  GCS port (the vehicle sends there)     14550 + N    14550   tandem ... --instance N, or --connect udpin:0.0.0.0:14550
+  vehicle's MAVLink port (it listens)    18570 + N    18570   --connect udpout:127.0.0.1:18570
+  simulator port (autopilot <-> sim)     4560 + N     4560
+  MAV_SYS_ID                             1 + N        1
+
+A port that another process holds is reported before anything starts (exit 2).
+While the vehicle is armed a status line comes every few seconds (simulated time, mode, armed, altitude)."""
+
 
 def _fmt(v, unit="m"):
     return "-" if v is None else f"{v:.3f} {unit}"
@@ -150,16 +165,42 @@ def cmd_compare(a) -> int:
 
 def cmd_sitl(a) -> int:
     from .sitl import sitl
-    return sitl(a.scenario, None if a.lockstep_max else a.speed, a.gcs, a.seed, a.out, upload=not a.no_upload)
+    return sitl(a.scenario, None if a.lockstep_max else a.speed, a.gcs, a.seed, a.out, upload=not a.no_upload,
+                instance=a.instance, sim_port=a.sim_port, vehicle_port=a.vehicle_port)
 
 
 def _vehicle(a):
     from .client import ClientError, Vehicle
     try:
-        return Vehicle(a.connect, a.timeout)
+        v = Vehicle(a.connect or f"udpin:0.0.0.0:{14550 + a.instance}", a.timeout, sysid=a.sysid, gcs_heartbeat=a.command == "watch", others_s=0.3)
     except ClientError as e:
         print(f"tandem: {e}", file=sys.stderr)
         return None
+    print(f"tandem: vehicle {v.describe()}", file=sys.stderr, flush=True)
+    return v
+
+
+NOT_ARMED_HINT = ("mission start refused: not armed — the vehicle disarms itself COM_DISARM_PRFLT{value} after "
+                  "arming without a take-off: arm and start within that time, or use `tandem start --arm`")
+
+
+def _start(v, arm: bool) -> int:
+    from .client import ClientError, m
+    if arm:
+        code, words = v.arm()
+        print(f"arm: {words}")
+        if code != m.MAV_RESULT_ACCEPTED:
+            return 1
+    code, words = v.start()
+    if code == m.MAV_RESULT_ACCEPTED or "not armed" not in words:
+        print(f"mission start: {words}")
+        return 0 if code == m.MAV_RESULT_ACCEPTED else 1
+    try:
+        value = f" = {v.param_get('COM_DISARM_PRFLT'):g} s"
+    except ClientError:
+        value = " s"
+    print(NOT_ARMED_HINT.format(value=value))
+    return 1
 
 
 def _result(what: str, res) -> int:
@@ -186,7 +227,7 @@ def cmd_vehicle(a) -> int:
         if a.command == "rtl":
             return _result("return to launch", v.rtl())
         if a.command == "start":
-            return _result("mission start", v.start())
+            return _start(v, a.arm)
         if a.command == "mode":
             return _result(f"mode {a.name}", v.set_mode(a.name))
         if a.command == "param":
@@ -205,25 +246,34 @@ def cmd_vehicle(a) -> int:
 
 def _param(v, a) -> int:
     if a.action == "list":
-        for name, value in sorted(v.param_list().items()):
+        values = v.param_list()
+        for name, value in sorted(values.items()):
             print(f"{name:<16} {value:g}")
+        print(f"{len(values)} parameters", file=sys.stderr)
         return 0
+    name = getattr(a, "name", "").upper()      # parameter names are upper case (as MAVProxy does)
     if a.action == "get":
-        print(f"{a.name} {v.param_get(a.name):g}")
+        print(f"{name} {v.param_get(name):g}")
         return 0
     if a.action == "set":
-        ok, now, why = v.param_set(a.name, a.value)
-        print(f"{a.name} = {now:g}" + ("" if ok else f"  (refused: {why})"))
+        ok, now, why = v.param_set(name, a.value)
+        print(f"{name} = {now:g}" + ("" if ok else f"  (refused: {why})"))
         return 0 if ok else 1
     if a.action == "save":
+        values = v.param_list()
         with open(a.file, "w") as fh:
-            for name, value in sorted(v.param_list().items()):
+            for name, value in sorted(values.items()):
                 fh.write(f"{name} {value!r}\n")
-        print(f"saved to {a.file}")
+        print(f"{len(values)} parameters saved to {a.file}")
         return 0
     if a.action == "load":        # 'NAME VALUE' per line, as tandem param save and MAVProxy write
-        bad = 0
-        with open(a.file) as fh:
+        bad = done = 0
+        try:
+            fh = open(a.file)
+        except OSError as e:
+            print(f"tandem: {a.file}: cannot read: {e.strerror}", file=sys.stderr)
+            return 2
+        with fh:
             for n, line in enumerate(fh, 1):
                 parts = line.split("#", 1)[0].replace(",", " ").split()
                 if not parts:
@@ -236,10 +286,18 @@ def _param(v, a) -> int:
                     continue
                 ok, now, why = v.param_set(name, value)
                 if not ok:
-                    print(f"{a.file}:{n}: {name} = {value:g} refused: {why}", file=sys.stderr)
+                    print(f"{a.file}:{n}: {name.upper()} = {value:g} refused: {why}", file=sys.stderr)
                     bad += 1
+                else:
+                    done += 1
+        print(f"{a.file}: {done} parameters set" + (f", {bad} lines refused or unreadable" if bad else "")
+              + ("" if done or bad else " (the file holds no 'NAME VALUE' line)"))
         return 0 if bad == 0 else 1
     return 2
+
+
+# MAV_FRAME_GLOBAL, GLOBAL_RELATIVE_ALT, GLOBAL_INT, GLOBAL_RELATIVE_ALT_INT, GLOBAL_TERRAIN_ALT(_INT)
+GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)
 
 
 def _mission(v, a) -> int:
@@ -263,10 +321,16 @@ def _mission(v, a) -> int:
         items = mission_download(v, mtype)
         if a.file:
             MF.save_wpl(a.file, items)
-            print(f"{len(items)} items saved to {a.file}")
+            print(f"{len(items)} items saved to {a.file}" + (f" (the vehicle has no {a.command} items)" if not items else ""))
         else:
+            if not items:
+                print(f"the vehicle has no {a.command} items")
             for i, it in enumerate(items):
-                print(f"{i:3d} frame {it.frame} cmd {it.command:5d} p {list(it.params)} x {it.x:.7f} y {it.y:.7f} z {it.z:.2f}")
+                if it.frame in GLOBAL_FRAMES:
+                    where = f"lat {it.x:.7f} lon {it.y:.7f} alt {it.z:.2f}"
+                else:
+                    where = f"x {it.x:.3f} y {it.y:.3f} z {it.z:.2f}"
+                print(f"{i:3d} frame {it.frame} cmd {it.command:5d} p [{', '.join(f'{p:g}' for p in it.params)}] {where}")
         return 0
     if a.action == "clear":
         result, words = mission_clear(v, mtype)
@@ -276,29 +340,38 @@ def _mission(v, a) -> int:
 
 
 def _watch(v, a) -> int:
+    """A live status line; on a terminal it is redrawn in place, piped to a file it prints at most
+    one line a second (and every STATUSTEXT as it comes). ``watch`` is a ground station for as long
+    as it runs (it sends GCS heartbeats: see ``gcs_tools.client``)."""
     import time as _t
     from .client import mode_name
+    tty = sys.stdout.isatty()
     end = _t.monotonic() + a.seconds if a.seconds else float("inf")
     st = {}
+    last_line_s = -float("inf")
+    v.keep_alive()
     while _t.monotonic() < end:
-        msg = v.recv(["HEARTBEAT", "LOCAL_POSITION_NED", "MISSION_CURRENT", "ATTITUDE"], 1.0)
+        msg = v.recv(["HEARTBEAT", "LOCAL_POSITION_NED", "MISSION_CURRENT", "ATTITUDE"], min(1.0, max(0.05, end - _t.monotonic())))
+        for text in v.texts:
+            print(f"\n  {text}" if tty else f"  {text}", flush=True)
+        v.texts.clear()
         if msg is None:
             continue
         st[msg.get_type()] = msg
         hb, lp = st.get("HEARTBEAT"), st.get("LOCAL_POSITION_NED")
         if hb is None:
             continue
-        armed = "ARMED" if hb.base_mode & 128 else "disarmed"
+        armed = bool(hb.base_mode & 128)
         pos = f"x {lp.x:7.2f} z {-lp.z:6.2f} m" if lp else ""
         t = f"t {lp.time_boot_ms / 1000:7.1f} s" if lp else ""
-        line = f"{mode_name(hb.custom_mode):<8} {armed:<8} {pos} {t}"
-        if sys.stdout.isatty():
+        line = f"{mode_name(hb.custom_mode, armed):<8} {'ARMED' if armed else 'disarmed':<8} {pos} {t}"
+        if tty:
             print("\r" + line + "   ", end="", flush=True)
-        else:
+        elif _t.monotonic() - last_line_s >= 1.0:
+            last_line_s = _t.monotonic()
             print(line, flush=True)
-        for text in v.texts:
-            print(f"\n  {text}" if sys.stdout.isatty() else f"  {text}")
-        v.texts.clear()
+    if tty:
+        print()
     return 0
 
 
@@ -328,12 +401,19 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--plots", default=None, metavar="DIR", help="draw the overlay into DIR")
     co.add_argument("--json", action="store_true")
     co.set_defaults(func=cmd_compare)
-    si = sub.add_parser("sitl", help="run simulator and autopilot for a ground station until Ctrl-C")
+    si = sub.add_parser("sitl", help="run simulator and autopilot for a ground station until Ctrl-C",
+                        description=SITL_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     si.add_argument("scenario", nargs="?", default="ground")
     sp = si.add_mutually_exclusive_group()
     sp.add_argument("--speed", type=float, default=1.0, help="real time times X (default 1)")
     sp.add_argument("--lockstep-max", action="store_true", help="lockstep, as fast as the two processes go")
-    si.add_argument("--gcs", default="127.0.0.1:14550", help="where the vehicle sends its MAVLink (default 127.0.0.1:14550)")
+    si.add_argument("--instance", type=int, default=0, metavar="N",
+                    help="vehicle N of several side by side: every port + N, MAV_SYS_ID 1 + N (see the table above)")
+    si.add_argument("--gcs", default=None, help="where the vehicle sends its MAVLink (default 127.0.0.1:14550 + N)")
+    si.add_argument("--vehicle-port", type=int, default=None, metavar="PORT",
+                    help="UDP port the vehicle listens on for ground stations (default 18570 + N; 0: any free one)")
+    si.add_argument("--sim-port", type=int, default=None, metavar="PORT",
+                    help="UDP port between simulator and autopilot (default 4560 + N; 0: any free one)")
     si.add_argument("--seed", type=int, default=0)
     si.add_argument("--out", default=None, help="folder for the logs (default: a new folder under ./runs/)")
     si.add_argument("--no-upload", action="store_true",
@@ -341,10 +421,14 @@ def build_parser() -> argparse.ArgumentParser:
     si.set_defaults(func=cmd_sitl)
 
     def connection_args(c, defaults=True):
-        c.add_argument("--connect", default="udpin:0.0.0.0:14550" if defaults else argparse.SUPPRESS,
-                       help="pymavlink connection (default udpin:0.0.0.0:14550)")
+        c.add_argument("--connect", default=None if defaults else argparse.SUPPRESS,
+                       help="pymavlink connection (default udpin:0.0.0.0:14550 + the --instance)")
+        c.add_argument("--instance", type=int, default=0 if defaults else argparse.SUPPRESS, metavar="N",
+                       help="the vehicle of `tandem sitl --instance N` (listen on its GCS port 14550 + N)")
         c.add_argument("--timeout", type=float, default=10.0 if defaults else argparse.SUPPRESS,
                        help="seconds to wait for the vehicle (default 10)")
+        c.add_argument("--sysid", type=int, default=None if defaults else argparse.SUPPRESS,
+                       help="talk to the vehicle with this MAVLink system id (needed when several answer)")
 
     def vehicle_cmd(name, help_text, **extra):
         c = sub.add_parser(name, help=help_text)
@@ -356,7 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
     vehicle_cmd("takeoff", "take off to ALT metres above home").add_argument("alt", type=float)
     vehicle_cmd("land", "land where the vehicle is")
     vehicle_cmd("rtl", "return to launch and land")
-    vehicle_cmd("start", "start the mission")
+    vehicle_cmd("start", "start the mission (--arm: arm first, in one step)").add_argument(
+        "--arm", action="store_true", help="arm, then start at once (the vehicle disarms itself "
+        "COM_DISARM_PRFLT s after arming without a take-off: simulated time, fast with --lockstep-max)")
     vehicle_cmd("mode", "set the flight mode").add_argument("name", help="HOLD, TAKEOFF, MISSION, RTL, LAND, ...")
     pa = vehicle_cmd("param", "list, get, set, load or save parameters")
     psub = pa.add_subparsers(dest="action", required=True)

@@ -1,6 +1,22 @@
 """A small MAVLink ground-station client (pymavlink), the library under ``tandem arm``, ``param``...
 
 Every call has a timeout and retries, and turns result codes into words.
+
+Ground-station heartbeats: a vehicle that has heard a ground station's ``HEARTBEAT``
+(``MAV_TYPE_GCS``) and then hears none for ``COM_GCS_TO`` takes it for lost (``COM_GCSL_ACT``).
+A one-shot command (``tandem arm``, ``start``, ``param set``, ``mission upload`` ...) is not a
+ground station that stays: it sends no GCS heartbeat, so its exit is no ground-station loss. To be
+heard over a ``udpout:`` connection before the vehicle's first heartbeat it sends ``PING``
+instead, which the vehicle does not count. ``Vehicle(..., gcs_heartbeat=True)`` (``tandem watch``)
+is a ground station for as long as it runs: it sends a GCS heartbeat once a second, and the
+vehicle's ground-station failsafe applies when it stops.
+
+Which vehicle: the first autopilot heartbeat names it (system id, address), unless ``sysid`` asks
+for one; when two vehicles answer on the same connection and no ``sysid`` was given, the client
+refuses to guess (``ClientError`` naming both).
+
+Parameter names are upper-cased (as MAVProxy does): ``param get mav_sys_id`` asks for
+``MAV_SYS_ID``. Mode names are ``tandem_common.modes.Mode``'s, the vehicle's own vocabulary.
 """
 from __future__ import annotations
 
@@ -12,22 +28,36 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
+from tandem_common import modes as M  # noqa: E402
+
 RESULTS = {m.MAV_RESULT_ACCEPTED: "accepted", m.MAV_RESULT_TEMPORARILY_REJECTED: "temporarily rejected",
            m.MAV_RESULT_DENIED: "denied", m.MAV_RESULT_UNSUPPORTED: "unsupported", m.MAV_RESULT_FAILED: "failed",
            m.MAV_RESULT_IN_PROGRESS: "in progress", 6: "cancelled"}
-# the vehicle's modes in PX4's custom-mode layout (main, sub)
-MODES = {"TAKEOFF": (4, 2), "HOLD": (4, 3), "LOITER": (4, 3), "MISSION": (4, 4), "AUTO": (4, 4), "RTL": (4, 5),
-         "LAND": (4, 6), "OFFBOARD": (6, 0), "POSCTL": (3, 0)}
-MODE_NAMES = {(4, 1): "READY", (4, 2): "TAKEOFF", (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND",
-              (6, 0): "OFFBOARD"}
+
+
+def _main_sub(custom_mode: int) -> tuple[int, int]:
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+# the modes a ground station can ask for (``tandem mode NAME``, aliases included), in PX4's
+# custom-mode layout (main, sub), from the vehicle's own vocabulary
+MODES = {name: _main_sub(M.REPORTED[mode]) for name, mode in M.NAMES.items()}
+# what the vehicle reports: PX4 (main, sub) -> Mode; AUTO.READY is STANDBY when disarmed and LANDED
+# when armed on the ground; AUTO.MISSION is MISSION (a built-in REFERENCE reports it too)
+MODE_NAMES = {_main_sub(M.REPORTED[mode]): mode for mode in (M.TAKEOFF, M.HOLD, M.MISSION, M.RTL, M.LAND, M.OFFBOARD)}
 
 
 class ClientError(RuntimeError):
     pass
 
 
-def mode_name(custom_mode: int) -> str:
-    return MODE_NAMES.get(((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF), f"custom {custom_mode}")
+def mode_name(custom_mode: int, armed: bool | None = None) -> str:
+    """The ``Mode`` name of a HEARTBEAT's ``custom_mode`` (``armed``: its base_mode's armed flag,
+    which tells STANDBY, disarmed on the ground, from LANDED, armed on the ground)."""
+    if custom_mode == M.REPORTED[M.STANDBY]:
+        return str(M.LANDED if armed else M.STANDBY)
+    mode = MODE_NAMES.get(_main_sub(custom_mode))
+    return str(mode) if mode is not None else f"custom {custom_mode}"
 
 
 def open_connection(connect: str, source_system: int = 255):
@@ -44,29 +74,88 @@ def local_port(conn) -> int:
 
 class Vehicle:
     def __init__(self, connect: str = "udpin:0.0.0.0:14550", timeout_s: float = 10.0, source_system: int = 255,
-                 conn=None, alive=None):
+                 conn=None, alive=None, sysid: int | None = None, gcs_heartbeat: bool = False,
+                 others_s: float = 0.0):
         """``conn``: an open connection (from ``open_connection``) instead of ``connect``; ``alive()``:
-        while waiting for the heartbeat, False gives up early (the vehicle's process ended)."""
+        while waiting for the heartbeat, False gives up early (the vehicle's process ended).
+        ``sysid``: talk to this system id only. ``gcs_heartbeat``: be a ground station (see the
+        module's docstring). ``others_s``: after the first vehicle heartbeat, listen this long
+        for a second vehicle on the same connection (an error without ``sysid``)."""
         self.timeout_s = timeout_s
+        self.gcs_heartbeat = gcs_heartbeat
+        self._last_hb_s = 0.0
         self.conn = conn if conn is not None else open_connection(connect, source_system)
-        hb = self._wait_heartbeat(timeout_s, alive)
+        hb = self._wait_heartbeat(timeout_s, alive, sysid)
         if hb is None:
-            raise ClientError(f"no vehicle heartbeat on {connect} within {timeout_s:g} s")
+            self.conn.close()
+            raise ClientError(f"no vehicle heartbeat on {connect}"
+                              + (f" from system id {sysid}" if sysid is not None else "") + f" within {timeout_s:g} s")
         self.target_system, self.target_component = hb.get_srcSystem(), hb.get_srcComponent()
+        self.address = self._source_address()
         self.texts: list[str] = []
         self._chunks: dict = {}
+        if sysid is None and others_s > 0:
+            other = self._other_vehicle(others_s)
+            if other is not None:
+                self.conn.close()
+                raise ClientError(f"two vehicles answer on {connect}: system id {self.target_system} "
+                                  f"({self.address}) and system id {other[0]} ({other[1]}); "
+                                  f"say which with --sysid {self.target_system} or --sysid {other[0]}")
 
-    def _wait_heartbeat(self, timeout_s: float, alive=None):
+    def describe(self) -> str:
+        return f"system id {self.target_system} at {self.address}"
+
+    def _source_address(self) -> str:
+        """Where the last message came from (pymavlink's UDP server keeps its senders' addresses)."""
+        alive = getattr(self.conn, "clients_last_alive", None)
+        addr = max(alive, key=alive.get) if getattr(self.conn, "udp_server", False) and alive else \
+            getattr(self.conn, "destination_addr", None)
+        if isinstance(addr, tuple) and len(addr) == 2:
+            return f"{addr[0]}:{addr[1]}"
+        return str(getattr(self.conn, "address", "?"))
+
+    @staticmethod
+    def _is_vehicle(msg) -> bool:
+        return msg.type != m.MAV_TYPE_GCS and msg.autopilot != m.MAV_AUTOPILOT_INVALID
+
+    def _wait_heartbeat(self, timeout_s: float, alive=None, sysid: int | None = None):
         end = time.monotonic() + timeout_s
         while time.monotonic() < end and (alive is None or alive()):
             msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-            if msg is not None and msg.type != m.MAV_TYPE_GCS and msg.autopilot != m.MAV_AUTOPILOT_INVALID:
+            if msg is not None and self._is_vehicle(msg) and (sysid is None or msg.get_srcSystem() == sysid):
                 return msg
-            self._heartbeat()
+            self._announce()
         return None
 
+    def _other_vehicle(self, listen_s: float):
+        """(system id, address) of a second vehicle heard within ``listen_s`` (any message from
+        another system's autopilot component: telemetry comes several times a second), or None."""
+        end = time.monotonic() + listen_s
+        while time.monotonic() < end:
+            msg = self.conn.recv_match(blocking=True, timeout=max(0.01, end - time.monotonic()))
+            if msg is None or msg.get_type() == "BAD_DATA" or msg.get_srcSystem() == self.target_system:
+                continue
+            if msg.get_type() == "HEARTBEAT" and not self._is_vehicle(msg):
+                continue
+            if msg.get_srcComponent() == self.target_component:     # another vehicle's autopilot
+                return msg.get_srcSystem(), self._source_address()
+        return None
+
+    def _announce(self) -> None:
+        """Be heard (a ``udpout:`` connection): a GCS heartbeat if this is a ground station, else PING."""
+        if self.gcs_heartbeat:
+            self._heartbeat()
+        else:
+            self.conn.mav.ping_send(int(time.time() * 1e6), 0, 0, 0)
+
     def _heartbeat(self) -> None:
+        self._last_hb_s = time.monotonic()
         self.conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
+
+    def keep_alive(self) -> None:
+        """A ground station's heartbeat, once a second (nothing when ``gcs_heartbeat`` is off)."""
+        if self.gcs_heartbeat and time.monotonic() - self._last_hb_s >= 1.0:
+            self._heartbeat()
 
     def recv(self, types, timeout_s: float):
         """The next message of the given types, keeping any STATUSTEXT seen on the way."""
@@ -76,7 +165,10 @@ class Vehicle:
             if left <= 0:
                 return None
             msg = self.conn.recv_match(type=list(types) + ["STATUSTEXT"], blocking=True, timeout=min(left, 0.5))
+            self.keep_alive()
             if msg is None:
+                continue
+            if msg.get_srcSystem() != self.target_system:
                 continue
             if msg.get_type() == "STATUSTEXT" and "STATUSTEXT" not in types:
                 self._text(msg)
@@ -158,6 +250,7 @@ class Vehicle:
         return {name: value for name, value in got.values()}
 
     def param_get(self, name: str, timeout_s: float = 3.0) -> float:
+        name = name.upper()
         for _ in range(3):
             self.conn.mav.param_request_read_send(self.target_system, self.target_component, name.encode(), -1)
             end = time.monotonic() + timeout_s / 3
@@ -169,6 +262,7 @@ class Vehicle:
 
     def param_set(self, name: str, value: float, timeout_s: float = 3.0) -> tuple[bool, float, str]:
         """(accepted, value now in force, why not)."""
+        name = name.upper()
         for _ in range(3):
             n_texts = len(self.texts)
             self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(), float(value),

@@ -167,7 +167,7 @@ class _Follow:
         if t == "HEARTBEAT":
             self.armed = bool(msg.base_mode & 128)
             self.was_armed |= self.armed
-            self.mode = mode_name(msg.custom_mode)
+            self.mode = mode_name(msg.custom_mode, self.armed)
         elif t == "SYS_STATUS":
             self.ready = bool(msg.onboard_control_sensors_health & PREARM_CHECK)
         elif t == "MISSION_CURRENT":

@@ -1,13 +1,31 @@
 """``tandem sitl``: simulator and autopilot kept running for any ground station.
 
 Like ``sim_vehicle.py`` or ``make px4_sitl``: it starts both programs, prints one line when the
-vehicle is ready to arm, with the address to connect to, and stops both cleanly on Ctrl-C or
-SIGTERM.
+vehicle is ready to arm, with the address to connect to, then a status line every few seconds while
+the vehicle is armed and at each change of mode (simulated time, mode, armed, altitude), and stops
+both cleanly on Ctrl-C or SIGTERM.
+
+Several vehicles side by side: ``--instance N`` shifts every port and the system id, as PX4 SITL
+instances do:
+
+    ====================================  ===========  ==============================
+    what                                  instance N   instance 0
+    ====================================  ===========  ==============================
+    GCS port (the vehicle sends there)    14550 + N    14550: ``udpin:0.0.0.0:14550``
+    vehicle's MAVLink port (it listens)   18570 + N    18570: ``udpout:127.0.0.1:18570``
+    simulator port (autopilot <-> sim)    4560 + N     4560
+    MAV_SYS_ID                            1 + N        1
+    ====================================  ===========  ==============================
+
+``--gcs``, ``--vehicle-port`` and ``--sim-port`` override one port each (0: any free port). A port
+the vehicle or simulator would bind that another process holds is found before anything starts:
+the error names it and the way out, and the exit code is 2 (a usage error).
 """
 from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -16,13 +34,49 @@ from pathlib import Path
 
 from .fly import run_dir, stop_processes
 
+GCS_PORT, VEHICLE_PORT, SIM_PORT = 14550, 18570, 4560
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+STATUS_EVERY_S = 3.0
 
-def _upload_scenario_lists(scenario: str, vehicle_addr: str) -> str:
+
+def instance_ports(instance: int) -> dict:
+    """The ports and system id of SITL instance N (see the module's docstring)."""
+    return {"gcs_port": GCS_PORT + instance, "vehicle_port": VEHICLE_PORT + instance,
+            "sim_port": SIM_PORT + instance, "sysid": 1 + instance}
+
+
+def port_in_use(host: str, port: int) -> bool:
+    """True when a UDP socket cannot bind ``host:port`` (another process holds it)."""
+    if port == 0:
+        return False
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return True
+    return False
+
+
+def status_line(t_s: float | None, mode: str, armed: bool, alt_m: float | None) -> str:
+    """The periodic line of a flight, as sim_vehicle.py prints one."""
+    t = f"t {t_s:7.1f} s" if t_s is not None else "t       ? s"
+    alt = f"alt {alt_m:6.2f} m" if alt_m is not None else "alt      ? m"
+    return f"tandem sitl: {t}  {mode:<8} {'armed' if armed else 'disarmed':<8} {alt}"
+
+
+def _connect(vehicle_addr: str, sysid: int):
+    """A connection to the vehicle's MAVLink port (not a ground station: it sends no GCS heartbeat)."""
+    from .client import Vehicle
+    host, _, port = vehicle_addr.rpartition(":")
+    return Vehicle(f"udpout:{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{port}", timeout_s=10.0, sysid=sysid)
+
+
+def _upload_scenario_lists(scenario: str, v) -> str:
     """The scenario's fence, rally points and mission, uploaded as a ground station would (the
     vehicle answers whoever talks to it); what was uploaded, in words. Raises FlyError."""
     from simulator import scenario as scn
 
-    from .client import ClientError, Vehicle, mission_upload
+    from .client import ClientError, mission_upload
     from .fly import FlyError, LIST_NAMES
     from .missionfile import FENCE, MISSION, RALLY
     from .scenario_plan import ScenarioPlanError, from_scenario
@@ -32,11 +86,6 @@ def _upload_scenario_lists(scenario: str, vehicle_addr: str) -> str:
         raise FlyError(str(e)) from None
     if not any(plan.lists.values()):
         return ""
-    host, _, port = vehicle_addr.rpartition(":")
-    try:
-        v = Vehicle(f"udpout:{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{port}", timeout_s=10.0)
-    except ClientError as e:
-        raise FlyError(f"uploading the scenario's lists: {e}") from None
     done = []
     try:
         for kind in (FENCE, RALLY, MISSION):
@@ -48,31 +97,47 @@ def _upload_scenario_lists(scenario: str, vehicle_addr: str) -> str:
                 done.append(f"{LIST_NAMES[kind]} of {len(items)}")
     except ClientError as e:
         raise FlyError(f"uploading the scenario's lists: {e}") from None
-    finally:
-        v.close()
     return ", ".join(done)
 
 
-def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str = "127.0.0.1:14550", seed: int = 0,
+def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = None, seed: int = 0,
          out: str | None = None, log_rate_hz: float = 50.0, ready_timeout_s: float = 60.0,
-         upload: bool = True) -> int:
+         upload: bool = True, instance: int = 0, sim_port: int | None = None, vehicle_port: int | None = None,
+         status_every_s: float = STATUS_EVERY_S) -> int:
     """``upload``: once ready, upload the scenario's [fence], [rally] and [mission] (its obstacles
-    and plan; the mission waits for a ground station to start it)."""
+    and plan; the mission waits for a ground station to start it). ``instance``: the ports and
+    system id of the module's table; ``gcs``, ``sim_port``, ``vehicle_port`` override them
+    (a port 0: any free one). Returns 0, 1 (a process failed) or 2 (a usage error: a held port)."""
+    ports = instance_ports(instance)
+    if not 1 <= ports["sysid"] <= 250:
+        print(f"tandem sitl: --instance {instance}: must be 0 to 249 (MAV_SYS_ID 1 + N, at most 250)", file=sys.stderr)
+        return EXIT_USAGE
+    gcs = gcs or f"127.0.0.1:{ports['gcs_port']}"
+    sim_port = ports["sim_port"] if sim_port is None else sim_port
+    vehicle_port = ports["vehicle_port"] if vehicle_port is None else vehicle_port
+    for what, host, port, option in (("simulator", "127.0.0.1", sim_port, "--sim-port"),
+                                     ("vehicle's MAVLink", "0.0.0.0", vehicle_port, "--vehicle-port")):
+        if port_in_use(host, port):
+            print(f"tandem sitl: UDP port {port} ({what} port of instance {instance}) is in use by another process: "
+                  f"stop that process (another tandem sitl?), or run this one as another instance "
+                  f"(--instance {instance + 1}: every port + 1), or give {option} 0 for any free port", file=sys.stderr)
+            return EXIT_USAGE
     d = run_dir(out, scenario, "sitl", seed)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     mode = ["--lockstep"] if speed is None else ["--realtime", "--speed", str(speed)]
     sim = subprocess.Popen([sys.executable, "-m", "simulator.app", "--scenario", scenario, "--seed", str(seed),
-                            "--port", "0", "--duration-s", "0", "--log", str(d / "sim.mcap"),
+                            "--port", str(sim_port), "--duration-s", "0", "--log", str(d / "sim.mcap"),
                             "--log-rate-hz", str(log_rate_hz), *mode], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True, env=env)
     line = sim.stdout.readline()
     if "listening on udp" not in line:
         sim.wait(10)
         print(f"tandem sitl: the simulator did not start: {(line + sim.stderr.read()).strip()}", file=sys.stderr)
-        return 1
+        return EXIT_FAILED
     port = int(line.split()[4].rsplit(":", 1)[1])
     ap = subprocess.Popen([sys.executable, "-m", "autopilot.app", "--sim", f"127.0.0.1:{port}", "--scenario", scenario,
-                           "--seed", str(seed), "--gcs", gcs, "--log", str(d / "autopilot.mcap"),
+                           "--seed", str(seed), "--gcs", gcs, "--gcs-bind", f"0.0.0.0:{vehicle_port}",
+                           "--param", f"MAV_SYS_ID={ports['sysid']}", "--log", str(d / "autopilot.mcap"),
                            "--log-rate-hz", str(log_rate_hz)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                           text=True, env=env)
     ready = threading.Event()
@@ -95,7 +160,8 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str = "127.0.
         stop.set()
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    code = 0
+    code = EXIT_OK
+    v = None
     try:
         end = time.monotonic() + ready_timeout_s
         while not ready.is_set() and not stop.is_set() and time.monotonic() < end:
@@ -105,29 +171,68 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str = "127.0.
         if ready.is_set():
             vehicle = link_line[0].split("on udp ", 1)[1].split(",")[0] if link_line else "?"
             uploaded = ""
-            if upload and link_line:
+            if link_line:
+                from .client import ClientError
                 from .fly import FlyError
                 try:
-                    uploaded = _upload_scenario_lists(scenario, vehicle)
-                except FlyError as e:
+                    v = _connect(vehicle, ports["sysid"])
+                    if upload:
+                        uploaded = _upload_scenario_lists(scenario, v)
+                except (FlyError, ClientError) as e:
                     print(f"tandem sitl: {e}", file=sys.stderr, flush=True)
-                    code = 1
+                    code = EXIT_FAILED
                     stop.set()
             if not stop.is_set():
-                print(f"tandem sitl: ready: the vehicle sends to udp {gcs} (connect with udpin:0.0.0.0:{gcs.rsplit(':', 1)[1]}) "
+                print(f"tandem sitl: ready: vehicle system id {ports['sysid']} (instance {instance}) sends to udp {gcs} "
+                      f"(connect with udpin:0.0.0.0:{gcs.rsplit(':', 1)[1]}) "
                       f"and answers on udp {vehicle}; {f'uploaded the scenario {uploaded}; ' if uploaded else ''}"
                       f"logs in {d}", flush=True)
-            while not stop.is_set() and sim.poll() is None and ap.poll() is None:
-                time.sleep(0.1)
+            _serve(v, stop, sim, ap, status_every_s)
         elif not stop.is_set():
             print("tandem sitl: the vehicle did not become ready", file=sys.stderr)
-            code = 1
+            code = EXIT_FAILED
         if (sim.poll() is not None or ap.poll() is not None) and not stop.is_set():
             print(f"tandem sitl: a process ended (simulator {sim.poll()}, autopilot {ap.poll()})", file=sys.stderr)
-            code = 1
+            code = EXIT_FAILED
     finally:
+        if v is not None:
+            v.close()
         stop_processes(ap, sim)
         for s, h in old.items():
             signal.signal(s, h)
     print(f"tandem sitl: stopped; logs in {Path(d)}", flush=True)
     return code
+
+
+def _serve(v, stop, sim, ap, status_every_s: float) -> None:
+    """Until stopped or a process ends: a status line every ``status_every_s`` while armed, at each
+    change of mode, and as the vehicle disarms, from the vehicle's telemetry."""
+    from .client import ClientError, mode_name
+    hb = lp = None
+    was_armed = False
+    last_mode = None
+    next_s = 0.0
+    while not stop.is_set() and sim.poll() is None and ap.poll() is None:
+        if v is None:
+            time.sleep(0.1)
+            continue
+        try:
+            msg = v.recv(["HEARTBEAT", "LOCAL_POSITION_NED"], 0.1)
+        except (ClientError, OSError):
+            msg = None
+        if msg is None:
+            continue
+        if msg.get_type() == "HEARTBEAT":
+            hb = msg
+        else:
+            lp = msg
+        v.texts.clear()
+        if hb is None:
+            continue
+        armed = bool(hb.base_mode & 128)
+        mode = mode_name(hb.custom_mode, armed)
+        now = time.monotonic()
+        if (armed and (now >= next_s or mode != last_mode)) or (was_armed and not armed):
+            next_s = now + status_every_s
+            print(status_line(lp.time_boot_ms / 1000 if lp else None, mode, armed, -lp.z if lp else None), flush=True)
+        was_armed, last_mode = armed, mode

@@ -19,7 +19,8 @@ def sitl_process(tmp_path_factory):
     """(process, port): tandem sitl ground --lockstep-max sending to 127.0.0.1:port."""
     port = free_udp_port()
     p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "ground", "--lockstep-max",
-                          "--gcs", f"127.0.0.1:{port}", "--out", str(tmp_path_factory.mktemp("sitl"))],
+                          "--gcs", f"127.0.0.1:{port}", "--sim-port", "0", "--vehicle-port", "0",
+                          "--out", str(tmp_path_factory.mktemp("sitl"))],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = p.stdout.readline()
     assert "ready" in line, line + p.stderr.read()

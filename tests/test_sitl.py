@@ -82,7 +82,8 @@ def test_sitl_uploads_the_scenario_s_lists_for_the_ground_station(tmp_path):
     from gcs_tools.missionfile import FENCE, MISSION
     port = free_udp_port()
     p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "paper-main", "--lockstep-max",
-                          "--gcs", f"127.0.0.1:{port}", "--out", str(tmp_path / "sitl")],
+                          "--gcs", f"127.0.0.1:{port}", "--sim-port", "0", "--vehicle-port", "0",
+                          "--out", str(tmp_path / "sitl")],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = p.stdout.readline()

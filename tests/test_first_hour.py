@@ -1,0 +1,159 @@
+"""A new user's first hour with `tandem sitl` and the one-shot client commands, over real UDP:
+a mission flown with `tandem mission upload`, `arm`, `start`; `start --arm`; several vehicles
+side by side; a held port."""
+import os
+import random
+import socket
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from gcs_tools.sitl import instance_ports  # noqa: E402
+
+MISSION = str(Path(__file__).parent.parent / "examples" / "mission.waypoints")
+
+
+def _free(port: int, host: str = "127.0.0.1") -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instance(count: int = 1) -> int:
+    """An instance number N whose ports (and those of N+1 ... N+count-1) are all free."""
+    for _ in range(200):
+        n = random.randint(100, 249 - count)
+        ports = [p for k in range(count) for key, p in instance_ports(n + k).items() if key != "sysid"]
+        if all(_free(p) for p in ports) and all(_free(p, "0.0.0.0") for p in ports):
+            return n
+    raise RuntimeError("no free instance")
+
+
+def tandem(*args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "gcs_tools.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@contextmanager
+def sitl(tmp_path, *args):
+    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "ground", "--out",
+                          str(tmp_path / f"sitl-{time.monotonic_ns()}"), *map(str, args)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stdout.readline()
+        assert "ready" in line, line + p.stderr.read()
+        p.ready_line = line
+        yield p
+    finally:
+        if p.poll() is None:
+            p.terminate()
+        p.out, p.err = p.communicate(timeout=30)
+
+
+def _until_landed(port: int, timeout_s: float = 60.0):
+    """A listener that sends nothing (not a ground station): (items reached, texts, disarmed)."""
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
+    reached, texts, disarmed = set(), [], False
+    end = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < end and not disarmed:
+            msg = conn.recv_match(type=["HEARTBEAT", "MISSION_ITEM_REACHED", "STATUSTEXT"], blocking=True, timeout=1.0)
+            if msg is None:
+                continue
+            if msg.get_type() == "MISSION_ITEM_REACHED":
+                reached.add(msg.seq)
+            elif msg.get_type() == "STATUSTEXT":
+                texts.append(msg.text)
+            elif msg.type != mavutil.mavlink.MAV_TYPE_GCS and not msg.base_mode & 128 and reached:
+                disarmed = True
+    finally:
+        conn.close()
+    return reached, texts, disarmed
+
+
+def test_a_mission_flown_with_the_one_shot_commands_only(tmp_path):
+    n = free_instance()
+    port = instance_ports(n)["gcs_port"]
+    # real time x4: the flight lasts longer in wall time than the vehicle's ground-station timeout
+    with sitl(tmp_path, "--speed", "4", "--instance", n) as p:
+        r = tandem("param", "get", "COM_GCSL_ACT", "--instance", n)
+        assert r.returncode == 0 and r.stdout.split() == ["COM_GCSL_ACT", "0"], r.stdout + r.stderr   # the default
+        # with the failsafe on, the one-shot commands must still not look like a ground station that vanished
+        for name, value in (("com_gcsl_act", 2), ("COM_DISARM_PRFLT", -1)):    # lower case works, as in MAVProxy
+            r = tandem("param", "set", name, value, "--instance", n)
+            assert r.returncode == 0, r.stdout + r.stderr
+        r = tandem("mission", "upload", MISSION, "--instance", n)
+        assert r.returncode == 0 and "mission upload of 4 items: accepted" in r.stdout, r.stdout + r.stderr
+        assert f"system id {1 + n}" in r.stderr                    # the client says which vehicle it talks to
+        r = tandem("arm", "--instance", n)
+        assert r.returncode == 0, r.stdout + r.stderr
+        r = tandem("start", "--instance", n)
+        assert r.returncode == 0 and "mission start: accepted" in r.stdout, r.stdout + r.stderr
+        reached, texts, disarmed = _until_landed(port)
+    assert disarmed and reached == {0, 1, 2, 3}, (reached, texts)
+    assert not any("ground station lost" in t for t in texts), texts
+    status = [line for line in p.out.splitlines() if line.startswith("tandem sitl: t ")]
+    assert any("MISSION" in line and "armed" in line and "alt" in line for line in status), p.out
+
+
+def test_start_arm_and_the_not_armed_refusal_explains_itself(tmp_path):
+    n = free_instance()
+    with sitl(tmp_path, "--lockstep-max", "--instance", n, "--no-upload"):
+        assert tandem("mission", "upload", MISSION, "--instance", n).returncode == 0
+        assert tandem("arm", "--instance", n).returncode == 0
+        time.sleep(2.0)           # lockstep-max: many simulated seconds, more than COM_DISARM_PRFLT (10 s)
+        r = tandem("start", "--instance", n)
+        assert r.returncode == 1
+        assert ("mission start refused: not armed — the vehicle disarms itself COM_DISARM_PRFLT = 10 s after arming"
+                in r.stdout and "`tandem start --arm`" in r.stdout), r.stdout + r.stderr
+        r = tandem("start", "--arm", "--instance", n)
+        assert r.returncode == 0 and "arm: accepted" in r.stdout and "mission start: accepted" in r.stdout, \
+            r.stdout + r.stderr
+        reached, texts, disarmed = _until_landed(instance_ports(n)["gcs_port"])
+    assert disarmed and reached == {0, 1, 2, 3}, (reached, texts)
+
+
+def test_two_instances_side_by_side_and_a_shared_port(tmp_path):
+    n = free_instance(2)
+    with sitl(tmp_path, "--lockstep-max", "--instance", n), sitl(tmp_path, "--lockstep-max", "--instance", n + 1) as q:
+        assert f"system id {n + 2}" in q.ready_line and str(instance_ports(n + 1)["gcs_port"]) in q.ready_line
+        for k in (n, n + 1):
+            r = tandem("param", "get", "MAV_SYS_ID", "--instance", k)
+            assert r.returncode == 0 and r.stdout.split() == ["MAV_SYS_ID", str(1 + k)], r.stdout + r.stderr
+            r = tandem("param", "get", "MAV_SYS_ID", "--connect",
+                       f"udpout:127.0.0.1:{instance_ports(k)['vehicle_port']}")    # the vehicle's own port
+            assert r.returncode == 0 and r.stdout.split() == ["MAV_SYS_ID", str(1 + k)], r.stdout + r.stderr
+    # two vehicles sending to one ground-station port: the client names both and asks for --sysid
+    m = free_instance(2)
+    shared = instance_ports(m)["gcs_port"]
+    with sitl(tmp_path, "--lockstep-max", "--instance", m), \
+            sitl(tmp_path, "--lockstep-max", "--instance", m + 1, "--gcs", f"127.0.0.1:{shared}"):
+        r = tandem("param", "get", "MAV_SYS_ID", "--instance", m)
+        assert r.returncode == 2, r.stdout + r.stderr
+        assert "two vehicles" in r.stderr and f"system id {m + 1}" in r.stderr and f"system id {m + 2}" in r.stderr \
+            and "--sysid" in r.stderr, r.stderr
+        r = tandem("param", "get", "MAV_SYS_ID", "--instance", m, "--sysid", m + 2)
+        assert r.returncode == 0 and r.stdout.split() == ["MAV_SYS_ID", str(m + 2)], r.stdout + r.stderr
+
+
+@pytest.mark.parametrize("which", ["sim_port", "vehicle_port"])
+def test_a_held_port_is_named_with_the_way_out(tmp_path, which):
+    n = free_instance()
+    port = instance_ports(n)[which]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as held:
+        held.bind(("127.0.0.1" if which == "sim_port" else "0.0.0.0", port))
+        t0 = time.monotonic()
+        r = tandem("sitl", "--instance", n, "--out", tmp_path / "held", timeout=30)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert f"UDP port {port}" in r.stderr and "in use" in r.stderr and f"--instance {n + 1}" in r.stderr, r.stderr
+    assert time.monotonic() - t0 < 10 and "Traceback" not in r.stderr
