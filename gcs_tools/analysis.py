@@ -35,6 +35,19 @@ class Run:
         return Path(self.path).name
 
 
+FAILED_FILE = "FAILED"      # tandem fly / tandem sitl leave the reason a run failed in this file
+GROUND_MODES = ("STANDBY", "LANDED")     # legs on the ground: no flight to measure
+
+
+def failure(path: str) -> str | None:
+    """Why the run in this folder failed (its ``FAILED`` file), or None."""
+    f = Path(path) / FAILED_FILE
+    try:
+        return f.read_text().strip() or "(no reason given)"
+    except OSError:
+        return None
+
+
 def open_run(paths: list[str]) -> Run:
     """A run folder (``autopilot.mcap`` and ``sim.mcap``), or the two log files in any order."""
     files = []
@@ -46,6 +59,9 @@ def open_run(paths: list[str]) -> Run:
             files.append(q)
     for f in files:
         if not f.is_file():
+            why = failure(str(f.parent))
+            if why is not None:
+                raise RunError(f"{f.parent}: this run failed, it has no flight to analyze: {why}")
             raise RunError(f"{f}: no such log file")
     logs = [Log(str(f)) for f in files]
     ap = [l for l in logs if l.metadata.get("run", {}).get("program") == "tandem-autopilot"]
@@ -297,14 +313,25 @@ def analyze(run: Run, skip_s: float = 0.0) -> dict:
         "seed": _int(sim.metadata.get("run", {}).get("seed")), "feedback": ap_meta.get("feedback"),
         "sim_time_s": sim_sum.get("sim_time_s"), "wall_time_s": sim_sum.get("wall_time_s"),
         "real_time_factor": sim_sum.get("real_time_factor"),
-        "legs": mode_segments(ap, s), "mission_items": mission_timings(ap, s),
+        "legs": [_ground_leg(leg) for leg in mode_segments(ap, s)], "mission_items": mission_timings(ap, s),
         "reconvergence": reconvergence(s, changes),
         "estimates_per_phase": estimates_per_phase(ap, sim, _bounds(changes, end)),
         "pitch": pitch_tracking(ap), "saturation": saturation(ap, sim), "ekf": ekf_quality(ap),
         "logs_complete": {"autopilot": ap.complete, "simulator": sim.complete},
+        "failed": failure(run.path) if Path(run.path).is_dir() else None,
         "events": [e for e in sim.get("/sim/events")] + [{"t_s": r["timestamp"]["sec"] + r["timestamp"]["nsec"] * 1e-9,
                                                           "event": r["message"]} for r in ap.get("/autopilot/log")],
     })
+    return out
+
+
+def _ground_leg(leg: dict) -> dict:
+    """A leg in STANDBY or LANDED is on the ground: marked, and no position error reported for it
+    (the reference is where the vehicle sits, not a flight)."""
+    on_ground = leg["mode"] in GROUND_MODES
+    out = dict(leg, on_ground=on_ground)
+    if on_ground:
+        out["rms_position_error_m"] = out["max_position_error_m"] = None
     return out
 
 

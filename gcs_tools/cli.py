@@ -2,11 +2,19 @@
 
     tandem fly SCENARIO [--controller NAME] [--seed N] [--feedback estimate|truth] [--json]
                         [--out DIR] [--set SECTION.KEY=VALUE ...] [--param NAME=VALUE ...] [--no-plots]
+                        [--allow-crash]
     tandem analyze RUN_DIR|LOG... [--plots DIR] [--json] [--skip-s S]
     tandem compare RUN_DIR... [--plots DIR] [--json]
-    tandem sitl [SCENARIO] [--speed X | --lockstep-max] [--gcs HOST:PORT] [--no-upload]
-    tandem arm|disarm|land|rtl|start [--force] [--connect CONN]
-    tandem takeoff ALT | mode NAME | param list|get|set|load|save ... | watch [--connect CONN]
+    tandem sitl [SCENARIO] [--speed X | --lockstep-max] [--instance N] [--gcs HOST:PORT] [--no-upload]
+    tandem arm|disarm|land|rtl [--force] | start [--arm]      [--connect CONN | --instance N] [--sysid ID]
+    tandem takeoff ALT | mode NAME | param list|get|set|load|save ... | watch
+
+Exit codes: 2 is a usage error everywhere (a bad scenario, option, file or value: nothing was
+done). ``tandem fly``: 0 flown (no crash, every mission item reached, both processes exited
+cleanly), 1 a process failed or the vehicle refused the flight's set-up, 3 the vehicle crashed
+(``--allow-crash``: 0), 4 the mission was not completed. ``tandem sitl``: 0 stopped on Ctrl-C or
+SIGTERM, 1 a process failed, 2 a usage error (a bad scenario, a UDP port in use). Client commands:
+0 accepted, 1 refused or no answer, 2 no vehicle or a bad argument.
 """
 from __future__ import annotations
 
@@ -36,14 +44,23 @@ def _fmt(v, unit="m"):
     return "-" if v is None else f"{v:.3f} {unit}"
 
 
+FLY_EXIT_CODES = """exit codes (for CI):
+  0  flown: no crash, every mission item reached, both processes exited cleanly
+  1  a process failed, or the vehicle refused the flight's set-up (parameters, mission, arming)
+  2  usage error: a bad scenario, --set, --param or option (nothing was flown)
+  3  the vehicle crashed (--allow-crash: 0, for studies that crash on purpose)
+  4  the vehicle did not complete its mission (not every item reached)"""
+
+
 def cmd_fly(a) -> int:
-    from .fly import FlyError, fly
+    from .fly import EXIT_FAILED, EXIT_USAGE, FlyError, exit_code, fly
     try:
         s = fly(a.scenario, a.controller, a.seed, a.feedback, a.out, a.set, a.param, a.log_rate_hz,
                 plots=not a.no_plots)
     except FlyError as e:
         print(f"tandem fly: {e}", file=sys.stderr)
-        return 1
+        return EXIT_USAGE if e.usage else EXIT_FAILED
+    code = exit_code(s, a.allow_crash)
     if a.json:
         print(json.dumps(s))
     else:
@@ -71,7 +88,10 @@ def cmd_fly(a) -> int:
             print(f"  plots: {', '.join(s['plots'])}")
         for p in s["problems"]:
             print(f"  problem: {p}")
-    return 0 if not s["problems"] else 1
+        g = s.get("ground_station") or {}
+        if code == 4:
+            print(f"  mission not completed: {len(g.get('reached', []))} of {g.get('mission_items')} items reached")
+    return code
 
 
 def _open(paths):
@@ -104,13 +124,16 @@ def cmd_analyze(a) -> int:
     print(f"{s['scenario']} / {s['controller']} / seed {s['seed']} / feedback {s['feedback']}: "
           f"{s['sim_time_s'] or 0:.1f} s simulated, real-time factor {s['real_time_factor'] or 0:.1f}"
           f"{'' if all(s['logs_complete'].values()) else '  (a log was cut short: read up to its last chunk)'}")
+    if s.get("failed"):
+        print(f"  this run FAILED: {s['failed']}")
     print(f"  position error: RMS {_fmt(s['rms_position_error_m'])}, peak {_fmt(s['max_position_error_m'])}"
           f"{'  CRASHED' if s['crashed'] else ''}")
     for p in s["phases"]:
         print(f"  {p['name']:<15} {p['t_start_s']:7.1f}-{p['t_end_s']:7.1f} s  RMS {_fmt(p['rms_position_error_m'])}"
               f"  peak {_fmt(p['max_position_error_m'])}")
     for leg in s["legs"]:
-        print(f"  leg {leg['mode']:<10} {leg['t_start_s']:7.1f}-{leg['t_end_s']:7.1f} s  RMS {_fmt(leg['rms_position_error_m'])}")
+        err = "on the ground" if leg.get("on_ground") else f"RMS {_fmt(leg['rms_position_error_m'])}"
+        print(f"  leg {leg['mode']:<10} {leg['t_start_s']:7.1f}-{leg['t_end_s']:7.1f} s  {err}")
     for it in s["mission_items"]:
         print(f"  mission item {it['seq']} reached at {it['t_s']:.1f} s after a {it['leg_s']:.1f} s leg, "
               f"RMS {_fmt(it['rms_position_error_m'])}")
@@ -378,7 +401,8 @@ def _watch(v, a) -> int:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tandem", description="Ground-station tools for the tandem SITL.")
     sub = ap.add_subparsers(dest="command", required=True)
-    f = sub.add_parser("fly", help="start simulator and autopilot, fly a scenario, print a summary")
+    f = sub.add_parser("fly", help="start simulator and autopilot, fly a scenario, print a summary",
+                       epilog=FLY_EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
     f.add_argument("scenario", help="built-in scenario name or a TOML file")
     f.add_argument("--controller", choices=CONTROLLERS, default=None, help="override the scenario's controller")
     f.add_argument("--seed", type=int, default=0)
@@ -389,6 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="autopilot parameter")
     f.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of the per-tick log records")
     f.add_argument("--no-plots", action="store_true", help="do not draw the run's figures")
+    f.add_argument("--allow-crash", action="store_true", help="exit 0 when the vehicle crashes (studies)")
     f.set_defaults(func=cmd_fly)
     an = sub.add_parser("analyze", help="metrics and figures of a run from its logs")
     an.add_argument("paths", nargs="+", metavar="RUN_DIR|LOG", help="a run folder, or its two MCAP files")

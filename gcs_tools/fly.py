@@ -50,8 +50,43 @@ from .scenario_plan import GroundPlan, ScenarioPlanError, from_scenario
 PREARM_CHECK = 0x10000000      # MAV_SYS_STATUS_PREARM_CHECK: the vehicle's pre-arm checks pass
 
 
+# exit codes of `tandem fly` (a CI job can tell these apart)
+EXIT_OK = 0          # flown: no crash, the mission (if any) completed, both processes exited cleanly
+EXIT_FAILED = 1      # a process failed, or the flight could not be set up (the vehicle refused it ...)
+EXIT_USAGE = 2       # a usage error: a bad scenario, override, parameter or option; nothing was flown
+EXIT_CRASHED = 3     # the vehicle crashed (``--allow-crash``: 0 instead, for studies that crash on purpose)
+EXIT_INCOMPLETE = 4  # the vehicle did not reach every mission item
+FAILED_FILE = "FAILED"   # in the run folder of a run that failed: why
+
+
 class FlyError(RuntimeError):
-    pass
+    """The flight could not be set up or flown; ``usage``: the input was wrong (exit 2)."""
+
+    def __init__(self, message: str, usage: bool = False):
+        super().__init__(message)
+        self.usage = usage
+
+
+def exit_code(summary: dict, allow_crash: bool = False) -> int:
+    """The exit code of a flown summary (the codes above; a failed process outranks a crash, a
+    crash outranks an incomplete mission)."""
+    if summary.get("problems"):
+        return EXIT_FAILED
+    if summary.get("crashed") and not allow_crash:
+        return EXIT_CRASHED
+    g = summary.get("ground_station") or {}
+    n = g.get("mission_items") or 0
+    if n and not set(range(n)) <= set(g.get("reached") or ()) and not summary.get("crashed"):
+        return EXIT_INCOMPLETE
+    return EXIT_OK
+
+
+def mark_failed(d: Path, why: str) -> None:
+    """Leave the reason in the run folder, for `tandem analyze` to say."""
+    try:
+        (Path(d) / FAILED_FILE).write_text(why.rstrip() + "\n")
+    except OSError:
+        pass
 
 
 def run_dir(base: str | None, scenario: str, controller: str | None, seed: int) -> Path:
@@ -95,15 +130,18 @@ def _collect(stream, lines: list) -> None:
         lines.append(line)
 
 
-def stop_processes(*procs) -> None:
+def stop_processes(*procs, wait_s: float = 10.0) -> None:
+    """SIGTERM, then SIGKILL for whatever has not exited ``wait_s`` later (in all: at most about
+    ``wait_s``, not ``wait_s`` per process)."""
     for p in procs:
         if p is not None and p.poll() is None:
             p.send_signal(signal.SIGTERM)
+    end = time.monotonic() + wait_s
     for p in procs:
         if p is None:
             continue
         try:
-            p.wait(10)
+            p.wait(max(0.0, end - time.monotonic()))
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
@@ -210,12 +248,12 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
     try:
         sc = scn.load(scenario, list(sets))
     except scn.ScenarioError as e:
-        raise FlyError(str(e)) from None
+        raise FlyError(str(e), usage=True) from None
     extra = list(params) + ([f"CTL_TYPE={CONTROLLERS.index(controller)}"] if controller else [])
     try:
         plan = from_scenario(sc, extra)
     except ScenarioPlanError as e:
-        raise FlyError(str(e)) from None
+        raise FlyError(str(e), usage=True) from None
     unattended = "start" in sc.foreign          # the scenario arms and starts itself (deterministic)
     # the session ends at the frame the vehicle disarms; when this ground station arms and starts,
     # the clock waits for it at the moment the vehicle becomes ready (see the module's docstring)
@@ -260,9 +298,10 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
         if "listening on udp" not in line:
             sim.wait(10)
             raise FlyError(f"the simulator did not start: {(line + sim.stderr.read()).strip()}")
-    except BaseException:
-        stop_processes(sim, ap)
+    except BaseException as e:
+        stop_processes(sim, ap, wait_s=1.0)     # a refused run: nothing left to save, report at once
         gcs_conn.close()
+        mark_failed(d, str(e) if isinstance(e, FlyError) else f"{type(e).__name__}: {e}")
         raise
     follow = _Follow(len(plan.mission))
     for mid, hz in ((0, 20.0), (1, 50.0), (245, 20.0), (42, 20.0)):   # HEARTBEAT, SYS_STATUS, EXT_SYS_STATE, MISSION_CURRENT
@@ -344,6 +383,8 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
     summary["problems"] = problems
     summary["link"] = {k: (sim_sum or {}).get(k) for k in ("resends", "late_replies", "duplicate_replies", "bad_packets")}
     summary["faults"] = (ap_sum or {}).get("faults")
+    if problems:
+        mark_failed(d, "; ".join(problems))
     with open(d / "summary.json", "w") as fh:
         json.dump(summary, fh, indent=1)
     return summary

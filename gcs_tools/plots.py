@@ -54,7 +54,7 @@ def plot_run(run: analysis.Run, out_dir: str) -> list[str]:
     series = analysis.position_errors(ap)
     legs = analysis.mode_segments(ap, series)
     changes = analysis.change_times(sim)
-    title = f"{sim.metadata.get('run', {}).get('scenario', '')} / {ap.metadata.get('run', {}).get('controller', '')}"
+    title = f"{sim.metadata.get('run', {}).get('scenario', '')} / {analysis.flown_controller(ap) or ''}"
     files = []
 
     fig, ax = plt.subplots(figsize=(7, 5))
@@ -138,7 +138,7 @@ def plot_compare(runs: list[analysis.Run], out_dir: str) -> list[str]:
         truth = run.ap.get("/autopilot/truth")
         if k == 0:
             a1.plot(_col(refs, "x_d_m"), _col(refs, "z_d_m"), "k--", lw=1, label="reference")
-        label = f"{run.name} ({run.ap.metadata.get('run', {}).get('controller', '')})"
+        label = f"{run.name} ({analysis.flown_controller(run.ap) or ''})"   # the controller that flew
         a1.plot(_col(truth, "x_m"), _col(truth, "z_m"), lw=0.9, label=label)
         s = analysis.position_errors(run.ap)
         a2.plot(s.t_s, s.err_m, lw=0.8, label=label)

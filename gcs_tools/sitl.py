@@ -32,7 +32,7 @@ import threading
 import time
 from pathlib import Path
 
-from .fly import run_dir, stop_processes
+from .fly import mark_failed, run_dir, stop_processes
 
 GCS_PORT, VEHICLE_PORT, SIM_PORT = 14550, 18570, 4560
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -132,8 +132,10 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
     line = sim.stdout.readline()
     if "listening on udp" not in line:
         sim.wait(10)
-        print(f"tandem sitl: the simulator did not start: {(line + sim.stderr.read()).strip()}", file=sys.stderr)
-        return EXIT_FAILED
+        why = f"the simulator did not start: {(line + sim.stderr.read()).strip()}"
+        print(f"tandem sitl: {why}", file=sys.stderr)
+        mark_failed(d, why)
+        return EXIT_USAGE if sim.returncode == EXIT_USAGE else EXIT_FAILED     # 2: a bad scenario
     port = int(line.split()[4].rsplit(":", 1)[1])
     ap = subprocess.Popen([sys.executable, "-m", "autopilot.app", "--sim", f"127.0.0.1:{port}", "--scenario", scenario,
                            "--seed", str(seed), "--gcs", gcs, "--gcs-bind", f"0.0.0.0:{vehicle_port}",
@@ -161,6 +163,7 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     code = EXIT_OK
+    failures: list[str] = []
     v = None
     try:
         end = time.monotonic() + ready_timeout_s
@@ -179,6 +182,7 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
                     if upload:
                         uploaded = _upload_scenario_lists(scenario, v)
                 except (FlyError, ClientError) as e:
+                    failures.append(str(e))
                     print(f"tandem sitl: {e}", file=sys.stderr, flush=True)
                     code = EXIT_FAILED
                     stop.set()
@@ -189,10 +193,12 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
                       f"logs in {d}", flush=True)
             _serve(v, stop, sim, ap, status_every_s)
         elif not stop.is_set():
+            failures.append("the vehicle did not become ready")
             print("tandem sitl: the vehicle did not become ready", file=sys.stderr)
             code = EXIT_FAILED
         if (sim.poll() is not None or ap.poll() is not None) and not stop.is_set():
-            print(f"tandem sitl: a process ended (simulator {sim.poll()}, autopilot {ap.poll()})", file=sys.stderr)
+            failures.append(f"a process ended (simulator {sim.poll()}, autopilot {ap.poll()})")
+            print(f"tandem sitl: {failures[-1]}", file=sys.stderr)
             code = EXIT_FAILED
     finally:
         if v is not None:
@@ -200,6 +206,8 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
         stop_processes(ap, sim)
         for s, h in old.items():
             signal.signal(s, h)
+    if code != EXIT_OK:
+        mark_failed(d, "; ".join(failures) or "tandem sitl failed")
     print(f"tandem sitl: stopped; logs in {Path(d)}", flush=True)
     return code
 

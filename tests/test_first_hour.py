@@ -157,3 +157,96 @@ def test_a_held_port_is_named_with_the_way_out(tmp_path, which):
     assert r.returncode == 2, r.stdout + r.stderr
     assert f"UDP port {port}" in r.stderr and "in use" in r.stderr and f"--instance {n + 1}" in r.stderr, r.stderr
     assert time.monotonic() - t0 < 10 and "Traceback" not in r.stderr
+
+
+# -- runs: exit codes, failed runs, the controller that flew -------------------------------------------
+
+STEP = str(Path(__file__).parent / "data" / "step.toml")
+MINI = """
+[scenario]
+name = "mini-mission"
+duration_s = 60.0
+[autopilot]
+controller = "full"
+[mission]
+items = [
+  { command = "takeoff", z_m = 3.0 },
+  { command = "waypoint", x_m = 6.0, z_m = 4.0, acceptance_radius_m = 0.8 },
+  { command = "land" },
+]
+"""
+
+
+def _fly(*args):
+    return tandem("fly", *args, "--no-plots", timeout=180)
+
+
+def test_fly_exit_codes_usage_crash_incomplete(tmp_path):
+    r = _fly("no-such-scenario", "--out", tmp_path / "bad")
+    assert r.returncode == 2 and "no such scenario" in r.stderr and "Traceback" not in r.stderr
+    r = _fly("hover", "--set", "no_such_section.key=1", "--out", tmp_path / "bad2")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert tandem("fly", "hover", "--no-such-option").returncode == 2
+    # every touch-down a crash: exit 3, and 0 with --allow-crash
+    crash = ["hover", "--set", "scenario.duration_s=30", "--set", "simulation.crash_speed_mps=0.05"]
+    r = _fly(*crash, "--out", tmp_path / "crash")
+    assert r.returncode == 3 and "CRASHED" in r.stdout, r.stdout + r.stderr
+    r = _fly(*crash, "--allow-crash", "--out", tmp_path / "crash2")
+    assert r.returncode == 0 and "CRASHED" in r.stdout, r.stdout + r.stderr
+    mini = tmp_path / "mini.toml"
+    mini.write_text(MINI)
+    r = _fly(mini, "--set", "scenario.duration_s=6", "--out", tmp_path / "short")       # ends before the mission does
+    assert r.returncode == 4 and "mission not completed" in r.stdout, r.stdout + r.stderr
+    r = _fly(mini, "--out", tmp_path / "whole")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert not (tmp_path / "whole" / "FAILED").exists()
+    help_text = tandem("fly", "--help").stdout
+    assert all(f"  {code}  " in help_text for code in range(5)) and "--allow-crash" in help_text
+
+
+def test_a_refused_run_stops_promptly_and_analyze_says_why(tmp_path):
+    from gcs_tools.fly import FlyError, fly
+    path = tmp_path / "refused.toml"
+    path.write_text(MINI.replace("x_m = 6.0, z_m = 4.0", "x_m = 6.0, z_m = 4000.0"))
+    for k in range(3):                     # the slow stop came now and then: try a few times
+        t0 = time.monotonic()
+        with pytest.raises(FlyError, match="invalid param7/z"):
+            fly(str(path), out=str(tmp_path / f"run{k}"), plots=False, timeout_s=60)
+        assert time.monotonic() - t0 < 7.0
+        why = (tmp_path / f"run{k}" / "FAILED").read_text()
+        assert "refused the mission" in why and "invalid param7/z" in why
+    r = tandem("analyze", tmp_path / "run0")
+    assert r.returncode == 2 and "this run failed" in r.stderr and "invalid param7/z" in r.stderr, r.stderr
+
+
+def test_figures_and_compare_name_the_controller_that_flew_and_ground_legs_have_no_rms(tmp_path, monkeypatch):
+    from gcs_tools import analysis, plots
+    texts = []
+
+    def save(fig, path):                   # keep every title and legend text of the figures drawn
+        for ax in fig.axes:
+            texts.append(ax.get_title())
+            if ax.get_legend() is not None:
+                texts.extend(t.get_text() for t in ax.get_legend().get_texts())
+        texts.append(fig._suptitle.get_text() if fig._suptitle else "")
+        fig.clf()
+        return str(path)
+
+    monkeypatch.setattr(plots, "_save", save)
+    from gcs_tools.fly import fly
+    s = fly(STEP, controller="pid", seed=0, out=str(tmp_path / "pid"), sets=["scenario.duration_s=5"])
+    assert s["controller"] == "pid" and s["plots"]
+    titles = [t for t in texts if "step /" in t]
+    assert titles and all(t.endswith("step / pid") for t in titles), texts
+    texts.clear()
+    run = analysis.open_run([str(tmp_path / "pid")])
+    plots.plot_compare([run], str(tmp_path / "cmp"))
+    assert "pid (pid)" in texts, texts
+    legs = analysis.analyze(run)["legs"]
+    ground = [leg for leg in legs if leg["mode"] in ("STANDBY", "LANDED")]
+    assert ground and all(leg["on_ground"] and leg["rms_position_error_m"] is None for leg in ground), legs
+    assert any(not leg["on_ground"] and leg["rms_position_error_m"] is not None for leg in legs), legs
+    r = tandem("analyze", tmp_path / "pid")
+    assert r.returncode == 0 and "step / pid /" in r.stdout
+    assert [line for line in r.stdout.splitlines() if "leg STANDBY" in line or "leg LANDED" in line] and all(
+        "on the ground" in line for line in r.stdout.splitlines() if "leg STANDBY" in line or "leg LANDED" in line)

@@ -91,7 +91,7 @@ def test_fly_bad_scenario_is_a_clear_error_before_anything_starts(tmp_path):
         fly(path, out=str(tmp_path / "run"), plots=False)
     r = subprocess.run([sys.executable, "-m", "gcs_tools.cli", "fly", path, "--out", str(tmp_path / "run2")],
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 1 and "mission.items[2].command' = 'hover'" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "mission.items[2].command' = 'hover'" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_fly_refused_mission_names_the_vehicle_s_reason(tmp_path):
