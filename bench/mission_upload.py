@@ -5,7 +5,8 @@
 Starts ``tandem sitl ground --lockstep-max`` on free ports and uploads with the project's client
 (``gcs_tools.client.mission_upload``), checking each upload by downloading it again. Targets
 (issue 4): under 1 s of wall time on loopback, under 5 s at 20 % loss. Prints medians and the
-worst, and their ratio to the targets.
+worst, and their ratio to the targets; one progress line per upload as it goes. Exits 1 when a
+median misses its target (printed as ``MISSED``), 2 when an upload failed.
 """
 from __future__ import annotations
 
@@ -25,20 +26,24 @@ from gcs_tools.missionfile import Item  # noqa: E402
 from gcs_tools.relay import LossyRelay  # noqa: E402
 
 
-def main() -> None:
+def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--items", type=int, default=100)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--targets-s", default="1,5", help="median targets on loopback and at 20 %% loss (default 1,5)")
     a = ap.parse_args()
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
     p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "ground", "--lockstep-max", "--gcs",
-                          f"127.0.0.1:{port}", "--out", "runs/bench-mission-upload"],
+                          f"127.0.0.1:{port}", "--sim-port", "0", "--vehicle-port", "0", "--out", "runs/bench-mission-upload"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if "ready" not in p.stdout.readline():
-        sys.exit(f"sitl did not start: {p.stderr.read()}")
+        print(f"sitl did not start: {p.stderr.read()}", file=sys.stderr)
+        return 2
+    print(f"tandem sitl ready; {a.repeat} uploads of {a.items} items on loopback, then {a.repeat} through a "
+          f"relay losing 20 % each way (each checked by a download)", flush=True)
     lat0, lon0 = 47.397742, 8.545594
     items = [Item(3, 16, (0.0, 1.0, 0.0, 0.0), lat0 + math.degrees((1.0 + i) / 6378137.0), lon0, 5.0 + i % 9)
              for i in range(a.items)]
@@ -57,8 +62,12 @@ def main() -> None:
                 t0 = time.perf_counter()
                 code, words = mission_upload(client, items, 0, timeout_s=120.0)
                 times.append(time.perf_counter() - t0)
-                if code != 0 or len(mission_download(client, 0, 120.0)) != a.items:
-                    sys.exit(f"{name}: upload failed: {words}")
+                down = mission_download(client, 0, 120.0) if code == 0 else []
+                print(f"  {name} {k + 1}/{a.repeat}: upload {times[-1]:.3f} s ({words}), download checked "
+                      f"({len(down)} items) after {time.perf_counter() - t0:.1f} s", flush=True)
+                if code != 0 or len(down) != a.items:
+                    print(f"{name}: upload failed: {words}", file=sys.stderr)
+                    return 2
                 if relay is not None:
                     client.close()
                     relay.close()
@@ -66,11 +75,17 @@ def main() -> None:
     finally:
         p.terminate()
         p.wait(30)
-    for (name, times), target in zip(results.items(), (1.0, 5.0)):
+    missed = []
+    for (name, times), target in zip(results.items(), map(float, a.targets_s.split(","))):
         med = statistics.median(times)
         print(f"{a.items}-item upload, {name}: median {med:.3f} s, worst {max(times):.3f} s over {a.repeat} "
               f"(target < {target:g} s: median/target {med / target:.2f})")
+        if med >= target:
+            missed.append(f"{name}: median {med:.3f} s >= {target:g} s")
+    for m in missed:
+        print(f"MISSED: {m}")
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -250,3 +250,22 @@ def test_figures_and_compare_name_the_controller_that_flew_and_ground_legs_have_
     assert r.returncode == 0 and "step / pid /" in r.stdout
     assert [line for line in r.stdout.splitlines() if "leg STANDBY" in line or "leg LANDED" in line] and all(
         "on the ground" in line for line in r.stdout.splitlines() if "leg STANDBY" in line or "leg LANDED" in line)
+
+
+# -- benchmarks: a missed target is a failure -------------------------------------------------------
+
+BENCH = Path(__file__).parent.parent / "bench"
+
+
+def test_bench_mission_upload_prints_progress_and_fails_on_a_missed_target(tmp_path):
+    r = subprocess.run([sys.executable, str(BENCH / "mission_upload.py"), "--items", "5", "--repeat", "1",
+                        "--targets-s", "0.000001,60"], capture_output=True, text=True, timeout=180, cwd=tmp_path)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "loopback 1/1: upload" in r.stdout and "MISSED: loopback" in r.stdout and "MISSED: 20 %" not in r.stdout
+
+
+def test_bench_analyze_fails_on_a_missed_target(tmp_path):
+    r = subprocess.run([sys.executable, str(BENCH / "analyze.py"), "--scenario", STEP, "--rates", "50",
+                        "--target-analyze-s", "0.001"], capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                       env=dict(os.environ, TMPDIR=str(tmp_path)))
+    assert r.returncode == 1 and "MISSED: tandem analyze with plots" in r.stdout, r.stdout + r.stderr
