@@ -269,3 +269,50 @@ def test_bench_analyze_fails_on_a_missed_target(tmp_path):
                         "--target-analyze-s", "0.001"], capture_output=True, text=True, timeout=300, cwd=tmp_path,
                        env=dict(os.environ, TMPDIR=str(tmp_path)))
     assert r.returncode == 1 and "MISSED: tandem analyze with plots" in r.stdout, r.stdout + r.stderr
+
+
+# -- small things: one mode vocabulary, what the client prints ---------------------------------------
+
+def test_mode_names_are_the_vehicle_s_own():
+    from pymavlink.dialects.v20 import common as m
+
+    from gcs_tools.client import MODES, mode_name
+    from gcs_tools.fly import _Follow
+    from tandem_common import modes as M
+    assert mode_name(M.REPORTED[M.STANDBY], armed=False) == "STANDBY"
+    assert mode_name(M.REPORTED[M.LANDED], armed=True) == "LANDED"
+    for mode in (M.TAKEOFF, M.HOLD, M.MISSION, M.RTL, M.LAND, M.OFFBOARD):
+        assert mode_name(M.REPORTED[mode]) == mode
+    for name, mode in M.NAMES.items():           # what `tandem mode NAME` sends is what the vehicle reports
+        main, sub = MODES[name]
+        assert M.requested_mode(M.px4(main, sub)) == mode
+    f = _Follow(0)                               # the progress bar of tandem fly
+    f.see(m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_GENERIC, 0, M.REPORTED[M.STANDBY], 3, 3))
+    assert f.note() == "STANDBY"
+
+
+def test_watch_piped_param_load_and_downloads_say_what_happened(tmp_path):
+    n = free_instance()
+    with sitl(tmp_path, "--lockstep-max", "--instance", n, "--no-upload"):
+        r = tandem("watch", "--seconds", "4", "--instance", n)            # piped: not a terminal
+        lines = [line for line in r.stdout.splitlines() if line.strip() and not line.startswith("  ")]
+        assert r.returncode == 0 and 2 <= len(lines) <= 6, r.stdout      # about one line a second
+        assert all(line.startswith("STANDBY ") and "disarmed" in line for line in lines), r.stdout
+        good = tmp_path / "p.params"
+        good.write_text("# two parameters\nnav_tko_alt 3.5\nNAV_CRUISE_SPEED,2.5\n")
+        r = tandem("param", "load", good, "--instance", n)
+        assert r.returncode == 0 and f"{good}: 2 parameters set" in r.stdout, r.stdout + r.stderr
+        assert tandem("param", "get", "nav_tko_alt", "--instance", n).stdout.split() == ["NAV_TKO_ALT", "3.5"]
+        empty = tmp_path / "empty.params"
+        empty.write_text("# nothing\n")
+        r = tandem("param", "load", empty, "--instance", n)
+        assert r.returncode == 0 and "0 parameters set" in r.stdout and "no 'NAME VALUE' line" in r.stdout
+        r = tandem("mission", "download", "--instance", n)
+        assert r.returncode == 0 and "the vehicle has no mission items" in r.stdout, r.stdout + r.stderr
+        r = tandem("fence", "download", tmp_path / "f.waypoints", "--instance", n)
+        assert r.returncode == 0 and "0 items saved" in r.stdout and "no fence items" in r.stdout, r.stdout
+        assert tandem("mission", "upload", MISSION, "--instance", n).returncode == 0
+        r = tandem("mission", "download", "--instance", n)
+        rows = r.stdout.splitlines()
+        assert len(rows) == 4 and all(" lat 47.39" in row and " lon 8.54" in row and " alt " in row for row in rows)
+        assert " x " not in r.stdout and "p [0, 0.8, 0, 0]" in rows[1], r.stdout
