@@ -13,6 +13,11 @@ Fence items are obstacles in that plane: an exclusion circle (5004) or polygon (
 vertices) is given by centre or vertices in any of the frames above, the position's along-track
 coordinate being ``x`` and its altitude ``z`` (in ``LOCAL_NED``: ``z`` down), so a circle of radius
 ``param1`` is a disc in the x-z plane. Inclusion shapes (5001, 5003) bound where the vehicle may be.
+
+"Here": in a global frame, latitude and longitude both 0 (how ArduPilot and MAVProxy write it) or
+either NaN (PX4's way) in a take-off, land or loiter item mean where the vehicle is when the item
+starts (``x_m`` None), the altitude still counting. In a waypoint they are refused: ArduPilot
+would fly to 0 N 0 E.
 """
 from __future__ import annotations
 
@@ -36,6 +41,8 @@ FENCE_CMDS = (FENCE_POLY_IN, FENCE_POLY_EX, FENCE_CIRCLE_IN, FENCE_CIRCLE_EX)
 # MAV_FRAME numbers
 F_GLOBAL, F_LOCAL_NED, F_MISSION, F_GLOBAL_REL, F_GLOBAL_INT, F_GLOBAL_REL_INT = 0, 1, 2, 3, 5, 6
 GLOBAL_FRAMES = (F_GLOBAL, F_GLOBAL_REL, F_GLOBAL_INT, F_GLOBAL_REL_INT)
+# items whose latitude/longitude 0/0 or NaN mean "where the vehicle is when the item starts" (as ArduPilot)
+HERE_CMDS = (NAV_TAKEOFF, NAV_LAND, NAV_LOITER_TIME)
 # MAV_MISSION_RESULT numbers
 ACCEPTED, ERROR, UNSUPPORTED_FRAME, UNSUPPORTED, NO_SPACE, INVALID = 0, 1, 2, 3, 4, 5
 INVALID_PARAM1, INVALID_PARAM2, INVALID_PARAM3, INVALID_PARAM4 = 6, 7, 8, 9
@@ -67,7 +74,7 @@ class RawItem:
 class Item:
     """A validated item in plane coordinates."""
     raw: RawItem
-    x_m: float | None      # along-track; None where the item has no position
+    x_m: float | None      # along-track; None where the item has no position or means "here"
     z_m: float | None      # height above home
 
 
@@ -79,8 +86,7 @@ def to_plane(raw: RawItem, frame_ref) -> tuple[float | None, float | None, float
         if abs(raw.x) > 90.0:
             raise ItemError(INVALID_PARAM5_X, f"item {raw.seq}: latitude {raw.x:.7f} is not a latitude")
         x, y, _ = frame_ref.to_plane(raw.x, raw.y, frame_ref.alt_m)
-        z = raw.z - frame_ref.alt_m if raw.frame in (F_GLOBAL, F_GLOBAL_INT) else raw.z
-        return x, z, y
+        return x, _height(raw, frame_ref), y
     if raw.frame == F_LOCAL_NED:
         psi = math.radians(frame_ref.heading_deg)
         c, s = math.cos(psi), math.sin(psi)
@@ -89,6 +95,17 @@ def to_plane(raw: RawItem, frame_ref) -> tuple[float | None, float | None, float
         return None, None, 0.0
     raise ItemError(UNSUPPORTED_FRAME, f"item {raw.seq}: frame {raw.frame} is not supported "
                                        "(global, global relative-altitude, local NED, mission)")
+
+
+def _height(raw: RawItem, frame_ref) -> float:
+    """A global-frame item's altitude above home (AMSL in GLOBAL and GLOBAL_INT)."""
+    return raw.z - frame_ref.alt_m if raw.frame in (F_GLOBAL, F_GLOBAL_INT) else raw.z
+
+
+def means_here(raw: RawItem) -> bool:
+    """Latitude and longitude both 0 (ArduPilot, MAVProxy) or not finite (PX4's NaN), in a global frame."""
+    return raw.frame in GLOBAL_FRAMES and ((raw.x == 0.0 and raw.y == 0.0)
+                                           or not (math.isfinite(raw.x) and math.isfinite(raw.y)))
 
 
 def validate_mission(raw: RawItem, frame_ref, xtrack_tol_m: float) -> Item:
@@ -109,7 +126,14 @@ def validate_mission(raw: RawItem, frame_ref, xtrack_tol_m: float) -> Item:
         if cmd == DO_CHANGE_SPEED and not (math.isfinite(p2) and (p2 == -1 or 0.1 <= p2 <= 10.0)):
             raise ItemError(INVALID_PARAM2, f"item {raw.seq}: change speed {p2} m/s outside [0.1, 10] (or -1)")
         return Item(raw, None, None)
-    x, z, cross = to_plane(raw, frame_ref)
+    if means_here(raw):
+        if cmd not in HERE_CMDS:
+            raise ItemError(INVALID_PARAM5_X, f"item {raw.seq}: position {raw.x:g}/{raw.y:g}: latitude/longitude "
+                                              "0/0 means 'here' only for take-off, land and loiter items; "
+                                              "a waypoint needs its latitude and longitude")
+        x, z, cross = None, _height(raw, frame_ref), 0.0
+    else:
+        x, z, cross = to_plane(raw, frame_ref)
     if abs(cross) > xtrack_tol_m:
         raise ItemError(INVALID_PARAM6_Y, f"item {raw.seq}: {abs(cross):.1f} m off the flight plane "
                                           f"(tolerance {xtrack_tol_m:g} m along heading {frame_ref.heading_deg:g} deg)")

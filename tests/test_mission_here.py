@@ -1,0 +1,183 @@
+"""Latitude/longitude 0/0 (ArduPilot, MAVProxy) or NaN (PX4) in a take-off, land or loiter item
+mean "where the vehicle is when the item starts"; in a waypoint they are refused, and why.
+
+The validation on its own, then a WPL 110 file flown over real UDP: take off and land where the
+vehicle is, at home and away from it."""
+import math
+import os
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as m  # noqa: E402
+
+from autopilot.commander import mission as MI  # noqa: E402
+from gcs_tools import missionfile as MF  # noqa: E402
+from gcs_tools.client import Vehicle, mission_download, mission_upload  # noqa: E402
+from tandem_common.geo import PlaneFrame  # noqa: E402
+
+HOME_LAT, HOME_LON, HOME_ALT = 47.397742, 8.545594, 488.0
+HOME = PlaneFrame(HOME_LAT, HOME_LON, HOME_ALT, 0.0)
+R = 6378137.0
+HERE_TEXT = "latitude/longitude 0/0 means 'here' only for take-off, land and loiter items"
+
+
+def lat_of(x_m):
+    return HOME_LAT + math.degrees(x_m / R)
+
+
+def raw(cmd, lat, lon, alt, frame=MI.F_GLOBAL_REL, p1=0.0, seq=0):
+    return MI.RawItem(seq, frame, cmd, 0, 1, (p1, 0.0, 0.0, 0.0), lat, lon, alt)
+
+
+# -- validate_list ----------------------------------------------------------------------------
+
+HERE = [(0.0, 0.0), (math.nan, math.nan), (math.nan, 0.0)]
+KINDS = [(MI.NAV_TAKEOFF, 4.0), (MI.NAV_LAND, 0.0), (MI.NAV_LOITER_TIME, 5.0)]
+
+
+@pytest.mark.parametrize("lat, lon", HERE)
+@pytest.mark.parametrize("cmd, alt", KINDS)
+@pytest.mark.parametrize("frame, alt_offset", [(MI.F_GLOBAL_REL, 0.0), (MI.F_GLOBAL_REL_INT, 0.0),
+                                               (MI.F_GLOBAL, HOME_ALT), (MI.F_GLOBAL_INT, HOME_ALT)])
+def test_zero_or_nan_position_means_here_for_takeoff_land_and_loiter(lat, lon, cmd, alt, frame, alt_offset):
+    items = MI.validate_list(MI.MISSION, [raw(cmd, lat, lon, alt + alt_offset, frame, p1=2.0)], HOME, 2.0)
+    assert len(items) == 1
+    assert items[0].x_m is None                        # the commander's "where the vehicle is"
+    assert items[0].z_m == pytest.approx(alt)          # the altitude still counts (AMSL or above home)
+
+
+@pytest.mark.parametrize("lat, lon", HERE)
+def test_a_whole_mission_with_here_items_validates(lat, lon):
+    raws = [raw(MI.NAV_TAKEOFF, lat, lon, 4.0, seq=0),
+            raw(MI.NAV_WAYPOINT, lat_of(6.0), HOME_LON, 4.0, seq=1),
+            raw(MI.NAV_LOITER_TIME, lat, lon, 5.0, p1=1.0, seq=2),
+            raw(MI.NAV_RTL, lat, lon, 0.0, seq=3),
+            raw(MI.NAV_LAND, lat, lon, 0.0, seq=4)]
+    items = MI.validate_list(MI.MISSION, raws, HOME, 2.0)
+    assert [it.x_m is None for it in items] == [True, False, True, True, True]
+    assert items[1].x_m == pytest.approx(6.0)
+    assert MI.startable(items, on_ground=True) is None
+
+
+@pytest.mark.parametrize("lat, lon", HERE)
+@pytest.mark.parametrize("frame", [MI.F_GLOBAL_REL, MI.F_GLOBAL_INT])
+def test_a_waypoint_at_zero_or_nan_is_refused_and_says_why(lat, lon, frame):
+    with pytest.raises(MI.ItemError) as e:
+        MI.validate_list(MI.MISSION, [raw(MI.NAV_TAKEOFF, 0.0, 0.0, 4.0, seq=0),
+                                      raw(MI.NAV_WAYPOINT, lat, lon, 5.0, frame, seq=1)], HOME, 2.0)
+    assert e.value.result == MI.INVALID_PARAM5_X
+    assert str(e.value).startswith("item 1: ") and HERE_TEXT in str(e.value)
+
+
+def test_here_still_needs_a_takeoff_altitude():
+    with pytest.raises(MI.ItemError) as e:
+        MI.validate_list(MI.MISSION, [raw(MI.NAV_TAKEOFF, 0.0, 0.0, math.nan)], HOME, 2.0)
+    assert e.value.result == MI.INVALID_PARAM7 and "no altitude" in str(e.value)
+    with pytest.raises(MI.ItemError) as e:
+        MI.validate_list(MI.MISSION, [raw(MI.NAV_TAKEOFF, 0.0, 0.0, 0.1)], HOME, 2.0)
+    assert "take-off altitude 0.1 m" in str(e.value)
+
+
+def test_only_both_zero_is_here_and_not_in_local_frames_fences_or_rally_points():
+    with pytest.raises(MI.ItemError) as e:           # longitude 0 alone: a real place, far off the plane
+        MI.validate_list(MI.MISSION, [raw(MI.NAV_TAKEOFF, HOME_LAT, 0.0, 4.0)], HOME, 2.0)
+    assert e.value.result == MI.INVALID_PARAM6_Y and "off the flight plane" in str(e.value)
+    local = MI.validate_list(MI.MISSION, [raw(MI.NAV_LAND, 0.0, 0.0, 0.0, MI.F_LOCAL_NED)], HOME, 2.0)
+    assert local[0].x_m == 0.0                       # LOCAL_NED 0, 0 is home itself
+    with pytest.raises(MI.ItemError, match="off the flight plane"):
+        MI.validate_list(MI.RALLY, [raw(MI.RALLY_POINT, 0.0, 0.0, 10.0)], HOME, 2.0)
+    with pytest.raises(MI.ItemError, match="off the flight plane"):
+        MI.validate_list(MI.FENCE, [MI.RawItem(0, 3, MI.FENCE_CIRCLE_EX, 0, 1, (2.0, 0, 0, 0), 0.0, 0.0, 5.0)],
+                         HOME, 2.0)
+
+
+# -- a WPL 110 file flown over real UDP ---------------------------------------------------------
+
+def wpl(path, rows):
+    """rows: (command, p1, latitude, longitude, altitude), GLOBAL_RELATIVE_ALT, as MAVProxy writes them."""
+    lines = ["QGC WPL 110"]
+    for i, (cmd, p1, lat, lon, alt) in enumerate(rows):
+        lines.append("\t".join(str(v) for v in (i, 0, 3, cmd, f"{p1:.8f}", "0.00000000", "0.00000000",
+                                                  "0.00000000", f"{lat:.8f}", f"{lon:.8f}", f"{alt:.6f}", 1)))
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def vehicle(sitl_process):
+    _, port = sitl_process
+    v = Vehicle(f"udpin:127.0.0.1:{port}", 10.0)
+    yield v
+    v.close()
+
+
+def _fly(v, n_items, timeout_s=60.0):
+    """Arm, start the mission, follow it until disarmed; (items reached, [(x north, z up)])."""
+    v.param_set("COM_DISARM_PRFLT", -1)                  # lockstep-max: simulated time runs fast
+    assert v.arm()[0] == 0
+    assert v.set_mode("MISSION")[0] == 0
+    reached, track, armed_seen = set(), [], False
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        msg = v.recv(["MISSION_ITEM_REACHED", "HEARTBEAT", "LOCAL_POSITION_NED"], 1.0)
+        if msg is None:
+            continue
+        kind = msg.get_type()
+        if kind == "MISSION_ITEM_REACHED":
+            reached.add(msg.seq)
+        elif kind == "LOCAL_POSITION_NED":
+            track.append((msg.x, -msg.z))
+        elif msg.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED:
+            armed_seen = True
+        elif armed_seen and len(reached) == n_items:
+            break
+    assert reached == set(range(n_items)), (reached, v.texts[-5:])
+    return reached, track
+
+
+def test_wpl_file_with_takeoff_and_land_at_zero_flies_from_and_to_where_the_vehicle_is(vehicle, tmp_path):
+    v = vehicle
+    # take off here to 4 m, 6 m ahead at 4 m, loiter here 1 s at 5 m, land here
+    rows = [(22, 0.0, 0.0, 0.0, 4.0),
+            (16, 0.0, lat_of(6.0), HOME_LON, 4.0),
+            (19, 1.0, 0.0, 0.0, 5.0),
+            (21, 0.0, 0.0, 0.0, 0.0)]
+    items = MF.load(wpl(tmp_path / "here.waypoints", rows))[MF.MISSION]
+    assert [(it.x, it.y) for it in items if it.command != 16] == [(0.0, 0.0)] * 3
+    assert mission_upload(v, items) == (0, "accepted")
+    back = mission_download(v)                               # kept as sent: 0/0, not a computed place
+    assert [(b.command, b.x, b.y) for b in back if b.command != 16] == [(22, 0.0, 0.0), (19, 0.0, 0.0),
+                                                                        (21, 0.0, 0.0)]
+    _, track = _fly(v, len(rows))
+    climb = [x for x, z in track if 0.5 < z < 3.5 and x < 1.0]
+    assert climb and max(abs(x) for x in climb) < 0.3          # took off straight up where it stood
+    assert max(z for x, z in track) == pytest.approx(5.0, abs=0.5)   # the loiter's altitude, here
+    x_end, z_end = track[-1]
+    assert abs(x_end - 6.0) < 0.5 and z_end < 0.3                # landed where it was, 6 m ahead
+
+    # again from there (not home), PX4's way: NaN latitude/longitude sent as legacy MISSION_ITEM
+    nan_items = [MF.Item(3, 22, (0.0, 0.0, 0.0, 0.0), math.nan, math.nan, 3.0),
+                 MF.Item(3, 21, (0.0, 0.0, 0.0, 0.0), math.nan, math.nan, 0.0)]
+    conn = v.conn
+    conn.mav.mission_count_send(1, 1, len(nan_items), 0)
+    end = time.monotonic() + 10
+    while time.monotonic() < end:
+        msg = conn.recv_match(type=["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True, timeout=5)
+        assert msg is not None
+        if msg.get_type() == "MISSION_ACK":
+            assert msg.type == m.MAV_MISSION_ACCEPTED, v.texts[-3:]
+            break
+        it = nan_items[msg.seq]
+        conn.mav.mission_item_send(1, 1, msg.seq, it.frame, it.command, 0, 1, *it.params, it.x, it.y, it.z, 0)
+    _, track = _fly(v, len(nan_items))
+    assert max(z for x, z in track) > 2.5
+    assert all(abs(x - 6.0) < 0.5 for x, z in track[1:])        # up and down 6 m ahead of home
+
+
+def test_wpl_file_with_a_waypoint_at_zero_is_refused_with_the_reason(vehicle, tmp_path):
+    v = vehicle
+    rows = [(22, 0.0, 0.0, 0.0, 4.0), (16, 0.0, 0.0, 0.0, 5.0)]
+    code, text = mission_upload(v, MF.load(wpl(tmp_path / "wp0.waypoints", rows))[MF.MISSION])
+    assert code == m.MAV_MISSION_INVALID_PARAM5_X and HERE_TEXT in text and "item 1" in text
