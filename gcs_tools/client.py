@@ -195,6 +195,11 @@ def _mission_scale(frame: int) -> float:
     return 1.0 if frame == 2 else 1e7       # MAV_FRAME_MISSION carries x, y as they are
 
 
+def _mission_int(v: float, scale: float) -> int:
+    """x or y for MISSION_ITEM_INT: NaN (PX4's "here") cannot be an integer; 0/0 means the same."""
+    return int(round(v * scale)) if math.isfinite(v) else 0
+
+
 def mission_upload(v: Vehicle, items, mission_type: int = 0, timeout_s: float = 30.0) -> tuple[int, str]:
     """The ground station's side of an upload: answer the vehicle's requests until its ACK."""
     conn = v.conn
@@ -226,7 +231,7 @@ def mission_upload(v: Vehicle, items, mission_type: int = 0, timeout_s: float = 
             s = _mission_scale(it.frame)
             out = m.MAVLink_mission_item_int_message(v.target_system, v.target_component, msg.seq, it.frame,
                                                      it.command, 1 if msg.seq == 0 else 0, it.autocontinue,
-                                                     *it.params, int(round(it.x * s)), int(round(it.y * s)), it.z,
+                                                     *it.params, _mission_int(it.x, s), _mission_int(it.y, s), it.z,
                                                      mission_type)
         else:
             out = m.MAVLink_mission_item_message(v.target_system, v.target_component, msg.seq, it.frame, it.command,

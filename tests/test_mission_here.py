@@ -181,3 +181,17 @@ def test_wpl_file_with_a_waypoint_at_zero_is_refused_with_the_reason(vehicle, tm
     rows = [(22, 0.0, 0.0, 0.0, 4.0), (16, 0.0, 0.0, 0.0, 5.0)]
     code, text = mission_upload(v, MF.load(wpl(tmp_path / "wp0.waypoints", rows))[MF.MISSION])
     assert code == m.MAV_MISSION_INVALID_PARAM5_X and HERE_TEXT in text and "item 1" in text
+
+
+def test_wpl_file_with_nan_positions_uploads_through_mission_item_int(vehicle, tmp_path):
+    """MISSION_ITEM_INT cannot carry NaN: the client sends 0/0, which means the same to the vehicle."""
+    v = vehicle
+    path = tmp_path / "nan.waypoints"
+    path.write_text("QGC WPL 110\n0\t0\t3\t22\t0\t0\t0\t0\tnan\tnan\t4\t1\n1\t0\t3\t21\t0\t0\t0\t0\tnan\tnan\t0\t1\n")
+    items = MF.load(str(path))[MF.MISSION]
+    assert all(math.isnan(it.x) and math.isnan(it.y) for it in items)
+    assert mission_upload(v, items) == (0, "accepted")
+    assert [(b.command, b.x, b.y, b.z) for b in mission_download(v)] == [(22, 0.0, 0.0, 4.0), (21, 0.0, 0.0, 0.0)]
+    items[1] = MF.Item(3, 16, (0.0, 0.0, 0.0, 0.0), math.nan, math.nan, 5.0)      # a waypoint there: refused
+    code, text = mission_upload(v, items)
+    assert code == m.MAV_MISSION_INVALID_PARAM5_X and HERE_TEXT in text
