@@ -38,19 +38,14 @@ class LinkStats:
         return dict(self.__dict__)
 
 
-class HilServer:
-    def __init__(self, host: str = "127.0.0.1", port: int = 4560, heading_deg: float = 0.0, spin_s: float = 0.0):
-        """``spin_s``: how long ``recv`` polls before it blocks (lockstep: the reply comes within
-        a few hundred microseconds, and waking a blocked process costs tens of them)."""
-        self.spin_s = spin_s
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((host, port))
-        self.address = self.sock.getsockname()
-        self.peer: tuple | None = None
+class HilCodec:
+    """The frame encoding and reply decoding of the HIL link, without a socket: ``HilServer``
+    adds the socket, and the tests' in-process lockstep harness uses this alone."""
+
+    def __init__(self, heading_deg: float = 0.0):
         self.peer_ended = False        # the autopilot sent HEARTBEAT in MAV_STATE_POWEROFF
         self.stats = LinkStats()
         self.mav = new_parser(SIM_SYSTEM_ID, SIM_COMPONENT_ID)
-        self._last = b""
         self._yaw = math.radians(heading_deg)
         self._cog_cdeg = int(round((heading_deg % 360.0) * 100.0))
         # messages reused frame after frame: pack() reads their fields
@@ -60,33 +55,14 @@ class HilServer:
                                                                    0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
         self._gps = mavlink.MAVLink_hil_gps_message(0, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 10, 0, 0)
 
-    def close(self) -> None:
-        self.sock.close()
-
-    # -- receiving -----------------------------------------------------------------------
     def _parse(self, data: bytes) -> list:
         msgs, bad = parse_datagram(self.mav, data)   # each datagram stands alone
         self.stats.bad_packets += bad
         return msgs
 
-    def recv(self, timeout_s: float | None) -> list[tuple[int, list, int]] | None:
-        """One datagram's actuator replies as (time_usec, controls, mode); None on timeout.
-
-        The first datagram ever received chooses the peer.
-        """
-        try:
-            got = self._recvfrom(timeout_s)
-        except ConnectionResetError:  # ICMP port unreachable from a vanished peer
-            return []
-        if got is None:
-            return None
-        data, addr = got
-        self.stats.datagrams_in += 1
-        if self.peer is None:
-            self.peer = addr
-        elif addr != self.peer:
-            self.stats.foreign_datagrams += 1
-            return []
+    def replies(self, data: bytes) -> list[tuple[int, list, int]]:
+        """One datagram's actuator replies as (time_usec, controls, mode); a HEARTBEAT in
+        MAV_STATE_POWEROFF sets ``peer_ended``; any other message is counted."""
         out = []
         for msg in self._parse(data):
             mid = msg.get_msgId()
@@ -99,28 +75,6 @@ class HilServer:
                 self.stats.other_messages += 1
         return out
 
-    def _recvfrom(self, timeout_s: float | None):
-        sock = self.sock
-        if self.spin_s > 0.0 and timeout_s:
-            sock.setblocking(False)
-            end = time.perf_counter() + min(self.spin_s, timeout_s)
-            while True:
-                try:
-                    return sock.recvfrom(65535)
-                except BlockingIOError:
-                    if time.perf_counter() >= end:
-                        break
-                    os.sched_yield()   # an oversubscribed machine: let the peer run
-            timeout_s -= self.spin_s
-            if timeout_s <= 0.0:
-                return None
-        sock.settimeout(timeout_s)
-        try:
-            return sock.recvfrom(65535)
-        except (socket.timeout, BlockingIOError):
-            return None
-
-    # -- sending -------------------------------------------------------------------------
     def encode_frame(self, t_us: int, state: tuple, f_body: tuple[float, float], imu: ImuSample,
                      baro: BaroSample | None, gps: GpsFix | None, truth_global: tuple[float, float, float],
                      truth_vel_ned: tuple[float, float, float]) -> bytes:
@@ -171,6 +125,65 @@ class HilServer:
         parts.append(pack(mav, s))
         return b"".join(parts)
 
+
+class HilServer(HilCodec):
+    def __init__(self, host: str = "127.0.0.1", port: int = 4560, heading_deg: float = 0.0, spin_s: float = 0.0):
+        """``spin_s``: how long ``recv`` polls before it blocks (lockstep: the reply comes within
+        a few hundred microseconds, and waking a blocked process costs tens of them)."""
+        super().__init__(heading_deg)
+        self.spin_s = spin_s
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, port))
+        self.address = self.sock.getsockname()
+        self.peer: tuple | None = None
+        self._last = b""
+
+    def close(self) -> None:
+        self.sock.close()
+
+    # -- receiving -----------------------------------------------------------------------
+    def recv(self, timeout_s: float | None) -> list[tuple[int, list, int]] | None:
+        """One datagram's actuator replies as (time_usec, controls, mode); None on timeout.
+
+        The first datagram ever received chooses the peer.
+        """
+        try:
+            got = self._recvfrom(timeout_s)
+        except ConnectionResetError:  # ICMP port unreachable from a vanished peer
+            return []
+        if got is None:
+            return None
+        data, addr = got
+        self.stats.datagrams_in += 1
+        if self.peer is None:
+            self.peer = addr
+        elif addr != self.peer:
+            self.stats.foreign_datagrams += 1
+            return []
+        return self.replies(data)
+
+    def _recvfrom(self, timeout_s: float | None):
+        sock = self.sock
+        if self.spin_s > 0.0 and timeout_s:
+            sock.setblocking(False)
+            end = time.perf_counter() + min(self.spin_s, timeout_s)
+            while True:
+                try:
+                    return sock.recvfrom(65535)
+                except BlockingIOError:
+                    if time.perf_counter() >= end:
+                        break
+                    os.sched_yield()   # an oversubscribed machine: let the peer run
+            timeout_s -= self.spin_s
+            if timeout_s <= 0.0:
+                return None
+        sock.settimeout(timeout_s)
+        try:
+            return sock.recvfrom(65535)
+        except (socket.timeout, BlockingIOError):
+            return None
+
+    # -- sending -------------------------------------------------------------------------
     def send(self, datagram: bytes) -> None:
         self._last = datagram
         self._sendto(datagram)
