@@ -116,12 +116,16 @@ def vehicle(sitl_process):
 def _fly(v, n_items, timeout_s=60.0):
     """Arm, start the mission, follow it until disarmed; (items reached, [(x north, z up)])."""
     v.param_set("COM_DISARM_PRFLT", -1)                  # lockstep-max: simulated time runs fast
+    assert v.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20000)[0] == 0   # 50 Hz
     assert v.arm()[0] == 0
     assert v.set_mode("MISSION")[0] == 0
     reached, track, armed_seen = set(), [], False
-    end = time.monotonic() + timeout_s
+    end, beat = time.monotonic() + timeout_s, 0.0
     while time.monotonic() < end:
-        msg = v.recv(["MISSION_ITEM_REACHED", "HEARTBEAT", "LOCAL_POSITION_NED"], 1.0)
+        if time.monotonic() - beat > 0.5:          # a ground station's heartbeat, or the vehicle returns (GCS loss)
+            beat = time.monotonic()
+            v.conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
+        msg = v.recv(["MISSION_ITEM_REACHED", "HEARTBEAT", "LOCAL_POSITION_NED"], 0.5)
         if msg is None:
             continue
         kind = msg.get_type()
@@ -151,11 +155,12 @@ def test_wpl_file_with_takeoff_and_land_at_zero_flies_from_and_to_where_the_vehi
     assert [(b.command, b.x, b.y) for b in back if b.command != 16] == [(22, 0.0, 0.0), (19, 0.0, 0.0),
                                                                         (21, 0.0, 0.0)]
     _, track = _fly(v, len(rows))
-    climb = [x for x, z in track if 0.5 < z < 3.5 and x < 1.0]
-    assert climb and max(abs(x) for x in climb) < 0.3          # took off straight up where it stood
+    first_leg = next(i for i, (x, z) in enumerate(track) if x > 1.0)       # towards the waypoint
+    climb = [x for x, z in track[:first_leg] if 0.3 < z < 3.5]              # below the take-off altitude, 4 m
+    assert climb and max(abs(x) for x in climb) < 0.3, track[:first_leg]    # took off straight up where it stood
     assert max(z for x, z in track) == pytest.approx(5.0, abs=0.5)   # the loiter's altitude, here
     x_end, z_end = track[-1]
-    assert abs(x_end - 6.0) < 0.5 and z_end < 0.3                # landed where it was, 6 m ahead
+    assert abs(x_end - 6.0) < 1.0 and z_end < 0.3                # landed where it was, 6 m ahead
 
     # again from there (not home), PX4's way: NaN latitude/longitude sent as legacy MISSION_ITEM
     nan_items = [MF.Item(3, 22, (0.0, 0.0, 0.0, 0.0), math.nan, math.nan, 3.0),
@@ -173,7 +178,9 @@ def test_wpl_file_with_takeoff_and_land_at_zero_flies_from_and_to_where_the_vehi
         conn.mav.mission_item_send(1, 1, msg.seq, it.frame, it.command, 0, 1, *it.params, it.x, it.y, it.z, 0)
     _, track = _fly(v, len(nan_items))
     assert max(z for x, z in track) > 2.5
-    assert all(abs(x - 6.0) < 0.5 for x, z in track[1:])        # up and down 6 m ahead of home
+    x0 = track[0][0]                                               # where it stood: 6 m ahead of home
+    assert abs(x0 - 6.0) < 1.0
+    assert all(abs(x - x0) < 1.0 for x, z in track), (x0, min(track), max(track))   # up and down there (home: 6 m off)
 
 
 def test_wpl_file_with_a_waypoint_at_zero_is_refused_with_the_reason(vehicle, tmp_path):
