@@ -12,6 +12,10 @@ the same reply, not run twice. The session ends when the simulator says so (``HE
 
 Exit codes: 0 the session ended normally, 2 bad arguments or scenario, 3 the simulator never
 came or went silent.
+
+This module is the composition root: it builds the core (``core.Autopilot``), the HIL link
+(``link/hil.py``, which decodes the simulator's frames), the ground-station link and the log, and
+wires them through ``TickResult`` and the ``VehicleHandle``.
 """
 from __future__ import annotations
 
@@ -24,15 +28,12 @@ from dataclasses import asdict, replace
 
 from . import __version__
 from . import params as P
-from .commander.sequencer import PlanError, parse_reference, parse_start
-from .control.interface import VehicleState
-from .core import Autopilot, SensorFrame
-from tandem_common.geo import PlaneFrame, pitch_from_quaternion
+from .commander.commander import PlanError, parse_reference, parse_start
+from .core import Autopilot, VehicleHandle
+from tandem_common.geo import PlaneFrame
 from .link.hil import HilClient
-from .link.mav import mavlink
 
 EXIT_OK, EXIT_USAGE, EXIT_SILENT = 0, 2, 3
-_FIELDS_BARO_ALT = 0x800
 
 
 def _say(msg: str) -> None:
@@ -141,37 +142,7 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
     return ap, home, meta
 
 
-def _decode_frame(msgs: list, home: PlaneFrame) -> tuple[SensorFrame | None, list, bool]:
-    """The frame in one datagram (None if it has no HIL_SENSOR), GPS fixes, and the end flag."""
-    sensor = truth = None
-    gps = []
-    end = False
-    for m in msgs:
-        mid = m.get_msgId()
-        if mid == mavlink.MAVLINK_MSG_ID_HIL_SENSOR:
-            sensor = m
-        elif mid == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
-            truth = m
-        elif mid == mavlink.MAVLINK_MSG_ID_HIL_GPS:
-            if m.fix_type >= 3:
-                x, _, z = home.to_plane(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
-                xd, _, zd = home.vel_to_plane(m.vn * 0.01, m.ve * 0.01, m.vd * 0.01)
-                gps.append((m.time_usec, x, z, xd, zd))
-        elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT and m.system_status == mavlink.MAV_STATE_POWEROFF:
-            end = True
-    if sensor is None:
-        return None, gps, end
-    vs = None
-    if truth is not None:
-        x, _, z = home.to_plane(truth.lat * 1e-7, truth.lon * 1e-7, truth.alt * 1e-3)
-        xd, _, zd = home.vel_to_plane(truth.vx * 0.01, truth.vy * 0.01, truth.vz * 0.01)
-        q = truth.attitude_quaternion
-        vs = VehicleState(x, z, pitch_from_quaternion(*q), xd, zd, truth.pitchspeed)
-    baro = sensor.pressure_alt - home.alt_m if sensor.fields_updated & _FIELDS_BARO_ALT else None
-    return SensorFrame(sensor.time_usec, sensor.ygyro, sensor.xacc, sensor.zacc, baro, (), vs), gps, end
-
-
-def _hold_for_ground_station(ap: Autopilot, gcs, hold_s: float) -> float:
+def _hold_for_ground_station(vehicle: VehicleHandle, gcs, hold_s: float) -> float:
     """COM_RDY_HOLD_S: the vehicle has just become ready to arm. Before the reply to this frame
     goes out (so, in lockstep, with the simulator's clock stopped), serve the ground station until
     it has armed the vehicle and given it something to do, or ``hold_s`` of wall time has passed.
@@ -181,7 +152,7 @@ def _hold_for_ground_station(ap: Autopilot, gcs, hold_s: float) -> float:
         return 0.0
     t0 = time.perf_counter()
     end = t0 + hold_s
-    while not ap.tasked() and time.perf_counter() < end:
+    while not vehicle.tasked() and time.perf_counter() < end:
         gcs.service()
         time.sleep(0.0005)
     return time.perf_counter() - t0
@@ -195,17 +166,18 @@ def run(args) -> int:
         return EXIT_USAGE
     host, _, port = args.sim.rpartition(":")
     try:
-        link = HilClient(host or "127.0.0.1", int(port), args.system_id or 1, max(args.spin_us, 0.0) * 1e-6)
+        link = HilClient(host or "127.0.0.1", int(port), home, args.system_id or 1, max(args.spin_us, 0.0) * 1e-6)
     except (ValueError, OSError) as e:
         _say(f"--sim {args.sim!r}: {e}")
         return EXIT_USAGE
+    vehicle = ap.handle()
     gcs = None
     if args.gcs != "none":
         try:
             gh, _, gp = args.gcs.rpartition(":")
             bh, _, bp = args.gcs_bind.rpartition(":")
             from .link.gcs import GcsLink
-            gcs = GcsLink(ap, home, int(ap.store["MAV_SYS_ID"]) if args.system_id is None else args.system_id,
+            gcs = GcsLink(vehicle, home, int(ap.store["MAV_SYS_ID"]) if args.system_id is None else args.system_id,
                           (bh or "0.0.0.0", int(bp)), (gh or "127.0.0.1", int(gp)))
         except (ValueError, OSError) as e:
             _say(f"--gcs {args.gcs!r} / --gcs-bind {args.gcs_bind!r}: {e}")
@@ -220,8 +192,9 @@ def run(args) -> int:
     if args.log:
         from .log.flight_log import FlightLog
         try:
-            logger = FlightLog(args.log, ap, {**meta, "seed": args.seed, "version": __version__}, args.log_rate_hz,
-                               link.stats)
+            logger = FlightLog(args.log, {**meta, "seed": args.seed, "version": __version__,
+                                          "controller": ap.controller_name, "feedback": ap.feedback},
+                               ap.store, ap.ekf, args.log_rate_hz, link.stats)
         except OSError as e:
             _say(f"cannot write the log {args.log}: {e.strerror}")
             link.close()
@@ -231,6 +204,7 @@ def run(args) -> int:
     last_t = -1
     reply = b""
     pending_gps: list = []
+    events: list = []
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     wall0 = time.perf_counter()
     held_s = 0.0
@@ -239,27 +213,22 @@ def run(args) -> int:
         link.hello()
         started = False
         while True:
-            msgs = link.recv(0.2 if not started else timeout, idle)
+            got = link.recv(0.2 if not started else timeout, idle)
             now = time.perf_counter()
             if not started:
                 if args.wait_s > 0 and now - wall0 > args.wait_s:
                     outcome, code = f"no simulator within {args.wait_s:g} s", EXIT_SILENT
                     break
-                if msgs is None:
+                if got is None:
                     link.hello()          # the simulator may not be up yet (about every 0.2 s)
                     continue
-                if not msgs:              # refused: nobody on the simulator's port yet
-                    continue
-            elif msgs is None:
+            elif got is None:
                 outcome, code = f"simulator silent for {timeout:g} s", EXIT_SILENT
                 break
-            frame, gps, end = _decode_frame(msgs, home)
-            if len(msgs) > 2:                   # a frame with a GPS fix: kept as sent for GPS_RAW_INT
-                for mm in msgs:
-                    if mm.get_msgId() == mavlink.MAVLINK_MSG_ID_HIL_GPS:
-                        ap.gps_raw = mm
-            pending_gps.extend(gps)
-            if end:
+            frame = got.frame
+            if got.gps:
+                pending_gps.extend(got.gps)
+            if got.end:
                 break
             if frame is None:
                 continue
@@ -274,12 +243,17 @@ def run(args) -> int:
             if pending_gps:                     # fixes since the last frame (normally one)
                 frame = replace(frame, gps=tuple(pending_gps))
                 pending_gps = []
-            out = ap.tick(frame)
-            if not announced_ready and ap.pre_arm_failure() is None:
+            result = ap.tick(frame, vehicle.take())
+            out = result.output
+            if result.events:
+                events.extend(result.events)
+                if gcs is not None:
+                    gcs.post(result.events)
+            if not announced_ready and result.status.pre_arm_failure is None:
                 announced_ready = True
                 _say(f"ready to arm at t = {frame.t_us / 1e6:.1f} s")
                 if gcs is not None:           # in lockstep the simulator waits for this reply
-                    held_s += _hold_for_ground_station(ap, gcs, ap.store["COM_RDY_HOLD_S"])
+                    held_s += _hold_for_ground_station(vehicle, gcs, ap.store["COM_RDY_HOLD_S"])
             reply = link.actuators(frame.t_us, out.left, out.right, out.armed)
             link.send(reply)
             was_armed |= out.armed
@@ -294,7 +268,7 @@ def run(args) -> int:
             last_t = frame.t_us
             link.stats.frames += 1
             if logger is not None:
-                logger.tick(frame, out)
+                logger.tick(frame, result)
             if end_session:
                 link.end()                    # the simulator stops after this frame
                 outcome = "the vehicle disarmed: session ended (COM_END_DISARM)"
@@ -310,15 +284,15 @@ def run(args) -> int:
     wall = time.perf_counter() - wall0
     summary = {"outcome": outcome, "exit_code": code, "controller": ap.controller_name, "feedback": ap.feedback,
                "sim_time_s": last_t / 1e6 if last_t >= 0 else 0.0, "wall_time_s": wall,
-               "mode": ap.commander.mode, "armed": ap.commander.armed, "faults": ap.faults, "clock_held_s": held_s,
+               "mode": ap.status.mode, "armed": ap.status.armed, "faults": ap.status.faults, "clock_held_s": held_s,
                "ekf": asdict(ap.ekf.counters),
-               **link.stats.as_dict(), "events": ap.commander.events + ap.events}
+               **link.stats.as_dict(), "events": [e.as_dict() for e in events]}
     if logger is not None:
         logger.close(summary)
     if args.json:
         print(json.dumps(summary, default=str), flush=True)
     else:
-        _say(f"{outcome}: {link.stats.frames} frames, mode {ap.commander.mode}, faults {ap.faults}")
+        _say(f"{outcome}: {link.stats.frames} frames, mode {ap.status.mode}, faults {ap.status.faults}")
     if code == EXIT_SILENT:
         _say(f"error: {outcome}")
     return code

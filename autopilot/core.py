@@ -1,9 +1,11 @@
 """One autopilot tick without I/O: estimate, command, control, mix.
 
-``Autopilot.tick(frame)`` takes one sensor frame (the simulator's ``HIL_SENSOR`` with whatever
-``HIL_GPS`` and ``HIL_STATE_QUATERNION`` came with it, already decoded into plain numbers) and
-returns the two rotor commands as fractions of T_max and the armed flag. Its clock is the
-frame's ``time_usec``; nothing here reads the wall clock.
+``Autopilot.tick(frame, commands)`` takes one ``SensorFrame`` (decoded by the HIL link) and the
+commands accepted since the last tick, and returns a ``TickResult``: the two rotor commands as
+fractions of T_max (``TickOutput``), the ``VehicleStatus`` after the tick, and the events of this
+tick. Its clock is the frame's ``time_usec``; nothing here reads the wall clock. The types are in
+``messages.py``; the links and the log get a ``VehicleHandle`` (check and submit commands, the
+latest status, the parameter store), never the core.
 
 Truth (``HIL_STATE_QUATERNION``) reaches the controller only with ``feedback="truth"``, the
 paper's own setting; by default the controller flies on the EKF's estimate.
@@ -24,24 +26,15 @@ import math
 from dataclasses import dataclass, field, replace
 
 from . import params as P
-from .commander.sequencer import HOLD, LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
+from .commander.commander import LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
 from .control.interface import PlantModel, Reference, VehicleConstants, VehicleState
 from .control.variants import make_controller
 from .estimation.ekf import EkfParams, PlanarEkf
+from .messages import (Command, Event, EventKind, LandedState, SensorFrame, TickOutput, TickResult, Verdict,
+                       VehicleStatus)
 
 
 GROUND_Z_M = 0.15   # below this, in take-off or landing, the vehicle counts as on the ground
-
-
-@dataclass(frozen=True)
-class SensorFrame:
-    t_us: int
-    gyro_y_radps: float
-    accel_x_mps2: float
-    accel_z_mps2: float
-    baro_alt_m: float | None          # above home, when the frame carries a new baro sample
-    gps: tuple                        # fixes (sample_t_us, x_m, z_m, xd_mps, zd_mps) in the plane
-    truth: VehicleState | None        # from HIL_STATE_QUATERNION, when present
 
 
 def ekf_params(store: P.ParamStore) -> EkfParams:
@@ -92,33 +85,6 @@ def controller_params(name: str, ctl, store: P.ParamStore):
 
 
 @dataclass
-class OffboardSetpoint:
-    """The latest SET_POSITION_TARGET_LOCAL_NED, in plane coordinates; a field the message
-    masks is taken from the vehicle (position) or zero (velocity, acceleration)."""
-    x_m: float | None = None
-    z_m: float | None = None
-    xd_mps: float | None = None
-    zd_mps: float | None = None
-    xdd_mps2: float | None = None
-    zdd_mps2: float | None = None
-    here: tuple = (0.0, 0.0)          # where the vehicle was when the setpoint came
-
-    def sample(self, t_s: float) -> Reference:
-        return Reference(self.here[0] if self.x_m is None else self.x_m, self.xd_mps or 0.0, self.xdd_mps2 or 0.0,
-                         self.here[1] if self.z_m is None else self.z_m, self.zd_mps or 0.0, self.zdd_mps2 or 0.0)
-
-
-@dataclass
-class TickOutput:
-    left: float
-    right: float
-    armed: bool
-    reference: Reference | None
-    state: VehicleState | None
-    control: object | None
-
-
-@dataclass
 class Autopilot:
     store: P.ParamStore
     plan: StartPlan = field(default_factory=StartPlan)
@@ -126,30 +92,33 @@ class Autopilot:
     feedback: str = "estimate"
     initial_state: tuple | None = None      # (x, z, th, xd, zd) if the flight starts in the air
     home: object | None = None              # the flight plane (tandem_common.geo.PlaneFrame) for missions
-    events: list = field(default_factory=list)
     faults: int = 0
 
     def __post_init__(self):
         self._configure_controller(initial=True)
         self.ekf = PlanarEkf(ekf_params(self.store))
         self._ekf_seeded = False
-        self.commander = Commander(self.store, self.plan, self.reference)
+        self._events: list = []                # this tick's events (the commander appends to the same list)
+        self.commander = Commander(self.store, self.plan, self.reference, events=self._events, home=self.home)
         self._t_prev_us: int | None = None
         self.last: TickOutput | None = None
-        self.gps_raw = None                  # the latest HIL_GPS as received (for GPS_RAW_INT)
-        self._pending: list = []       # ground-station requests, carried out at the next tick
-        self.lists = {0: [], 1: [], 2: []}   # mission, fence, rally as uploaded (raw items), for download
-        self.offboard_sp: OffboardSetpoint | None = None
-        self.offboard_wall_s = -1e9          # when the last setpoint came (wall clock: a link timer)
-        self.fence: list = []
-        self.rally: list = []
+        self._waiting: list = []              # accepted commands not carried out yet (no state to act on)
+        self._gps = None                      # the last GPS fix received
+        self._status: VehicleStatus | None = None     # built when first read after a tick
 
-    def _event(self, t_s: float, text: str) -> None:
-        self.events.append((t_s, text))
+    def _event(self, t_s: float, kind: EventKind, text: str, **fields) -> None:
+        self._events.append(Event(t_s, kind, text, fields))
 
     @property
     def t_us(self) -> int:
         return self._t_prev_us or 0
+
+    @property
+    def status(self) -> VehicleStatus:
+        """The status after the latest tick (built on first read)."""
+        if self._status is None:
+            self._status = self._make_status()
+        return self._status
 
     def _configure_controller(self, initial: bool = False) -> None:
         """(Re)build the controller's parameters from the registry; a new controller type starts
@@ -182,30 +151,36 @@ class Autopilot:
         ekf.predict_imu(t_s, f.gyro_y_radps, f.accel_x_mps2, f.accel_z_mps2)
         if f.baro_alt_m is not None:
             ekf.update_baro(t_s, f.baro_alt_m)
-        for ts, x, z, xd, zd in f.gps:
-            ekf.update_gps(ts / 1e6, x, z, xd, zd)
+        for g in f.gps:
+            if g.fix_type >= 3:
+                ekf.update_gps(g.t_us / 1e6, g.x_m, g.z_m, g.xd_mps, g.zd_mps)
         if not ekf.initialised:
             return None
         x = ekf.x
         return VehicleState(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), ekf.pitch_rate_radps)
 
-    def tick(self, f: SensorFrame) -> TickOutput:
+    def tick(self, f: SensorFrame, commands=()) -> TickResult:
         t_s = f.t_us / 1e6
+        if commands:
+            self._waiting.extend(commands)
+        prev = self.status if self._waiting else None     # what the commands were checked against
         if self.store.version != self._params_version:    # a parameter was set: gains take effect now
             self._configure_controller()
         dt = 0.004 if self._t_prev_us is None else (f.t_us - self._t_prev_us) / 1e6
         self._t_prev_us = f.t_us
+        if f.gps:
+            self._gps = f.gps[-1]
         est = self._estimate(f, t_s)
         vs = f.truth if self.feedback == "truth" else est
         if vs is not None and not all(map(math.isfinite, (vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps))):
             self.faults += 1
-            self._event(t_s, "non-finite state estimate: safe command")
+            self._event(t_s, EventKind.FAULT, "non-finite state estimate: safe command", source="estimate")
             vs = None
         cmd = self.commander
-        if self._pending and vs is not None:
-            for action, kw in self._pending:
-                self._carry_out(action, kw, t_s, vs)
-            self._pending.clear()
+        if prev is not None and vs is not None:
+            for c in self._waiting:
+                cmd.carry_out(c, t_s, vs, prev)
+            self._waiting.clear()
         ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps) if vs is not None else (
             cmd.step(t_s, 0.0, 0.0, 0.0) if self.initial_state is None else None)
         out = None
@@ -220,22 +195,49 @@ class Autopilot:
                 out, st = self.ctl.step(self.ctl_state, vs, ref, params, dt)
                 if out.fault is not None or not (math.isfinite(out.T_L_d_N) and math.isfinite(out.T_R_d_N)):
                     self.faults += 1
-                    self._event(t_s, f"controller fault ({out.fault or 'non-finite output'}): safe command")
+                    why = out.fault or "non-finite output"
+                    self._event(t_s, EventKind.FAULT, f"controller fault ({why}): safe command", source="controller",
+                                reason=why)
                     left = right = self._safe_fraction(vs)
                 else:
                     self.ctl_state = st
                     left, right = out.T_L_d_N / self._tmax, out.T_R_d_N / self._tmax
-        self.last = TickOutput(min(max(left, 0.0), 1.0), min(max(right, 0.0), 1.0), cmd.armed, ref, vs, out)
-        return self.last
+        self.last = TickOutput(min(max(left, 0.0), 1.0), min(max(right, 0.0), 1.0), cmd.armed, ref, vs, out, cmd.mode)
+        self._status = None
+        if self._events:
+            events = tuple(self._events)
+            self._events.clear()
+        else:
+            events = ()
+        return TickResult(self.last, events, self._status_getter)
+
+    def _status_getter(self) -> VehicleStatus:
+        return self.status
+
+    def _make_status(self) -> VehicleStatus:
+        c, last = self.commander, self.last
+        vs = last.state if last is not None else None
+        armed, mode = c.armed, c.mode
+        airborne = armed and vs is not None and vs.z_m > 0.3
+        landed = (LandedState.ON_GROUND if not armed or mode == LANDED or not airborne and mode != TAKEOFF
+                  else LandedState.TAKEOFF if mode == TAKEOFF
+                  else LandedState.LANDING if mode == LAND else LandedState.IN_AIR)
+        health = self.ekf.health()
+        tasked = armed and mode not in (STANDBY, LANDED) or any(w.tasks for w in self._waiting)
+        return VehicleStatus(
+            self.t_us, mode, armed, airborne, landed, last is not None, vs,
+            last.reference if last is not None else None,
+            last.left if last is not None else 0.0, last.right if last is not None else 0.0,
+            c.mission_index, len(c.mission), c.mission_state, len(c.reached), health,
+            self._pre_arm_failure(health), self._gps, self.faults, self.controller_name, tasked)
 
     # -- ground-station requests ----------------------------------------------------------------
-    def pre_arm_failure(self) -> str | None:
+    def _pre_arm_failure(self, h) -> str | None:
         """Why the vehicle may not arm now, or None."""
         if self.last is None:
             return "no sensor data yet (waiting for the simulator)"
         if not self.store["COM_ARM_EKF"]:
             return None
-        h = self.ekf.health()
         if not h.initialised:
             return "estimator not initialised (no GPS fix yet)"
         if not h.converged:
@@ -246,119 +248,19 @@ class Autopilot:
             return "no recent barometer"
         return None
 
-    def tasked(self) -> bool:
-        """Armed (or about to be) and given something to do: a flying mode, or a request for one."""
-        if any(a not in ("arm", "disarm", "set_current", "change_speed") for a, _ in self._pending):
-            return True
-        return self.commander.armed and self.commander.mode not in (STANDBY, LANDED)
+    def check(self, command: Command, pending=()) -> Verdict:
+        """The commander's verdict on a command against the latest status (``pending``: commands
+        accepted since the last tick, not carried out yet)."""
+        return self.commander.check(command, self.status, [*self._waiting, *pending])
 
-    def airborne(self) -> bool:
-        vs = self.last.state if self.last is not None else None
-        return self.commander.armed and vs is not None and vs.z_m > 0.3
+    def apply_now(self, command: Command) -> None:
+        """Carry out an accepted ``at_once`` command (data: a list, a setpoint) now."""
+        st = self.status
+        self.commander.carry_out(command, self.t_us / 1e6, st.state, st)
+        self._status = None
 
-    def store_list(self, mission_type: int, raws: list) -> tuple[int, str]:
-        """Validate and keep an uploaded list whole, or keep the old one: (MAV_MISSION_RESULT, text)."""
-        from .commander import mission as MI
-        if mission_type == MI.MISSION and self.commander.mode == "MISSION":
-            return MI.DENIED, "mission upload denied: the vehicle is flying the mission (switch to HOLD first)"
-        try:
-            items = MI.validate_list(mission_type, raws, self.home, self.store["NAV_XTRACK_TOL"])
-        except MI.ItemError as e:
-            return e.result, str(e)
-        self.lists[mission_type] = list(raws)
-        if mission_type == MI.MISSION:
-            self.commander.set_mission(items)
-        elif mission_type == MI.FENCE:
-            self.fence = items
-        else:
-            self.rally = items
-        return MI.ACCEPTED, f"{['mission', 'fence', 'rally'][mission_type]} of {len(raws)} items accepted"
-
-    def request(self, action: str, **kw) -> tuple[bool, str]:
-        """Check a ground-station request against the latest tick; if it is accepted it is carried
-        out at the next tick. Returns (accepted, reason or what will be done)."""
-        cmd = self.commander
-        armed = cmd.armed or any(a == "arm" for a, _ in self._pending)   # an accepted arm not yet carried out
-        if action == "arm":
-            if armed:
-                return True, "already armed"
-            why = None if kw.get("force") else self.pre_arm_failure()
-            if why:
-                return False, f"arming refused: {why}"
-        elif action == "disarm":
-            if cmd.armed and self.airborne() and not kw.get("force"):
-                return False, "disarm refused: in flight (land first, or force)"
-        elif action == "takeoff":
-            if not armed:
-                return False, "takeoff refused: not armed"
-            if self.airborne() and cmd.mode not in (HOLD, TAKEOFF, LANDED):
-                return False, f"takeoff refused: flying in {cmd.mode}"
-        elif action in ("land", "rtl", "hold"):
-            if not self.airborne():
-                return False, f"{action} refused: not flying"
-        elif action == "change_speed":
-            sp = kw.get("speed_mps")
-            if sp is not None and not 0.1 <= sp <= 10.0:
-                return False, f"change speed refused: {sp:g} m/s outside [0.1, 10]"
-        elif action == "goto":
-            if not self.airborne():
-                return False, "reposition refused: not flying (take off first)"
-            if kw.get("z_m") is not None and not 0.5 <= kw["z_m"] <= 1000.0:
-                return False, f"reposition refused: altitude {kw['z_m']:.1f} m above home outside [0.5, 1000]"
-            sp = kw.get("speed_mps")
-            if sp is not None and not 0.1 <= sp <= 10.0:
-                return False, f"reposition refused: speed {sp:g} m/s outside [0.1, 10]"
-        elif action == "mission_start":
-            from .commander import mission as MI
-            if not armed:
-                return False, "mission start refused: not armed"
-            why = MI.startable(cmd.mission, not self.airborne())
-            if why:
-                return False, f"mission start refused: {why}"
-        elif action == "offboard":
-            if not armed:
-                return False, "offboard refused: not armed"
-            if self.offboard_sp is None or kw["now_s"] - self.offboard_wall_s > self.store["COM_OF_LOSS_T"]:
-                return False, "offboard refused: no recent SET_POSITION_TARGET_LOCAL_NED (send setpoints first)"
-        elif action == "set_current":
-            if not 0 <= kw["seq"] < len(cmd.mission):
-                return False, f"set current refused: item {kw['seq']} is not in the mission of {len(cmd.mission)}"
-        else:
-            return False, f"{action}: not supported"
-        self._pending.append((action, kw))
-        return True, action
-
-    def _carry_out(self, action: str, kw: dict, t_s: float, vs: VehicleState) -> None:
-        cmd = self.commander
-        if action == "arm":
-            cmd.arm(t_s)
-            if cmd.mode == STANDBY:      # armed on the ground: idle until a take-off (PX4 COM_DISARM_PRFLT)
-                cmd.idle_on_ground(t_s, vs.x_m, self.store["COM_DISARM_PRFLT"])
-        elif action == "disarm":
-            cmd.disarm(t_s)
-        elif action == "takeoff":
-            cmd.takeoff(t_s, vs.x_m, vs.z_m, kw.get("alt_m") or self.store["NAV_TKO_ALT"])
-        elif action == "land":
-            cmd.land(t_s, vs.x_m, vs.z_m)
-        elif action == "rtl":
-            cmd.rtl(t_s, vs.x_m, vs.z_m)
-        elif action == "hold":
-            cmd.hold(t_s, vs.x_m, vs.z_m)
-        elif action == "change_speed":    # missions and repositions from now (-1: NAV_CRUISE_SPEED)
-            cmd.set_speed(kw.get("speed_mps"))
-        elif action == "goto":        # a position not given stays where the vehicle is
-            tx = vs.x_m if kw.get("x_m") is None else kw["x_m"]
-            tz = vs.z_m if kw.get("z_m") is None else kw["z_m"]
-            cmd.goto(t_s, vs.x_m, vs.z_m, tx, tz, kw.get("speed_mps"))
-        elif action == "mission_start":
-            cmd.start_mission(t_s, vs.x_m, vs.z_m)
-        elif action == "offboard":
-            cmd.offboard(t_s, self.offboard_sp)
-        elif action == "set_current":
-            if cmd.mode == "MISSION":
-                cmd.start_mission(t_s, vs.x_m, vs.z_m, kw["seq"])
-            else:
-                cmd.mission_index = kw["seq"]
+    def handle(self) -> "VehicleHandle":
+        return VehicleHandle(self)
 
     def _safe_fraction(self, vs: VehicleState | None) -> float:
         """Level, nominal hover thrust in the air; nothing on (or near) the ground."""
@@ -366,3 +268,41 @@ class Autopilot:
             return 0.0
         m = nominal_model(self.store)
         return min((m.m_kg + m.m_p_kg) * m.g_mps2 / (2.0 * m.c_t) / self._tmax, 1.0)
+
+
+class VehicleHandle:
+    """What a link (and the composition root) holds of the vehicle: check and submit commands,
+    the latest status, the parameter store (the parameter protocol sets it directly)."""
+
+    def __init__(self, ap: Autopilot):
+        self._ap = ap
+        self.params = ap.store
+        self._queue: list = []
+
+    @property
+    def status(self) -> VehicleStatus:
+        return self._ap.status
+
+    def check(self, command: Command) -> Verdict:
+        return self._ap.check(command, self._queue)
+
+    def submit(self, command: Command) -> Verdict:
+        """Check a command; if it is accepted, it is carried out at the next tick (``at_once``: now)."""
+        v = self._ap.check(command, self._queue)
+        if v.accepted and v.act:
+            if command.at_once:
+                self._ap.apply_now(command)
+            else:
+                self._queue.append(command)
+        return v
+
+    def take(self) -> list | tuple:
+        """The commands accepted since the last call (for the next tick)."""
+        if not self._queue:
+            return ()
+        q, self._queue = self._queue, []
+        return q
+
+    def tasked(self) -> bool:
+        """Armed (or about to be) and given something to do: a flying mode, or a command for one."""
+        return self._ap.status.tasked or any(c.tasks for c in self._queue)

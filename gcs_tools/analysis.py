@@ -12,6 +12,9 @@ from bisect import bisect_left
 from dataclasses import dataclass
 from pathlib import Path
 
+from autopilot.messages import EventKind
+from tandem_common.modes import Mode
+
 from .logs import Log
 
 # chi-square 2.5 % and 97.5 % quantiles for 1 and 4 degrees of freedom (GPS: x, z, xd, zd)
@@ -225,18 +228,22 @@ def mode_segments(ap: Log, series: Series) -> list[dict]:
     return segs
 
 
+def _events(ap: Log) -> list[dict]:
+    """The autopilot's events, typed (``/autopilot/events``: t_s, kind, text, fields)."""
+    return ap.get("/autopilot/events")
+
+
 def mission_timings(ap: Log, series: Series) -> list[dict]:
     """Each mission item reached (from the autopilot's events), with the leg that led to it: its
     duration and position error since the previous item (or since the mission started)."""
     out = []
     start = None
-    for r in ap.get("/autopilot/log"):
-        t = r["timestamp"]["sec"] + r["timestamp"]["nsec"] * 1e-9
-        msg = r["message"]
-        if msg.endswith("-> MISSION") and start is None:
+    for e in _events(ap):
+        t, kind, fields = e["t_s"], e["kind"], e.get("fields", {})
+        if kind == EventKind.MODE_CHANGE and fields.get("to") == Mode.MISSION and start is None:
             start = t
-        if msg.startswith("mission item ") and msg.endswith(" reached"):
-            seq = int(msg.split()[2])
+        if kind == EventKind.ITEM_REACHED:
+            seq = int(fields["seq"])
             t0 = start if start is not None else (out[-1]["t_s"] if out else 0.0)
             errs = [e for ts, e in zip(series.t_s, series.err_m) if t0 <= ts <= t]
             rms, peak = _stats(errs)
@@ -302,8 +309,8 @@ def analyze(run: Run, skip_s: float = 0.0) -> dict:
         "estimates_per_phase": estimates_per_phase(ap, sim, _bounds(changes, end)),
         "pitch": pitch_tracking(ap), "saturation": saturation(ap, sim), "ekf": ekf_quality(ap),
         "logs_complete": {"autopilot": ap.complete, "simulator": sim.complete},
-        "events": [e for e in sim.get("/sim/events")] + [{"t_s": r["timestamp"]["sec"] + r["timestamp"]["nsec"] * 1e-9,
-                                                          "event": r["message"]} for r in ap.get("/autopilot/log")],
+        "events": [e for e in sim.get("/sim/events")] + [{"t_s": e["t_s"], "event": e["text"], "kind": e["kind"],
+                                                          "fields": e.get("fields", {})} for e in _events(ap)],
     })
     return out
 

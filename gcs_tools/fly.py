@@ -38,6 +38,7 @@ import threading
 import time
 from pathlib import Path
 
+from autopilot.messages import EventKind
 from autopilot.params import CONTROLLERS
 
 from . import analysis
@@ -333,11 +334,12 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
             from .plots import plot_run
             summary["plots"] = plot_run(run, str(d))
     summary["crashed"] = bool((sim_sum or {}).get("crashed", summary.get("crashed", False)))
-    events = [e[1] if isinstance(e, (list, tuple)) else e for e in (ap_sum or {}).get("events", [])]
-    landed = "landed" in events and (ap_sum or {}).get("armed") is False
-    reached = [int(e.split()[2]) for e in events if e.startswith("mission item ") and e.endswith(" reached")]
+    events = [e for e in (ap_sum or {}).get("events", []) if isinstance(e, dict)]   # {t_s, kind, text, fields}
+    kinds = {e.get("kind") for e in events}
+    landed = EventKind.LANDED in kinds and (ap_sum or {}).get("armed") is False
+    reached = [int(e["fields"]["seq"]) for e in events if e.get("kind") == EventKind.ITEM_REACHED]
     gs.update({"mission_items": len(plan.mission), "reached": sorted(set(reached) | set(follow.reached)),
-               "was_armed": follow.was_armed or "armed" in events, "landed": landed, "statustext": v.texts[-20:]})
+               "was_armed": follow.was_armed or EventKind.ARMED in kinds, "landed": landed, "statustext": v.texts[-20:]})
     summary["ground_station"] = gs
     summary["logs"] = {"autopilot": str(ap_log), "simulator": str(sim_log)}
     summary["exit_codes"] = {"simulator": sim.returncode, "autopilot": ap.returncode}

@@ -4,10 +4,11 @@ import math
 import pytest
 
 from autopilot import params as P
-from autopilot.commander.sequencer import (HOLD, LAND, LANDED, REFERENCE, STANDBY, TAKEOFF, Commander, PlanError,
+from autopilot.commander.commander import (HOLD, LAND, LANDED, REFERENCE, STANDBY, TAKEOFF, Commander, PlanError,
                                            StartPlan, parse_reference, parse_start)
 from autopilot.control.interface import VehicleState
-from autopilot.core import Autopilot, SensorFrame
+from autopilot.core import Autopilot
+from autopilot.messages import EventKind, SensorFrame
 from tandem_common.geo import PlaneFrame, pitch_from_quaternion
 from autopilot.link.mav import FastDecoder, mavlink, new_parser, pack, parse_datagram
 from autopilot.planning.reference import Descent, MinJerk, PaperCircle
@@ -102,8 +103,9 @@ def test_commander_takes_off_holds_lands_and_disarms():
         t += 0.1
         c.step(t, 0.0, 0.0, 0.0)
     assert not c.armed and c.mode == STANDBY
-    texts = [e for _, e in c.events]
-    assert "armed" in texts and "landed" in texts and "disarmed" in texts
+    kinds = [e.kind for e in c.events]
+    assert EventKind.ARMED in kinds and EventKind.LANDED in kinds and EventKind.DISARMED in kinds
+    assert [e.text for e in c.events if e.kind == EventKind.LANDED] == ["landed"]
 
 
 def test_commander_starts_the_reference_in_the_air():
@@ -152,12 +154,14 @@ def test_plane_frame_projection_round_trips_and_follows_the_heading():
 def test_a_non_finite_state_never_reaches_the_rotors():
     ap = Autopilot(P.ParamStore(), StartPlan(arm_at_s=0.0), None, "truth", (0.0, 10.0, 0.0, 0.0, 0.0))
     good = VehicleState(0.0, 10.0, 0.0, 0.0, 0.0, 0.0)
-    out = ap.tick(SensorFrame(0, 0.0, 0.0, -9.81, None, (), good))
+    out = ap.tick(SensorFrame(0, 0.0, 0.0, -9.81, None, (), good)).output
     assert out.armed and 0.0 < out.left < 1.0
     bad = VehicleState(0.0, math.nan, 0.0, 0.0, 0.0, 0.0)
-    out = ap.tick(SensorFrame(4000, 0.0, 0.0, -9.81, None, (), bad))
+    res = ap.tick(SensorFrame(4000, 0.0, 0.0, -9.81, None, (), bad))
+    out = res.output
     hover = 5.0 * 9.81 / 2 / 80.0
     assert out.left == pytest.approx(hover) and out.right == pytest.approx(hover)
-    assert ap.faults == 1 and any("non-finite" in e for _, e in ap.events)
-    out = ap.tick(SensorFrame(8000, 0.0, 0.0, -9.81, None, (), good))   # and recovers
+    assert res.status.faults == 1 and [e.kind for e in res.events] == [EventKind.FAULT]
+    assert "non-finite" in res.events[0].text
+    out = ap.tick(SensorFrame(8000, 0.0, 0.0, -9.81, None, (), good)).output   # and recovers
     assert ap.faults == 1 and math.isfinite(out.left)

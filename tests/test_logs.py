@@ -134,7 +134,8 @@ def _synthetic(tmp_path) -> analysis.Run:
         w.add_message(ch[topic], int(t * 1e9), json.dumps(rec).encode(), int(t * 1e9))
 
     fh, w, ch = writer(tmp_path / "autopilot.mcap", ["/autopilot/reference", "/autopilot/truth", "/autopilot/control",
-                                                     "/autopilot/estimate", "/autopilot/innovation", "/autopilot/log"],
+                                                     "/autopilot/estimate", "/autopilot/innovation", "/autopilot/log",
+                                                     "/autopilot/events"],
                        {"program": "tandem-autopilot", "controller": "full", "feedback": "truth"})
     for k in range(0, 2001):
         t = k * 0.01
@@ -147,9 +148,12 @@ def _synthetic(tmp_path) -> analysis.Run:
         if k % 10 == 0:
             put(w, ch, "/autopilot/innovation", t, {"t_s": t, "sensor": "baro", "y": [0.1], "nis": 1.0 if k % 20 else 6.0,
                                                     "gate": 10.8, "accepted": True})
-    for t, text in ((2.0, "mode HOLD -> MISSION"), (6.0, "mission item 0 reached"), (15.0, "mission item 1 reached")):
+    for t, text, kind, fields in ((2.0, "mode HOLD -> MISSION", "mode_change", {"from": "HOLD", "to": "MISSION"}),
+                                  (6.0, "mission item 0 reached", "item_reached", {"seq": 0}),
+                                  (15.0, "mission item 1 reached", "item_reached", {"seq": 1})):
         put(w, ch, "/autopilot/log", t, {"timestamp": {"sec": int(t), "nsec": 0}, "level": 2, "message": text,
                                          "name": "autopilot", "file": "", "line": 0})
+        put(w, ch, "/autopilot/events", t, {"t_s": t, "kind": kind, "text": text, "fields": fields})
     w.finish()
     fh.close()
     fh, w, ch = writer(tmp_path / "sim.mcap", ["/sim/plant", "/sim/events", "/sim/truth"], {"program": "tandem-sim"})

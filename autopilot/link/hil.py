@@ -4,6 +4,11 @@ It opens the session with a ``HEARTBEAT``, receives the frames (``HIL_STATE_QUAT
 ``HIL_GPS``, ``HIL_SENSOR``) and answers each ``HIL_SENSOR`` with ``HIL_ACTUATOR_CONTROLS``
 carrying the frame's ``time_usec``; ``controls[0]`` is rotor L (front), ``controls[1]`` rotor R
 (rear), fractions of T_max.
+
+``recv`` decodes each datagram into a ``HilInput``: the ``SensorFrame`` (None if the datagram
+has no ``HIL_SENSOR``), the GPS fixes it carried (``GpsFix``: in the flight plane and as sent),
+and whether the simulator ended the session (``HEARTBEAT`` in ``MAV_STATE_POWEROFF``). Latitude
+and longitude become plane coordinates here and nowhere else in the autopilot's HIL path.
 """
 from __future__ import annotations
 
@@ -12,7 +17,56 @@ import socket
 import time
 from dataclasses import dataclass
 
+from tandem_common.geo import PlaneFrame, pitch_from_quaternion
+
+from ..control.interface import VehicleState
+from ..messages import GpsFix, SensorFrame
 from .mav import FastDecoder, mavlink, new_parser, pack, parse_datagram
+
+_FIELDS_BARO_ALT = 0x800
+_ID_SENSOR, _ID_TRUTH = mavlink.MAVLINK_MSG_ID_HIL_SENSOR, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+_ID_GPS, _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HIL_GPS, mavlink.MAVLINK_MSG_ID_HEARTBEAT
+
+
+@dataclass(frozen=True, slots=True)
+class HilInput:
+    frame: SensorFrame | None         # None: the datagram carried no HIL_SENSOR
+    gps: tuple = ()                   # GpsFix es in this datagram (any fix type)
+    end: bool = False                 # the simulator ended the session
+
+
+NOTHING = HilInput(None)
+
+
+def decode(msgs: list, home: PlaneFrame) -> HilInput:
+    """The frame in one datagram's messages, its GPS fixes, and the end flag. The frame's own
+    ``gps`` is empty: the caller hands it the fixes received since the last frame."""
+    sensor = truth = None
+    gps = []
+    end = False
+    for m in msgs:
+        mid = m.get_msgId()
+        if mid == _ID_SENSOR:
+            sensor = m
+        elif mid == _ID_TRUTH:
+            truth = m
+        elif mid == _ID_GPS:
+            x, _, z = home.to_plane(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
+            xd, _, zd = home.vel_to_plane(m.vn * 0.01, m.ve * 0.01, m.vd * 0.01)
+            gps.append(GpsFix(m.time_usec, x, z, xd, zd, m.fix_type, m.lat, m.lon, m.alt, m.eph, m.epv, m.vel,
+                              m.cog, m.satellites_visible))
+        elif mid == _ID_HEARTBEAT and m.system_status == mavlink.MAV_STATE_POWEROFF:
+            end = True
+    if sensor is None:
+        return HilInput(None, tuple(gps), end)
+    vs = None
+    if truth is not None:
+        x, _, z = home.to_plane(truth.lat * 1e-7, truth.lon * 1e-7, truth.alt * 1e-3)
+        xd, _, zd = home.vel_to_plane(truth.vx * 0.01, truth.vy * 0.01, truth.vz * 0.01)
+        q = truth.attitude_quaternion
+        vs = VehicleState(x, z, pitch_from_quaternion(*q), xd, zd, truth.pitchspeed)
+    baro = sensor.pressure_alt - home.alt_m if sensor.fields_updated & _FIELDS_BARO_ALT else None
+    return HilInput(SensorFrame(sensor.time_usec, sensor.ygyro, sensor.xacc, sensor.zacc, baro, (), vs), tuple(gps), end)
 
 
 @dataclass
@@ -33,8 +87,9 @@ class HilClient:
     on each of the two hops, so a short poll is what lets the two-process SITL run tens of times
     faster than real time; it costs the CPU time of the poll (0 turns it off)."""
 
-    def __init__(self, host: str, port: int, system_id: int = 1, spin_s: float = 0.002):
+    def __init__(self, host: str, port: int, home: PlaneFrame, system_id: int = 1, spin_s: float = 0.002):
         self.sim = (host, port)
+        self.home = home
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
         self.sock.connect(self.sim)      # one peer: no address lookup per datagram
@@ -91,12 +146,13 @@ class HilClient:
             except socket.timeout:
                 continue
 
-    def recv(self, timeout_s: float, idle=None) -> list | None:
-        """The messages of one datagram from the simulator; None on timeout."""
+    def recv(self, timeout_s: float, idle=None) -> HilInput | None:
+        """One datagram from the simulator, decoded; None on timeout, ``NOTHING`` (no frame, no
+        fix) when the simulator is not there (yet) or the datagram held nothing it knows."""
         try:
             data = self._recv_bytes(timeout_s, idle)
         except ConnectionRefusedError:   # simulator not there (yet)
-            return []
+            return NOTHING
         if data is None:
             return None
         self.stats.datagrams_in += 1
@@ -104,7 +160,7 @@ class HilClient:
         if msgs is None:
             msgs, bad = parse_datagram(self.mav, data)
             self.stats.bad_packets += bad
-        return msgs
+        return decode(msgs, self.home)
 
     def actuators(self, time_usec: int, left: float, right: float, armed: bool) -> bytes:
         a = self._act

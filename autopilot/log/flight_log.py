@@ -12,7 +12,13 @@
 - ``/autopilot/params``: every parameter, when the flight starts and after each change (a ground
   station's ``PARAM_SET``); the ``params`` metadata holds the values at start-up;
 - ``/autopilot/status``: once a simulated second: mode, armed, faults, EKF and link counters;
-- ``/autopilot/log``: events as ``foxglove.Log``.
+- ``/autopilot/log``: events as ``foxglove.Log`` (their text, as sent in ``STATUSTEXT``);
+- ``/autopilot/events``: the same events typed: ``kind`` (``messages.EventKind``), ``text``,
+  ``fields`` (e.g. ``{"seq": 3}``, ``{"from": "HOLD", "to": "MISSION"}``); tools read these.
+
+The log reads what a tick returns (``TickResult``: output, ``VehicleStatus``, events), the
+parameter store, and the estimator's internals (state, covariance, innovations, counters), which
+it records read-only.
 
 The writer flushes a chunk every simulated second, so a process killed with SIGKILL leaves a
 file that a linear scan reads up to the last flushed second.
@@ -26,7 +32,7 @@ from dataclasses import asdict
 
 from mcap.writer import CompressionType, Writer
 
-from .schemas import FOXGLOVE_LOG, obj, schema_bytes
+from .schemas import EVENT, FOXGLOVE_LOG, obj, schema_bytes
 
 _N = {"type": "number"}
 _NN = {"type": ["number", "null"]}
@@ -54,6 +60,7 @@ SCHEMAS = {
     "/autopilot/params": obj("tandem.Params", {"t_s": _N, "params": {"type": "object",
                                                                      "additionalProperties": _N}}),
     "/autopilot/log": FOXGLOVE_LOG,
+    "/autopilot/events": EVENT,
 }
 
 
@@ -75,7 +82,7 @@ _CTL_FMT = ('{"t_s":%.6f,"u_L":%.6f,"u_R":%.6f,"s":[%.6f,%.6f,%.6f],"s_delta":[%
 
 
 class FlightLog:
-    def __init__(self, path: str, ap, meta: dict, rate_hz: float = 50.0, link_stats=None):
+    def __init__(self, path: str, meta: dict, store, ekf, rate_hz: float = 50.0, link_stats=None):
         self._fh = open(path, "wb")
         self._w = Writer(self._fh, chunk_size=1024 * 1024, compression=CompressionType.ZSTD)
         self._w.start(profile="", library="tandem-autopilot")
@@ -84,38 +91,35 @@ class FlightLog:
             sid = self._w.register_schema(sch["title"], "jsonschema", schema_bytes(sch))
             self._ch[topic] = self._w.register_channel(topic, "json", sid)
         self._w.add_metadata("run", {"wall_clock_start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                                     "program": "tandem-autopilot", **{k: str(v) for k, v in meta.items()},
-                                     "controller": ap.controller_name, "feedback": ap.feedback})
-        self._w.add_metadata("params", {k: repr(v) for k, v in ap.store.as_dict().items()})
+                                     "program": "tandem-autopilot", **{k: str(v) for k, v in meta.items()}})
+        self._w.add_metadata("params", {k: repr(v) for k, v in store.as_dict().items()})
         self._w.flush()   # the file says what it is from the start, even if the process dies
-        self._ap = ap
+        self._store, self._ekf = store, ekf
         self._link = link_stats
         self._period_us = int(round(1e6 / rate_hz)) if rate_hz > 0 else 0
         self._next_us = 0
         self._next_status_us = 0
-        self._events_done = 0
         self._innov_seen = {}
         self._params_version = None
 
     def _put(self, topic: str, t_ns: int, rec: dict) -> None:
         self._w.add_message(self._ch[topic], t_ns, json.dumps(rec, separators=(",", ":")).encode(), t_ns)
 
-    def tick(self, frame, out) -> None:
-        ap = self._ap
+    def tick(self, frame, result) -> None:
+        out, store = result.output, self._store
         t_us = frame.t_us
         t_ns = t_us * 1000
         t_s = t_us / 1e6
-        if ap.store.version != self._params_version:   # the first tick, and after every accepted set
-            self._params_version = ap.store.version
-            self._put("/autopilot/params", t_ns, {"t_s": t_s, "params": ap.store.as_dict()})
-        evs = ap.commander.events + ap.events
-        if len(evs) != self._events_done:     # new events (rare): both lists only grow, in time order
-            for et, text in sorted(evs)[self._events_done:]:
-                ens = int(round(et * 1e9))
-                self._put("/autopilot/log", ens, {"timestamp": {"sec": ens // 10**9, "nsec": ens % 10**9},
-                                                  "level": 2, "message": text, "name": "autopilot", "file": "", "line": 0})
-            self._events_done = len(evs)
-        for sensor, inn in ap.ekf.last_innovation.items():
+        if store.version != self._params_version:   # the first tick, and after every accepted set
+            self._params_version = store.version
+            self._put("/autopilot/params", t_ns, {"t_s": t_s, "params": store.as_dict()})
+        for ev in result.events:     # this tick's events (rare)
+            ens = int(round(ev.t_s * 1e9))
+            self._put("/autopilot/log", ens, {"timestamp": {"sec": ens // 10**9, "nsec": ens % 10**9},
+                                              "level": 2, "message": ev.text, "name": "autopilot", "file": "", "line": 0})
+            self._put("/autopilot/events", ens, ev.as_dict())
+        ekf = self._ekf
+        for sensor, inn in ekf.last_innovation.items():
             if self._innov_seen.get(sensor) is not inn:
                 self._innov_seen[sensor] = inn
                 self._put("/autopilot/innovation", t_ns, {
@@ -124,14 +128,14 @@ class FlightLog:
                     "accepted": bool(inn.accepted)})
         if t_us >= self._next_status_us:
             self._next_status_us = t_us + 1_000_000
-            self._put("/autopilot/status", t_ns, {"t_s": t_s, "mode": ap.commander.mode, "armed": out.armed,
-                                                  "faults": ap.faults, "ekf": asdict(ap.ekf.counters),
+            status = result.status
+            self._put("/autopilot/status", t_ns, {"t_s": t_s, "mode": status.mode, "armed": out.armed,
+                                                  "faults": status.faults, "ekf": asdict(ekf.counters),
                                                   "link": self._link.as_dict() if self._link else {}})
             self._w.flush()   # a chunk a simulated second: what a SIGKILL can cost
         if not self._period_us or t_us < self._next_us:
             return
         self._next_us = t_us + self._period_us
-        ekf = ap.ekf
         w, ch = self._w, self._ch
         xs, ps = ekf.x.tolist(), ekf.P_diag.tolist()
         if math.isfinite(sum(xs) + sum(ps) + ekf.pitch_rate_radps):
@@ -144,10 +148,10 @@ class FlightLog:
         armed = "true" if out.armed else "false"
         vals = None if r is None else (r.x_d_m, r.z_d_m, r.xd_d_mps, r.zd_d_mps, r.xdd_d_mps2, r.zdd_d_mps2)
         if vals is not None and math.isfinite(sum(vals)):
-            w.add_message(ch["/autopilot/reference"], t_ns, (_REF_FMT % (t_s, ap.commander.mode, armed, *vals)).encode(),
+            w.add_message(ch["/autopilot/reference"], t_ns, (_REF_FMT % (t_s, out.mode, armed, *vals)).encode(),
                           t_ns)
         else:
-            self._put("/autopilot/reference", t_ns, {"t_s": t_s, "mode": ap.commander.mode, "armed": out.armed})
+            self._put("/autopilot/reference", t_ns, {"t_s": t_s, "mode": out.mode, "armed": out.armed})
         tr = frame.truth
         if tr is not None:
             tv = (tr.x_m, tr.z_m, tr.th_rad, tr.xd_mps, tr.zd_mps, tr.thd_radps)

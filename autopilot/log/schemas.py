@@ -1,4 +1,4 @@
-"""JSON Schemas of the log channels, and Foxglove's well-known ``foxglove.Log``."""
+"""JSON Schemas of the log channels, Foxglove's well-known ``foxglove.Log``, and ``tandem.Event``."""
 from __future__ import annotations
 
 import json
@@ -16,6 +16,10 @@ _TIME = obj("time", {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": 
 FOXGLOVE_LOG = obj("foxglove.Log", {"timestamp": _TIME, "level": {"type": "integer", "minimum": 0, "maximum": 5},
                                     "message": {"type": "string"}, "name": {"type": "string"},
                                     "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0}})
+
+# tandem.Event: one autopilot event typed (kind: messages.EventKind; fields: a small flat object)
+EVENT = obj("tandem.Event", {"t_s": {"type": "number"}, "kind": {"type": "string"}, "text": {"type": "string"},
+                             "fields": {"type": "object"}})
 
 
 def schema_bytes(schema: dict) -> bytes:

@@ -16,11 +16,15 @@ seconds; a loopback or LAN answers in well under a millisecond (raise ``MIS_RETR
 radio link). While a conversation is going on (a datagram from the ground station in the last
 50 ms) the autopilot reads its link every tick, so each answer goes out within a tick. If the final ACK is lost, the ground station's repeated last item is answered with
 it again.
+
+The protocol keeps the lists as uploaded (for download); validation and what the vehicle does
+with a list are the commander's (``SetList``, checked and taken at once).
 """
 from __future__ import annotations
 
 import time
 
+from .. import messages as C
 from ..commander import mission as MI
 from .mav import mavlink as m
 
@@ -40,15 +44,13 @@ def _raw_from_float(msg) -> MI.RawItem:
                       (msg.param1, msg.param2, msg.param3, msg.param4), msg.x, msg.y, msg.z)
 
 
-class MissionLink:
-    def __init__(self, gcs):
+class MissionProto:
+    def __init__(self, gcs, vehicle):
         self.gcs = gcs
+        self.vehicle = vehicle    # the VehicleHandle
+        self.lists = {MI.MISSION: [], MI.FENCE: [], MI.RALLY: []}   # as uploaded (raw items), for download
         self.up = None            # the upload in progress: dict(type, count, items, peer, src, tries, legacy, deadline)
         self.done = None          # the last finished upload (src, type, count, result): its ACK may be lost
-
-    @property
-    def ap(self):
-        return self.gcs.ap
 
     def _send(self, msg, to=None):
         self.gcs._send(msg, to)
@@ -80,7 +82,7 @@ class MissionLink:
         seq = len(u["items"])
         cls = m.MAVLink_mission_request_message if u["legacy"] else m.MAVLink_mission_request_int_message
         self._send(cls(*u["src"], seq, u["type"]), u["peer"])
-        u["deadline"] = time.monotonic() + self.ap.store["MIS_RETRY_S"]
+        u["deadline"] = time.monotonic() + self.vehicle.params["MIS_RETRY_S"]
 
     def on_item(self, msg, addr, is_int: bool) -> None:
         u = self.up
@@ -106,8 +108,15 @@ class MissionLink:
         else:
             self._request_next()
 
+    def _store(self, mtype, items) -> tuple[int, str]:
+        """Hand a whole list to the vehicle; keep it for download if it took it."""
+        v = self.vehicle.submit(C.SetList(mtype, tuple(items)))
+        if v.accepted:
+            self.lists[mtype] = list(items)
+        return v.result, v.text
+
     def _commit(self, mtype, items, src, addr) -> None:
-        result, text = self.ap.store_list(mtype, items)
+        result, text = self._store(mtype, items)
         self.gcs.statustext(text, "info" if result == MI.ACCEPTED else "warning")   # the reason first, then the ACK
         self._ack(*src, result, mtype, addr)
         self.done = (src, mtype, len(items), result)
@@ -128,17 +137,17 @@ class MissionLink:
     # -- download, clear, current ---------------------------------------------------------------
     def on_request_list(self, msg, addr) -> None:
         mtype = getattr(msg, "mission_type", 0)
-        n = len(self.ap.lists.get(mtype, []))
+        n = len(self.lists.get(mtype, []))
         self._send(m.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), n, mtype), addr)
 
     def on_request(self, msg, addr, is_int: bool) -> None:
         mtype = getattr(msg, "mission_type", 0)
-        items = self.ap.lists.get(mtype, [])
+        items = self.lists.get(mtype, [])
         if not 0 <= msg.seq < len(items):
             self._ack(msg.get_srcSystem(), msg.get_srcComponent(), m.MAV_MISSION_INVALID_SEQUENCE, mtype, addr)
             return
         r = items[msg.seq]
-        cur = 1 if mtype == MI.MISSION and msg.seq == self.ap.commander.mission_index else 0
+        cur = 1 if mtype == MI.MISSION and msg.seq == self.vehicle.status.mission_index else 0
         common = (msg.get_srcSystem(), msg.get_srcComponent(), r.seq, r.frame, r.command, cur, r.autocontinue,
                   *r.params)
         if is_int:
@@ -156,22 +165,9 @@ class MissionLink:
             if t not in _TYPES:
                 self._ack(*src, m.MAV_MISSION_UNSUPPORTED, mtype, addr)
                 return
-            result, text = self.ap.store_list(t, [])
+            result, text = self._store(t, [])
             if result != MI.ACCEPTED:
                 self._ack(*src, result, mtype, addr)
                 self.gcs.statustext(text.replace("upload", "clear"), "warning")
                 return
         self._ack(*src, m.MAV_MISSION_ACCEPTED, mtype, addr)
-
-    def set_current(self, seq: int) -> tuple[bool, str]:
-        return self.ap.request("set_current", seq=seq)
-
-    def current_message(self):
-        c = self.ap.commander
-        n = len(c.mission)
-        state = {"none": m.MISSION_STATE_NO_MISSION, "ready": m.MISSION_STATE_NOT_STARTED,
-                 "active": m.MISSION_STATE_ACTIVE, "complete": m.MISSION_STATE_COMPLETE}[c.mission_state]
-        if c.mission_state == "active" and c.mode != "MISSION":
-            state = m.MISSION_STATE_PAUSED
-        seq = min(c.mission_index, max(n - 1, 0))
-        return m.MAVLink_mission_current_message(seq, n, state, 0)

@@ -8,7 +8,13 @@ the ground until the auto-disarm delay; then ``STANDBY``).
 
 A scenario may ask for an unattended start (``[start]``): arm at ``arm_at_s``, take off to
 ``takeoff_alt_m`` or start the reference at ``reference_at_s``, land at ``land_at_s``. The
-ground-station interface drives the same transitions through ``request(...)``.
+ground station drives the same transitions with commands (``messages.py``): ``REQUESTS`` is one
+table, a check and a carry-out per command type. ``check`` answers at once against the latest
+``VehicleStatus`` (the link's ACK); the carry-out runs at the next tick. The failsafes' reactions
+live here too: ``GcsLost`` (``COM_GCSL_ACT``) and ``OffboardLost``, sent by the link, which only
+times the silence.
+
+Events are ``messages.Event`` values, collected in ``events`` (the core drains them each tick).
 
 Landing is detected when the estimate is within ``0.5 m`` of the ground, its vertical speed
 below ``0.3 m/s``, and the reference already below the vehicle, for one second: the vehicle is
@@ -17,10 +23,12 @@ pushing into the ground and not moving (PX4's land detector asks the same of thr
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from ..control.interface import Reference
 from .. import params as P
+from .. import messages as C
+from ..messages import EventKind as K, Event, Verdict
 from ..planning.reference import Descent, Hold, MinJerk, PaperCircle
 
 from tandem_common.modes import HOLD, LAND, LANDED, MISSION, OFFBOARD, REFERENCE, RTL, STANDBY, TAKEOFF, Mode  # noqa: F401
@@ -115,25 +123,30 @@ class Commander:
     _land_seq: int | None = None
     _speed: float | None = None
     _done: set = field(default_factory=set)
+    home: object | None = None                       # the flight plane (tandem_common.geo.PlaneFrame)
+    fence: list = field(default_factory=list)        # validated fence Items (obstacles)
+    rally: list = field(default_factory=list)
+    offboard_sp: object | None = None                # the latest OffboardSetpoint (messages.py)
+    gcs_lost: bool = False
 
-    def _event(self, t_s: float, text: str) -> None:
-        self.events.append((t_s, text))
+    def _event(self, t_s: float, kind: K, text: str, **fields) -> None:
+        self.events.append(Event(t_s, kind, text, fields))
 
-    def _set_mode(self, t_s: float, mode: str, source) -> None:
+    def _set_mode(self, t_s: float, mode: Mode, source) -> None:
         if mode != self.mode:
-            self._event(t_s, f"mode {self.mode} -> {mode}")
+            self._event(t_s, K.MODE_CHANGE, f"mode {self.mode} -> {mode}", **{"from": str(self.mode), "to": str(mode)})
         self.mode, self.source = mode, source
 
     # -- requests (from the plan, later from the ground station) -----------------------------
     def arm(self, t_s: float) -> None:
         if not self.armed:
             self.armed = True
-            self._event(t_s, "armed")
+            self._event(t_s, K.ARMED, "armed")
 
     def disarm(self, t_s: float) -> None:
         if self.armed:
             self.armed = False
-            self._event(t_s, "disarmed")
+            self._event(t_s, K.DISARMED, "disarmed")
         self._set_mode(t_s, STANDBY, None)
 
     def takeoff(self, t_s: float, x: float, z: float, alt_m: float) -> None:
@@ -199,8 +212,8 @@ class Commander:
                 self._reach(t_s)
                 continue
             if cmd in MI.PASSED_OVER:
-                self._event(t_s, f"mission item {it.raw.seq}: command {cmd} passed over "
-                                 f"(no {MI.PASSED_OVER[cmd]} on this vehicle)")
+                self._event(t_s, K.ITEM_PASSED_OVER, f"mission item {it.raw.seq}: command {cmd} passed over "
+                            f"(no {MI.PASSED_OVER[cmd]} on this vehicle)", seq=it.raw.seq, command=cmd)
                 self._reach(t_s)
                 continue
             if cmd == MI.NAV_DELAY:     # hold where the last item left the vehicle
@@ -229,7 +242,7 @@ class Commander:
             self._fly_to(t_s, x, z, tx, it.z_m, self.cruise_speed())
             return
         self.mission_state = "complete"
-        self._event(t_s, "mission complete")
+        self._event(t_s, K.MISSION_COMPLETE, "mission complete")
         self.hold(t_s, x, z)
 
     def _acceptance(self, it) -> float:
@@ -240,7 +253,7 @@ class Commander:
     def _reach(self, t_s: float) -> None:
         seq = self.mission[self.mission_index].raw.seq
         self.reached.append((t_s, seq))
-        self._event(t_s, f"mission item {seq} reached")
+        self._event(t_s, K.ITEM_REACHED, f"mission item {seq} reached", seq=seq)
         self.mission_index += 1
 
     def _mission_step(self, t_s: float, x: float, z: float) -> None:
@@ -266,7 +279,7 @@ class Commander:
             self._begin_item(t_s, x, z)
 
     def offboard(self, t_s: float, source) -> None:
-        """Fly the ground station's setpoints (``source.sample(t)``, see core.OffboardSetpoint)."""
+        """Fly the ground station's setpoints (``source.sample(t)``, see messages.OffboardSetpoint)."""
         self._set_mode(t_s, OFFBOARD, source)
 
     def idle_on_ground(self, t_s: float, x: float, disarm_after_s: float) -> None:
@@ -312,10 +325,10 @@ class Commander:
                 if self._landed_since is None:
                     self._landed_since = t_s
                 elif t_s - self._landed_since >= 1.0:
-                    self._event(t_s, "landed")
+                    self._event(t_s, K.LANDED, "landed")
                     if self._land_seq is not None:        # a mission's land item is reached on the ground
                         self.reached.append((t_s, self._land_seq))
-                        self._event(t_s, f"mission item {self._land_seq} reached")
+                        self._event(t_s, K.ITEM_REACHED, f"mission item {self._land_seq} reached", seq=self._land_seq)
                         self._land_seq = None
                         self.mission_index += 1
                         self.mission_state = "complete"
@@ -327,3 +340,219 @@ class Commander:
         if not self.armed or self.source is None:
             return None
         return self.source.sample(t_s)
+
+    # -- ground-station requests: one table, a check and a carry-out per command type ------------
+    def check(self, cmd, status, pending=()) -> Verdict:
+        """Check a command against the latest status (and the commands accepted but not yet
+        carried out); an accepted one is carried out at the next tick (``at_once``: now)."""
+        entry = REQUESTS.get(type(cmd))
+        if entry is None:
+            return Verdict(False, f"{type(cmd).__name__}: not supported")
+        return entry[0](self, cmd, status, pending)
+
+    def carry_out(self, cmd, t_s: float, vs, status) -> None:
+        """Carry out an accepted command at a tick (``vs``: the state flown on at this tick;
+        ``status``: the one it was checked against)."""
+        REQUESTS[type(cmd)][1](self, cmd, t_s, vs, status)
+
+    def react(self, cmd, t_s: float, vs, status) -> Verdict:
+        """Check and, if accepted, carry out a command now (a failsafe's reaction)."""
+        v = self.check(cmd, status)
+        if v.accepted and v.act:
+            self.carry_out(cmd, t_s, vs, status)
+        return v
+
+
+# checks: (commander, command, latest status, pending commands) -> Verdict
+_OK = Verdict(True, "accepted")
+
+
+def _arming(c: Commander, pending) -> bool:
+    return c.armed or any(isinstance(p, C.Arm) for p in pending)   # an accepted arm not yet carried out
+
+
+def _check_arm(c, cmd, st, pending):
+    if _arming(c, pending):
+        return Verdict(True, "already armed", act=False)
+    why = None if cmd.force else st.pre_arm_failure
+    return Verdict(False, f"arming refused: {why}") if why else _OK
+
+
+def _check_disarm(c, cmd, st, pending):
+    if c.armed and st.airborne and not cmd.force:
+        return Verdict(False, "disarm refused: in flight (land first, or force)")
+    return _OK
+
+
+def _check_takeoff(c, cmd, st, pending):
+    if cmd.alt_m is not None and not 0.5 <= cmd.alt_m <= 500.0:
+        return Verdict(False, f"takeoff refused: altitude {cmd.alt_m:.1f} m above home outside [0.5, 500]")
+    if not _arming(c, pending):
+        return Verdict(False, "takeoff refused: not armed")
+    if st.airborne and c.mode not in (HOLD, TAKEOFF, LANDED):
+        return Verdict(False, f"takeoff refused: flying in {c.mode}")
+    return _OK
+
+
+def _check_flying(name: str):
+    def check(c, cmd, st, pending):
+        return _OK if st.airborne else Verdict(False, f"{name} refused: not flying")
+    return check
+
+
+def _check_speed(c, cmd, st, pending):
+    sp = cmd.speed_mps
+    if sp is not None and not 0.1 <= sp <= 10.0:
+        return Verdict(False, f"change speed refused: {sp:g} m/s outside [0.1, 10]")
+    return _OK
+
+
+def _check_goto(c, cmd, st, pending):
+    tol = c.params["NAV_XTRACK_TOL"]
+    if abs(cmd.cross_track_m) > tol:
+        return Verdict(False, f"reposition refused: {abs(cmd.cross_track_m):.1f} m off the flight plane "
+                              f"(tolerance {tol:g} m)")
+    if not st.airborne:
+        return Verdict(False, "reposition refused: not flying (take off first)")
+    if cmd.z_m is not None and not 0.5 <= cmd.z_m <= 1000.0:
+        return Verdict(False, f"reposition refused: altitude {cmd.z_m:.1f} m above home outside [0.5, 1000]")
+    sp = cmd.speed_mps
+    if sp is not None and not 0.1 <= sp <= 10.0:
+        return Verdict(False, f"reposition refused: speed {sp:g} m/s outside [0.1, 10]")
+    return _OK
+
+
+def _check_mission_start(c, cmd, st, pending):
+    from . import mission as MI
+    if not _arming(c, pending):
+        return Verdict(False, "mission start refused: not armed")
+    why = MI.startable(c.mission, not st.airborne)
+    return Verdict(False, f"mission start refused: {why}") if why else _OK
+
+
+def _check_offboard(c, cmd, st, pending):
+    if not _arming(c, pending):
+        return Verdict(False, "offboard refused: not armed")
+    if c.offboard_sp is None or cmd.setpoint_age_s > c.params["COM_OF_LOSS_T"]:
+        return Verdict(False, "offboard refused: no recent SET_POSITION_TARGET_LOCAL_NED (send setpoints first)")
+    return _OK
+
+
+def _check_set_current(c, cmd, st, pending):
+    if not 0 <= cmd.seq < len(c.mission):
+        return Verdict(False, f"set current refused: item {cmd.seq} is not in the mission of {len(c.mission)}")
+    return _OK
+
+
+def _validated(c, cmd):
+    from . import mission as MI
+    return MI.validate_list(cmd.mission_type, list(cmd.items), c.home, c.params["NAV_XTRACK_TOL"])
+
+
+def _check_set_list(c, cmd, st, pending):
+    """Validate an uploaded list whole (the old one stays unless every item is valid)."""
+    from . import mission as MI
+    if cmd.mission_type == MI.MISSION and c.mode == MISSION:
+        return Verdict(False, "mission upload denied: the vehicle is flying the mission (switch to HOLD first)",
+                       MI.DENIED)
+    try:
+        _validated(c, cmd)
+    except MI.ItemError as e:
+        return Verdict(False, str(e), e.result)
+    return Verdict(True, f"{['mission', 'fence', 'rally'][cmd.mission_type]} of {len(cmd.items)} items accepted",
+                   MI.ACCEPTED)
+
+
+def _always(c, cmd, st, pending):
+    return _OK
+
+
+# carry-outs: (commander, command, t_s, state flown on, status checked against)
+def _do_arm(c, cmd, t_s, vs, st):
+    c.arm(t_s)
+    if c.mode == STANDBY:      # armed on the ground: idle until a take-off (PX4 COM_DISARM_PRFLT)
+        c.idle_on_ground(t_s, vs.x_m, c.params["COM_DISARM_PRFLT"])
+
+
+def _do_goto(c, cmd, t_s, vs, st):        # a position not given stays where the vehicle is
+    tx = vs.x_m if cmd.x_m is None else cmd.x_m
+    tz = vs.z_m if cmd.z_m is None else cmd.z_m
+    c.goto(t_s, vs.x_m, vs.z_m, tx, tz, cmd.speed_mps)
+
+
+def _do_set_current(c, cmd, t_s, vs, st):
+    if c.mode == MISSION:
+        c.start_mission(t_s, vs.x_m, vs.z_m, cmd.seq)
+    else:
+        c.mission_index = cmd.seq
+
+
+def _do_setpoint(c, cmd, t_s, vs, st):
+    sp = cmd
+    if c.offboard_sp is not None and c.mode == OFFBOARD and cmd.x_m is None:   # velocity only: keep the anchor
+        sp = replace(cmd, here=c.offboard_sp.here)
+    c.offboard_sp = sp
+    if c.mode == OFFBOARD:
+        c.source = sp     # the new setpoint takes over at once
+
+
+def _do_set_list(c, cmd, t_s, vs, st):
+    from . import mission as MI
+    items = _validated(c, cmd)
+    if cmd.mission_type == MI.MISSION:
+        c.set_mission(items)
+    elif cmd.mission_type == MI.FENCE:
+        c.fence = items
+    else:
+        c.rally = items
+
+
+def _do_terminate(c, cmd, t_s, vs, st):
+    c._event(st.t_us / 1e6, K.FAILSAFE, "flight termination: rotors off", trigger="termination", action="disarm")
+    c.disarm(t_s)
+
+
+def _do_gcs_lost(c, cmd, t_s, vs, st):
+    """COM_GCSL_ACT: what to do when the ground station has gone quiet (the link times it)."""
+    c.gcs_lost = True
+    act = int(c.params["COM_GCSL_ACT"])
+    what = ("nothing", "hold", "rtl", "land")[act]
+    t_ev = st.t_us / 1e6
+    if act and st.airborne:
+        v = c.react((None, C.Hold, C.Rtl, C.Land)[act](), t_s, vs, st)
+        c._event(t_ev, K.FAILSAFE, f"ground station lost: {what}" + ("" if v.accepted else f" refused ({v.text})"),
+                 trigger="gcs_lost", action=what, accepted=v.accepted)
+    else:
+        c._event(t_ev, K.FAILSAFE, "ground station lost", trigger="gcs_lost", action="nothing")
+
+
+def _do_gcs_regained(c, cmd, t_s, vs, st):
+    c.gcs_lost = False
+
+
+def _do_offboard_lost(c, cmd, t_s, vs, st):
+    """Offboard setpoints stopped (the link times them): hold in the air, else land."""
+    v = c.react(C.Hold() if st.airborne else C.Land(), t_s, vs, st)
+    c._event(st.t_us / 1e6, K.FAILSAFE, "offboard setpoints lost: hold" if v.accepted else f"offboard setpoints lost ({v.text})",
+             trigger="offboard_lost", action="hold" if st.airborne else "land", accepted=v.accepted)
+
+
+REQUESTS = {
+    C.Arm: (_check_arm, _do_arm),
+    C.Disarm: (_check_disarm, lambda c, cmd, t, vs, st: c.disarm(t)),
+    C.Takeoff: (_check_takeoff, lambda c, cmd, t, vs, st: c.takeoff(t, vs.x_m, vs.z_m, cmd.alt_m or c.params["NAV_TKO_ALT"])),
+    C.Land: (_check_flying("land"), lambda c, cmd, t, vs, st: c.land(t, vs.x_m, vs.z_m)),
+    C.Rtl: (_check_flying("rtl"), lambda c, cmd, t, vs, st: c.rtl(t, vs.x_m, vs.z_m)),
+    C.Hold: (_check_flying("hold"), lambda c, cmd, t, vs, st: c.hold(t, vs.x_m, vs.z_m)),
+    C.ChangeSpeed: (_check_speed, lambda c, cmd, t, vs, st: c.set_speed(cmd.speed_mps)),
+    C.Goto: (_check_goto, _do_goto),
+    C.MissionStart: (_check_mission_start, lambda c, cmd, t, vs, st: c.start_mission(t, vs.x_m, vs.z_m)),
+    C.Offboard: (_check_offboard, lambda c, cmd, t, vs, st: c.offboard(t, c.offboard_sp)),
+    C.SetCurrent: (_check_set_current, _do_set_current),
+    C.OffboardSetpoint: (_always, _do_setpoint),
+    C.SetList: (_check_set_list, _do_set_list),
+    C.Terminate: (_always, _do_terminate),
+    C.GcsLost: (_always, _do_gcs_lost),
+    C.GcsRegained: (_always, _do_gcs_regained),
+    C.OffboardLost: (_always, _do_offboard_lost),
+}

@@ -1,0 +1,112 @@
+"""Telemetry: a ``VehicleStatus`` turned into MAVLink messages (pure functions, no socket).
+
+Streamed: ``HEARTBEAT``, ``SYS_STATUS``, ``EXTENDED_SYS_STATE``, ``ATTITUDE``,
+``LOCAL_POSITION_NED``, ``GLOBAL_POSITION_INT``, ``HOME_POSITION``, ``MISSION_CURRENT``,
+``GPS_RAW_INT``, ``VFR_HUD``, at PX4's normal rates (``DEFAULT_INTERVALS``, seconds).
+"""
+from __future__ import annotations
+
+import math
+
+from tandem_common import modes as M
+
+from ..messages import LandedState, VehicleStatus
+from .mav import mavlink as m
+
+DEFAULT_INTERVALS = {
+    m.MAVLINK_MSG_ID_HEARTBEAT: 1.0, m.MAVLINK_MSG_ID_SYS_STATUS: 1.0, m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    m.MAVLINK_MSG_ID_ATTITUDE: 1 / 15, m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.2,
+    m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.2, m.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
+    m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0, m.MAVLINK_MSG_ID_GPS_RAW_INT: 0.2, m.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+}
+_LANDED = {LandedState.ON_GROUND: m.MAV_LANDED_STATE_ON_GROUND, LandedState.TAKEOFF: m.MAV_LANDED_STATE_TAKEOFF,
+           LandedState.LANDING: m.MAV_LANDED_STATE_LANDING, LandedState.IN_AIR: m.MAV_LANDED_STATE_IN_AIR}
+_MISSION_STATE = {"none": m.MISSION_STATE_NO_MISSION, "ready": m.MISSION_STATE_NOT_STARTED,
+                  "active": m.MISSION_STATE_ACTIVE, "complete": m.MISSION_STATE_COMPLETE}
+
+
+def time_boot_ms(st: VehicleStatus) -> int:
+    """Simulated time since the start (the autopilot boots with the simulation)."""
+    return int(st.t_us // 1000) & 0xFFFFFFFF
+
+
+def heartbeat(st: VehicleStatus):
+    base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (m.MAV_MODE_FLAG_SAFETY_ARMED if st.armed else 0)
+    if st.mode != M.STANDBY:
+        base |= m.MAV_MODE_FLAG_AUTO_ENABLED | m.MAV_MODE_FLAG_GUIDED_ENABLED | m.MAV_MODE_FLAG_STABILIZE_ENABLED
+    state = m.MAV_STATE_ACTIVE if st.armed else m.MAV_STATE_STANDBY
+    if not st.booted:
+        state = m.MAV_STATE_BOOT          # no frame from the simulator yet
+    if st.faults and st.armed:
+        state = m.MAV_STATE_CRITICAL
+    return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_GENERIC, base,
+                                       M.REPORTED.get(st.mode, 0), state, 3)
+
+
+def home_position(home):
+    return m.MAVLink_home_position_message(int(round(home.lat_deg * 1e7)), int(round(home.lon_deg * 1e7)),
+                                           int(round(home.alt_m * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+                                           0.0, 0.0, 0.0)
+
+
+def mission_current(st: VehicleStatus):
+    n = st.mission_count
+    state = _MISSION_STATE[st.mission_state]
+    if st.mission_state == "active" and st.mode != M.MISSION:
+        state = m.MISSION_STATE_PAUSED
+    seq = min(st.mission_index, max(n - 1, 0))
+    return m.MAVLink_mission_current_message(seq, n, state, 0)
+
+
+def message(mid: int, st: VehicleStatus, home):
+    """The message ``mid`` now, or None when there is nothing to say yet."""
+    vs = st.state
+    tb = time_boot_ms(st)
+    if mid == m.MAVLINK_MSG_ID_HEARTBEAT:
+        return heartbeat(st)
+    if mid == m.MAVLINK_MSG_ID_SYS_STATUS:
+        present = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                   | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_GPS)
+        h = st.ekf
+        healthy = m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+        healthy |= m.MAV_SYS_STATUS_SENSOR_GPS if h.gps_fresh else 0
+        healthy |= m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE if h.baro_fresh else 0
+        present |= m.MAV_SYS_STATUS_PREARM_CHECK          # QGroundControl's "ready to fly"
+        healthy |= m.MAV_SYS_STATUS_PREARM_CHECK if st.booted and st.pre_arm_failure is None else 0
+        # no geofence is enforced (fence items are obstacles), so none can fail: healthy, as ArduPilot
+        # reports an absent fence; a 0 here is read by MAVProxy as "fence breach"
+        healthy |= m.MAV_SYS_STATUS_GEOFENCE
+        return m.MAVLink_sys_status_message(present, present, healthy, 0, 16000, -1, -1, 0, 0, 0, 0, 0, 0)
+    if mid == m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+        return m.MAVLink_extended_sys_state_message(m.MAV_VTOL_STATE_MC, _LANDED[st.landed_state])
+    if mid == m.MAVLINK_MSG_ID_GPS_RAW_INT:
+        g = st.gps
+        if g is None:
+            return None
+        return m.MAVLink_gps_raw_int_message(g.t_us, g.fix_type, g.lat_e7, g.lon_e7, g.alt_mm, g.eph, g.epv,
+                                             g.vel_cmps, g.cog_cdeg, g.satellites)
+    if mid == m.MAVLINK_MSG_ID_HOME_POSITION:
+        return home_position(home) if vs is not None else None
+    if mid == m.MAVLINK_MSG_ID_MISSION_CURRENT:
+        return mission_current(st) if vs is not None else None
+    if vs is None:
+        return None
+    if mid == m.MAVLINK_MSG_ID_VFR_HUD:      # no airspeed sensor: ground speed in both fields
+        gs = abs(vs.xd_mps)
+        hdg = int(round(home.heading_deg + (180.0 if vs.xd_mps < -0.1 else 0.0))) % 360
+        throttle = int(round(50.0 * (st.left + st.right))) if st.armed else 0
+        return m.MAVLink_vfr_hud_message(gs, gs, hdg, throttle, home.alt_m + vs.z_m, vs.zd_mps)
+    if mid == m.MAVLINK_MSG_ID_ATTITUDE:
+        return m.MAVLink_attitude_message(tb, 0.0, vs.th_rad, math.radians(home.heading_deg), 0.0, vs.thd_radps, 0.0)
+    n, e, d = home.vel_to_ned(vs.x_m, vs.z_m)   # position: the same rotation as velocity
+    vn, ve, vd = home.vel_to_ned(vs.xd_mps, vs.zd_mps)
+    if mid == m.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+        return m.MAVLink_local_position_ned_message(tb, n, e, d, vn, ve, vd)
+    if mid == m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+        lat, lon, alt = home.to_global(vs.x_m, vs.z_m)
+        hdg = int(round(home.heading_deg % 360.0 * 100)) % 36000
+        return m.MAVLink_global_position_int_message(tb, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                                     int(round(alt * 1000)), int(round(vs.z_m * 1000)),
+                                                     int(round(vn * 100)), int(round(ve * 100)),
+                                                     int(round(vd * 100)), hdg)
+    return None
