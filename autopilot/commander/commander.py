@@ -15,6 +15,7 @@ live here too: ``GcsLost`` (``COM_GCSL_ACT``) and ``OffboardLost``, sent by the 
 times the silence.
 
 Events are ``messages.Event`` values, collected in ``events`` (the core drains them each tick).
+The mission stepper (items, acceptance, hold times) is in ``executor.py``.
 
 Landing is detected when the estimate is within ``0.5 m`` of the ground, its vertical speed
 below ``0.3 m/s``, and the reference already below the vehicle, for one second: the vehicle is
@@ -22,7 +23,6 @@ pushing into the ground and not moving (PX4's land detector asks the same of thr
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 
 from ..control.interface import Reference
@@ -30,6 +30,7 @@ from .. import params as P
 from .. import messages as C
 from ..messages import EventKind as K, Event, Verdict
 from ..planning.reference import Descent, Hold, MinJerk, PaperCircle
+from .executor import MissionExecutor
 
 from tandem_common.modes import HOLD, LAND, LANDED, MISSION, OFFBOARD, REFERENCE, RTL, STANDBY, TAKEOFF, Mode  # noqa: F401
 
@@ -103,7 +104,7 @@ class Setpoints:
 
 
 @dataclass
-class Commander:
+class Commander(MissionExecutor):
     params: P.ParamStore
     plan: StartPlan = field(default_factory=StartPlan)
     reference: object | None = None           # a built-in reference (PaperCircle, Setpoints)
@@ -169,114 +170,6 @@ class Commander:
         if isinstance(ref, PaperCircle):
             ref = PaperCircle(ref.center_x_m, ref.center_z_m, ref.T1_s, ref.T2_s, t_s, ref.radius_m, ref.wobble_m)
         self._set_mode(t_s, REFERENCE, ref)
-
-    # -- the mission: point to point on minimum-jerk segments (the planner will replace them) -------
-    def set_mission(self, items: list) -> None:
-        self.mission = list(items)
-        self.mission_index = 0
-        self.mission_state = "ready" if items else "none"
-
-    def start_mission(self, t_s: float, x: float, z: float, index: int | None = None) -> None:
-        if index is not None:
-            self.mission_index = index
-        if self.mission_index >= len(self.mission):   # a finished mission starts again from its first item
-            self.mission_index = 0
-        if self.mission_index == 0:                    # from the start: the cruise speed; a resume keeps it
-            self._speed = None
-        self.mission_state = "active"
-        self._target = None
-        self._set_mode(t_s, MISSION, Hold(x, z))
-        self._begin_item(t_s, x, z)
-
-    def cruise_speed(self) -> float:
-        """The mission's last DO_CHANGE_SPEED (or a ground station's), else NAV_CRUISE_SPEED."""
-        return self._speed or self.params["NAV_CRUISE_SPEED"]
-
-    def set_speed(self, speed_mps: float | None) -> None:
-        """MAV_CMD_DO_CHANGE_SPEED from a ground station (None: back to NAV_CRUISE_SPEED)."""
-        self._speed = speed_mps
-
-    def _fly_to(self, t_s: float, x: float, z: float, tx: float, tz: float, speed: float) -> None:
-        self._target = (tx, tz)
-        self._phase = "fly"
-        self.source = MinJerk.for_speed(x, z, tx, tz, t_s, speed)
-
-    def _begin_item(self, t_s: float, x: float, z: float) -> None:
-        from . import mission as MI
-        while self.mission_index < len(self.mission):
-            it = self.mission[self.mission_index]
-            cmd = it.raw.command
-            if cmd == MI.DO_CHANGE_SPEED:
-                sp = it.raw.params[1]
-                self._speed = None if sp == -1 else sp
-                self._reach(t_s)
-                continue
-            if cmd in MI.PASSED_OVER:
-                self._event(t_s, K.ITEM_PASSED_OVER, f"mission item {it.raw.seq}: command {cmd} passed over "
-                            f"(no {MI.PASSED_OVER[cmd]} on this vehicle)", seq=it.raw.seq, command=cmd)
-                self._reach(t_s)
-                continue
-            if cmd == MI.NAV_DELAY:     # hold where the last item left the vehicle
-                tx, tz = self._target if self._target is not None else (x, z)
-                self.source = Hold(tx, tz)
-                self._phase = "hold"
-                self._hold_until = t_s + it.raw.params[0]
-                self._reach(t_s)
-                return
-            if cmd == MI.NAV_RTL:
-                self._reach(t_s)
-                self.mission_state = "complete"
-                self.rtl(t_s, x, z)
-                return
-            if cmd == MI.NAV_TAKEOFF:
-                self._fly_to(t_s, x, z, x if it.x_m is None else it.x_m, it.z_m, self.params["NAV_TKO_SPEED"])
-                return
-            if cmd == MI.NAV_LAND:
-                tx = x if it.x_m is None else it.x_m
-                if abs(tx - x) > self._acceptance(it):
-                    self._fly_to(t_s, x, z, tx, z, self.cruise_speed())
-                else:
-                    self._phase = "land"
-                return
-            tx = x if it.x_m is None else it.x_m
-            self._fly_to(t_s, x, z, tx, it.z_m, self.cruise_speed())
-            return
-        self.mission_state = "complete"
-        self._event(t_s, K.MISSION_COMPLETE, "mission complete")
-        self.hold(t_s, x, z)
-
-    def _acceptance(self, it) -> float:
-        from . import mission as MI
-        r = it.raw.params[1] if it.raw.command == MI.NAV_WAYPOINT else 0.0
-        return r if r > 0.0 else self.params["NAV_ACC_RAD"]
-
-    def _reach(self, t_s: float) -> None:
-        seq = self.mission[self.mission_index].raw.seq
-        self.reached.append((t_s, seq))
-        self._event(t_s, K.ITEM_REACHED, f"mission item {seq} reached", seq=seq)
-        self.mission_index += 1
-
-    def _mission_step(self, t_s: float, x: float, z: float) -> None:
-        from . import mission as MI
-        if self._phase == "fly" and t_s >= self.source.t_end_s:
-            it = self.mission[self.mission_index]      # (in "hold" the index is already the next item's)
-            cmd = it.raw.command
-            tx, tz = self._target
-            if math.hypot(x - tx, z - tz) <= self._acceptance(it) or t_s >= self.source.t_end_s + 10.0:
-                if cmd == MI.NAV_LAND:
-                    self._phase = "land"
-                else:
-                    self._phase = "hold"
-                    self.source = Hold(tx, tz)
-                    hold = it.raw.params[0] if cmd in (MI.NAV_WAYPOINT, MI.NAV_LOITER_TIME) else 0.0
-                    self._hold_until = t_s + hold
-                    self._reach(t_s)
-        if self._phase == "land":
-            self._land_seq = self.mission[self.mission_index].raw.seq
-            self.land(t_s, x, z)
-            return
-        if self._phase == "hold" and t_s >= self._hold_until:
-            self._begin_item(t_s, x, z)
 
     def offboard(self, t_s: float, source) -> None:
         """Fly the ground station's setpoints (``source.sample(t)``, see messages.OffboardSetpoint)."""

@@ -1,0 +1,130 @@
+"""The mission stepper: the Commander's mission items flown one after another.
+
+``MissionExecutor`` is a part of the ``Commander`` (a base class: it flies through the
+commander's mode, trajectory source and events, and reads its state fields ``mission``,
+``mission_index``, ``mission_state``, ``reached``, ``_phase``, ``_hold_until``, ``_target``,
+``_land_seq``, ``_speed``). Point to point on minimum-jerk segments; an item is reached within its
+acceptance radius (``param2`` of a waypoint, else ``NAV_ACC_RAD``) once its segment has ended, or
+ten seconds after; then it holds for the item's hold time. ``DO_CHANGE_SPEED`` sets the cruise
+speed, payload and heading commands are passed over (and reported), ``NAV_DELAY`` holds,
+``NAV_RTL`` returns, ``NAV_LAND`` lands (reached on the ground). Past the last item: mission
+complete, hold.
+"""
+from __future__ import annotations
+
+import math
+
+from ..messages import EventKind as K
+from ..planning.reference import Hold, MinJerk
+from tandem_common.modes import MISSION
+
+
+class MissionExecutor:
+    # point to point on minimum-jerk segments (the planner will replace them)
+    def set_mission(self, items: list) -> None:
+        self.mission = list(items)
+        self.mission_index = 0
+        self.mission_state = "ready" if items else "none"
+
+    def start_mission(self, t_s: float, x: float, z: float, index: int | None = None) -> None:
+        if index is not None:
+            self.mission_index = index
+        if self.mission_index >= len(self.mission):   # a finished mission starts again from its first item
+            self.mission_index = 0
+        if self.mission_index == 0:                    # from the start: the cruise speed; a resume keeps it
+            self._speed = None
+        self.mission_state = "active"
+        self._target = None
+        self._set_mode(t_s, MISSION, Hold(x, z))
+        self._begin_item(t_s, x, z)
+
+    def cruise_speed(self) -> float:
+        """The mission's last DO_CHANGE_SPEED (or a ground station's), else NAV_CRUISE_SPEED."""
+        return self._speed or self.params["NAV_CRUISE_SPEED"]
+
+    def set_speed(self, speed_mps: float | None) -> None:
+        """MAV_CMD_DO_CHANGE_SPEED from a ground station (None: back to NAV_CRUISE_SPEED)."""
+        self._speed = speed_mps
+
+    def _fly_to(self, t_s: float, x: float, z: float, tx: float, tz: float, speed: float) -> None:
+        self._target = (tx, tz)
+        self._phase = "fly"
+        self.source = MinJerk.for_speed(x, z, tx, tz, t_s, speed)
+
+    def _begin_item(self, t_s: float, x: float, z: float) -> None:
+        from . import mission as MI
+        while self.mission_index < len(self.mission):
+            it = self.mission[self.mission_index]
+            cmd = it.raw.command
+            if cmd == MI.DO_CHANGE_SPEED:
+                sp = it.raw.params[1]
+                self._speed = None if sp == -1 else sp
+                self._reach(t_s)
+                continue
+            if cmd in MI.PASSED_OVER:
+                self._event(t_s, K.ITEM_PASSED_OVER, f"mission item {it.raw.seq}: command {cmd} passed over "
+                            f"(no {MI.PASSED_OVER[cmd]} on this vehicle)", seq=it.raw.seq, command=cmd)
+                self._reach(t_s)
+                continue
+            if cmd == MI.NAV_DELAY:     # hold where the last item left the vehicle
+                tx, tz = self._target if self._target is not None else (x, z)
+                self.source = Hold(tx, tz)
+                self._phase = "hold"
+                self._hold_until = t_s + it.raw.params[0]
+                self._reach(t_s)
+                return
+            if cmd == MI.NAV_RTL:
+                self._reach(t_s)
+                self.mission_state = "complete"
+                self.rtl(t_s, x, z)
+                return
+            if cmd == MI.NAV_TAKEOFF:
+                self._fly_to(t_s, x, z, x if it.x_m is None else it.x_m, it.z_m, self.params["NAV_TKO_SPEED"])
+                return
+            if cmd == MI.NAV_LAND:
+                tx = x if it.x_m is None else it.x_m
+                if abs(tx - x) > self._acceptance(it):
+                    self._fly_to(t_s, x, z, tx, z, self.cruise_speed())
+                else:
+                    self._phase = "land"
+                return
+            tx = x if it.x_m is None else it.x_m
+            self._fly_to(t_s, x, z, tx, it.z_m, self.cruise_speed())
+            return
+        self.mission_state = "complete"
+        self._event(t_s, K.MISSION_COMPLETE, "mission complete")
+        self.hold(t_s, x, z)
+
+    def _acceptance(self, it) -> float:
+        from . import mission as MI
+        r = it.raw.params[1] if it.raw.command == MI.NAV_WAYPOINT else 0.0
+        return r if r > 0.0 else self.params["NAV_ACC_RAD"]
+
+    def _reach(self, t_s: float) -> None:
+        seq = self.mission[self.mission_index].raw.seq
+        self.reached.append((t_s, seq))
+        self._event(t_s, K.ITEM_REACHED, f"mission item {seq} reached", seq=seq)
+        self.mission_index += 1
+
+    def _mission_step(self, t_s: float, x: float, z: float) -> None:
+        from . import mission as MI
+        if self._phase == "fly" and t_s >= self.source.t_end_s:
+            it = self.mission[self.mission_index]      # (in "hold" the index is already the next item's)
+            cmd = it.raw.command
+            tx, tz = self._target
+            if math.hypot(x - tx, z - tz) <= self._acceptance(it) or t_s >= self.source.t_end_s + 10.0:
+                if cmd == MI.NAV_LAND:
+                    self._phase = "land"
+                else:
+                    self._phase = "hold"
+                    self.source = Hold(tx, tz)
+                    hold = it.raw.params[0] if cmd in (MI.NAV_WAYPOINT, MI.NAV_LOITER_TIME) else 0.0
+                    self._hold_until = t_s + hold
+                    self._reach(t_s)
+        if self._phase == "land":
+            self._land_seq = self.mission[self.mission_index].raw.seq
+            self.land(t_s, x, z)
+            return
+        if self._phase == "hold" and t_s >= self._hold_until:
+            self._begin_item(t_s, x, z)
+
