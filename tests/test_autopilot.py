@@ -12,6 +12,7 @@ from autopilot.messages import EventKind, SensorFrame
 from tandem_common.geo import PlaneFrame, pitch_from_quaternion
 from autopilot.link.mav import FastDecoder, mavlink, new_parser, pack, parse_datagram
 from autopilot.planning.reference import Descent, MinJerk, PaperCircle
+from tandem_common.modes import Mode
 
 
 def test_parameters_are_declared_once_with_mavlink_names():
@@ -165,3 +166,87 @@ def test_a_non_finite_state_never_reaches_the_rotors():
     assert "non-finite" in res.events[0].text
     out = ap.tick(SensorFrame(8000, 0.0, 0.0, -9.81, None, (), good)).output   # and recovers
     assert ap.faults == 1 and math.isfinite(out.left)
+
+
+def _hover_frames(ap, vehicle, t0_us, n, z_m=10.0):
+    """Run ``n`` ticks on truth at height ``z_m``, handing over the commands the handle took."""
+    st = VehicleState(0.0, z_m, 0.0, 0.0, 0.0, 0.0)
+    res = None
+    events = []
+    for k in range(n):
+        res = ap.tick(SensorFrame(t0_us + 4000 * k, 0.0, 0.0, -9.81, None, (), st), vehicle.take())
+        events.extend(res.events)
+    return res, events
+
+
+def test_commands_are_checked_at_once_and_carried_out_at_the_next_tick():
+    from autopilot import messages as C
+    ap = Autopilot(P.ParamStore({"COM_ARM_EKF": 0}), StartPlan(), None, "truth", (0.0, 10.0, 0.0, 0.0, 0.0))
+    vehicle = ap.handle()
+    assert vehicle.status.pre_arm_failure.startswith("no sensor data")
+    v = vehicle.submit(C.Arm())
+    assert not v.accepted and v.text.startswith("arming refused: no sensor data")
+    _hover_frames(ap, vehicle, 0, 1)
+    assert vehicle.submit(C.Takeoff(alt_m=900.0)).text.startswith("takeoff refused: altitude 900.0 m")
+    assert vehicle.submit(C.Arm()).accepted and not vehicle.status.armed     # accepted, not yet done
+    assert vehicle.submit(C.Arm()).text == "already armed"                    # the pending arm counts
+    assert vehicle.submit(C.Hold()).text == "hold refused: not flying"
+    assert not vehicle.tasked()
+    assert vehicle.submit(C.Takeoff(alt_m=12.0)).accepted and vehicle.tasked()
+    res, events = _hover_frames(ap, vehicle, 4000, 1)
+    assert res.status.armed and res.status.mode == Mode.TAKEOFF and res.status.airborne
+    assert [e.kind for e in events] == [EventKind.ARMED, EventKind.MODE_CHANGE, EventKind.MODE_CHANGE]
+    assert events[-1].fields == {"from": "LANDED", "to": "TAKEOFF"} and events[-1].text == "mode LANDED -> TAKEOFF"
+    assert not vehicle.submit(C.SetCurrent(3)).accepted                       # no mission
+    assert vehicle.submit(C.Disarm()).text == "disarm refused: in flight (land first, or force)"
+
+
+@pytest.mark.parametrize("act, mode, text", [(0, Mode.HOLD, "ground station lost"),
+                                             (2, Mode.RTL, "ground station lost: rtl"),
+                                             (3, Mode.LAND, "ground station lost: land")])
+def test_ground_station_loss_is_the_commanders_reaction(act, mode, text):
+    from autopilot import messages as C
+    ap = Autopilot(P.ParamStore({"COM_GCSL_ACT": act}), StartPlan(arm_at_s=0.0), None, "truth",
+                   (0.0, 10.0, 0.0, 0.0, 0.0))
+    vehicle = ap.handle()
+    _hover_frames(ap, vehicle, 0, 2)
+    assert vehicle.status.mode == Mode.HOLD
+    assert vehicle.submit(C.GcsLost()).accepted
+    res, events = _hover_frames(ap, vehicle, 8000, 1)
+    assert res.status.mode == mode
+    fs = [e for e in events if e.kind == EventKind.FAILSAFE]
+    assert [e.text for e in fs] == [text] and fs[0].fields["trigger"] == "gcs_lost"
+    assert fs[0].t_s == pytest.approx(0.004)      # when it was detected: the tick before
+
+
+def test_offboard_loss_holds_and_a_setpoint_is_data_taken_at_once():
+    from autopilot import messages as C
+    ap = Autopilot(P.ParamStore(), StartPlan(arm_at_s=0.0), None, "truth", (0.0, 10.0, 0.0, 0.0, 0.0))
+    vehicle = ap.handle()
+    _hover_frames(ap, vehicle, 0, 2)
+    assert not vehicle.submit(C.Offboard(0.0)).accepted                       # no setpoint yet
+    vehicle.submit(C.OffboardSetpoint(x_m=2.0, z_m=12.0, here=(0.0, 10.0)))
+    assert vehicle.take() == ()                                               # applied, not queued
+    assert not vehicle.submit(C.Offboard(99.0)).accepted                      # too old
+    assert vehicle.submit(C.Offboard(0.1)).accepted
+    res, _ = _hover_frames(ap, vehicle, 8000, 1)
+    assert res.status.mode == Mode.OFFBOARD and res.output.reference.x_d_m == 2.0
+    vehicle.submit(C.OffboardLost())
+    res, events = _hover_frames(ap, vehicle, 12000, 1)
+    assert res.status.mode == Mode.HOLD
+    assert [e.text for e in events if e.kind == EventKind.FAILSAFE] == ["offboard setpoints lost: hold"]
+
+
+def test_hil_decoding_gives_a_typed_frame_and_gps_fixes_in_the_plane():
+    from autopilot.link.hil import decode
+    home = PlaneFrame(47.397742, 8.545594, 488.0, 0.0)
+    lat, lon, alt = home.to_global(12.0, 5.0)
+    msgs = [mavlink.MAVLink_hil_gps_message(4, 3, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
+                                            30, 40, 150, 100, 0, -50, 0, 10, 0, 0),
+            mavlink.MAVLink_hil_sensor_message(5, 0.1, 0.0, -9.8, 0, 0.02, 0, 0, 0, 0, 1013.1, 0, 490.0, 15.0, 0x800, 0)]
+    got = decode(msgs, home)
+    assert got.frame.t_us == 5 and got.frame.baro_alt_m == pytest.approx(2.0) and got.frame.truth is None
+    (g,) = got.gps
+    assert (g.x_m, g.z_m) == pytest.approx((12.0, 5.0), abs=0.01) and (g.xd_mps, g.zd_mps) == pytest.approx((1.0, 0.5))
+    assert (g.fix_type, g.eph, g.epv, g.vel_cmps, g.satellites) == (3, 30, 40, 150, 10) and not got.end
+    assert decode([mavlink.MAVLink_heartbeat_message(2, 0, 0, 0, mavlink.MAV_STATE_POWEROFF, 3)], home).end

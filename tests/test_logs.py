@@ -52,6 +52,11 @@ def test_every_channel_round_trips_and_validates_against_its_schema(step_run):
     # the project's own reader gives the same messages
     ap = Log(step_run["logs"]["autopilot"])
     assert ap.complete and len(ap.get("/autopilot/estimate")) == len(ap.times_ns["/autopilot/estimate"])
+    # every event twice: its text for Foxglove (foxglove.Log), typed for tools (tandem.Event)
+    evs = ap.get("/autopilot/events")
+    assert [e["text"] for e in evs] == [r["message"] for r in ap.get("/autopilot/log")]
+    assert {"armed", "mode_change"} <= {e["kind"] for e in evs}
+    assert all(e["fields"].keys() == {"from", "to"} for e in evs if e["kind"] == "mode_change")
 
 
 def test_scene_shows_the_scenario_obstacles(step_run):
