@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, replace
 
 from . import params as P
 from .commander.commander import LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
-from .control.interface import PlantModel, Reference, VehicleConstants, VehicleState
+from .control.interface import PlantModel, VehicleConstants, VehicleState
 from .control.variants import make_controller
 from .estimation.ekf import EkfParams, PlanarEkf
 from .messages import (Command, Event, EventKind, LandedState, SensorFrame, TickOutput, TickResult, Verdict,
