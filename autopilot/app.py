@@ -249,7 +249,7 @@ def run(args) -> int:
                 events.extend(result.events)
                 if gcs is not None:
                     gcs.post(result.events)
-            if not announced_ready and result.status.pre_arm_failure is None:
+            if not announced_ready and ap.pre_arm_failure() is None:
                 announced_ready = True
                 _say(f"ready to arm at t = {frame.t_us / 1e6:.1f} s")
                 if gcs is not None:           # in lockstep the simulator waits for this reply

@@ -232,6 +232,13 @@ class Autopilot:
             self._pre_arm_failure(health), self._gps, self.faults, self.controller_name, tasked)
 
     # -- ground-station requests ----------------------------------------------------------------
+    def pre_arm_failure(self) -> str | None:
+        """Why the vehicle may not arm now, or None (``status.pre_arm_failure`` without building
+        the whole status: the composition root asks after every tick until the vehicle is ready)."""
+        if self._status is not None:
+            return self._status.pre_arm_failure
+        return self._pre_arm_failure(self.ekf.health())
+
     def _pre_arm_failure(self, h) -> str | None:
         """Why the vehicle may not arm now, or None."""
         if self.last is None:
