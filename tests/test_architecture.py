@@ -116,7 +116,7 @@ def test_the_allowed_pymavlink_importers_exist_and_do_import_it():
     ("gcs_tools/fly.py", "from autopilot.params import CONTROLLERS\n", "gcs_tools imports autopilot.params"),
     ("simulator/app.py", "import autopilot.link.mav as m\n", "simulator imports autopilot.link.mav"),
     ("autopilot/app.py", "def f():\n    from simulator import scenario\n", "autopilot imports simulator"),
-    ("autopilot/commander/sequencer.py", "class A:\n    def f(self):\n        import simulator.scenario as s\n",
+    ("autopilot/commander/commander.py", "class A:\n    def f(self):\n        import simulator.scenario as s\n",
      "autopilot imports simulator.scenario"),
     ("autopilot/app.py", "import gcs_tools.client\n", "autopilot imports gcs_tools.client"),
     ("simulator/session.py", "from gcs_tools import scenario_plan\n", "simulator imports gcs_tools"),

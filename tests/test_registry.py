@@ -5,11 +5,12 @@ import math
 import pytest
 
 from autopilot import params as P
-from autopilot.commander.sequencer import StartPlan
+from autopilot.commander.commander import StartPlan
 from autopilot.control import registry
 from autopilot.control.interface import VehicleState
 from autopilot.control.variants import available_controllers, make_controller
-from autopilot.core import Autopilot, SensorFrame
+from autopilot.core import Autopilot
+from autopilot.messages import SensorFrame
 
 # registry parameters that are not controller gains (the estimator, navigation, the commander,
 # the links) and the one that picks the controller
@@ -132,7 +133,7 @@ def test_a_gain_set_in_flight_reaches_the_controller_at_the_next_tick(name, pnam
             ap.store.set(pname, value)
         if name == "full":
             ap.store.set("CTL_KTH_BAL", 0)      # so that CTL_K_TH is the k_th in use
-        out = ap.tick(SensorFrame(4000, 0.0, 0.0, -9.81, None, (), tilted))
+        out = ap.tick(SensorFrame(4000, 0.0, 0.0, -9.81, None, (), tilted)).output
         runs.append((ap, out))
     (ap0, out0), (ap1, out1) = runs
     assert getattr(ap1.ctl_params, field) == value != getattr(ap0.ctl_params, field)

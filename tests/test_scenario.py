@@ -86,7 +86,7 @@ def test_every_program_words_a_bad_number_the_same(tmp_path):
     """One check (tandem_common.validate.number) behind the scenario's fields, the autopilot's
     parameters and [start], and the ground station's mission items."""
     from autopilot import params as P
-    from autopilot.commander.sequencer import PlanError, parse_start
+    from autopilot.commander.commander import PlanError, parse_start
     from gcs_tools import scenario_plan as SP
     from tandem_common.validate import number
 
