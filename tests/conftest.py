@@ -1,9 +1,23 @@
-"""Shared fixtures: a running `tandem sitl` with a ground-station port of its own."""
+"""The test tiers, and the shared fixture: a running `tandem sitl` with a ground-station port of its own.
+
+Every test is marked by its folder: ``tests/closed_loop`` -> ``closed_loop``, ``tests/sitl`` ->
+``sitl``; ``tests/unit`` carries no mark. ``pytest -m "not sitl"`` runs the quick tiers.
+"""
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+TIERS = ("closed_loop", "sitl")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        tier = Path(str(item.fspath)).parent.name
+        if tier in TIERS:
+            item.add_marker(getattr(pytest.mark, tier))
 
 
 def free_udp_port() -> int:

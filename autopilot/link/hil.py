@@ -81,24 +81,48 @@ class HilStats:
         return dict(self.__dict__)
 
 
-class HilClient:
+class HilCodec:
+    """The HIL link's decoding of frames and encoding of replies, without a socket: ``HilClient``
+    adds the socket, and the tests' in-process lockstep harness uses this alone."""
+
+    def __init__(self, home: PlaneFrame, system_id: int = 1):
+        self.home = home
+        self.mav = new_parser(system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
+        self.stats = HilStats()
+        self._fast = FastDecoder([mavlink.MAVLink_hil_state_quaternion_message, mavlink.MAVLink_hil_gps_message,
+                                  mavlink.MAVLink_hil_sensor_message, mavlink.MAVLink_heartbeat_message])
+        self._act = mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * 16, 0, 0)
+
+    def decode_datagram(self, data: bytes) -> HilInput:
+        """One datagram from the simulator, decoded (the fast path for the three HIL messages)."""
+        self.stats.datagrams_in += 1
+        msgs = self._fast.decode(data)
+        if msgs is None:
+            msgs, bad = parse_datagram(self.mav, data)
+            self.stats.bad_packets += bad
+        return decode(msgs, self.home)
+
+    def actuators(self, time_usec: int, left: float, right: float, armed: bool) -> bytes:
+        a = self._act
+        a.time_usec = time_usec
+        a.controls = [left, right] + [0.0] * 14
+        a.mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+        return pack(self.mav, a)
+
+
+class HilClient(HilCodec):
     """``spin_s``: how long ``recv`` polls the socket before it blocks. Lockstep frames come back
     within a few hundred microseconds, and a blocked process takes tens of microseconds to wake
     on each of the two hops, so a short poll is what lets the two-process SITL run tens of times
     faster than real time; it costs the CPU time of the poll (0 turns it off)."""
 
     def __init__(self, host: str, port: int, home: PlaneFrame, system_id: int = 1, spin_s: float = 0.002):
+        super().__init__(home, system_id)
         self.sim = (host, port)
-        self.home = home
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
         self.sock.connect(self.sim)      # one peer: no address lookup per datagram
-        self.mav = new_parser(system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
-        self.stats = HilStats()
         self.spin_s = spin_s
-        self._fast = FastDecoder([mavlink.MAVLink_hil_state_quaternion_message, mavlink.MAVLink_hil_gps_message,
-                                  mavlink.MAVLink_hil_sensor_message, mavlink.MAVLink_heartbeat_message])
-        self._act = mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * 16, 0, 0)
 
     def hello(self) -> None:
         hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC,
@@ -155,19 +179,7 @@ class HilClient:
             return NOTHING
         if data is None:
             return None
-        self.stats.datagrams_in += 1
-        msgs = self._fast.decode(data)
-        if msgs is None:
-            msgs, bad = parse_datagram(self.mav, data)
-            self.stats.bad_packets += bad
-        return decode(msgs, self.home)
-
-    def actuators(self, time_usec: int, left: float, right: float, armed: bool) -> bytes:
-        a = self._act
-        a.time_usec = time_usec
-        a.controls = [left, right] + [0.0] * 14
-        a.mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-        return pack(self.mav, a)
+        return self.decode_datagram(data)
 
     def send(self, data: bytes) -> None:
         try:

@@ -9,7 +9,7 @@ import pytest
 from gcs_tools.fly import fly
 from gcs_tools.logs import Log
 
-STEP = str(Path(__file__).parent / "data" / "step.toml")
+STEP = str(Path(__file__).parent.parent / "data" / "step.toml")
 
 
 def _near(log, topic, t0, t1):

@@ -19,7 +19,7 @@ from gcs_tools.fly import fly
 from gcs_tools.logs import Log
 from simulator.log import SCHEMAS as SIM_SCHEMAS
 
-STEP = str(Path(__file__).parent / "data" / "step.toml")
+STEP = str(Path(__file__).parent.parent / "data" / "step.toml")
 
 
 @pytest.fixture(scope="module")

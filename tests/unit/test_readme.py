@@ -6,7 +6,7 @@ from pathlib import Path
 from autopilot import params
 from simulator import scenario
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parent.parent.parent
 README = ROOT / "README.md"
 DOCS = ROOT / "docs"
 TEST_COMMAND = ".venv/bin/python -m pytest -q"

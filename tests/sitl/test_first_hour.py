@@ -17,7 +17,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from gcs_tools.sitl import instance_ports  # noqa: E402
 
-MISSION = str(Path(__file__).parent.parent / "examples" / "mission.waypoints")
+MISSION = str(Path(__file__).parent.parent.parent / "examples" / "mission.waypoints")
 
 
 def _free(port: int, host: str = "127.0.0.1") -> bool:
@@ -161,7 +161,7 @@ def test_a_held_port_is_named_with_the_way_out(tmp_path, which):
 
 # -- runs: exit codes, failed runs, the controller that flew -------------------------------------------
 
-STEP = str(Path(__file__).parent / "data" / "step.toml")
+STEP = str(Path(__file__).parent.parent / "data" / "step.toml")
 MINI = """
 [scenario]
 name = "mini-mission"
@@ -254,7 +254,7 @@ def test_figures_and_compare_name_the_controller_that_flew_and_ground_legs_have_
 
 # -- benchmarks: a missed target is a failure -------------------------------------------------------
 
-BENCH = Path(__file__).parent.parent / "bench"
+BENCH = Path(__file__).parent.parent.parent / "bench"
 
 
 def test_bench_mission_upload_prints_progress_and_fails_on_a_missed_target(tmp_path):

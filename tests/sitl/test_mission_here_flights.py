@@ -1,8 +1,8 @@
 """Latitude/longitude 0/0 (ArduPilot, MAVProxy) or NaN (PX4) in a take-off, land or loiter item
 mean "where the vehicle is when the item starts"; in a waypoint they are refused, and why.
 
-The validation on its own, then a WPL 110 file flown over real UDP: take off and land where the
-vehicle is, at home and away from it."""
+A WPL 110 file flown over real UDP: take off and land where the vehicle is, at home and away
+from it (the validation on its own is in unit/test_mission_here.py)."""
 import math
 import os
 import time
@@ -29,68 +29,6 @@ def lat_of(x_m):
 
 def raw(cmd, lat, lon, alt, frame=MI.F_GLOBAL_REL, p1=0.0, seq=0):
     return MI.RawItem(seq, frame, cmd, 0, 1, (p1, 0.0, 0.0, 0.0), lat, lon, alt)
-
-
-# -- validate_list ----------------------------------------------------------------------------
-
-HERE = [(0.0, 0.0), (math.nan, math.nan), (math.nan, 0.0)]
-KINDS = [(MI.NAV_TAKEOFF, 4.0), (MI.NAV_LAND, 0.0), (MI.NAV_LOITER_TIME, 5.0)]
-
-
-@pytest.mark.parametrize("lat, lon", HERE)
-@pytest.mark.parametrize("cmd, alt", KINDS)
-@pytest.mark.parametrize("frame, alt_offset", [(MI.F_GLOBAL_REL, 0.0), (MI.F_GLOBAL_REL_INT, 0.0),
-                                               (MI.F_GLOBAL, HOME_ALT), (MI.F_GLOBAL_INT, HOME_ALT)])
-def test_zero_or_nan_position_means_here_for_takeoff_land_and_loiter(lat, lon, cmd, alt, frame, alt_offset):
-    items = MI.validate_list(MI.MISSION, [raw(cmd, lat, lon, alt + alt_offset, frame, p1=2.0)], HOME, 2.0)
-    assert len(items) == 1
-    assert items[0].x_m is None                        # the commander's "where the vehicle is"
-    assert items[0].z_m == pytest.approx(alt)          # the altitude still counts (AMSL or above home)
-
-
-@pytest.mark.parametrize("lat, lon", HERE)
-def test_a_whole_mission_with_here_items_validates(lat, lon):
-    raws = [raw(MI.NAV_TAKEOFF, lat, lon, 4.0, seq=0),
-            raw(MI.NAV_WAYPOINT, lat_of(6.0), HOME_LON, 4.0, seq=1),
-            raw(MI.NAV_LOITER_TIME, lat, lon, 5.0, p1=1.0, seq=2),
-            raw(MI.NAV_RTL, lat, lon, 0.0, seq=3),
-            raw(MI.NAV_LAND, lat, lon, 0.0, seq=4)]
-    items = MI.validate_list(MI.MISSION, raws, HOME, 2.0)
-    assert [it.x_m is None for it in items] == [True, False, True, True, True]
-    assert items[1].x_m == pytest.approx(6.0)
-    assert MI.startable(items, on_ground=True) is None
-
-
-@pytest.mark.parametrize("lat, lon", HERE)
-@pytest.mark.parametrize("frame", [MI.F_GLOBAL_REL, MI.F_GLOBAL_INT])
-def test_a_waypoint_at_zero_or_nan_is_refused_and_says_why(lat, lon, frame):
-    with pytest.raises(MI.ItemError) as e:
-        MI.validate_list(MI.MISSION, [raw(MI.NAV_TAKEOFF, 0.0, 0.0, 4.0, seq=0),
-                                      raw(MI.NAV_WAYPOINT, lat, lon, 5.0, frame, seq=1)], HOME, 2.0)
-    assert e.value.result == MI.INVALID_PARAM5_X
-    assert str(e.value).startswith("item 1: ") and HERE_TEXT in str(e.value)
-
-
-def test_here_still_needs_a_takeoff_altitude():
-    with pytest.raises(MI.ItemError) as e:
-        MI.validate_list(MI.MISSION, [raw(MI.NAV_TAKEOFF, 0.0, 0.0, math.nan)], HOME, 2.0)
-    assert e.value.result == MI.INVALID_PARAM7 and "no altitude" in str(e.value)
-    with pytest.raises(MI.ItemError) as e:
-        MI.validate_list(MI.MISSION, [raw(MI.NAV_TAKEOFF, 0.0, 0.0, 0.1)], HOME, 2.0)
-    assert "take-off altitude 0.1 m" in str(e.value)
-
-
-def test_only_both_zero_is_here_and_not_in_local_frames_fences_or_rally_points():
-    with pytest.raises(MI.ItemError) as e:           # longitude 0 alone: a real place, far off the plane
-        MI.validate_list(MI.MISSION, [raw(MI.NAV_TAKEOFF, HOME_LAT, 0.0, 4.0)], HOME, 2.0)
-    assert e.value.result == MI.INVALID_PARAM6_Y and "off the flight plane" in str(e.value)
-    local = MI.validate_list(MI.MISSION, [raw(MI.NAV_LAND, 0.0, 0.0, 0.0, MI.F_LOCAL_NED)], HOME, 2.0)
-    assert local[0].x_m == 0.0                       # LOCAL_NED 0, 0 is home itself
-    with pytest.raises(MI.ItemError, match="off the flight plane"):
-        MI.validate_list(MI.RALLY, [raw(MI.RALLY_POINT, 0.0, 0.0, 10.0)], HOME, 2.0)
-    with pytest.raises(MI.ItemError, match="off the flight plane"):
-        MI.validate_list(MI.FENCE, [MI.RawItem(0, 3, MI.FENCE_CIRCLE_EX, 0, 1, (2.0, 0, 0, 0), 0.0, 0.0, 5.0)],
-                         HOME, 2.0)
 
 
 # -- a WPL 110 file flown over real UDP ---------------------------------------------------------
@@ -143,10 +81,11 @@ def _fly(v, n_items, timeout_s=60.0):
 
 def test_wpl_file_with_takeoff_and_land_at_zero_flies_from_and_to_where_the_vehicle_is(vehicle, tmp_path):
     v = vehicle
-    # take off here to 4 m, 6 m ahead at 4 m, loiter here 1 s at 5 m, land here
+    # take off here to 4 m, 6 m ahead at 4 m, loiter here 5 s at 5 m (long enough for the track, sampled
+    # at 50 Hz of wall time while lockstep runs some 20 times faster, to see it), land here
     rows = [(22, 0.0, 0.0, 0.0, 4.0),
             (16, 0.0, lat_of(6.0), HOME_LON, 4.0),
-            (19, 1.0, 0.0, 0.0, 5.0),
+            (19, 5.0, 0.0, 0.0, 5.0),
             (21, 0.0, 0.0, 0.0, 0.0)]
     items = MF.load(wpl(tmp_path / "here.waypoints", rows))[MF.MISSION]
     assert [(it.x, it.y) for it in items if it.command != 16] == [(0.0, 0.0)] * 3
