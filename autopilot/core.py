@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, replace
 
 from . import params as P
 from .commander.commander import LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
-from .control.interface import PlantModel, VehicleState
+from .control.interface import VehicleState
 from .control import registry
 from .estimation.ekf import EkfParams, PlanarEkf
 from .messages import (Command, Event, EventKind, LandedState, SensorFrame, TickOutput, TickResult, Verdict,
@@ -50,11 +50,6 @@ def ekf_params(store: P.ParamStore) -> EkfParams:
         gate_probability=store["EKF_GATE_PROB"],
         delay_compensation=bool(store["EKF_DELAY_COMP"]),
     )
-
-
-def nominal_model(store: P.ParamStore) -> PlantModel:
-    return PlantModel(m_kg=store["VEH_MASS"], m_p_kg=store["VEH_PAY_MASS"], l_p_m=store["VEH_PAY_ARM"],
-                      c_t=store["VEH_CT"], c_d_kgpm=store["VEH_CD"], l_m=store["VEH_ARM_L"], g_mps2=store["VEH_GRAVITY"])
 
 
 def controller_params(name: str, ctl, store: P.ParamStore):
@@ -251,7 +246,7 @@ class Autopilot:
         """Level, nominal hover thrust in the air; nothing on (or near) the ground."""
         if vs is not None and vs.z_m < 0.3:
             return 0.0
-        m = nominal_model(self.store)
+        m = registry.plant_model(self.store)
         return min((m.m_kg + m.m_p_kg) * m.g_mps2 / (2.0 * m.c_t) / self._tmax, 1.0)
 
 
