@@ -41,8 +41,11 @@ def _say(msg: str) -> None:
     print(f"tandem-autopilot: {msg}", file=sys.stderr, flush=True)
 
 
-class _Stop(Exception):
-    pass
+class _Stop(BaseException):
+    """SIGINT or SIGTERM. A ``BaseException``, as ``KeyboardInterrupt`` is: the ground-station
+    link's guard around each message (``except Exception``, so that a bad message never stops the
+    autopilot) must not swallow it. That guard used to catch it when the signal came while a
+    message was being handled, and the process ran on until its parent gave up on it."""
 
 
 def _on_signal(signum, frame):
@@ -146,6 +149,19 @@ def _hold_for_ground_station(vehicle: VehicleHandle, gcs, hold_s: float) -> floa
 
 
 def run(args) -> int:
+    """The session; SIGINT and SIGTERM stop it cleanly from the start (set-up included)."""
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _run(args)
+    except _Stop:                         # before the session (reading the scenario, opening the links)
+        _say("stopped by signal before the session started")
+        return EXIT_OK
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _run(args) -> int:
     try:
         ap, home, meta = _configure(args)
     except (ValueError, KeyError) as e:   # ScenarioError is a ValueError
@@ -192,7 +208,6 @@ def run(args) -> int:
     reply = b""
     pending_gps: list = []
     events: list = []
-    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     wall0 = time.perf_counter()
     held_s = 0.0
     was_armed = False
@@ -263,8 +278,8 @@ def run(args) -> int:
     except _Stop:
         outcome = "stopped by signal"
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        for s in (signal.SIGINT, signal.SIGTERM):    # the session is over: the summary and the log
+            signal.signal(s, signal.SIG_IGN)         # are written whole (SIGKILL still stops it)
         link.close()
         if gcs is not None:
             gcs.close()
