@@ -3,7 +3,8 @@
 ``PARAM_REQUEST_LIST`` queues every parameter (sent paced, twenty ``PARAM_VALUE`` s per service
 call), ``PARAM_REQUEST_READ`` answers one (by index or name), ``PARAM_SET`` sets one and answers
 with the value now in force, also after a refusal (a ``STATUSTEXT`` says why: unknown name, out of
-range, read at start-up only, ``CTL_TYPE`` while armed).
+range, read at start-up only, ``CTL_TYPE`` while armed). Names are matched in any case (``mpc_xy_vel_max``
+is ``MPC_XY_VEL_MAX``), as MAVProxy does client side, and answered with the registry's spelling.
 """
 from __future__ import annotations
 
@@ -19,8 +20,13 @@ def _index(name: str) -> int:
 
 
 def _name(msg) -> str:
+    """The parameter a message names, in the registry's spelling when one matches in any case."""
     name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-    return name.rstrip("\x00")
+    name = name.rstrip("\x00")
+    return name if name in P.BY_NAME else _UPPER.get(name.upper(), name)
+
+
+_UPPER = {name.upper(): name for name in P.BY_NAME}
 
 
 class ParamProto:
