@@ -43,8 +43,9 @@ def _main_sub(custom_mode: int) -> tuple[int, int]:
 # custom-mode layout (main, sub), from the vehicle's own vocabulary
 MODES = {name: _main_sub(M.REPORTED[mode]) for name, mode in M.NAMES.items()}
 # what the vehicle reports: PX4 (main, sub) -> Mode; AUTO.READY is STANDBY when disarmed and LANDED
-# when armed on the ground; AUTO.MISSION is MISSION (a built-in REFERENCE reports it too)
-MODE_NAMES = {_main_sub(M.REPORTED[mode]): mode for mode in (M.TAKEOFF, M.HOLD, M.MISSION, M.RTL, M.LAND, M.OFFBOARD)}
+# when armed on the ground; a built-in REFERENCE has its own (AUTO, external sub-mode 11)
+MODE_NAMES = {_main_sub(M.REPORTED[mode]): mode
+              for mode in (M.TAKEOFF, M.HOLD, M.REFERENCE, M.MISSION, M.RTL, M.LAND, M.OFFBOARD)}
 
 
 class ClientError(RuntimeError):

@@ -42,7 +42,7 @@ def _command(conn, cmd, *params, confirmation=0, target=1):
 
 def test_heartbeat_and_identity(sitl):
     conn, _, hb = sitl
-    assert hb.type == m.MAV_TYPE_QUADROTOR and hb.autopilot == m.MAV_AUTOPILOT_GENERIC
+    assert hb.type == m.MAV_TYPE_QUADROTOR and hb.autopilot == m.MAV_AUTOPILOT_PX4   # see modes.py
     assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == m.MAV_COMP_ID_AUTOPILOT1
     assert hb.base_mode & m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not hb.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED
     assert (hb.custom_mode >> 16) & 0xFF == 4                      # PX4 layout: AUTO

@@ -6,7 +6,7 @@ the test reads what it prints; it connects to the port the vehicle answers on
 port the vehicle sends to (`--gcs`), so what the vehicle did is checked from the vehicle's own
 messages, not from MAVProxy's account of them. Covered: the connection and the parameter download,
 `param set` / `param show` / `param fetch` and a refused set, `wp load` of a QGC WPL 110 file, `wp
-list` and `wp save` compared item by item with the file, `arm throttle`, `mode auto` and the
+list` and `wp save` compared item by item with the file, `arm throttle`, `long MISSION_START` and the
 mission flown to its landing and the vehicle's own disarm; and the one-line form `mavproxy.py
 --non-interactive --cmd="wp load FILE"`.
 """
@@ -359,8 +359,10 @@ def test_mavproxy_wp_load_list_save_arm_fly_the_mission_and_land(session, monito
     assert mon.wait("HEARTBEAT", lambda h: h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED, 10, k) is not None
 
     k = mon.rec.mark()
-    mark = session.send("mode auto")                      # DO_SET_MODE 3, ArduCopter's AUTO: the mission
-    session.expect(r"Got COMMAND_ACK: DO_SET_MODE: ACCEPTED", mark)
+    # the vehicle says MAV_AUTOPILOT_PX4: MAVProxy's `mode NAME` fails for PX4 in pymavlink (its
+    # table's tuples), so the mission is started as a command
+    mark = session.send("long MISSION_START")
+    session.expect(r"Got COMMAND_ACK: MISSION_START: ACCEPTED", mark)
     session.expect(r"AP: mode LANDED -> MISSION", mark)
     reached = []
     end = time.monotonic() + 90

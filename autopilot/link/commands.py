@@ -38,6 +38,7 @@ class LinkRequest:
     kind: str                     # "message", "capabilities", "interval"
     message_id: int = -1
     interval_us: float = 0.0
+    index: int = 0                # REQUEST_MESSAGE param2 (AVAILABLE_MODES: 0 every mode, else the mode's index)
 
 
 ACCEPTED = Reply(m.MAV_RESULT_ACCEPTED)
@@ -111,9 +112,11 @@ def _change_speed(p, msg, is_int, home, ctx):
 
 def _set_mode(p, msg, is_int, home, ctx):
     main, sub = _int(p[1]), _int(p[2])
-    # PX4 (main, sub) when a sub mode is given or the base mode carries the armed flag (MAVSDK
-    # sends 1|128 when armed); otherwise an ArduCopter number (pymavlink and MAVProxy send 1)
-    px4_style = sub != 0 or (_int(p[0]) & m.MAV_MODE_FLAG_SAFETY_ARMED)
+    # PX4 (main, sub) when a sub mode is given or the base mode carries a flag besides
+    # CUSTOM_MODE_ENABLED (MAVSDK sends 1|128 when armed; pymavlink's and MAVProxy's PX4 table,
+    # used since the vehicle says MAV_AUTOPILOT_PX4, sends e.g. 81 for POSCTL, 29 for OFFBOARD);
+    # otherwise an ArduCopter number (pymavlink's set_mode_apm sends 1)
+    px4_style = sub != 0 or (_int(p[0]) & ~m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
     return mode_command(M.px4(main, sub) if px4_style else main, ctx)
 
 
@@ -136,7 +139,7 @@ DECODERS = {
     m.MAV_CMD_MISSION_START: lambda *a: C.MissionStart(),
     m.MAV_CMD_DO_SET_MISSION_CURRENT: lambda p, *a: C.SetCurrent(_int(p[0], -1)),
     m.MAV_CMD_DO_SET_MODE: _set_mode,
-    m.MAV_CMD_REQUEST_MESSAGE: lambda p, *a: LinkRequest("message", _int(p[0], -1)),
+    m.MAV_CMD_REQUEST_MESSAGE: lambda p, *a: LinkRequest("message", _int(p[0], -1), index=_int(p[1])),
     m.MAV_CMD_REQUEST_PROTOCOL_VERSION: lambda *a: LinkRequest("message", MAVLINK_MSG_ID_PROTOCOL_VERSION),
     m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda *a: LinkRequest("capabilities"),
     m.MAV_CMD_SET_MESSAGE_INTERVAL: _interval,

@@ -20,6 +20,11 @@ submit commands, the latest status, the parameter store), never the core.
 and max 200, min 200), as QGroundControl asks before it settles on MAVLink 2. MAVLink FTP is
 answered with NAKs (not served). Messages for another system id are ignored, as MAVLink routing
 says.
+
+The standard-modes messages (not in pymavlink's common dialect either, declared in ``link/mav.py``):
+``CURRENT_MODE`` (436) is streamed at 1 Hz and sent at once on each mode change;
+``AVAILABLE_MODES`` (435) answers ``MAV_CMD_REQUEST_MESSAGE(435, index)``, every mode for index 0.
+Mode numbers and names: ``tandem_common/modes.py``.
 """
 from __future__ import annotations
 
@@ -32,8 +37,8 @@ from dataclasses import dataclass
 from .. import messages as C
 from . import commands as CMD
 from . import telemetry as T
-from .mav import (MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message, mavlink, new_parser, pack,
-                  parse_datagram)
+from .mav import (MAVLINK_MSG_ID_AVAILABLE_MODES, MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message,
+                  mavlink, new_parser, pack, parse_datagram)
 from .mission_proto import MissionProto
 from .param_proto import ParamProto
 from .telemetry import DEFAULT_INTERVALS
@@ -99,6 +104,7 @@ class GcsLink:
         self.gcs_lost = False
         self.setpoint_wall_s = -1e9    # when the last offboard setpoint came (monotonic)
         self._boot = time.monotonic()
+        self._mode_sent = None         # the mode the last CURRENT_MODE said (one more at each change)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -136,6 +142,9 @@ class GcsLink:
         now = time.monotonic() if now_s is None else now_s
         self.poll()
         st = self.vehicle.status
+        if st.mode != self._mode_sent:
+            self._mode_sent = st.mode
+            self._send(T.current_mode(st.mode))
         for mid, period in self.intervals.items():
             if period <= 0.0:
                 continue
@@ -344,10 +353,15 @@ class GcsLink:
             self.intervals[mid] = DEFAULT_INTERVALS[mid] if us == 0 else (0.0 if us < 0 else us / 1e6)
             self._next[mid] = 0.0        # the new rate from now, not after the old period
             return m.MAV_RESULT_ACCEPTED
-        return self._request_message(req.message_id)
+        return self._request_message(req.message_id, req.index)
 
-    def _request_message(self, mid: int) -> int:
-        if mid == m.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+    def _request_message(self, mid: int, index: int = 0) -> int:
+        if mid == MAVLINK_MSG_ID_AVAILABLE_MODES:
+            modes = T.available_modes(index)
+            if not modes:
+                return self._refuse(f"AVAILABLE_MODES: no mode {index} (1 to {len(T.available_modes())}, or 0 for every mode)")
+            self._after_ack.extend(modes)
+        elif mid == m.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             self._after_ack.append(self._autopilot_version())
         elif mid == MAVLINK_MSG_ID_PROTOCOL_VERSION:
             self._after_ack.append(MAVLink_protocol_version_message(200, 200, 200))

@@ -5,6 +5,11 @@ call), ``PARAM_REQUEST_READ`` answers one (by index or name), ``PARAM_SET`` sets
 with the value now in force, also after a refusal (a ``STATUSTEXT`` says why: unknown name, out of
 range, read at start-up only, ``CTL_TYPE`` while armed). Names are matched in any case (``mpc_xy_vel_max``
 is ``MPC_XY_VEL_MAX``), as MAVProxy does client side, and answered with the registry's spelling.
+
+``PX4_ALIASES``: the few PX4 parameters a PX4 ground station sets by name for the vehicle's
+behaviour (MAVSDK's ``set_takeoff_altitude`` is ``MIS_TAKEOFF_ALT``, since the vehicle says
+``MAV_AUTOPILOT_PX4``) are read and set as the registry's parameter that does that job, answered
+under the name asked for. They are not listed (``PARAM_REQUEST_LIST``): each is one registry entry.
 """
 from __future__ import annotations
 
@@ -19,11 +24,26 @@ def _index(name: str) -> int:
     return [p.name for p in P.PARAMS].index(name)
 
 
-def _name(msg) -> str:
-    """The parameter a message names, in the registry's spelling when one matches in any case."""
+PX4_ALIASES = {"MIS_TAKEOFF_ALT": "NAV_TKO_ALT", "RTL_RETURN_ALT": "NAV_RTL_ALT", "MPC_XY_CRUISE": "NAV_CRUISE_SPEED"}
+
+
+def _asked(msg) -> str:
     name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-    name = name.rstrip("\x00")
-    return name if name in P.BY_NAME else _UPPER.get(name.upper(), name)
+    return name.rstrip("\x00")
+
+
+def _name(msg) -> str:
+    """The parameter a message names, in the registry's spelling when one matches in any case
+    (a PX4 alias: the registry's parameter it stands for)."""
+    name = _asked(msg)
+    name = name if name in P.BY_NAME else _UPPER.get(name.upper(), name)
+    return PX4_ALIASES.get(name.upper(), name)
+
+
+def _reply_name(msg, name: str) -> str | None:
+    """The name to answer under: the alias asked for, else None (the registry's)."""
+    asked = _asked(msg).upper()
+    return asked if asked in PX4_ALIASES else None
 
 
 _UPPER = {name.upper(): name for name in P.BY_NAME}
@@ -35,9 +55,9 @@ class ParamProto:
         self.vehicle = vehicle             # the VehicleHandle: its params and status
         self.queue: list[int] = []
 
-    def send(self, idx: int, to=None) -> None:
+    def send(self, idx: int, to=None, as_name: str | None = None) -> None:
         p = P.PARAMS[idx]
-        self.gcs._send(m.MAVLink_param_value_message(p.name.encode(), float(self.vehicle.params[p.name]),
+        self.gcs._send(m.MAVLink_param_value_message((as_name or p.name).encode(), float(self.vehicle.params[p.name]),
                                                      _param_type(p), len(P.PARAMS), idx), to)
 
     def service(self) -> None:
@@ -55,6 +75,9 @@ class ParamProto:
                 self.gcs.statustext(f"PARAM_REQUEST_READ: no parameter {name!r}", "warning")
                 return
             idx = _index(name)
+            if 0 <= idx < len(P.PARAMS):
+                self.send(idx, addr, _reply_name(msg, name))
+            return
         if 0 <= idx < len(P.PARAMS):
             self.send(idx, addr)
 
@@ -66,16 +89,17 @@ class ParamProto:
             self.gcs.statustext(f"PARAM_SET refused: no parameter {name!r}", "warning")
             return
         idx = _index(name)
+        as_name = _reply_name(msg, name)
         if name in P.BOOT_ONLY:
             stats.params_refused += 1
             self.gcs.statustext(f"PARAM_SET refused: {name} is read at start-up only (give it with --param or in the scenario)",
                                 "warning")
-            self.send(idx)
+            self.send(idx, None, as_name)
             return
         if name == "CTL_TYPE" and self.vehicle.status.armed:
             stats.params_refused += 1
             self.gcs.statustext("PARAM_SET refused: CTL_TYPE cannot change while armed", "warning")
-            self.send(idx)
+            self.send(idx, None, as_name)
             return
         try:
             self.vehicle.params.set(name, msg.param_value)
@@ -83,4 +107,4 @@ class ParamProto:
         except P.ParamError as e:
             stats.params_refused += 1
             self.gcs.statustext(f"PARAM_SET refused: {e}", "warning")
-        self.send(idx)          # the value now in force, also after a refusal
+        self.send(idx, None, as_name)   # the value now in force, also after a refusal

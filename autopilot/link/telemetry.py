@@ -2,7 +2,9 @@
 
 Streamed: ``HEARTBEAT``, ``SYS_STATUS``, ``EXTENDED_SYS_STATE``, ``ATTITUDE``,
 ``LOCAL_POSITION_NED``, ``GLOBAL_POSITION_INT``, ``HOME_POSITION``, ``MISSION_CURRENT``,
-``GPS_RAW_INT``, ``VFR_HUD``, at PX4's normal rates (``DEFAULT_INTERVALS``, seconds).
+``GPS_RAW_INT``, ``VFR_HUD``, ``CURRENT_MODE`` (also at each mode change), at PX4's normal rates
+(``DEFAULT_INTERVALS``, seconds). ``AVAILABLE_MODES`` on request. The HEARTBEAT says
+``MAV_AUTOPILOT_PX4``: why, in ``tandem_common/modes.py``.
 """
 from __future__ import annotations
 
@@ -11,13 +13,15 @@ import math
 from tandem_common import modes as M
 
 from ..messages import LandedState, VehicleStatus
-from .mav import mavlink as m
+from .mav import (MAV_MODE_PROPERTY_NOT_USER_SELECTABLE, MAVLINK_MSG_ID_CURRENT_MODE, MAVLink_available_modes_message,
+                  MAVLink_current_mode_message, mavlink as m)
 
 DEFAULT_INTERVALS = {
     m.MAVLINK_MSG_ID_HEARTBEAT: 1.0, m.MAVLINK_MSG_ID_SYS_STATUS: 1.0, m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     m.MAVLINK_MSG_ID_ATTITUDE: 1 / 15, m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.2,
     m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.2, m.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
     m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0, m.MAVLINK_MSG_ID_GPS_RAW_INT: 0.2, m.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+    MAVLINK_MSG_ID_CURRENT_MODE: 1.0,
 }
 _LANDED = {LandedState.ON_GROUND: m.MAV_LANDED_STATE_ON_GROUND, LandedState.TAKEOFF: m.MAV_LANDED_STATE_TAKEOFF,
            LandedState.LANDING: m.MAV_LANDED_STATE_LANDING, LandedState.IN_AIR: m.MAV_LANDED_STATE_IN_AIR}
@@ -39,8 +43,26 @@ def heartbeat(st: VehicleStatus):
         state = m.MAV_STATE_BOOT          # no frame from the simulator yet
     if st.faults and st.armed:
         state = m.MAV_STATE_CRITICAL
-    return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_GENERIC, base,
+    return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, base,
                                        M.REPORTED.get(st.mode, 0), state, 3)
+
+
+def current_mode(mode):
+    """CURRENT_MODE: the standard mode where one fits, the custom mode the HEARTBEAT reports; the
+    intended custom mode is not tracked (0, "not known")."""
+    return MAVLink_current_mode_message(M.STANDARD.get(mode, M.STD_NON_STANDARD), M.REPORTED.get(mode, 0), 0)
+
+
+def available_modes(index: int = 0) -> list:
+    """AVAILABLE_MODES for the mode of this 1-based ``index``, or for every mode (0); [] for none."""
+    n = len(M.AVAILABLE)
+    out = []
+    for i, (mode, selectable) in enumerate(M.AVAILABLE, 1):
+        if index in (0, i):
+            out.append(MAVLink_available_modes_message(
+                n, i, M.STANDARD.get(mode, M.STD_NON_STANDARD), M.REPORTED[mode],
+                0 if selectable else MAV_MODE_PROPERTY_NOT_USER_SELECTABLE, str(mode).encode()))
+    return out
 
 
 def home_position(home):
@@ -64,6 +86,8 @@ def message(mid: int, st: VehicleStatus, home):
     tb = time_boot_ms(st)
     if mid == m.MAVLINK_MSG_ID_HEARTBEAT:
         return heartbeat(st)
+    if mid == MAVLINK_MSG_ID_CURRENT_MODE:
+        return current_mode(st.mode)
     if mid == m.MAVLINK_MSG_ID_SYS_STATUS:
         present = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                    | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_GPS)
