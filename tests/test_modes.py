@@ -265,3 +265,35 @@ def test_mavproxy_prints_the_mode_names(tmp_path):
                 mp.wait()
         mon.close()
         _stop(p)
+
+
+def test_tandem_fly_progress_bar_says_reference_on_a_terminal(tmp_path):
+    """`tandem fly` of a [start] reference scenario, on a pseudo-terminal (the bar shows only on a
+    terminal): the bar's note names the reference REFERENCE, never MISSION."""
+    import pty
+    import select
+    master, slave = pty.openpty()
+    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fly", str(ROOT / "tests" / "data" / "step.toml"),
+                          "--no-plots", "--out", str(tmp_path / "run")],
+                         stdin=slave, stdout=slave, stderr=slave, close_fds=True, cwd=ROOT)
+    os.close(slave)
+    out = b""
+    end = time.monotonic() + 120
+    while time.monotonic() < end:
+        ready, _, _ = select.select([master], [], [], 1.0)
+        if ready:
+            try:
+                data = os.read(master, 4096)
+            except OSError:                          # the terminal closed: the process ended
+                break
+            if not data:
+                break
+            out += data
+        elif p.poll() is not None:
+            break
+    os.close(master)
+    p.wait(30)
+    text = out.decode(errors="replace")
+    assert p.returncode == 0, text
+    assert re.search(r"flying step \[.*REFERENCE armed", text), text
+    assert "MISSION" not in text, text
