@@ -13,10 +13,14 @@ MAVProxy read a quadrotor's custom mode as an ArduCopter number and printed ``Mo
 while MAVSDK read PX4's layout. No other choice is named right by all three: ArduPilot's numbers
 with ``MAV_AUTOPILOT_ARDUPILOTMEGA`` would be, but would make MAVSDK and QGroundControl treat the
 vehicle as ArduPilot (its parameters, its mission conventions), which it is not. The trade-off:
-a PX4 ground station now expects PX4 (QGroundControl's PX4 pages look for PX4 parameters this
-vehicle does not have; MAVProxy's ``mode`` command takes PX4's names, ``mode mission``, ``mode
-loiter``, ``mode rtl``, not ArduCopter's ``mode auto``); the vehicle still accepts ArduCopter's
-numbers (``SET_MODE``, and ``MAV_CMD_DO_SET_MODE`` with the plain custom-mode flag) for scripts.
+a ground station now treats the vehicle as PX4. MAVSDK sets some behaviour by PX4 parameter
+names (``set_takeoff_altitude`` is ``MIS_TAKEOFF_ALT``): the parameter protocol serves those few
+as aliases (``autopilot/link/param_proto.py``); QGroundControl's PX4 pages may look for other PX4
+parameters (not tried here). MAVProxy's ``mode NAME`` command fails for any PX4 autopilot
+(pymavlink hands its PX4 table's tuple on as a number: "required argument is not a float"):
+MAVProxy users change modes with commands (``long MISSION_START``, ``takeoff 3``, ``long
+NAV_RETURN_TO_LAUNCH``, ``long NAV_LAND``). The vehicle still accepts ArduCopter's numbers
+(``SET_MODE``, and ``MAV_CMD_DO_SET_MODE`` with the plain custom-mode flag) for scripts.
 
 Two modes have no PX4 name. ``REFERENCE`` is reported as PX4's first external AUTO sub-mode
 (``AUTO`` / 11, the slot PX4 gives modes it does not define itself, whose names come from

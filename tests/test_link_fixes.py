@@ -136,3 +136,20 @@ def test_param_request_read_and_set_accept_any_case(sitl):
         if st is not None and "no_such_param" in st.text:
             text = st.text
     assert text is not None and "refused" in text
+
+
+def test_px4_parameter_aliases_read_and_set_the_registry_s_parameter(sitl):
+    """MIS_TAKEOFF_ALT (what MAVSDK's set_takeoff_altitude sets on a PX4 autopilot) is NAV_TKO_ALT,
+    answered under the name asked for; it is not a parameter of its own in the list."""
+    conn = sitl
+    conn.mav.param_request_read_send(1, 1, b"NAV_TKO_ALT", -1)
+    old = _param(conn, "NAV_TKO_ALT").param_value
+    conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", old + 1.0, m.MAV_PARAM_TYPE_REAL32)
+    got = _param(conn, "MIS_TAKEOFF_ALT")
+    assert got is not None and got.param_value == pytest.approx(old + 1.0)
+    conn.mav.param_request_read_send(1, 1, b"NAV_TKO_ALT", -1)
+    assert _param(conn, "NAV_TKO_ALT").param_value == pytest.approx(old + 1.0)
+    conn.mav.param_request_read_send(1, 1, b"mis_takeoff_alt", -1)
+    assert _param(conn, "MIS_TAKEOFF_ALT").param_value == pytest.approx(old + 1.0)
+    conn.mav.param_set_send(1, 1, b"NAV_TKO_ALT", old, m.MAV_PARAM_TYPE_REAL32)
+    assert _param(conn, "NAV_TKO_ALT").param_value == pytest.approx(old)
