@@ -28,7 +28,7 @@ from autopilot.link import telemetry as T  # noqa: E402
 from conftest import free_udp_port  # noqa: E402
 from tandem_common import modes as M  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parent.parent.parent
 DEV_XML = Path(dev.__file__).with_suffix(".xml")
 
 

@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import common as m  # noqa: E402
 
 from conftest import free_udp_port  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parent.parent.parent
 
 
 def _flood(port: int, stop: threading.Event) -> None:
