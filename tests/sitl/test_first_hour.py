@@ -15,18 +15,11 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from gcs_tools.sitl import instance_ports  # noqa: E402
+from gcs_tools.sitl import instance_ports, port_in_use  # noqa: E402
 
 MISSION = str(Path(__file__).parent.parent.parent / "examples" / "mission.waypoints")
 
 
-def _free(port: int, host: str = "127.0.0.1") -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind((host, port))
-        except OSError:
-            return False
-    return True
 
 
 def free_instance(count: int = 1) -> int:
@@ -34,7 +27,7 @@ def free_instance(count: int = 1) -> int:
     for _ in range(200):
         n = random.randint(100, 249 - count)
         ports = [p for k in range(count) for key, p in instance_ports(n + k).items() if key != "sysid"]
-        if all(_free(p) for p in ports) and all(_free(p, "0.0.0.0") for p in ports):
+        if not any(port_in_use(h, p) for p in ports for h in ("127.0.0.1", "0.0.0.0")):
             return n
     raise RuntimeError("no free instance")
 

@@ -12,23 +12,17 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
-from autopilot.commander import mission as MI  # noqa: E402
 from gcs_tools import missionfile as MF  # noqa: E402
 from gcs_tools.client import Vehicle, mission_download, mission_upload  # noqa: E402
 from tandem_common.geo import PlaneFrame  # noqa: E402
 
 HOME_LAT, HOME_LON, HOME_ALT = 47.397742, 8.545594, 488.0
 HOME = PlaneFrame(HOME_LAT, HOME_LON, HOME_ALT, 0.0)
-R = 6378137.0
 HERE_TEXT = "latitude/longitude 0/0 means 'here' only for take-off, land and loiter items"
 
 
 def lat_of(x_m):
-    return HOME_LAT + math.degrees(x_m / R)
-
-
-def raw(cmd, lat, lon, alt, frame=MI.F_GLOBAL_REL, p1=0.0, seq=0):
-    return MI.RawItem(seq, frame, cmd, 0, 1, (p1, 0.0, 0.0, 0.0), lat, lon, alt)
+    return HOME.to_global(x_m, 0.0)[0]
 
 
 # -- a WPL 110 file flown over real UDP ---------------------------------------------------------

@@ -12,12 +12,11 @@ from tandem_common.geo import PlaneFrame  # noqa: E402
 
 HOME_LAT, HOME_LON, HOME_ALT = 47.397742, 8.545594, 488.0
 HOME = PlaneFrame(HOME_LAT, HOME_LON, HOME_ALT, 0.0)
-R = 6378137.0
 HERE_TEXT = "latitude/longitude 0/0 means 'here' only for take-off, land and loiter items"
 
 
 def lat_of(x_m):
-    return HOME_LAT + math.degrees(x_m / R)
+    return HOME.to_global(x_m, 0.0)[0]
 
 
 def raw(cmd, lat, lon, alt, frame=MI.F_GLOBAL_REL, p1=0.0, seq=0):
