@@ -40,6 +40,26 @@ def _command(conn, cmd, *params, confirmation=0, target=1):
     return _wait(conn, "COMMAND_ACK", lambda a: a.command == cmd, 3.0)
 
 
+def _arm(conn, timeout=20.0):
+    """Arm as a careful ground station does: wait until SYS_STATUS says the pre-arm checks pass
+    (on a loaded machine the estimator may still be settling after the previous test's landing),
+    then send the command; a refusal fails with the vehicle's reason."""
+    ready = _wait(conn, "SYS_STATUS", lambda s: s.onboard_control_sensors_health & m.MAV_SYS_STATUS_PREARM_CHECK,
+                  timeout)
+    assert ready is not None, f"pre-arm checks did not pass within {timeout:g} s"
+    conn.mav.command_long_send(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    ack, texts = None, []
+    end = time.monotonic() + 3.0
+    while ack is None and time.monotonic() < end:
+        msg = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.5)
+        if msg is not None and msg.get_type() == "STATUSTEXT":
+            texts.append(msg.text)
+        elif msg is not None and msg.command == m.MAV_CMD_COMPONENT_ARM_DISARM:
+            ack = msg
+    assert ack is not None and ack.result == m.MAV_RESULT_ACCEPTED, f"arm: {ack} {texts}"
+    return ack
+
+
 def test_heartbeat_and_identity(sitl):
     conn, _, hb = sitl
     assert hb.type == m.MAV_TYPE_QUADROTOR and hb.autopilot == m.MAV_AUTOPILOT_PX4   # see modes.py
@@ -109,8 +129,7 @@ def test_arm_take_off_hold_land_and_disarm(sitl):
     # while this script (in wall time) gets to its take-off
     conn.mav.param_set_send(1, 1, b"COM_DISARM_PRFLT", -1.0, m.MAV_PARAM_TYPE_REAL32)
     assert _wait(conn, "PARAM_VALUE", lambda v: v.param_id == "COM_DISARM_PRFLT").param_value == -1.0
-    ack = _command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack.result == m.MAV_RESULT_ACCEPTED
+    _arm(conn)
     ack = _command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 1, confirmation=1)   # a resend: acked again
     assert ack.result == m.MAV_RESULT_ACCEPTED
     assert _wait(conn, "HEARTBEAT", lambda h: h.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED) is not None
@@ -177,7 +196,7 @@ def test_offboard_setpoints_fly_the_vehicle_and_their_loss_holds(sitl):
                                                     x, 0.0, -z, 0, 0, 0, 0, 0, 0, 0, 0)
     conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
     assert _command(conn, m.MAV_CMD_DO_SET_MODE, 1 | 128, 6, 0).result == m.MAV_RESULT_DENIED   # no setpoints yet
-    assert _command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
+    _arm(conn)
     setpoint(0.0, 3.0)
     assert _command(conn, m.MAV_CMD_DO_SET_MODE, 1 | 128, 6, 0).result == m.MAV_RESULT_ACCEPTED   # PX4 OFFBOARD
     end = time.monotonic() + 20
@@ -210,11 +229,12 @@ def test_ground_station_loss_while_flying_returns_to_launch(sitl):
     def beat():
         conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
     beat()
-    assert _command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
+    _arm(conn)
     beat()
     assert _command(conn, m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 3.0).result == m.MAV_RESULT_ACCEPTED
     end = time.monotonic() + 20
-    while time.monotonic() < end:                 # climb while the ground station keeps beating
+    while time.monotonic() < end:                 # climb while the ground station keeps beating (on a loaded
+                                                  # machine the silence may begin before the climb ends)
         beat()
         p = conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.3)
         if p is not None and abs(p.z + 3.0) < 0.3:
@@ -225,7 +245,8 @@ def test_ground_station_loss_while_flying_returns_to_launch(sitl):
         t = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
         if t is not None:
             texts.append(t.text)
-    assert "ground station lost: rtl" in texts and "mode HOLD -> RTL" in texts and "disarmed" in texts
+    assert "ground station lost: rtl" in texts and "disarmed" in texts
+    assert any(t.startswith("mode ") and t.endswith(" -> RTL") for t in texts), texts
     beat()
     assert _wait(conn, "STATUSTEXT", lambda t: t.text == "ground station regained") is not None
     conn.mav.param_set_send(1, 1, b"COM_GCSL_ACT", 0.0, m.MAV_PARAM_TYPE_REAL32)
