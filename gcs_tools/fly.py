@@ -290,7 +290,12 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
         except ClientError as e:
             ap.poll()
             raise FlyError(f"the autopilot did not answer: {_last_line(''.join(ap_err_lines)) or e}") from None
-        gs = _setup(v, plan, d, sc.path)
+        try:
+            gs = _setup(v, plan, d, sc.path)
+        except ClientError as e:    # the upload or the set-up went unanswered: say what the autopilot said
+            ap.poll()
+            said = _last_line("".join(ap_err_lines))
+            raise FlyError(f"setting up the flight: {e}" + (f" (the autopilot said: {said})" if said else "")) from None
         sim = subprocess.Popen([sys.executable, "-m", "simulator.app", "--scenario", scenario, "--seed", str(seed),
                                 "--port", str(sim_port), "--json", "--progress", "--log", str(sim_log),
                                 "--log-rate-hz", str(log_rate_hz), *set_args],

@@ -22,7 +22,7 @@ import time
 from dataclasses import asdict
 
 from tandem_common.mcap_log import FOXGLOVE_LOG, NUMBER as _N, QUATERNION as _QUAT, TIME as _TIME, VECTOR3 as _VEC3
-from tandem_common.mcap_log import obj as _obj, open_json_log
+from tandem_common.mcap_log import SCENE_UPDATE, obj as _obj, open_json_log
 
 from . import __version__
 
@@ -39,21 +39,7 @@ SCHEMAS = {
                                             "t_s": _N}),
     "/sim/log": FOXGLOVE_LOG,
     "/sim/link": _obj("tandem.SimLink", {"t_s": _N, "counters": {"type": "object"}}),
-    "/sim/scene": _obj("foxglove.SceneUpdate", {
-        "deletions": {"type": "array"},
-        "entities": {"type": "array", "items": _obj("foxglove.SceneEntity", {
-            "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
-            "lifetime": _TIME, "frame_locked": {"type": "boolean"},
-            "cylinders": {"type": "array", "items": _obj("foxglove.CylinderPrimitive", {
-                "pose": _obj("foxglove.Pose", {"position": _VEC3, "orientation": _QUAT}), "size": _VEC3,
-                "bottom_scale": _N, "top_scale": _N,
-                "color": _obj("foxglove.Color", {"r": _N, "g": _N, "b": _N, "a": _N})})},
-            "lines": {"type": "array", "items": _obj("foxglove.LinePrimitive", {
-                "type": {"type": "integer", "enum": [0, 1, 2]}, "pose": _obj("foxglove.Pose", {"position": _VEC3, "orientation": _QUAT}),
-                "thickness": _N, "scale_invariant": {"type": "boolean"},
-                "points": {"type": "array", "items": _VEC3},
-                "color": _obj("foxglove.Color", {"r": _N, "g": _N, "b": _N, "a": _N}),
-                "colors": {"type": "array"}, "indices": {"type": "array"}})}})}}),
+    "/sim/scene": SCENE_UPDATE,
 }
 
 

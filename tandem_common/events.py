@@ -4,6 +4,9 @@ text). Each event also has its ``text`` (what goes out as STATUSTEXT) and a few 
 
 - ``mode_change``: ``from``, ``to`` (``Mode`` names);
 - ``item_reached``, ``item_passed_over``: ``seq``;
+- ``plan``: the mission planner's progress: ``state`` (``planned``: ``leg``, ``seq``, ``cost``,
+  ``duration_s``, ``iterations``, ``nodes``, ``first_solution_iteration``, ``path_xz`` (the leg's
+  plan as ``[x, z]`` points at 5 Hz); ``failed``: ``leg``, ``seq``, ``why``; ``replan``);
 - ``armed``, ``disarmed``, ``mission_complete``, ``landed``, ``fault``, ``failsafe``.
 """
 from __future__ import annotations
@@ -21,3 +24,4 @@ class EventKind(StrEnum):
     LANDED = "landed"
     FAULT = "fault"
     FAILSAFE = "failsafe"
+    PLAN = "plan"

@@ -33,6 +33,30 @@ QUATERNION = obj("foxglove.Quaternion", {"x": NUMBER, "y": NUMBER, "z": NUMBER, 
 FOXGLOVE_LOG = obj("foxglove.Log", {"timestamp": TIME, "level": {"type": "integer", "minimum": 0, "maximum": 5},
                                     "message": {"type": "string"}, "name": {"type": "string"},
                                     "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0}})
+_COLOR = obj("foxglove.Color", {"r": NUMBER, "g": NUMBER, "b": NUMBER, "a": NUMBER})
+_POSE = obj("foxglove.Pose", {"position": VECTOR3, "orientation": QUATERNION})
+# foxglove.SceneUpdate with the primitives the logs use (cylinders for circles, line strips)
+SCENE_UPDATE = obj("foxglove.SceneUpdate", {
+    "deletions": {"type": "array"},
+    "entities": {"type": "array", "items": obj("foxglove.SceneEntity", {
+        "timestamp": TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
+        "lifetime": TIME, "frame_locked": {"type": "boolean"},
+        "cylinders": {"type": "array", "items": obj("foxglove.CylinderPrimitive", {
+            "pose": _POSE, "size": VECTOR3, "bottom_scale": NUMBER, "top_scale": NUMBER, "color": _COLOR})},
+        "lines": {"type": "array", "items": obj("foxglove.LinePrimitive", {
+            "type": {"type": "integer", "enum": [0, 1, 2]}, "pose": _POSE,
+            "thickness": NUMBER, "scale_invariant": {"type": "boolean"},
+            "points": {"type": "array", "items": VECTOR3}, "color": _COLOR,
+            "colors": {"type": "array"}, "indices": {"type": "array"}})}})}})
+
+
+def line_strip(points_xz, color: dict, thickness_m: float = 0.1) -> dict:
+    """A ``foxglove.LinePrimitive`` line strip through ``(x, z)`` points of the flight plane (world y = 0)."""
+    return {"type": 0, "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+            "thickness": thickness_m, "scale_invariant": False,
+            "points": [{"x": float(x), "y": 0.0, "z": float(z)} for x, z in points_xz], "color": color,
+            "colors": [], "indices": []}
 
 
 def open_json_log(path: str, library: str, schemas: dict[str, dict]) -> tuple[BinaryIO, Writer, dict[str, int]]:

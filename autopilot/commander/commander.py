@@ -316,6 +316,11 @@ def _check_mission_start(c, cmd, st, pending):
     if not _arming(c, pending):
         return Verdict(False, "mission start refused: not armed")
     why = MI.startable(c.mission, not st.airborne)
+    if why is None and c.params["PLN_ENABLE"] and st.state is not None:   # a leg that cannot be planned
+        from ..planning.mission_plan import check_mission
+        index = c.mission_index if c.mission_index < len(c.mission) else 0
+        why = check_mission(c.mission, index, st.state.x_m, st.state.z_m, c.fence, c.params,
+                            c._speed if index else None)
     return Verdict(False, f"mission start refused: {why}") if why else _OK
 
 
@@ -392,6 +397,8 @@ def _do_set_list(c, cmd, t_s, vs, st):
         c.set_mission(items)
     elif cmd.mission_type == MI.FENCE:
         c.fence = items
+        if vs is not None:             # (an upload before the first sensor frame has nothing to replan)
+            c.replan(t_s, vs.x_m, vs.z_m)
     else:
         c.rally = items
 

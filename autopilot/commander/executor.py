@@ -3,7 +3,9 @@
 ``MissionExecutor`` is a part of the ``Commander`` (a base class: it flies through the
 commander's mode, trajectory source and events, and reads its state fields ``mission``,
 ``mission_index``, ``mission_state``, ``reached``, ``_phase``, ``_hold_until``, ``_target``,
-``_land_seq``, ``_speed``). Point to point on minimum-jerk segments; an item is reached within its
+``_land_seq``, ``_speed``). Point to point: on the kinodynamic planner's legs among the fence's obstacles (``PLN_ENABLE`` 1,
+planning/mission_plan.py: the vehicle holds until the leg it needs is planned), or on
+minimum-jerk segments (``PLN_ENABLE`` 0); an item is reached within its
 acceptance radius (``param2`` of a waypoint, else ``NAV_ACC_RAD``) once its segment has ended, or
 ten seconds after; then it holds for the item's hold time. ``DO_CHANGE_SPEED`` sets the cruise
 speed, payload and heading commands are passed over (and reported), ``NAV_DELAY`` holds,
@@ -15,12 +17,14 @@ from __future__ import annotations
 import math
 
 from ..messages import EventKind as K
+from ..planning.mission_plan import MissionPlan, PlannedLeg, describe
 from ..planning.reference import Hold, MinJerk
 from tandem_common.modes import MISSION
 
 
 class MissionExecutor:
-    # point to point on minimum-jerk segments (the planner will replace them)
+    _mplan: MissionPlan | None = None
+
     def set_mission(self, items: list) -> None:
         self.mission = list(items)
         self.mission_index = 0
@@ -35,8 +39,23 @@ class MissionExecutor:
             self._speed = None
         self.mission_state = "active"
         self._target = None
-        self._set_mode(t_s, MISSION, Hold(x, z))
+        self._mplan = None
+        if self.params["PLN_ENABLE"]:
+            self._mplan = MissionPlan.for_mission(self.mission, self.mission_index, x, z, self.fence,
+                                                  self.params, self._speed)
+        self._set_mode(t_s, MISSION, self._wait_source(x, z))
         self._begin_item(t_s, x, z)
+
+    def replan(self, t_s: float, x: float, z: float) -> None:
+        """The fence changed during the mission: stop where the vehicle is and plan the rest again."""
+        if self.mode == MISSION and self.mission_state == "active" and self._mplan is not None:
+            self._event(t_s, K.PLAN, "fence changed: replanning the mission", state="replan")
+            self.start_mission(t_s, x, z, self.mission_index)
+
+    @staticmethod
+    def _wait_source(x: float, z: float):
+        """What to fly while a leg is being planned: hold, or idle on the ground."""
+        return Hold(x, z) if z > 0.3 else Hold(x, -1.0)
 
     def cruise_speed(self) -> float:
         """The mission's last DO_CHANGE_SPEED (or a ground station's), else NAV_CRUISE_SPEED."""
@@ -48,8 +67,48 @@ class MissionExecutor:
 
     def _fly_to(self, t_s: float, x: float, z: float, tx: float, tz: float, speed: float) -> None:
         self._target = (tx, tz)
-        self._phase = "fly"
-        self.source = MinJerk.for_speed(x, z, tx, tz, t_s, speed)
+        lp = self._mplan.leg_for(self.mission_index) if self._mplan is not None else None
+        if lp is None:
+            self._phase = "fly"
+            self.source = MinJerk.for_speed(x, z, tx, tz, t_s, speed)
+            return
+        self._phase = "plan"                 # hold until the leg's plan exists (see _mission_step)
+        self.source = self._wait_source(x, z)
+        self._fly_planned(t_s, x, z)
+
+    def _fly_planned(self, t_s: float, x: float, z: float) -> None:
+        lp = self._mplan.leg_for(self.mission_index)
+        if lp.plan is not None:
+            self._phase = "fly"
+            self.source = PlannedLeg(lp.plan, t_s)
+
+    def _planning_step(self, t_s: float, x: float, z: float) -> bool:
+        """Spend this tick's planning budget; report finished legs. False: a leg has no plan
+        (the mission is stopped and the vehicle holds)."""
+        mp = self._mplan
+        if mp is None or mp.finished:
+            return True
+        mp.step(int(self.params["PLN_ITER_TICK"]))
+        ok = True
+        for kind, n, lp in mp.events():
+            leg = lp.leg
+            where = describe(leg, n)
+            if kind == "planned":
+                pl, pr = lp.plan, lp.planner
+                self._event(t_s, K.PLAN, f"{where} planned: cost {pl.cost:.2f}, {pl.duration_s:.1f} s, "
+                            f"{pr.nodes} nodes", state="planned", leg=n, seq=leg.seq, cost=pl.cost,
+                            duration_s=pl.duration_s, iterations=pr.iterations, nodes=pr.nodes,
+                            first_solution_iteration=pr.first_solution_iteration,
+                            path_xz=[[round(a, 3), round(b, 3)] for a, b in mp.samples_of(lp)])
+            else:
+                self._event(t_s, K.PLAN, f"mission {where}: {lp.error}: holding", state="failed", leg=n,
+                            seq=leg.seq, why=lp.error)
+                ok = False
+        if not ok:
+            self._mplan = None
+            self.mission_state = "ready"
+            self.hold(t_s, x, z)
+        return ok
 
     def _begin_item(self, t_s: float, x: float, z: float) -> None:
         from . import mission as MI
@@ -108,6 +167,10 @@ class MissionExecutor:
 
     def _mission_step(self, t_s: float, x: float, z: float) -> None:
         from . import mission as MI
+        if not self._planning_step(t_s, x, z):
+            return
+        if self._phase == "plan":
+            self._fly_planned(t_s, x, z)
         if self._phase == "fly" and t_s >= self.source.t_end_s:
             it = self.mission[self.mission_index]      # (in "hold" the index is already the next item's)
             cmd = it.raw.command

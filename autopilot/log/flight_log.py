@@ -13,6 +13,8 @@
   station's ``PARAM_SET``); the ``params`` metadata holds the values at start-up;
 - ``/autopilot/status``: once a simulated second: mode, armed, faults, EKF and link counters;
 - ``/autopilot/log``: events as ``foxglove.Log`` (their text, as sent in ``STATUSTEXT``);
+- ``/autopilot/plan``: the mission planner's legs as a ``foxglove.SceneUpdate`` (a line strip per
+  leg, beside the simulator's ``/sim/scene``), each time a leg is planned;
 - ``/autopilot/events``: the same events typed: ``kind`` (``messages.EventKind``), ``text``,
   ``fields`` (e.g. ``{"seq": 3}``, ``{"from": "HOLD", "to": "MISSION"}``); tools read these.
 
@@ -30,7 +32,7 @@ import math
 import time
 from dataclasses import asdict
 
-from tandem_common.mcap_log import FOXGLOVE_LOG, obj, open_json_log
+from tandem_common.mcap_log import FOXGLOVE_LOG, SCENE_UPDATE, line_strip, obj, open_json_log
 
 _N = {"type": "number"}
 # tandem.Event: one autopilot event, typed (kind: messages.EventKind; fields: a small flat object)
@@ -62,7 +64,9 @@ SCHEMAS = {
                                                                      "additionalProperties": _N}}),
     "/autopilot/log": FOXGLOVE_LOG,
     "/autopilot/events": EVENT,
+    "/autopilot/plan": SCENE_UPDATE,
 }
+_PLAN_COLOR = {"r": 0.2, "g": 0.5, "b": 1.0, "a": 0.9}
 
 
 def _f(v):
@@ -113,6 +117,12 @@ class FlightLog:
             self._put("/autopilot/log", ens, {"timestamp": {"sec": ens // 10**9, "nsec": ens % 10**9},
                                               "level": 2, "message": ev.text, "name": "autopilot", "file": "", "line": 0})
             self._put("/autopilot/events", ens, ev.as_dict())
+            if ev.kind == "plan" and ev.fields.get("path_xz"):
+                zero = {"sec": 0, "nsec": 0}
+                self._put("/autopilot/plan", ens, {"deletions": [], "entities": [{
+                    "timestamp": {"sec": ens // 10**9, "nsec": ens % 10**9}, "frame_id": "world",
+                    "id": f"plan-leg-{ev.fields.get('leg')}", "lifetime": zero, "frame_locked": True,
+                    "cylinders": [], "lines": [line_strip(ev.fields["path_xz"], _PLAN_COLOR)]}]})
         ekf = self._ekf
         for sensor, inn in ekf.last_innovation.items():
             if self._innov_seen.get(sensor) is not inn:
