@@ -52,6 +52,32 @@ FLY_EXIT_CODES = """exit codes (for CI):
   4  the vehicle did not complete its mission (not every item reached)"""
 
 
+def cmd_plan(a) -> int:
+    from .plan import PlanError, plan_scenario
+    try:
+        r = plan_scenario(a.scenario, a.budget, a.seed, a.set, a.param)
+    except PlanError as e:
+        print(f"tandem plan: {e}", file=sys.stderr)
+        return 2
+    if a.json:
+        print(json.dumps(r))
+        return 0
+    print(f"{r['scenario']}: cost {r['cost']:.3f}, tau {r['duration_s']:.2f} s, first solution in "
+          f"{r['first_solution_s'] * 1e3:.0f} ms, {r['iterations']} iterations, {r['nodes']} nodes "
+          f"(budget {r['budget']} a leg, seed {r['seed']}, {r['plan_wall_s']:.2f} s in all)")
+    clear = r["min_clearance_m"]
+    print(f"  clearance {'-' if clear is None else f'{clear:.2f} m'}, thrust up to {r['max_thrust_n']:.1f} N, "
+          f"pitch up to {r['max_pitch_rad']:.3f} rad")
+    for leg in r["legs"]:
+        print(f"  leg {leg['leg']} to item {leg['seq']} at x = {leg['to'][0]:.1f} m, z = {leg['to'][1]:.1f} m: "
+              f"cost {leg['cost']:.3f}, {leg['duration_s']:.2f} s, {leg['nodes']} nodes, first solution at "
+              f"iteration {leg['first_solution_iteration']}")
+    print("  t_s       x_m       z_m      xd_mps    zd_mps    xdd_mps2  zdd_mps2")
+    for row in r["samples"]:
+        print("  " + "".join(f"{v:<10.3f}" for v in row))
+    return 0
+
+
 def cmd_fly(a) -> int:
     from .fly import EXIT_FAILED, EXIT_USAGE, FlyError, exit_code, fly
     try:
@@ -415,6 +441,17 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--no-plots", action="store_true", help="do not draw the run's figures")
     f.add_argument("--allow-crash", action="store_true", help="exit 0 when the vehicle crashes (studies)")
     f.set_defaults(func=cmd_fly)
+    pn = sub.add_parser("plan", help="plan a scenario's mission among its fence without flying",
+                        description="The vehicle's own planner (PLN_* parameters) from home on the ground: "
+                                    "cost, duration, time to the first solution, nodes, and the plan at 50 Hz. "
+                                    "Exit code 2: a bad scenario, or a leg with no plan.")
+    pn.add_argument("scenario", help="built-in scenario name or a TOML file")
+    pn.add_argument("--budget", type=int, default=None, metavar="N", help="iterations a leg (PLN_ITER)")
+    pn.add_argument("--seed", type=int, default=None, help="planner seed (PLN_SEED)")
+    pn.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="scenario override")
+    pn.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="autopilot parameter")
+    pn.add_argument("--json", action="store_true", help="one JSON object")
+    pn.set_defaults(func=cmd_plan)
     an = sub.add_parser("analyze", help="metrics and figures of a run from its logs")
     an.add_argument("paths", nargs="+", metavar="RUN_DIR|LOG", help="a run folder, or its two MCAP files")
     an.add_argument("--plots", default=None, metavar="DIR", help="draw the figures into DIR")

@@ -40,6 +40,21 @@ def _obstacles(sim) -> list[dict]:
         return []
 
 
+def _polygons(sim) -> list[list]:
+    fence = sim.metadata.get("scenario_foreign", {}).get("fence")
+    try:
+        return [pg["vertices"] for pg in json.loads(fence).get("polygons", []) if not pg.get("inclusion", False)] \
+            if fence else []
+    except (json.JSONDecodeError, AttributeError, KeyError, TypeError):
+        return []
+
+
+def planned_legs(ap) -> list[list]:
+    """The mission planner's legs as ``[[x, z], ...]`` point lists (its ``plan`` events)."""
+    return [e["fields"]["path_xz"] for e in ap.get("/autopilot/events")
+            if e.get("kind") == "plan" and e.get("fields", {}).get("path_xz")]
+
+
 def _col(rows, key):
     return [r.get(key) for r in rows]
 
@@ -60,8 +75,13 @@ def plot_run(run: analysis.Run, out_dir: str) -> list[str]:
     fig, ax = plt.subplots(figsize=(7, 5))
     ax.plot(_col(truth, "x_m"), _col(truth, "z_m"), "C0", lw=1, label="vehicle")
     ax.plot(_col(refs, "x_d_m"), _col(refs, "z_d_m"), "k--", lw=1, label="reference", zorder=3)
+    for i, leg in enumerate(planned_legs(ap)):
+        ax.plot([p[0] for p in leg], [p[1] for p in leg], "C2", lw=2.5, alpha=0.5, zorder=2,
+                label="planned" if i == 0 else None)
     for c in _obstacles(sim):
         ax.add_patch(plt.Circle((c["x_m"], c["z_m"]), c["radius_m"], color="C3", alpha=0.3))
+    for v in _polygons(sim):
+        ax.add_patch(plt.Polygon(v, closed=True, color="C3", alpha=0.3))
     ax.axhline(0.0, color="saddlebrown", lw=2)
     ax.set(xlabel="x (m)", ylabel="z (m)", title=f"path, {title}", aspect="equal")
     ax.legend(loc="best")
