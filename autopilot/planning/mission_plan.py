@@ -130,7 +130,7 @@ def mission_legs(items, index: int, x_m: float, z_m: float, p, speed_mps: float 
 
 def leg_world(shapes: FenceShapes, leg: Leg, p) -> World:
     lim = Limits.from_vehicle(p["VEH_MASS"], p["VEH_PAY_MASS"], p["VEH_CT"], p["VEH_TMAX"], p["PLN_THR_MARGIN"],
-                              leg.v_max_mps, leg.vz_max_mps, p["PLN_PITCH_MAX"], p["VEH_GRAVITY"])
+                              leg.v_max_mps, leg.vz_max_mps, p["PLN_PITCHMAX_RAD"], p["VEH_GRAVITY"])
     margin = p["PLN_MARGIN_M"]
     ground = 0.0
     if min(leg.z0_m, leg.z1_m) < margin + 0.05:      # a take-off (or a leg near the ground)
