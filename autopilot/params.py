@@ -163,6 +163,17 @@ PARAMS: tuple[Param, ...] = (
        "has armed the vehicle and given it something to do, at most this long (wall time; 0: never; tandem fly: 5)"),
     _P("COM_END_DISARM", 0, 0, 1, "", "1: end the simulation session when the vehicle disarms after having been armed "
        "(tandem fly)", "bool"),
+    # -- the kinodynamic RRT* planner (planning/rrt_star.py, docs/planner.md)
+    _P("PLN_MARGIN_M", 0.5, 0.0, 20.0, "m", "planner: clearance kept from every obstacle and the boundary (plus VEH_ARM_L/2) and the ground"),
+    _P("PLN_R", 0.5, 1e-3, 1000.0, "s^5/m^2", "planner: control weight R of the cost integral (1 + u^T R u) dt (eq. 11), per axis"),
+    _P("PLN_ITER", 3000, 1, 1000000, "", "planner: iterations budget per plan", "int"),
+    _P("PLN_ITER_TICK", 20, 1, 100000, "", "planner: iterations run per control tick while a plan improves", "int"),
+    _P("PLN_V_MAX_MPS", 5.0, 0.1, 50.0, "m/s", "planner: largest horizontal speed"),
+    _P("PLN_VZ_MAX_MPS", 3.0, 0.1, 50.0, "m/s", "planner: largest vertical speed"),
+    _P("PLN_PITCHMAX_RAD", 0.6, 0.01, 1.5, "rad", "planner: largest pitch |atan2(xdd, zdd + g)|"),
+    _P("PLN_THR_MARGIN", 0.15, 0.0, 0.45, "", "planner: collective kept for the controller at both ends, fraction of 2 c_t VEH_TMAX"),
+    _P("PLN_MODEL", 0, 0, 1, "", "planner: 0 double integrator (closed form), 1 hover linearisation eq. 3 (numerical)", "int"),
+    _P("PLN_SEED", 0, 0, 2147483647, "", "planner: seed of its random samples", "int"),
 )
 
 BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}

@@ -1,0 +1,501 @@
+"""Kinodynamic RRT* (Webb and van den Berg, ICRA 2013), anytime and pure: counted in iterations,
+never in wall time; random numbers from a ``numpy`` Generator seeded by the caller, so the same
+inputs and seed give the identical plan.
+
+One iteration draws a sample (uniform over the position bounds and the velocity limits; rejected
+while it is not clear of the world, or while its lower bound of cost through it, ``lb(start, s)
++ lb(s, goal)``, cannot beat the best plan), finds its cost-bounded neighbourhood, connects it to
+the neighbour of least cost-to-come plus connection cost whose connection is feasible
+(choose-parent), rewires the neighbours it reaches more cheaply, and tries the goal from it. The
+goal itself is tried on the first iteration and every ``goal_every``-th one (from every node whose
+bound can beat the best).
+
+Neighbourhoods: the states within connection cost ``J(n) = radius_scale J0 (log n / n)^(1/(D+1))``
+(``J0`` the cost of crossing the bounds' diagonal from rest to rest, ``D`` the state dimension),
+never more than the best plan's cost. For the double integrator the set is bounded by the
+reachable-set box of ``kinodynamic.di_reach_box`` and queried with a k-d tree (``scipy.spatial``,
+Chebyshev metric on scaled coordinates, rebuilt when the nodes added since the last build exceed a
+quarter of the tree; the newer ones are scanned directly), then filtered by the exact costs
+computed in one vectorised call. When none is in reach, the ``k_nearest`` nearest nodes are tried.
+Other models use the ``k_rrt log n`` nearest nodes.
+
+Branch and bound: when the best cost falls, the nodes whose cost-to-come plus a lower bound of
+cost-to-go exceed it are dropped from every later neighbourhood. The bound is consistent (the
+unconstrained optimal cost, and the least time at the speed limits), so a dropped node's
+descendants are dropped too.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .kinodynamic import (DOUBLE_INTEGRATOR, Connection, LinearModel, PolyConnection, di_cost_batch,
+                          di_reach_box, steer)
+from .world import World
+
+
+class PlanningError(ValueError):
+    pass
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A chain of connections from the start to the goal."""
+    connections: tuple[Connection, ...]
+
+    def __post_init__(self):
+        taus = np.array([c.tau_s for c in self.connections], float)
+        object.__setattr__(self, "t_starts", np.concatenate([[0.0], np.cumsum(taus)]))
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_starts[-1])
+
+    @property
+    def cost(self) -> float:
+        return float(sum(c.cost for c in self.connections))
+
+    @property
+    def waypoints(self) -> np.ndarray:
+        """The states at the knots: the start, every tree node on the way, the goal."""
+        return np.stack([self.connections[0].x0] + [c.x1 for c in self.connections])
+
+    def _locate(self, t):
+        t = np.clip(np.asarray(t, float), 0.0, self.duration_s)
+        i = np.clip(np.searchsorted(self.t_starts, t, side="right") - 1, 0, len(self.connections) - 1)
+        return t, i
+
+    def states(self, t):
+        """Model states at times ``t`` (clipped to ``[0, duration_s]``)."""
+        t, i = self._locate(t)
+        n = self.connections[0].model.n
+        out = np.zeros(t.shape + (n,))
+        for k in np.unique(i):
+            m = i == k
+            out[m] = self.connections[k].state(t[m] - self.t_starts[k])
+        return out
+
+    def sample(self, t):
+        """``(x, z, xd, zd, xdd, zdd)`` at times ``t`` (scalar or array, clipped to the plan)."""
+        t, i = self._locate(t)
+        scalar = t.ndim == 0
+        t = np.atleast_1d(t)
+        i = np.atleast_1d(i)
+        out = np.zeros((6,) + t.shape)
+        for k in np.unique(i):
+            m = i == k
+            out[:, m] = np.stack(self.connections[k].outputs(t[m] - self.t_starts[k]))
+        return tuple(o[0] for o in out) if scalar else tuple(out)
+
+    @staticmethod
+    def concat(plans) -> "Plan":
+        return Plan(tuple(c for p in plans for c in p.connections))
+
+
+def lower_bound_cost(model: LinearModel, world: World, x0, x1):
+    """A lower bound of the cost of any feasible plan from ``x0`` to ``x1`` (arrays broadcast):
+    at least its duration, which is at least the time to cover the distance at the speed limits;
+    for the double integrator also the unconstrained optimum."""
+    x0, x1 = np.broadcast_arrays(np.atleast_2d(x0), np.atleast_2d(x1))
+    ix, iz = model.pos_idx
+    lim = world.limits
+    t = np.maximum(np.abs(x1[:, ix] - x0[:, ix]) / lim.v_max_mps, np.abs(x1[:, iz] - x0[:, iz]) / lim.vz_max_mps)
+    if model.kind == DOUBLE_INTEGRATOR:
+        t = np.maximum(t, di_cost_batch(x0, x1, model.consts["r"])[1])
+    return t
+
+
+class Planner:
+    """Anytime kinodynamic RRT* from ``start`` to ``goal`` (model states), sampling positions in
+    ``bounds = ((x_lo, x_hi), (z_lo, z_hi))``. Call ``step(iterations)`` as often as wanted."""
+
+    def __init__(self, model: LinearModel, world: World, start, goal, seed: int, bounds=None, *,
+                 goal_every: int = 20, radius_scale: float = 1.0, k_nearest: int = 6,
+                 k_rrt: float = 4.0, max_parent_checks: int = 12, max_nodes: int = 200_000,
+                 kdtree: bool = True):
+        self.model, self.world = model, world
+        n = model.n
+        self.start = np.asarray(start, float).reshape(-1)
+        self.goal = np.asarray(goal, float).reshape(-1)
+        for name, s in (("start", self.start), ("goal", self.goal)):
+            if s.shape != (n,) or not np.all(np.isfinite(s)):
+                raise PlanningError(f"{name} {s.tolist()} is not a finite state of {n} values")
+            if not world.point_free(s[0], s[1], 0.5 * world.eps_m):
+                raise PlanningError(f"{name} at x = {s[0]:g} m, z = {s[1]:g} m is not clear of the world "
+                                    f"(clearance {world.clearance(s[0], s[1]):.3g} m)")
+        if bounds is None:
+            bounds = world.bounds()
+            if bounds is None:
+                raise PlanningError("no sampling bounds: give bounds or an inclusion boundary")
+        (xl, xh), (zl, zh) = bounds
+        if not (xl < xh and zl < zh):
+            raise PlanningError(f"sampling bounds {bounds!r} are empty")
+        self.bounds = ((float(xl), float(xh)), (float(zl), float(zh)))
+        self.rng = np.random.default_rng(seed)
+        self.goal_every = max(1, int(goal_every))
+        self.radius_scale = float(radius_scale)
+        self.k_nearest = int(k_nearest)
+        self.k_rrt = float(k_rrt)
+        self.max_parent_checks = int(max_parent_checks)
+        self.max_nodes = int(max_nodes)
+        self.use_kdtree = bool(kdtree)
+        self.is_di = model.kind == DOUBLE_INTEGRATOR
+
+        cap = 1024
+        self.X = np.zeros((cap, n))
+        self.g = np.zeros(cap)
+        self.h = np.zeros(cap)
+        self.active = np.zeros(cap, bool)
+        self.parent = np.full(cap, -1, int)
+        self.conn: list[Connection | None] = []
+        self.children: list[list[int]] = []
+        self.n = 0
+        self._add(self.start, -1, None, 0.0)
+
+        lo = model.state_from(xl, zl)
+        hi = model.state_from(xh, zh)
+        self.J0 = float(lower_bound_cost(model, world, lo, hi)[0])
+        self.iterations = 0
+        self.first_solution_iteration: int | None = None
+        self.cost_history: list[float] = []
+        self.goal_idx: int | None = None
+        self.optimal = False       # the best plan costs the lower bound: no sample can improve it
+        self._lb_start_goal = float(lower_bound_cost(model, world, self.start, self.goal)[0])
+        self.best_cost = math.inf
+        self._tree = None
+        self._tree_n = 0
+        self._vel_scale = 1.0
+        self._plan_cache = None
+        self.stats = {"samples": 0, "rejected": 0, "checks": 0, "rewired": 0, "pruned": 0}
+
+    # -- the tree --------------------------------------------------------------------------
+    @property
+    def nodes(self) -> int:
+        return self.n
+
+    def _add(self, x, parent, conn, g, h=None) -> int:
+        i = self.n
+        if i == len(self.g):
+            grow = len(self.g)
+            self.X = np.vstack([self.X, np.zeros((grow, self.X.shape[1]))])
+            self.g = np.concatenate([self.g, np.zeros(grow)])
+            self.h = np.concatenate([self.h, np.zeros(grow)])
+            self.active = np.concatenate([self.active, np.zeros(grow, bool)])
+            self.parent = np.concatenate([self.parent, np.full(grow, -1, int)])
+        self.X[i] = x
+        self.g[i] = g
+        self.h[i] = lower_bound_cost(self.model, self.world, x, self.goal)[0] if h is None else h
+        self.active[i] = True
+        self.parent[i] = parent
+        self.conn.append(conn)
+        self.children.append([])
+        if parent >= 0:
+            self.children[parent].append(i)
+        self.n += 1
+        return i
+
+    def _reparent(self, m, p, conn, g_new):
+        old = self.parent[m]
+        self.children[old].remove(m)
+        self.children[p].append(m)
+        self.parent[m] = p
+        self.conn[m] = conn
+        delta = g_new - self.g[m]
+        stack = [m]
+        while stack:
+            k = stack.pop()
+            self.g[k] += delta
+            stack.extend(self.children[k])
+        self.stats["rewired"] += 1
+
+    def _radius(self) -> float:
+        n = self.n + 1
+        D = self.model.n
+        J = self.radius_scale * self.J0 * (math.log(n) / n) ** (1.0 / (D + 1))
+        return min(J, self.best_cost)
+
+    # -- neighbours ------------------------------------------------------------------------
+    def _scaled(self, X):
+        k = len(self.model.pos_idx)
+        S = np.ones(self.model.n)
+        S[k:] = self._vel_scale
+        return X * S
+
+    def _maybe_rebuild(self):
+        pending = self.n - self._tree_n
+        if self.use_kdtree and pending >= max(64, self._tree_n // 4):
+            J = self._radius()
+            if self.is_di and math.isfinite(J) and J > 0:
+                self._vel_scale = 3.0 * J / 8.0       # position/velocity half-widths of the box
+            self._tree = cKDTree(self._scaled(self.X[:self.n]))
+            self._tree_n = self.n
+
+    def _box(self, lo, hi) -> np.ndarray:
+        """Active nodes inside the box."""
+        parts = []
+        if self._tree is not None:
+            c = self._scaled(0.5 * (lo + hi))
+            r = float(np.max(self._scaled(0.5 * (hi - lo))))
+            idx = np.array(sorted(self._tree.query_ball_point(c, r * (1 + 1e-12), p=np.inf)), int)
+            parts.append(idx)
+        parts.append(np.arange(self._tree_n, self.n))
+        idx = np.concatenate(parts)
+        Xi = self.X[idx]
+        m = np.all((Xi >= lo) & (Xi <= hi), axis=1) & self.active[idx]
+        return idx[m]
+
+    def _nearest(self, x, k) -> np.ndarray:
+        act = np.flatnonzero(self.active[:self.n])
+        d = np.sum((self._scaled(self.X[act]) - self._scaled(x)) ** 2, axis=1)
+        order = np.argsort(d, kind="stable")[:k]
+        return act[order]
+
+    def _near_to(self, x, J):
+        """Candidate parents of ``x``: ``(idx, connection costs, aux)`` with ``aux`` the
+        durations (double integrator) or the connections themselves (other models)."""
+        if self.is_di:
+            r = self.model.consts["r"]
+            if math.isfinite(J):
+                idx = self._box(*di_reach_box(x, J, r, forward=False))
+                if len(idx):
+                    t, c = di_cost_batch(self.X[idx], x, r)
+                    keep = c <= J
+                    if keep.any():
+                        return idx[keep], c[keep], t[keep]
+            idx = self._nearest(x, self.k_nearest)
+            t, c = di_cost_batch(self.X[idx], x, r)
+            return idx, c, t
+        idx = self._nearest(x, self._k())
+        return (idx,) + self._generic_batch(self.X[idx], np.broadcast_to(x, (len(idx), len(x))))
+
+    def _near_from(self, x, J):
+        """Nodes ``x`` may rewire: ``(idx, connection costs, aux)``."""
+        if self.is_di:
+            r = self.model.consts["r"]
+            idx = self._box(*di_reach_box(x, J, r, forward=True))
+            if not len(idx):
+                return idx, np.zeros(0), np.zeros(0)
+            t, c = di_cost_batch(x, self.X[idx], r)
+            keep = c <= J
+            return idx[keep], c[keep], t[keep]
+        idx = self._nearest(x, self._k())
+        return (idx,) + self._generic_batch(np.broadcast_to(x, (len(idx), len(x))), self.X[idx])
+
+    def _k(self) -> int:
+        return max(self.k_nearest, int(math.ceil(self.k_rrt * math.log(self.n + 1))))
+
+    def _generic_batch(self, X0, X1):
+        conns = [steer(self.model, a, b) for a, b in zip(X0, X1)]
+        c = np.array([np.inf if k is None else k.cost for k in conns], float)
+        return c, conns
+
+    def _pairs(self, X0, X1):
+        """``(costs, aux)`` of pairs, whatever the model."""
+        if self.is_di:
+            t, c = di_cost_batch(X0, X1, self.model.consts["r"])
+            return c, t
+        X0, X1 = np.broadcast_arrays(np.atleast_2d(X0), np.atleast_2d(X1))
+        return self._generic_batch(X0, X1)
+
+    # -- one iteration ---------------------------------------------------------------------
+    def _sample(self, batch: int = 32, tries: int = 8):
+        """The first acceptable of up to ``batch * tries`` draws, screened ``batch`` at a time."""
+        lim = self.world.limits
+        (xl, xh), (zl, zh) = self.bounds
+        for _ in range(tries):
+            u = self.rng.random((batch, 4))
+            x = xl + (xh - xl) * u[:, 0]
+            z = zl + (zh - zl) * u[:, 1]
+            xd = lim.v_max_mps * (2.0 * u[:, 2] - 1.0)
+            zd = lim.vz_max_mps * (2.0 * u[:, 3] - 1.0)
+            ok = self.world.point_free(x, z, 0.5 * self.world.eps_m)
+            S = np.stack([self.model.state_from(*r) for r in zip(x, z, xd, zd)]) if not self.is_di \
+                else np.stack([x, z, xd, zd], axis=1)
+            if math.isfinite(self.best_cost) and ok.any():
+                k = len(S)
+                lb = lower_bound_cost(self.model, self.world,
+                                      np.vstack([np.broadcast_to(self.start, S.shape), S]),
+                                      np.vstack([S, np.broadcast_to(self.goal, S.shape)]))
+                ok &= lb[:k] + lb[k:] < self.best_cost
+            self.stats["samples"] += batch
+            hit = np.flatnonzero(ok)
+            if len(hit):
+                self.stats["rejected"] += int(hit[0])
+                return S[hit[0]]
+            self.stats["rejected"] += batch
+        return None
+
+    def _feasible(self, a, x, aux) -> Connection | None:
+        """The connection from node ``a`` to ``x`` if it is feasible; ``aux`` its duration
+        (double integrator: the closed form needs no new root) or the connection itself."""
+        if self.is_di:
+            conn = PolyConnection(self.model, self.X[a], x, float(aux[0]), float(aux[1]))
+        else:
+            conn = aux
+        self.stats["checks"] += 1
+        if conn is None or not self.world.connection_ok(conn):
+            return None
+        return conn
+
+    def _choose_parent(self, x, idx, c, aux, limit):
+        total = self.g[idx] + c
+        order = np.argsort(total, kind="stable")
+        for j in order[:self.max_parent_checks]:
+            if total[j] >= limit:
+                break
+            conn = self._feasible(idx[j], x, (aux[j], c[j]) if self.is_di else aux[j])
+            if conn is not None:
+                return int(idx[j]), conn, float(self.g[idx[j]] + conn.cost)
+        return None
+
+    def _set_goal(self, p, conn, g_new):
+        if self.goal_idx is None:
+            self.goal_idx = self._add(self.goal, p, conn, g_new)
+        else:
+            self._reparent(self.goal_idx, p, conn, g_new)
+
+    def _try_goal_from_all(self):
+        act = np.flatnonzero(self.active[:self.n])
+        if self.goal_idx is not None:
+            act = act[act != self.goal_idx]
+        if not len(act):
+            return
+        c, aux = self._pairs(self.X[act], self.goal)
+        found = self._choose_parent(self.goal, act, c, aux, self.best_cost)
+        if found is not None:
+            self._set_goal(*found)
+
+    def _extend(self):
+        s = self._sample()
+        if s is None:
+            return
+        J = self._radius()
+        if self.is_di and math.isfinite(J):
+            # one vectorised call: the candidate parents to s, s to the nodes it may rewire, s
+            # to the goal
+            r = self.model.consts["r"]
+            ib = self._box(*di_reach_box(s, J, r, forward=False))
+            jf = self._box(*di_reach_box(s, J, r, forward=True))
+            nb, nf = len(ib), len(jf)
+            X0 = np.vstack([self.X[ib], np.broadcast_to(s, (nf + 1, len(s)))])
+            X1 = np.vstack([np.broadcast_to(s, (nb, len(s))), self.X[jf], self.goal[None]])
+            t, c = di_cost_batch(X0, X1, r)
+            kb = c[:nb] <= J
+            if kb.any():
+                idx_b, c_b, a_b = ib[kb], c[:nb][kb], t[:nb][kb]
+            else:
+                idx_b, c_b, a_b = self._near_to(s, math.inf)
+            kf = c[nb:nb + nf] <= J
+            idx_f, c_f, a_f = jf[kf], c[nb:nb + nf][kf], t[nb:nb + nf][kf]
+            cg, ag = float(c[-1]), (t[-1], c[-1])
+            h_s = max(cg, float(self._time_bound(s, self.goal)))
+        else:
+            idx_b, c_b, a_b = self._near_to(s, J)
+            idx_f = None
+            cg = None
+            h_s = self.h_of(s)
+        found = self._choose_parent(s, idx_b, c_b, a_b, self.best_cost - h_s)
+        if found is None:
+            return
+        p, conn, g_new = found
+        new = self._add(s, p, conn, g_new, h_s)
+        # rewire
+        if idx_f is None:
+            idx_f, c_f, a_f = self._near_from(s, J)
+        better = (g_new + c_f < self.g[idx_f] - 1e-9) & (idx_f != p) & (idx_f != 0) & (idx_f != new)
+        for j in np.flatnonzero(better)[np.argsort((g_new + c_f - self.g[idx_f])[better], kind="stable")]:
+            m = int(idx_f[j])
+            if g_new + c_f[j] >= self.g[m] - 1e-9:
+                continue
+            conn_m = self._feasible(new, self.X[m], (a_f[j], c_f[j]) if self.is_di else a_f[j])
+            if conn_m is not None:
+                self._reparent(m, new, conn_m, g_new + conn_m.cost)
+        # the goal from the new node
+        if self.goal_idx != new and g_new + h_s < self.best_cost:
+            if cg is None:
+                cgs, ags = self._pairs(s, self.goal)
+                cg, ag = float(cgs[0]), ags[0]
+            if g_new + cg < self.best_cost:
+                conn_g = self._feasible(new, self.goal, ag)
+                if conn_g is not None:
+                    self._set_goal(new, conn_g, g_new + conn_g.cost)
+
+    def _time_bound(self, x0, x1):
+        ix, iz = self.model.pos_idx
+        lim = self.world.limits
+        return max(abs(x1[ix] - x0[ix]) / lim.v_max_mps, abs(x1[iz] - x0[iz]) / lim.vz_max_mps)
+
+    def h_of(self, x) -> float:
+        return float(lower_bound_cost(self.model, self.world, x, self.goal)[0])
+
+    def _prune(self):
+        keep = np.zeros(self.n, bool)
+        k = self.goal_idx
+        while k is not None and k >= 0:
+            keep[k] = True
+            k = self.parent[k] if self.parent[k] >= 0 else None
+        act = self.active[:self.n]
+        drop = act & ~keep & (self.g[:self.n] + self.h[:self.n] > self.best_cost * (1 + 1e-9) + 1e-9)
+        self.active[:self.n] &= ~drop
+        self.stats["pruned"] += int(drop.sum())
+
+    def step(self, iterations: int = 1) -> "Plan | None":
+        """Run ``iterations`` more iterations; returns the best plan so far."""
+        for _ in range(int(iterations)):
+            self.iterations += 1
+            if self.n < self.max_nodes and not self.optimal:
+                self._maybe_rebuild()
+                if self.iterations == 1 or self.iterations % self.goal_every == 0:
+                    self._try_goal_from_all()
+                else:
+                    self._extend()
+            if self.goal_idx is not None:
+                cost = float(self.g[self.goal_idx])
+                if cost < self.best_cost:
+                    if self.first_solution_iteration is None:
+                        self.first_solution_iteration = self.iterations
+                    self.best_cost = cost
+                    self._prune()
+                    # nothing can beat a plan that costs its own lower bound
+                    self.optimal = cost <= self._lb_start_goal * (1 + 1e-12)
+            self.cost_history.append(self.best_cost)
+        return self.best
+
+    @property
+    def best(self) -> Plan | None:
+        if self.goal_idx is None:
+            return None
+        if self._plan_cache is None or self._plan_cache[0] != self.iterations:
+            chain = []
+            k = self.goal_idx
+            while self.parent[k] >= 0:
+                chain.append(self.conn[k])
+                k = self.parent[k]
+            self._plan_cache = (self.iterations, Plan(tuple(reversed(chain))))
+        return self._plan_cache[1]
+
+
+def plan_through(model: LinearModel, world: World, states, seed: int, iterations_per_leg: int,
+                 bounds=None, **planner_kw) -> Plan:
+    """Plan leg by leg through ``states`` (model states, or ``(x, z, xd, zd)`` tuples) and
+    concatenate. Each waypoint is met exactly with the velocity given with it: rest for a stop,
+    a velocity to pass through (the caller chooses; a mission's waypoints default to rest, which
+    needs no heading of its own and keeps each leg's plan independent of the next). Leg ``i``
+    uses the seed ``SeedSequence(seed).spawn`` gives it. Raises ``PlanningError`` naming the leg
+    that found no plan."""
+    xs = [np.asarray(s, float) if len(s) == model.n else model.state_from(*s) for s in states]
+    if len(xs) < 2:
+        raise PlanningError("plan_through needs at least two states")
+    seeds = np.random.SeedSequence(seed).spawn(len(xs) - 1)
+    plans = []
+    for i, (a, b) in enumerate(zip(xs[:-1], xs[1:])):
+        p = Planner(model, world, a, b, np.random.default_rng(seeds[i]).integers(2 ** 63), bounds, **planner_kw)
+        best = p.step(iterations_per_leg)
+        if best is None:
+            raise PlanningError(f"leg {i + 1} from x = {a[0]:g}, z = {a[1]:g} to x = {b[0]:g}, "
+                                f"z = {b[1]:g} m: no plan in {iterations_per_leg} iterations")
+        plans.append(best)
+    return Plan.concat(plans)

@@ -1,0 +1,245 @@
+"""The planner's world in the x-z flight plane: obstacles, an inclusion boundary, the ground and
+the vehicle's limits, with a collision check of a whole connection that cannot skip an obstacle.
+Pure (no I/O).
+
+Clearance: every obstacle and the boundary keep ``margin_m + arm_l_m/2`` from the centre of mass
+(``PLN_MARGIN_M`` plus half the rotor spacing ``l``); the ground keeps ``margin_m``
+(``z >= ground_z_m + margin_m``).
+
+Why no obstacle is skipped between check points: a connection is sampled at ``n`` times evenly
+spaced by ``dt = tau/(n-1)`` with ``v_max dt <= eps`` (``v_max`` the connection's bound on its
+speed, ``speed_bound()``). Any point of the path at time ``t`` lies within ``v_max |t - t_i|
+<= v_max dt/2 <= eps/2`` of the nearer sample ``t_i``. Each sample is checked against the
+obstacles grown by a further ``eps/2``; so if every sample is clear, every point of the path is
+clear of the obstacles grown by the clearance alone. A thin wall of any thickness is caught.
+
+Limits (``Limits``): ``|xd| <= v_max``, ``|zd| <= vz_max``, pitch ``|atan2(xdd, zdd + g)| <=
+pitch_max`` (the sign of docs/conventions.md gives ``th = -atan2(xdd, zdd + g)``), thrust ``F =
+(m+m_p) |(xdd, zdd + g)|`` in ``[F_min, F_max]`` with ``F_max = 2 c_t T_max (1 - thr_margin)``
+and ``F_min = 2 c_t T_max thr_margin`` (the margin kept at both ends for the controller). For the
+double integrator they are checked exactly: per axis the velocity is quadratic in time (its
+extremes are at the ends or the vertex) and the acceleration moves on a straight segment; the
+pitch cone and the ``F_max`` disc are convex, so a segment with both ends inside stays inside, and
+``F_min`` is the distance from ``(0, -g)`` to the segment. For other models they are checked on the
+collision samples.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .kinodynamic import Connection, PolyConnection
+
+
+@dataclass(frozen=True)
+class Limits:
+    v_max_mps: float = 5.0
+    vz_max_mps: float = 3.0
+    pitch_max_rad: float = 0.6
+    f_min_n: float = 16.0
+    f_max_n: float = 128.0
+    mass_kg: float = 5.0       # m + m_p
+    g: float = 9.81
+
+    @staticmethod
+    def from_vehicle(m_kg, m_p_kg, c_t, T_max_N, thr_margin, v_max_mps, vz_max_mps,
+                     pitch_max_rad, g=9.81) -> "Limits":
+        if not 0.0 <= thr_margin < 0.5:
+            raise ValueError(f"thrust margin {thr_margin!r} must be in [0, 0.5)")
+        full = 2.0 * c_t * T_max_N
+        return Limits(v_max_mps, vz_max_mps, pitch_max_rad, full * thr_margin,
+                      full * (1.0 - thr_margin), m_kg + m_p_kg, g)
+
+    @staticmethod
+    def from_params(p) -> "Limits":
+        """From a mapping of autopilot parameters (``PLN_*`` and the nominal ``VEH_*``)."""
+        return Limits.from_vehicle(p["VEH_MASS"], p["VEH_PAY_MASS"], p["VEH_CT"], p["VEH_TMAX"],
+                                   p["PLN_THR_MARGIN"], p["PLN_V_MAX_MPS"], p["PLN_VZ_MAX_MPS"],
+                                   p["PLN_PITCHMAX_RAD"], p["VEH_GRAVITY"])
+
+    def accel_ok(self, xdd, zdd, tol=1e-9):
+        """Pitch and thrust limits of accelerations (arrays)."""
+        w = np.asarray(zdd) + self.g
+        ax = np.asarray(xdd)
+        f = self.mass_kg * np.hypot(ax, w)
+        pitch = np.abs(np.arctan2(ax, w))
+        return (pitch <= self.pitch_max_rad + tol) & (f <= self.f_max_n * (1 + tol)) & \
+            (f >= self.f_min_n * (1 - tol))
+
+    def velocity_ok(self, xd, zd, tol=1e-9):
+        return (np.abs(xd) <= self.v_max_mps + tol) & (np.abs(zd) <= self.vz_max_mps + tol)
+
+
+def _as_circle(c, what):
+    try:
+        x, z, r = (float(v) for v in c)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: {c!r} is not a circle (x, z, r)") from None
+    if not r > 0.0 or not all(map(math.isfinite, (x, z, r))):
+        raise ValueError(f"{what}: circle {c!r} needs a finite centre and a radius > 0")
+    return (x, z, r)
+
+
+def _as_polygon(p, what):
+    try:
+        v = np.asarray(p, float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what}: {p!r} is not a list of (x, z) vertices") from None
+    if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or not np.all(np.isfinite(v)):
+        raise ValueError(f"{what}: a polygon needs at least 3 finite (x, z) vertices, got {p!r}")
+    return v
+
+
+def _edges(v: np.ndarray):
+    a = v
+    b = np.roll(v, -1, axis=0)
+    ex, ez = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    L2 = ex * ex + ez * ez
+    return a[:, 0], a[:, 1], b[:, 1], ex, ez, np.where(L2 > 0, L2, 1.0), np.where(ez != 0, ez, 1.0)
+
+
+def polygon_signed_distance(v: np.ndarray, px, pz, edges=None):
+    """Signed distance of points to a polygon's boundary: negative inside (even-odd rule)."""
+    ax, az, bz, ex, ez, L2, ezs = _edges(v) if edges is None else edges
+    px = np.asarray(px, float)[..., None]
+    pz = np.asarray(pz, float)[..., None]
+    wx, wz = px - ax, pz - az
+    s = np.clip((wx * ex + wz * ez) / L2, 0.0, 1.0)
+    d = np.hypot(wx - s * ex, wz - s * ez).min(axis=-1)
+    crosses = ((az > pz) != (bz > pz)) & (px < ax + (pz - az) * ex / ezs)
+    inside = (np.count_nonzero(crosses, axis=-1) % 2) == 1
+    return np.where(inside, -d, d)
+
+
+class World:
+    """Exclusion circles ``(x, z, r)`` and polygons (vertex lists) in the x-z plane, an optional
+    inclusion boundary (a circle tuple or a vertex list), the ground, the clearance and the
+    limits. ``eps_m`` is the resolution of the collision check (see the module docstring)."""
+
+    def __init__(self, circles=(), polygons=(), boundary=None, ground_z_m: float | None = 0.0,
+                 margin_m: float = 0.5, arm_l_m: float = 0.5, limits: Limits | None = None,
+                 eps_m: float = 0.05):
+        self.circles = np.array([_as_circle(c, "obstacle") for c in circles], float).reshape(-1, 3)
+        self.polygons = [_as_polygon(p, "obstacle") for p in polygons]
+        self._poly_edges = [_edges(v) for v in self.polygons]
+        self._poly_boxes = [(v[:, 0].min(), v[:, 0].max(), v[:, 1].min(), v[:, 1].max()) for v in self.polygons]
+        self.boundary_circle = None
+        self.boundary_polygon = None
+        if boundary is not None:
+            if len(boundary) == 3 and np.ndim(boundary[0]) == 0:
+                self.boundary_circle = _as_circle(boundary, "boundary")
+            else:
+                self.boundary_polygon = _as_polygon(boundary, "boundary")
+        self._bnd_edges = None if self.boundary_polygon is None else _edges(self.boundary_polygon)
+        if not (margin_m >= 0.0 and arm_l_m >= 0.0 and eps_m > 0.0):
+            raise ValueError(f"world: margin {margin_m!r} m and arm {arm_l_m!r} m must be >= 0, "
+                             f"eps {eps_m!r} m > 0")
+        self.ground_z_m = ground_z_m
+        self.margin_m = float(margin_m)
+        self.arm_l_m = float(arm_l_m)
+        self.clearance_m = self.margin_m + 0.5 * self.arm_l_m
+        self.limits = limits or Limits()
+        self.eps_m = float(eps_m)
+
+    # -- points --------------------------------------------------------------------------
+    def clearance(self, px, pz, cap_m: float = math.inf):
+        """Least distance of points to anything they must avoid, less the clearance required of
+        it (>= 0 means clear): obstacles and boundary beyond ``clearance_m``, the ground beyond
+        ``margin_m``. Values above ``cap_m`` may be returned as ``cap_m`` (a polygon farther than
+        that from a point by its bounding box is not measured)."""
+        px = np.asarray(px, float)
+        pz = np.asarray(pz, float)
+        px, pz = np.broadcast_arrays(px, pz)
+        out = np.full(px.shape, np.inf)
+        if len(self.circles):
+            c = self.circles
+            d = np.hypot(px[..., None] - c[:, 0], pz[..., None] - c[:, 1]) - c[:, 2]
+            out = np.minimum(out, d.min(axis=-1) - self.clearance_m)
+        reach = self.clearance_m + cap_m
+        for v, e, (x0, x1, z0, z1) in zip(self.polygons, self._poly_edges, self._poly_boxes):
+            near = (px > x0 - reach) & (px < x1 + reach) & (pz > z0 - reach) & (pz < z1 + reach)
+            if near.all():
+                out = np.minimum(out, polygon_signed_distance(v, px, pz, e) - self.clearance_m)
+            elif near.any():
+                out[near] = np.minimum(out[near], polygon_signed_distance(v, px[near], pz[near], e) - self.clearance_m)
+        if self.boundary_circle is not None:
+            x, z, r = self.boundary_circle
+            out = np.minimum(out, r - np.hypot(px - x, pz - z) - self.clearance_m)
+        if self.boundary_polygon is not None:
+            out = np.minimum(out, -polygon_signed_distance(self.boundary_polygon, px, pz, self._bnd_edges) - self.clearance_m)
+        if self.ground_z_m is not None:
+            out = np.minimum(out, pz - self.ground_z_m - self.margin_m)
+        return np.minimum(out, cap_m) if math.isfinite(cap_m) else out
+
+    def point_free(self, px, pz, extra_m: float = 0.0):
+        return self.clearance(px, pz, cap_m=extra_m + 1.0) >= extra_m
+
+    def bounds(self):
+        """The boundary's bounding box ``((x_lo, x_hi), (z_lo, z_hi))``, or None."""
+        if self.boundary_circle is not None:
+            x, z, r = self.boundary_circle
+            return (x - r, x + r), (z - r, z + r)
+        if self.boundary_polygon is not None:
+            v = self.boundary_polygon
+            return (v[:, 0].min(), v[:, 0].max()), (v[:, 1].min(), v[:, 1].max())
+        return None
+
+    # -- connections ---------------------------------------------------------------------
+    def check_times(self, conn: Connection) -> np.ndarray:
+        """Times evenly spaced by at most ``eps_m / speed_bound``, both ends included."""
+        tau = conn.tau_s
+        if tau <= 0.0:
+            return np.zeros(1)
+        vmax = conn.speed_bound()
+        n = max(2, int(math.ceil(tau * vmax / self.eps_m)) + 1)
+        return np.linspace(0.0, tau, n)
+
+    def limits_ok(self, conn: Connection) -> bool:
+        lim = self.limits
+        if isinstance(conn, PolyConnection) and conn.k == 2:
+            lo, hi = conn.velocity_extremes()
+            if not (max(-lo[0], hi[0]) <= lim.v_max_mps + 1e-9 and max(-lo[1], hi[1]) <= lim.vz_max_mps + 1e-9):
+                return False
+            a0 = conn.alpha
+            a1 = conn.alpha + conn.beta * conn.tau_s
+            if not np.all(lim.accel_ok(np.array([a0[0], a1[0]]), np.array([a0[1], a1[1]]))):
+                return False
+            # F_min: least distance from (0, -g) to the segment a0-a1
+            p = np.array([a0[0], a0[1] + lim.g])
+            e = np.array([a1[0] - a0[0], a1[1] - a0[1]])
+            L2 = float(e @ e)
+            s = 0.0 if L2 == 0.0 else min(max(-float(p @ e) / L2, 0.0), 1.0)
+            return lim.mass_kg * float(np.hypot(*(p + s * e))) >= lim.f_min_n * (1 - 1e-9)
+        t = self.check_times(conn)
+        return self._sampled_limits_ok(conn, t)
+
+    def _sampled_limits_ok(self, conn, t) -> bool:
+        _, _, xd, zd, xdd, zdd = conn.outputs(t)
+        lim = self.limits
+        if conn.model.kind == "hover":
+            th = conn.state(t)[..., 2]
+            F = lim.mass_kg * lim.g + conn.input(t)[..., 0]
+            return bool(np.all(lim.velocity_ok(xd, zd)) and np.all(np.abs(th) <= lim.pitch_max_rad)
+                        and np.all((F >= lim.f_min_n) & (F <= lim.f_max_n)))
+        return bool(np.all(lim.velocity_ok(xd, zd)) and np.all(lim.accel_ok(xdd, zdd)))
+
+    def collision_free(self, conn: Connection) -> bool:
+        """No point of the connection comes within the clearance of an obstacle, the boundary or
+        the ground (the sampling argument of the module docstring)."""
+        t = self.check_times(conn)
+        s = conn.state(t)
+        ix, iz = conn.model.pos_idx
+        px, pz = s[..., ix], s[..., iz]
+        extra = 0.5 * self.eps_m
+        if len(t) > 32:     # every 8th sample first: most colliding connections fail there, cheaply
+            if not np.all(self.point_free(px[::8], pz[::8], extra)):
+                return False
+            rest = np.ones(len(t), bool)
+            rest[::8] = False
+            px, pz = px[rest], pz[rest]
+        return bool(np.all(self.point_free(px, pz, extra)))
+
+    def connection_ok(self, conn: Connection) -> bool:
+        return self.limits_ok(conn) and self.collision_free(conn)
