@@ -1,5 +1,6 @@
 """The planner core alone: time to the first plan and cost against iterations and CPU time, on an
-open map and on one with a wall and a gap (double integrator, the default parameters).
+open map, on one with a wall and a gap, and
+among circles (double integrator, the default parameters).
 
     .venv/bin/python bench/planner_core.py                 # 2 s per map
     .venv/bin/python bench/planner_core.py --seconds 60    # the long run the 2 s cost is held against
@@ -10,7 +11,12 @@ less than wall time would; the planner itself counts only iterations.
 from __future__ import annotations
 
 import argparse
+import os
 import time
+
+# one BLAS thread: the planner's matrices are tiny, and threaded OpenBLAS on a busy machine makes
+# each small expm/eigvals call many times slower (docs/planner.md)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from autopilot import params
 from autopilot.planning.kinodynamic import LinearModel
@@ -27,6 +33,8 @@ def maps(p):
         "open": World(**kw),
         # a 2 m thick wall at x = 19..21 with a 3 m gap at z = 8..11
         "wall": World(polygons=[[(19, 0), (21, 0), (21, 8), (19, 8)], [(19, 11), (21, 11), (21, 20), (19, 20)]], **kw),
+        # circles across the straight line
+        "forest": World(circles=[(10, 5, 1.5), (16, 8, 2.0), (20, 3, 1.5), (26, 6, 2.0), (31, 4, 1.5), (14, 1.5, 1.0)], **kw),
     }
 
 
@@ -44,7 +52,7 @@ def run(model, world, seed, seconds, chunk=10, marks=(0.05, 0.2, 0.5, 1.0, 2.0, 
         for m in marks:
             if m <= seconds and m not in at and t >= m:
                 at[m] = (p.iterations, p.best_cost)
-        if t >= seconds:
+        if t >= seconds or p.optimal:
             break
     return p, first, at
 
@@ -69,7 +77,10 @@ def main(argv=None):
             f = "none" if first is None else f"{first[0] * 1e3:.1f} ms CPU, iteration {first[1]}, cost {first[2]:.3f}"
             print(f"{name} seed {seed}: first plan {f}; lower bound {pl._lb_start_goal:.3f}")
             for m, (it, c) in sorted(at.items()):
-                print(f"   {m:5.2f} s: iteration {it:6d}, best {c:.3f}, nodes {pl.nodes if m == max(at) else '':}")
+                print(f"   {m:5.2f} s: iteration {it:6d}, best {c:.3f}")
+            if pl.optimal:
+                print(f"   optimal (the lower bound) after {pl.iterations} iterations")
+            print(f"   {pl.iterations} iterations, {pl.nodes} nodes, {pl.stats}")
             h = pl.cost_history
             marks = [i for i in (10, 100, 300, 1000, 3000, 10000, 30000) if i <= len(h)]
             print("   by iteration: " + ", ".join(f"{i}: {h[i - 1]:.3f}" for i in marks))

@@ -257,8 +257,22 @@ class ExpmConnection(Connection):
 
     def _xy(self, t):
         t = np.asarray(t, float)
-        E = expm((t.reshape(-1)[:, None, None] - 0.5 * self.tau_s) * self.W)
-        xy = E @ self.mid
+        s = t.reshape(-1) - 0.5 * self.tau_s
+        if len(s) >= 8 and np.ptp(np.diff(s)) <= 1e-9 * max(abs(s[1] - s[0]), 1e-300) and s[1] != s[0]:
+            # evenly spaced (the collision check, dense sampling): powers of one step's
+            # exponential, outwards from the sample nearest the midpoint
+            E = expm((s[1] - s[0]) * self.W)
+            Einv = expm(-(s[1] - s[0]) * self.W)
+            k = int(np.argmin(np.abs(s)))
+            out = np.empty((len(s), len(self.mid)))
+            out[k] = expm(s[k] * self.W) @ self.mid
+            for i in range(k + 1, len(s)):
+                out[i] = E @ out[i - 1]
+            for i in range(k - 1, -1, -1):
+                out[i] = Einv @ out[i + 1]
+            xy = out
+        else:
+            xy = expm(s[:, None, None] * self.W) @ self.mid
         return xy.reshape(t.shape + (xy.shape[-1],))
 
     def state(self, t):
@@ -366,8 +380,8 @@ def di_cost_batch(x0, x1, r):
     eigenvalues of the companion matrices (one batched call), are polished by two Newton steps,
     and the cost is evaluated at every positive real one; the cheapest wins (``c`` may have two
     local minima). From ``FERRARI_MIN_PAIRS`` pairs on, the roots come from Ferrari's formula
-    instead (the same roots to about 1e-13, cheaper in bulk). Identical states give ``tau = cost
-    = 0``."""
+    instead (the same roots to about 1e-13, cheaper in bulk). The same state at rest gives ``tau =
+    cost = 0`` (in motion it is a loop, of cost ``2 sqrt(a)``)."""
     x0, x1 = np.broadcast_arrays(np.atleast_2d(np.asarray(x0, float)), np.atleast_2d(np.asarray(x1, float)))
     a, b, q = di_coefficients(x0, x1, r)
     N = a.shape[0]
@@ -398,7 +412,7 @@ def di_cost_batch(x0, x1, r):
     tau = t[rows, j]
     best = cost[rows, j]
     same = ~np.isfinite(best)
-    if same.any():       # no positive real root: a = b = q = 0, the two states are the same
+    if same.any():       # no positive real root: a = b = q = 0, the same state at rest
         tau = np.where(same, 0.0, tau)
         best = np.where(same, 0.0, best)
     return tau, best
