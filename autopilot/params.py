@@ -164,6 +164,7 @@ PARAMS: tuple[Param, ...] = (
     _P("COM_END_DISARM", 0, 0, 1, "", "1: end the simulation session when the vehicle disarms after having been armed "
        "(tandem fly)", "bool"),
     # -- the kinodynamic RRT* planner (planning/rrt_star.py, docs/planner.md)
+    _P("PLN_ENABLE", 1, 0, 1, "", "1: a mission flies the planner's legs among the fence's obstacles (planning/mission_plan.py); 0: straight minimum-jerk segments", "bool"),
     _P("PLN_MARGIN_M", 0.5, 0.0, 20.0, "m", "planner: clearance kept from every obstacle and the boundary (plus VEH_ARM_L/2) and the ground"),
     _P("PLN_R", 0.5, 1e-3, 1000.0, "s^5/m^2", "planner: control weight R of the cost integral (1 + u^T R u) dt (eq. 11), per axis"),
     _P("PLN_ITER", 3000, 1, 1000000, "", "planner: iterations budget per plan", "int"),

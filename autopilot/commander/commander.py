@@ -208,6 +208,8 @@ class Commander(MissionExecutor):
             self.land(t_s, self.source.x1_m, self.source.z1_m)
         if self.mode == MISSION:
             self._mission_step(t_s, x, z)
+        else:
+            self.planning_tick(t_s, x, z)
         if self.mode == LAND:
             ref_z = self.source.sample(t_s).z_d_m
             if z < 0.5 and abs(zd) < 0.3 and ref_z < z - 0.3:
@@ -321,6 +323,8 @@ def _check_mission_start(c, cmd, st, pending):
         index = c.mission_index if c.mission_index < len(c.mission) else 0
         why = check_mission(c.mission, index, st.state.x_m, st.state.z_m, c.fence, c.params,
                             c._speed if index else None)
+        if why is None and index == 0 and c._plan_failure and c._plan_fits(0, st.state.x_m, st.state.z_m):
+            why = c._plan_failure            # planned ahead from here: a leg has no plan
     return Verdict(False, f"mission start refused: {why}") if why else _OK
 
 

@@ -23,12 +23,35 @@ from tandem_common.modes import MISSION
 
 
 class MissionExecutor:
-    _mplan: MissionPlan | None = None
+    _mplan: MissionPlan | None = None     # the mission's planning (planning/mission_plan.py)
+    _mplan_from: tuple | None = None      # (index, x, z) it was planned from
+    _plan_failure: str | None = None      # why a leg of the planned mission has no plan
+    _last_xz: tuple = (0.0, 0.0)          # the vehicle's position at the last tick (home before any)
 
     def set_mission(self, items: list) -> None:
         self.mission = list(items)
         self.mission_index = 0
         self.mission_state = "ready" if items else "none"
+        self.plan_ahead()
+
+    def plan_ahead(self) -> None:
+        """Plan the mission from where the vehicle is (home before the first sensor frame) as soon
+        as mission or fence change outside a mission, so that a start from there flies at once."""
+        self._mplan, self._mplan_from, self._plan_failure = None, None, None
+        if self.params["PLN_ENABLE"] and self.mission and self.mode != MISSION:
+            x, z = self._last_xz
+            self._new_plan(0, x, z, None)
+
+    def _new_plan(self, index: int, x: float, z: float, speed) -> None:
+        self._mplan = MissionPlan.for_mission(self.mission, index, x, z, self.fence, self.params, speed)
+        self._mplan_from = (index, x, z)
+        self._plan_failure = None
+
+    def _plan_fits(self, index: int, x: float, z: float) -> bool:
+        """The plan made ahead starts at this item and within NAV_ACC_RAD of the vehicle."""
+        f = self._mplan_from
+        return (f is not None and f[0] == index
+                and math.hypot(x - f[1], z - f[2]) <= self.params["NAV_ACC_RAD"])
 
     def start_mission(self, t_s: float, x: float, z: float, index: int | None = None) -> None:
         if index is not None:
@@ -39,18 +62,29 @@ class MissionExecutor:
             self._speed = None
         self.mission_state = "active"
         self._target = None
-        self._mplan = None
-        if self.params["PLN_ENABLE"]:
-            self._mplan = MissionPlan.for_mission(self.mission, self.mission_index, x, z, self.fence,
-                                                  self.params, self._speed)
+        if not self.params["PLN_ENABLE"]:
+            self._mplan = None
+        elif not (self.mission_index == 0 and self._mplan is not None and self._plan_fits(0, x, z)
+                  and self._plan_failure is None):
+            self._new_plan(self.mission_index, x, z, self._speed)
         self._set_mode(t_s, MISSION, self._wait_source(x, z))
         self._begin_item(t_s, x, z)
 
     def replan(self, t_s: float, x: float, z: float) -> None:
-        """The fence changed during the mission: stop where the vehicle is and plan the rest again."""
+        """The fence changed: during the mission, stop where the vehicle is and plan the rest
+        again; otherwise plan the mission again from here."""
         if self.mode == MISSION and self.mission_state == "active" and self._mplan is not None:
             self._event(t_s, K.PLAN, "fence changed: replanning the mission", state="replan")
             self.start_mission(t_s, x, z, self.mission_index)
+        else:
+            self._last_xz = (x, z)
+            self.plan_ahead()
+
+    def planning_tick(self, t_s: float, x: float, z: float) -> None:
+        """Outside a mission: go on planning the mission ahead (within the tick's budget)."""
+        self._last_xz = (x, z)
+        if self._mplan is not None and self.mode != MISSION:
+            self._planning_step(t_s, x, z)
 
     @staticmethod
     def _wait_source(x: float, z: float):
@@ -101,13 +135,15 @@ class MissionExecutor:
                             first_solution_iteration=pr.first_solution_iteration,
                             path_xz=[[round(a, 3), round(b, 3)] for a, b in mp.samples_of(lp)])
             else:
-                self._event(t_s, K.PLAN, f"mission {where}: {lp.error}: holding", state="failed", leg=n,
-                            seq=leg.seq, why=lp.error)
+                self._event(t_s, K.PLAN, f"mission {where}: {lp.error}" + (": holding" if self.mode == MISSION else ""),
+                            state="failed", leg=n, seq=leg.seq, why=lp.error)
                 ok = False
         if not ok:
+            self._plan_failure = next(e.text for e in reversed(self.events) if e.kind == K.PLAN)
             self._mplan = None
-            self.mission_state = "ready"
-            self.hold(t_s, x, z)
+            if self.mode == MISSION:
+                self.mission_state = "ready"
+                self.hold(t_s, x, z)
         return ok
 
     def _begin_item(self, t_s: float, x: float, z: float) -> None:

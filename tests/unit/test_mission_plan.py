@@ -130,7 +130,8 @@ def test_a_leg_without_a_plan_stops_the_mission_and_holds():
     c = Commander(p)
     c.set_mission([item(0, MI.NAV_WAYPOINT, 10.0, 5.0)])
     # a wall across the whole sampling box: no plan can exist
-    c.fence = fence_polygon(0, [(4.0, -50.0), (6.0, -50.0), (6.0, 50.0), (4.0, 50.0)])
+    c.fence = fence_polygon(0, [(4.0, -50.0), (6.0, -50.0), (6.0, 50.0), (4.0, 50.0)]) + [
+        fence_circle(4, 5.0, 5.0, 20.0, inclusion=True)]
     c.arm(0.0)
     c.start_mission(0.0, 0.0, 5.0)
     for k in range(3):
@@ -148,3 +149,39 @@ def test_without_the_planner_missions_fly_minimum_jerk_segments():
     c.start_mission(0.0, 0.0, 5.0)
     assert isinstance(c.source, MinJerk)
     assert math.isclose(c.source.x1_m, 10.0)
+
+
+def test_a_mission_is_planned_ahead_on_upload_and_flown_at_once_from_there():
+    p = P.ParamStore({"PLN_ITER": 30, "PLN_ITER_TICK": 10})
+    c = Commander(p)
+    c.fence = [fence_circle(0, 5.0, 5.0, 1.5)]
+    c.set_mission([item(0, MI.NAV_TAKEOFF, None, 5.0), item(1, MI.NAV_WAYPOINT, 10.0, 5.0)])
+    for k in range(6):                                    # on the ground, disarmed: planning goes on
+        c.step(0.004 * k, 0.0, 0.0, 0.0)
+    assert c._mplan.finished
+    plans = [e for e in c.events if e.kind == "plan"]
+    assert [e.fields["state"] for e in plans] == ["planned", "planned"]
+    c.arm(0.1)
+    c.start_mission(0.1, 0.2, 0.0)                        # within NAV_ACC_RAD of where it was planned
+    assert isinstance(c.source, MP.PlannedLeg)            # no wait
+    assert len([e for e in c.events if e.kind == "plan"]) == 2   # nothing planned again
+
+
+def test_a_mission_planned_ahead_without_a_plan_is_refused_at_start_with_the_leg_and_why():
+    from autopilot import messages as M
+    p = P.ParamStore({"PLN_ITER": 200, "PLN_ITER_TICK": 50})
+    c = Commander(p)
+    # a wall from the ground to above the inclusion boundary: no way round
+    c.fence = fence_polygon(0, [(4.0, -50.0), (6.0, -50.0), (6.0, 50.0), (4.0, 50.0)]) + [
+        fence_circle(4, 5.0, 5.0, 20.0, inclusion=True)]
+    c.set_mission([item(0, MI.NAV_TAKEOFF, None, 5.0), item(1, MI.NAV_WAYPOINT, 10.0, 5.0)])
+    for k in range(9):
+        c.step(0.004 * k, 0.0, 0.0, 0.0)
+    assert c._plan_failure is not None and "leg 2 (to item 1" in c._plan_failure
+    c.arm(0.1)
+
+    class St:       # the status fields the check reads
+        airborne = False
+        state = type("S", (), {"x_m": 0.0, "z_m": 0.0})()
+    v = c.check(M.MissionStart(), St(), [])
+    assert not v.accepted and "mission start refused: mission leg 2 (to item 1" in v.text and "no feasible plan" in v.text
