@@ -9,6 +9,8 @@ parameter table (``python -m simulator.scenario --markdown``).
 
 Sections the autopilot and the ground-station tools own (``autopilot``, ``reference``, ``start``,
 ``mission``, ``fence``, ``rally``) are carried through untouched: their readers validate them.
+The simulator reads one of them too: the exclusion shapes of ``[fence]`` are its solid obstacles
+(``tandem_common.obstacles``, checked here with the ground station's wording).
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from tandem_common import scenario as fmt
+from tandem_common.obstacles import Obstacles, read_fence
 from tandem_common.scenario import Field, ScenarioError, builtin_names, num, parse_override, resolve  # noqa: F401
 from tandem_common.sections import HOME_FIELDS, INITIAL_FIELDS
 
@@ -91,6 +94,7 @@ CHANGE_TIME = num(0.0, "s", "simulated time of a plant change", 0.0)
 @dataclass(frozen=True)
 class Scenario(fmt.Scenario):
     plant_changes: tuple[tuple[float, dict[str, float]], ...] = ()  # sorted by time
+    obstacles: Obstacles = Obstacles()   # the [fence] exclusion shapes: solid
 
 
 def validate(raw: dict[str, Any], path: str) -> Scenario:
@@ -125,7 +129,9 @@ def validate(raw: dict[str, Any], path: str) -> Scenario:
         raise ScenarioError(
             f"{path}: key 'simulation.frame_rate_hz' = {sim['frame_rate_hz']}: the frame period must be a whole "
             f"number of microseconds (a divisor of 1000000)")
-    return Scenario(path=path, name=sc.name, values=sc.values, foreign=foreign, plant_changes=tuple(changes))
+    obstacles, _ = read_fence(foreign.get("fence", {}), path)   # inclusion shapes are a geofence, not solid
+    return Scenario(path=path, name=sc.name, values=sc.values, foreign=foreign, plant_changes=tuple(changes),
+                    obstacles=obstacles)
 
 
 def load(name_or_path: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:

@@ -56,6 +56,8 @@ class Simulation:
                          w["force_filters"], w["moment_filters"])
         self.sensors = Sensors(SensorParams(**v["sensors"]), self.home, self.frame_rate_hz, sensor_ss)
         self.changes = PlantChanges(scenario.plant_changes)
+        self.obstacles = scenario.obstacles
+        self._struck: set[int] = set()  # obstacles the arm has touched (each is one crash event)
         self.events: list[dict] = []
         self.t_us = 0
         ini = v["initial"]
@@ -101,13 +103,21 @@ class Simulation:
         """Hold rotor commands (fractions of T_max, already cleaned) for one frame; the next frame."""
         d = self._d
         airborne = self.state[1] > 0.0
-        self.state, impact = plant.step_frame(
-            self.state, plant.commanded_thrust_N(left, d), plant.commanded_thrust_N(right, d),
-            self.wind.F_W_N, self.wind.M_W_Nm, d, self.h_s, self.substeps, self.ground)
+        args = (self.state, plant.commanded_thrust_N(left, d), plant.commanded_thrust_N(right, d),
+                self.wind.F_W_N, self.wind.M_W_Nm, d, self.h_s, self.substeps, self.ground)
+        if self.obstacles:
+            self.state, impact, contact = plant.step_frame_among(*args, self.obstacles)
+        else:
+            self.state, impact = plant.step_frame(*args)
+            contact = None
         self.t_us += self.frame_us
         if airborne and impact > 0.0:
             kind = "crash" if impact > self.crash_speed_mps else "touchdown"
             self.events.append({"event": kind, "t_s": self.t_s, "speed_mps": impact})
+        if contact is not None and contact[0] not in self._struck:   # any touch of a solid obstacle is a
+            self._struck.add(contact[0])                                 # crash: the first one is reported
+            self.events.append({"event": "crash", "t_s": self.t_s, "speed_mps": contact[1],
+                                "obstacle": self.obstacles.names[contact[0]]})
         self._apply_changes()
         self.wind.step()
         self.frame = self._sample()
