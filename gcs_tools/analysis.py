@@ -14,6 +14,8 @@ from pathlib import Path
 
 from tandem_common.events import EventKind
 from tandem_common.modes import Mode
+from tandem_common.obstacles import read_fence
+from tandem_common.scenario import ScenarioError
 
 from .logs import Log
 
@@ -295,6 +297,35 @@ def flown_controller(ap: Log) -> str | None:
     return ap.metadata.get("run", {}).get("controller")
 
 
+def obstacle_clearance(sim: Log) -> float | None:
+    """Closest approach of the true path's centre (``/sim/truth``, joined by straight lines) to any
+    exclusion shape of the scenario's fence (as the simulator's log recorded the scenario), in
+    metres, negative inside one; None when the scenario has no exclusion shape."""
+    raw = sim.metadata.get("scenario_foreign", {}).get("fence")
+    if raw is None:
+        return None
+    try:
+        obstacles, _ = read_fence(json.loads(raw), "the simulator's log")
+    except (ScenarioError, TypeError, json.JSONDecodeError):
+        return None
+    return obstacles.clearance_m((r["x_m"], r["z_m"]) for r in sim.get("/sim/truth")
+                                 if r.get("x_m") is not None and r.get("z_m") is not None)
+
+
+def mission_completed(events: list[dict], n_items: int) -> bool:
+    """Whether the mission's last item was reached and the vehicle then landed and disarmed, from
+    the autopilot's events (``kind``, ``t_s``, ``fields``): False without a mission."""
+    if n_items <= 0:
+        return False
+    last = [e["t_s"] for e in events if e.get("kind") == EventKind.ITEM_REACHED
+            and str((e.get("fields") or {}).get("seq")) == str(n_items - 1)]
+    if not last:
+        return False
+    t = min(last)
+    after = {e.get("kind") for e in events if e.get("t_s", -math.inf) >= t}
+    return EventKind.LANDED in after and EventKind.DISARMED in after
+
+
 def summarize(ap: Log, sim: Log, skip_s: float = 0.0) -> dict:
     """What ``tandem fly --json`` reports from the logs."""
     s = position_errors(ap)
@@ -303,7 +334,8 @@ def summarize(ap: Log, sim: Log, skip_s: float = 0.0) -> dict:
     return {"rms_position_error_m": rms, "max_position_error_m": peak,
             "phases": phases(s, change_times(sim), end, skip_s),
             "parameter_estimates": parameter_estimates(ap, sim),
-            "crashed": any(e["event"] == "crash" for e in sim.get("/sim/events"))}
+            "crashed": any(e["event"] == "crash" for e in sim.get("/sim/events")),
+            "min_obstacle_clearance_m": obstacle_clearance(sim)}
 
 
 def analyze(run: Run, skip_s: float = 0.0) -> dict:

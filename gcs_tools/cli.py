@@ -82,7 +82,13 @@ def cmd_fly(a) -> int:
                        "none": "nobody (no mission, no [start])"}[g["start"]]
             print(f"  ground station: {g['params_set']} parameters set, uploaded {up}; started by {started}"
                   + (f"; mission items reached {len(g['reached'])}/{g['mission_items']}" if g["mission_items"] else "")
-                  + ("; landed and disarmed" if g["landed"] else ""))
+                  + ("; landed and disarmed" if g["landed"] else "")
+                  + ((", mission completed" if s.get("mission_completed") else ", mission not completed")
+                     if g["mission_items"] else ""))
+        c = s.get("min_obstacle_clearance_m")
+        if c is not None:
+            print(f"  obstacles: closest approach of the path's centre {c:.3f} m"
+                  + ("  (inside one)" if c < 0.0 else "  (touching)" if c == 0.0 else ""))
         print(f"  logs: {s['logs']['autopilot']}, {s['logs']['simulator']}")
         if s.get("plots"):
             print(f"  plots: {', '.join(s['plots'])}")

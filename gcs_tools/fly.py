@@ -380,6 +380,8 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
     gs.update({"mission_items": len(plan.mission), "reached": sorted(set(reached) | set(follow.reached)),
                "was_armed": follow.was_armed or EventKind.ARMED in kinds, "landed": landed, "statustext": v.texts[-20:]})
     summary["ground_station"] = gs
+    summary["mission_completed"] = analysis.mission_completed(events, len(plan.mission))
+    summary.setdefault("min_obstacle_clearance_m", None)
     summary["logs"] = {"autopilot": str(ap_log), "simulator": str(sim_log)}
     summary["exit_codes"] = {"simulator": sim.returncode, "autopilot": ap.returncode}
     summary["problems"] = problems

@@ -3,6 +3,7 @@ shapes (the arm's tip touching while its centre is clear), the simulator's conta
 vehicle stopped), the fence reader's errors, and the clearance of a path."""
 import math
 import random
+from pathlib import Path
 
 import pytest
 
@@ -13,7 +14,7 @@ from simulator.session import Simulation
 from tandem_common import obstacles as O
 from tandem_common.obstacles import Circle, Obstacles, Polygon
 
-DATA = "tests/data"
+DATA = str(Path(__file__).resolve().parent.parent / "data")
 SQUARE = ((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0))
 # an L: the unit square's notch (1..2, 1..2) cut out of the 2 x 2 square
 ELL = ((0.0, 0.0), (2.0, 0.0), (2.0, 1.0), (1.0, 1.0), (1.0, 2.0), (0.0, 2.0))
@@ -171,3 +172,20 @@ def test_step_frame_among_a_clear_fence_equals_step_frame():
     inside = Obstacles((Circle(0.0, 10.0, 1.0),), ("c",))
     b, _, contact = plant.step_frame_among(s, 24.6, 24.4, 1.0, 0.1, d, 0.001, 4, True, inside)
     assert b == a and contact is not None and contact[0] == 0
+
+
+def _ev(t_s, kind, **fields):
+    return {"t_s": t_s, "kind": kind, "text": kind, "fields": fields}
+
+
+def test_mission_completed_needs_the_last_item_then_landed_and_disarmed():
+    from gcs_tools.analysis import mission_completed
+    flown = [_ev(0.5, "armed"), _ev(3.0, "item_reached", seq=0), _ev(9.0, "item_reached", seq=1),
+             _ev(15.0, "landed"), _ev(15.0, "item_reached", seq=2), _ev(17.0, "disarmed")]
+    assert mission_completed(flown, 3)
+    assert not mission_completed(flown[:-1], 3)                     # landed, still armed
+    assert not mission_completed(flown, 4)                           # the last item never reached
+    assert not mission_completed(flown, 0)                           # no mission
+    # landed and disarmed before the last item (an earlier landing, then the item): not completed
+    early = [_ev(1.0, "landed"), _ev(2.0, "disarmed"), _ev(5.0, "item_reached", seq=0)]
+    assert not mission_completed(early, 1)
