@@ -1,11 +1,16 @@
 """Simulator speed: physics steps per second and the simulator's own time per frame.
 
-    python bench/sim_frame.py [--frames N] [--scenario NAME] [--wind-intensity Q]
+    python bench/sim_frame.py [--frames N] [--scenario NAME] [--wind-intensity Q] [--against-no-fence]
+                             [--set SECTION.KEY=VALUE ...]
 
 A frame is what the simulator does between two actuator replies in lockstep: four RK4 steps
 (1000 Hz physics, 250 Hz frames), plant changes, wind, sensors, MAVLink encoding and the UDP send
 (to a local socket nobody reads). Target (issue 2): at most 60 us per frame on a 2-core machine.
 Figures are medians of five repetitions, with their ratio to the target.
+
+``--against-no-fence`` measures the cost of the obstacle check: the scenario as it is and again
+with its ``[fence]`` emptied (the simulator's code path without obstacles), the two alternated in
+one run so that both see the same machine load.
 """
 from __future__ import annotations
 
@@ -35,8 +40,11 @@ def physics_steps_per_s(n: int) -> float:
     return n / (time.perf_counter() - t)
 
 
-def frame_us(sc_name: str, wind: float, n: int) -> dict:
-    sc = scenario.load(sc_name, [f"wind.intensity={wind}", "scenario.duration_s=0"])
+NO_FENCE = ["fence.circles=[]", "fence.polygons=[]"]
+
+
+def frame_us(sc_name: str, wind: float, n: int, extra: list[str] = ()) -> dict:
+    sc = scenario.load(sc_name, [f"wind.intensity={wind}", "scenario.duration_s=0", *extra])
     sim = Simulation(sc, seed=0)
     link = HilServer("127.0.0.1", 0)
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -71,9 +79,28 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=20000)
     ap.add_argument("--scenario", default="paper-appendix")
     ap.add_argument("--wind-intensity", type=float, default=1.0)
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override a scenario setting (repeatable), e.g. --set initial.x_m=15")
+    ap.add_argument("--against-no-fence", action="store_true",
+                    help="also the same scenario without its fence, alternated: the obstacle check's cost")
     a = ap.parse_args()
+    if a.against_no_fence:
+        runs = {"with fence": [], "without fence": []}
+        for _ in range(5):
+            runs["with fence"].append(frame_us(a.scenario, a.wind_intensity, a.frames, a.set))
+            runs["without fence"].append(frame_us(a.scenario, a.wind_intensity, a.frames, a.set + NO_FENCE))
+        n_obs = len(scenario.load(a.scenario, a.set).obstacles.shapes)
+        print(f"scenario {a.scenario} ({n_obs} obstacles), wind intensity {a.wind_intensity:g}, {a.frames} frames x 5, alternated")
+        med = {}
+        for name, rs in runs.items():
+            med[name] = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
+            print(f"{name:<14} physics+wind+sensors {med[name]['physics+wind+sensors']:7.1f} us   frame {med[name]['frame']:7.1f} us")
+        d = med["with fence"]["physics+wind+sensors"] - med["without fence"]["physics+wind+sensors"]
+        print(f"obstacle check: {d:+.1f} us per frame ({d / 4:+.2f} us per RK4 step), "
+              f"{d / med['without fence']['frame'] * 100:+.1f} % of a frame")
+        return
     sps = statistics.median(physics_steps_per_s(a.frames * 4) for _ in range(5))
-    runs = [frame_us(a.scenario, a.wind_intensity, a.frames) for _ in range(5)]
+    runs = [frame_us(a.scenario, a.wind_intensity, a.frames, a.set) for _ in range(5)]
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     print(f"scenario {a.scenario}, wind intensity {a.wind_intensity:g}, {a.frames} frames x 5")
     print(f"physics RK4 steps per second        {sps:12,.0f}")

@@ -209,37 +209,51 @@ def step_frame(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, d: De
     return s, impact_max
 
 
+NEIGHBOURHOOD_M = 1.0   # step_frame_among: how far the centre may move in a frame on one choice of shapes
+
+
 def step_frame_among(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, d: Derived, h: float, n: int,
-                     ground: bool, obstacles) -> tuple[tuple, float, tuple[int, float] | None]:
+                     ground: bool, obstacles, clear: bool = True) -> tuple[tuple, float, tuple[int, float] | None, bool]:
     """``step_frame`` among solid obstacles (a ``tandem_common.obstacles.Obstacles``): after every
     RK4 step the rotor arm (length l, centred on (x, z), along th) is checked against each shape.
 
     A step that would bring the arm into contact is not taken: the obstacle stops the vehicle
     where it was, velocities and pitch rate zero, the rotor lags running on (it holds it as the
-    ground does). A vehicle that starts a frame already inside a shape moves freely, so that it
-    can leave. Returns the state, the largest touch-down speed (as ``step_frame``) and the first
-    contact of the frame as (index of the shape, speed at contact in m/s), or None.
+    ground does). A vehicle inside a shape at the start of the frame (``clear`` False: it started
+    there) moves freely, so that it can leave. Returns the state, the largest touch-down speed
+    (as ``step_frame``), the first contact of the frame as (index of the shape, speed at contact
+    in m/s) or None, and whether the state returned is clear (the next frame's ``clear``).
+
+    The shapes that can be reached are chosen once a frame, by bounding box, for a centre within
+    ``NEIGHBOURHOOD_M`` (per axis) of where the frame starts; a step that goes farther (hundreds of
+    m/s) is checked against them all.
     """
     impact_max = 0.0
     contact = None
     hl = d.half_l
-    clear = obstacles.arm_contact(s[0], s[1], s[2], hl) is None
+    R = NEIGHBOURHOOD_M
+    x0, z0 = s[0], s[1]
+    near = obstacles.candidates(x0, z0, hl + R)
     for _ in range(n):
         s1 = rk4_step(s, Tc_L, Tc_R, F_W, M_W, d, h)
         if ground and s1[1] <= 0.0:
             s1, impact = ground_contact(s1)
             if impact is not None and impact > impact_max:
                 impact_max = impact
-        k = obstacles.arm_contact(s1[0], s1[1], s1[2], hl)
-        if k is not None:
+        x, z = s1[0], s1[1]
+        if -R <= x - x0 <= R and -R <= z - z0 <= R:
+            k = obstacles.arm_contact(x, z, s1[2], hl, near) if near else None
+        else:
+            k = obstacles.arm_contact(x, z, s1[2], hl)
+        if k is None:
+            clear = True
+        else:
             if contact is None:
                 contact = (k, math.hypot(s1[3], s1[4]))
             if clear:
                 s1 = (s[0], s[1], s[2], 0.0, 0.0, 0.0, s1[6], s1[7])
-        else:
-            clear = True
         s = s1
-    return s, impact_max, contact
+    return s, impact_max, contact, clear
 
 
 def specific_force_body(s: tuple, F_W: float, d: Derived) -> tuple[float, float]:

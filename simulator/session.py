@@ -58,6 +58,7 @@ class Simulation:
         self.changes = PlantChanges(scenario.plant_changes)
         self.obstacles = scenario.obstacles
         self._struck: set[int] = set()  # obstacles the arm has touched (each is one crash event)
+        self._clear = True              # the arm touches no obstacle (see plant.step_frame_among)
         self.events: list[dict] = []
         self.t_us = 0
         ini = v["initial"]
@@ -68,6 +69,8 @@ class Simulation:
         self.state = (ini["x_m"], z0, ini["th_rad"], ini["xd_mps"], ini["zd_mps"], ini["thd_radps"], T_L, T_R)
         if self.ground and z0 <= 0.0:
             self.state, _ = plant.ground_contact(self.state)
+        if self.obstacles and self.obstacles.arm_contact(*self.state[:3], self._d.half_l) is not None:
+            self._clear = False         # started inside an obstacle: a crash at the first frame, free to leave
         self._apply_changes()
         self.wind.step()
         self.frame = self._sample()
@@ -89,6 +92,8 @@ class Simulation:
         if new is not None:
             self.params = new
             self._d = plant.derive(new, *self._steady)
+            if self.obstacles:          # a longer arm may now touch: the obstacle does not hold it there
+                self._clear = self.obstacles.arm_contact(*self.state[:3], self._d.half_l) is None
             self.events.append({"event": "plant_change", "t_s": self.t_s, **self.changes.applied[-1][1],
                                 "I_yy_kgm2": new.I_yy_kgm2})
 
@@ -106,7 +111,7 @@ class Simulation:
         args = (self.state, plant.commanded_thrust_N(left, d), plant.commanded_thrust_N(right, d),
                 self.wind.F_W_N, self.wind.M_W_Nm, d, self.h_s, self.substeps, self.ground)
         if self.obstacles:
-            self.state, impact, contact = plant.step_frame_among(*args, self.obstacles)
+            self.state, impact, contact, self._clear = plant.step_frame_among(*args, self.obstacles, self._clear)
         else:
             self.state, impact = plant.step_frame(*args)
             contact = None

@@ -185,16 +185,29 @@ class Obstacles:
     def __bool__(self) -> bool:
         return bool(self.shapes)
 
-    def arm_contact(self, x: float, z: float, th: float, half_l: float) -> int | None:
-        """The index of the first shape the rotor arm touches, or None."""
+    def candidates(self, x: float, z: float, margin: float) -> tuple[int, ...]:
+        """The shapes whose bounding box, widened by ``margin``, holds the point: the only ones
+        an arm of half-length up to ``margin`` centred there can touch."""
         x0, x1, z0, z1 = self.box
-        if x < x0 - half_l or x > x1 + half_l or z < z0 - half_l or z > z1 + half_l:
+        if x < x0 - margin or x > x1 + margin or z < z0 - margin or z > z1 + margin:
+            return ()
+        out = []
+        i = 0
+        for b0, b1, b2, b3 in self.boxes:
+            if b0 - margin <= x <= b1 + margin and b2 - margin <= z <= b3 + margin:
+                out.append(i)
+            i += 1
+        return tuple(out)
+
+    def arm_contact(self, x: float, z: float, th: float, half_l: float, among: tuple[int, ...] | None = None) -> int | None:
+        """The index of the first shape the rotor arm touches, or None; ``among``: check only these
+        shapes (``candidates`` found beforehand), else the bounding boxes choose."""
+        idx = self.candidates(x, z, half_l) if among is None else among
+        if not idx:
             return None
-        ax, az, bx, bz = arm_segment(x, z, th, half_l)
-        for i, (b, shape) in enumerate(zip(self.boxes, self.shapes)):
-            if x < b[0] - half_l or x > b[1] + half_l or z < b[2] - half_l or z > b[3] + half_l:
-                continue
-            if segment_distance(ax, az, bx, bz, shape) <= 0.0:
+        arm = arm_segment(x, z, th, half_l)
+        for i in idx:
+            if segment_distance(*arm, self.shapes[i]) <= 0.0:
                 return i
         return None
 

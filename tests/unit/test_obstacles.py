@@ -166,12 +166,22 @@ def test_step_frame_among_a_clear_fence_equals_step_frame():
     s = (0.0, 10.0, 0.05, 1.0, 0.2, 0.0, 24.5, 24.5)
     obs = Obstacles((Circle(0.5, 10.0, 0.1),), ("c",))       # near enough for the full check
     a, impact_a = plant.step_frame(s, 24.6, 24.4, 1.0, 0.1, d, 0.001, 4)
-    b, impact_b, contact = plant.step_frame_among(s, 24.6, 24.4, 1.0, 0.1, d, 0.001, 4, True, obs)
-    assert a == b and impact_a == impact_b and contact is None
-    # a vehicle that starts inside a shape is free to leave it (and the contact is reported)
+    b, impact_b, contact, clear = plant.step_frame_among(s, 24.6, 24.4, 1.0, 0.1, d, 0.001, 4, True, obs)
+    assert a == b and impact_a == impact_b and contact is None and clear
+    # a vehicle inside a shape at the start of the frame is free to leave it (the contact is reported)
     inside = Obstacles((Circle(0.0, 10.0, 1.0),), ("c",))
-    b, _, contact = plant.step_frame_among(s, 24.6, 24.4, 1.0, 0.1, d, 0.001, 4, True, inside)
-    assert b == a and contact is not None and contact[0] == 0
+    b, _, contact, clear = plant.step_frame_among(s, 24.6, 24.4, 1.0, 0.1, d, 0.001, 4, True, inside, False)
+    assert b == a and contact is not None and contact[0] == 0 and not clear
+    # ... while a clear one is stopped where it was, its rotor lags running on
+    b, _, contact, clear = plant.step_frame_among(s, 24.6, 24.4, 1.0, 0.1, d, 0.001, 4, True, inside, True)
+    assert b[:6] == (0.0, 10.0, 0.05, 0.0, 0.0, 0.0) and b[6:] == a[6:] and contact[0] == 0 and clear
+
+
+def test_a_flight_that_starts_inside_an_obstacle_crashes_at_once_and_may_leave():
+    sim, xs = _drift(["initial.x_m=2.5"])                 # in the circle's centre, drifting on at 2 m/s
+    crash = [e for e in sim.events if e["event"] == "crash"]
+    assert crash[0]["obstacle"] == "fence.circles[1]" and crash[0]["t_s"] == pytest.approx(0.004)
+    assert xs[-1] > 3.5 and len(crash) == 1                # it drifted out of it
 
 
 def _ev(t_s, kind, **fields):
