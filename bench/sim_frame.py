@@ -10,7 +10,8 @@ Figures are medians of five repetitions, with their ratio to the target.
 
 ``--against-no-fence`` measures the cost of the obstacle check: the scenario as it is and again
 with its ``[fence]`` emptied (the simulator's code path without obstacles), the two alternated in
-one run so that both see the same machine load.
+one run so that both see the same machine load, timed in the process's CPU time and the fastest
+of five repetitions taken (on a busy machine wall time and medians drown a microsecond).
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ from simulator.link import HilServer  # noqa: E402
 from simulator.session import Simulation  # noqa: E402
 
 TARGET_US = 60.0
+CLOCK = time.perf_counter   # --against-no-fence: time.process_time
 
 
 def physics_steps_per_s(n: int) -> float:
@@ -53,22 +55,22 @@ def frame_us(sc_name: str, wind: float, n: int, extra: list[str] = ()) -> dict:
     link.peer = sink.getsockname()
     u = sim.params.hover_thrust_per_rotor_N() / sim.params.T_max_N
     parts = {}
-    t = time.perf_counter()
+    t = CLOCK()
     for _ in range(n):
         sim.advance(u, u)
-    parts["physics+wind+sensors"] = (time.perf_counter() - t) / n * 1e6
+    parts["physics+wind+sensors"] = (CLOCK() - t) / n * 1e6
     frames = [sim.advance(u, u) for _ in range(n)]
-    t = time.perf_counter()
+    t = CLOCK()
     data = [link_frame(link, sim, f) for f in frames]
-    parts["encode"] = (time.perf_counter() - t) / n * 1e6
-    t = time.perf_counter()
+    parts["encode"] = (CLOCK() - t) / n * 1e6
+    t = CLOCK()
     for d in data:
         link.send(d)
-    parts["send"] = (time.perf_counter() - t) / n * 1e6
-    t = time.perf_counter()
+    parts["send"] = (CLOCK() - t) / n * 1e6
+    t = CLOCK()
     for _ in range(n):
         link.send(link_frame(link, sim, sim.advance(u, u)))
-    parts["frame"] = (time.perf_counter() - t) / n * 1e6
+    parts["frame"] = (CLOCK() - t) / n * 1e6
     link.close()
     sink.close()
     return parts
@@ -85,15 +87,18 @@ def main() -> None:
                     help="also the same scenario without its fence, alternated: the obstacle check's cost")
     a = ap.parse_args()
     if a.against_no_fence:
+        global CLOCK
+        CLOCK = time.process_time
         runs = {"with fence": [], "without fence": []}
         for _ in range(5):
             runs["with fence"].append(frame_us(a.scenario, a.wind_intensity, a.frames, a.set))
             runs["without fence"].append(frame_us(a.scenario, a.wind_intensity, a.frames, a.set + NO_FENCE))
         n_obs = len(scenario.load(a.scenario, a.set).obstacles.shapes)
-        print(f"scenario {a.scenario} ({n_obs} obstacles), wind intensity {a.wind_intensity:g}, {a.frames} frames x 5, alternated")
+        print(f"scenario {a.scenario} ({n_obs} obstacles), wind intensity {a.wind_intensity:g}, {a.frames} frames x 5, "
+              f"alternated, fastest of five in CPU time")
         med = {}
         for name, rs in runs.items():
-            med[name] = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
+            med[name] = {k: min(r[k] for r in rs) for k in rs[0]}
             print(f"{name:<14} physics+wind+sensors {med[name]['physics+wind+sensors']:7.1f} us   frame {med[name]['frame']:7.1f} us")
         d = med["with fence"]["physics+wind+sensors"] - med["without fence"]["physics+wind+sensors"]
         print(f"obstacle check: {d:+.1f} us per frame ({d / 4:+.2f} us per RK4 step), "
