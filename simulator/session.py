@@ -1,7 +1,8 @@
 """One simulated flight, frame by frame, without I/O: plant, rotors, wind, sensors, plant changes.
 
 ``Simulation.advance(left, right)`` holds the two rotor commands (fractions of T_max) over one
-frame, integrates ``physics_rate_hz / frame_rate_hz`` RK4 steps, applies the plant changes whose
+frame, integrates ``physics_rate_hz / frame_rate_hz`` RK4 steps (the rotor arm checked against the
+scenario's solid obstacles after each, when it has any), applies the plant changes whose
 time has come, steps the wind and samples the sensors at the new frame time. Time is counted in
 whole microseconds so that frames, plant changes and the HIL timestamps agree exactly.
 """
