@@ -80,7 +80,8 @@ def test_scenario_plan_heading_is_a_start_up_parameter(tmp_path):
 ])
 def test_scenario_plan_errors_name_file_key_and_value(tmp_path, edit, words):
     path = _write(tmp_path, MINI.replace(*edit))
-    with pytest.raises(SP.ScenarioPlanError) as e:
+    # a bad fence is refused by the simulator's reader already (its obstacles), in the same words
+    with pytest.raises((SP.ScenarioPlanError, scn.ScenarioError)) as e:
         SP.from_scenario(scn.load(path))
     assert path in str(e.value) and words in str(e.value)
 
