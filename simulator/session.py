@@ -1,7 +1,8 @@
 """One simulated flight, frame by frame, without I/O: plant, rotors, wind, sensors, plant changes.
 
 ``Simulation.advance(left, right)`` holds the two rotor commands (fractions of T_max) over one
-frame, integrates ``physics_rate_hz / frame_rate_hz`` RK4 steps, applies the plant changes whose
+frame, integrates ``physics_rate_hz / frame_rate_hz`` RK4 steps (the rotor arm checked against the
+scenario's solid obstacles after each, when it has any), applies the plant changes whose
 time has come, steps the wind and samples the sensors at the new frame time. Time is counted in
 whole microseconds so that frames, plant changes and the HIL timestamps agree exactly.
 """
@@ -56,6 +57,9 @@ class Simulation:
                          w["force_filters"], w["moment_filters"])
         self.sensors = Sensors(SensorParams(**v["sensors"]), self.home, self.frame_rate_hz, sensor_ss)
         self.changes = PlantChanges(scenario.plant_changes)
+        self.obstacles = scenario.obstacles
+        self._struck: set[int] = set()  # obstacles the arm has touched (each is one crash event)
+        self._clear = True              # the arm touches no obstacle (see plant.step_frame_among)
         self.events: list[dict] = []
         self.t_us = 0
         ini = v["initial"]
@@ -66,6 +70,8 @@ class Simulation:
         self.state = (ini["x_m"], z0, ini["th_rad"], ini["xd_mps"], ini["zd_mps"], ini["thd_radps"], T_L, T_R)
         if self.ground and z0 <= 0.0:
             self.state, _ = plant.ground_contact(self.state)
+        if self.obstacles and self.obstacles.arm_contact(*self.state[:3], self._d.half_l) is not None:
+            self._clear = False         # started inside an obstacle: a crash at the first frame, free to leave
         self._apply_changes()
         self.wind.step()
         self.frame = self._sample()
@@ -87,6 +93,8 @@ class Simulation:
         if new is not None:
             self.params = new
             self._d = plant.derive(new, *self._steady)
+            if self.obstacles:          # a longer arm may now touch: the obstacle does not hold it there
+                self._clear = self.obstacles.arm_contact(*self.state[:3], self._d.half_l) is None
             self.events.append({"event": "plant_change", "t_s": self.t_s, **self.changes.applied[-1][1],
                                 "I_yy_kgm2": new.I_yy_kgm2})
 
@@ -101,13 +109,21 @@ class Simulation:
         """Hold rotor commands (fractions of T_max, already cleaned) for one frame; the next frame."""
         d = self._d
         airborne = self.state[1] > 0.0
-        self.state, impact = plant.step_frame(
-            self.state, plant.commanded_thrust_N(left, d), plant.commanded_thrust_N(right, d),
-            self.wind.F_W_N, self.wind.M_W_Nm, d, self.h_s, self.substeps, self.ground)
+        args = (self.state, plant.commanded_thrust_N(left, d), plant.commanded_thrust_N(right, d),
+                self.wind.F_W_N, self.wind.M_W_Nm, d, self.h_s, self.substeps, self.ground)
+        if self.obstacles:
+            self.state, impact, contact, self._clear = plant.step_frame_among(*args, self.obstacles, self._clear)
+        else:
+            self.state, impact = plant.step_frame(*args)
+            contact = None
         self.t_us += self.frame_us
         if airborne and impact > 0.0:
             kind = "crash" if impact > self.crash_speed_mps else "touchdown"
             self.events.append({"event": kind, "t_s": self.t_s, "speed_mps": impact})
+        if contact is not None and contact[0] not in self._struck:   # any touch of a solid obstacle is a
+            self._struck.add(contact[0])                                 # crash: the first one is reported
+            self.events.append({"event": "crash", "t_s": self.t_s, "speed_mps": contact[1],
+                                "obstacle": self.obstacles.names[contact[0]]})
         self._apply_changes()
         self.wind.step()
         self.frame = self._sample()
