@@ -1,6 +1,9 @@
 """The programs stay apart: each module's imports, read with ``ast``, obey the layering.
 
-- ``simulator`` and ``gcs_tools`` import nothing from ``autopilot``;
+- ``simulator`` and ``gcs_tools`` import nothing from ``autopilot``, but for ``gcs_tools/lockstep.py``:
+  the in-process lockstep flight composes both programs in one process (as ``tandem fly`` composes
+  them as processes), for the closed-loop tests and the benchmarks; the rest of ``gcs_tools`` stays
+  a ground station that knows the vehicle through MAVLink only;
 - ``autopilot`` imports nothing from ``simulator`` or ``gcs_tools``;
 - ``simulator`` imports nothing from ``gcs_tools``;
 - ``tandem_common`` imports nothing from the three programs;
@@ -28,6 +31,8 @@ FORBIDDEN = {
     "gcs_tools": {"autopilot"},
     "tandem_common": {"simulator", "autopilot", "gcs_tools"},
 }
+# the one gcs_tools module that may import the autopilot (see the module docstring)
+COMPOSERS = {"gcs_tools/lockstep.py": {"autopilot"}}
 PYMAVLINK_ALLOWED = {"tandem_common/mavlink.py", "gcs_tools/client.py"}
 SHARED_MAVLINK = "tandem_common.mavlink"
 SHARED_MAVLINK_USERS = {"simulator": {"simulator/link.py"}, "autopilot": {"autopilot/link/mav.py"},
@@ -78,7 +83,7 @@ def violations(modules: dict[str, str]) -> list[str]:
             first = name.split(".")[0]
             if name.startswith("<"):
                 bad.append(f"{path}:{line}: relative import {name}")
-            if first in FORBIDDEN.get(top, ()):
+            if first in FORBIDDEN.get(top, ()) and first not in COMPOSERS.get(path, ()):
                 bad.append(f"{path}:{line}: {top} imports {name}")
             if first == "pymavlink" and path not in PYMAVLINK_ALLOWED:
                 bad.append(f"{path}:{line}: imports {name} (only {', '.join(sorted(PYMAVLINK_ALLOWED))} may)")
@@ -144,6 +149,16 @@ def test_a_violation_is_found_and_named(path, source, why):
 ])
 def test_allowed_imports_pass(path, source):
     assert violations({path: source}) == []
+
+
+def test_the_lockstep_composer_is_the_only_exception_and_does_use_it():
+    mods = _tree()
+    for path, allowed in COMPOSERS.items():
+        names = [n.split(".")[0] for _, n in imported_names(path, mods[path])]
+        assert allowed <= set(names), path
+    assert violations({"gcs_tools/lockstep.py": "from autopilot import app\nfrom simulator import session\n"}) == []
+    assert violations({"gcs_tools/fly.py": "from autopilot import app\n"})
+    assert violations({"gcs_tools/lockstep.py": "import pymavlink\n"})      # only the autopilot is allowed
 
 
 def test_relative_imports_resolve_to_absolute_names():

@@ -1,0 +1,258 @@
+"""In-process lockstep: the simulator's session and the autopilot's core in one process, no sockets.
+
+Each frame takes the path it takes over UDP, less the socket: the simulator's ``HilCodec`` encodes
+it (``HIL_STATE_QUATERNION``, ``HIL_GPS``, ``HIL_SENSOR``), the autopilot's ``HilCodec`` decodes it
+into a ``SensorFrame`` (latitude and longitude to the plane), ``Autopilot.tick`` runs, and the reply
+goes back as ``HIL_ACTUATOR_CONTROLS`` through the simulator's codec and ``RotorCommand``. The
+autopilot is configured from the scenario as ``tandem-autopilot --scenario`` configures it
+(``autopilot.app._configure``), and GPS fixes join the frame they came with, as in ``app.run``.
+
+So a scenario that flies itself (``[start]``) gives here the flight the two processes give in
+lockstep, bit for bit (``tests/sitl/test_harness_equals_sitl.py`` compares the truth logs), in a
+fraction of the time. ``script(t_s, vehicle)`` may submit commands through the ``VehicleHandle`` a
+link would use; they are carried out at the next tick, as a link's are.
+
+``ground_station=True`` flies what ``tandem fly`` flies: the scenario's ``[autopilot]`` parameters
+go in as ``PARAM_SET`` would put them (float32 on the wire), its fence, rally and mission as the
+mission protocol would (``MISSION_ITEM_INT``: latitude and longitude in 1e-7 degrees, params and
+altitude float32), ``COM_END_DISARM`` ends the session at the frame the vehicle disarms, and a
+scenario without ``[start]`` is armed and started at the tick the vehicle becomes ready (what
+``COM_RDY_HOLD_S`` makes of ``tandem fly``'s ground station). ``fly_summary`` adds both logs and
+returns the figures ``tandem fly --json`` gives, from ``gcs_tools.analysis``.
+
+This module is the one place in ``gcs_tools`` that imports the autopilot (the layering test says
+why): it composes both programs in one process, as ``tandem fly`` composes them as processes.
+"""
+from __future__ import annotations
+
+import math
+import struct
+import tempfile
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from autopilot import app as autopilot_app
+from autopilot import messages as C
+from autopilot.commander import mission as MI
+from autopilot.link.hil import HilCodec as AutopilotCodec
+from simulator import scenario as scn
+from simulator.actuators import RotorCommand
+from simulator.app import link_frame
+from simulator.link import HilCodec as SimCodec
+from simulator.session import Simulation
+from tandem_common.controllers import CONTROLLERS
+from tandem_common.events import EventKind
+
+from . import analysis
+from .logs import Log
+from .missionfile import FENCE, MISSION, RALLY
+from .scenario_plan import from_scenario
+
+
+class LockstepError(ValueError):
+    """The flight could not be set up (a bad scenario or override, a list the vehicle refused)."""
+
+
+@dataclass
+class Flight:
+    """What a lockstep flight leaves: the two sides, and one record every ``record_every`` frames
+    (simulated time, truth, the state flown on, the rotor commands, the mode)."""
+    sim: Simulation
+    autopilot: object
+    records: list = field(default_factory=list)
+    events: list = field(default_factory=list)       # the autopilot's Events, in order
+    frames: int = 0
+    outcome: str = "duration reached"
+    setup: dict = field(default_factory=dict)         # ground_station: what was set and uploaded
+
+
+def _f32(v: float) -> float:
+    """A value as it arrives in a MAVLink float field."""
+    return struct.unpack("<f", struct.pack("<f", float(v)))[0]
+
+
+def _wire_item(seq: int, it) -> MI.RawItem:
+    """A ground station's item as the vehicle decodes it from ``MISSION_ITEM_INT``
+    (``gcs_tools.client.mission_upload`` sends it, ``autopilot.link.mission_proto`` decodes it)."""
+    def to_int(v: float, scale: float) -> int:
+        return int(round(v * scale)) if math.isfinite(v) else 0
+    scale = 1.0 if it.frame == MI.F_MISSION else 1e7
+    back = 1.0 if it.frame == MI.F_MISSION else 1e-7
+    return MI.RawItem(seq, it.frame, it.command, 1 if seq == 0 else 0, it.autocontinue,
+                      tuple(_f32(p) for p in it.params), to_int(it.x, scale) * back, to_int(it.y, scale) * back,
+                      _f32(it.z))
+
+
+def _ground_station_setup(vehicle, plan) -> dict:
+    """What ``tandem fly`` does over MAVLink before the clock starts: parameters (refusals because
+    of another parameter tried again once the rest are in), then fence, rally and mission."""
+    todo = dict(plan.params)
+    why = {}
+    for _ in range(3):
+        for name, value in list(todo.items()):
+            try:
+                vehicle.params.set(name, _f32(value))
+                del todo[name]
+            except ValueError as e:       # ParamError
+                why[name] = str(e)
+        if not todo:
+            break
+    if todo:
+        name = next(iter(todo))
+        raise LockstepError(f"the vehicle refused {name} = {todo[name]:g}: {why[name]}")
+    uploaded = {}
+    for kind, word in ((FENCE, "fence"), (RALLY, "rally"), (MISSION, "mission")):
+        items = plan.lists[kind]
+        uploaded[word] = len(items)
+        if not items:
+            continue
+        v = vehicle.submit(C.SetList(kind, tuple(_wire_item(i, it) for i, it in enumerate(items))))
+        if not v.accepted:
+            raise LockstepError(f"the vehicle refused the {word}: {v.text}")
+    return {"params_set": len(plan.params), "uploaded": uploaded}
+
+
+def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tuple = (), params: tuple = (),
+        controller: str | None = None, feedback: str = "estimate", record_every: int = 25, script=None,
+        truth_log: str | None = None, truth_log_rate_hz: float = 50.0, autopilot_log: str | None = None,
+        autopilot_log_rate_hz: float = 50.0, ground_station: bool = False) -> Flight:
+    """Fly ``scenario`` (a name or a file) in lockstep until its duration (or ``duration_s``).
+    ``sets``: ``SECTION.KEY=VALUE`` for both sides (as ``tandem fly --set``); ``params``:
+    ``NAME=VALUE`` autopilot parameters; ``truth_log`` / ``autopilot_log``: write the simulator's /
+    the autopilot's log (MCAP); ``ground_station``: fly as ``tandem fly`` does (module docstring).
+    Raises ``LockstepError`` (a ``ValueError``) on a bad scenario, override or parameter."""
+    overrides = list(sets) + ([f"scenario.duration_s={duration_s}"] if duration_s is not None else [])
+    try:
+        sc = scn.load(scenario, overrides)
+    except scn.ScenarioError as e:
+        raise LockstepError(str(e)) from None
+    plan = None
+    argv = ["--scenario", scenario, "--feedback", feedback, "--gcs", "none", "--seed", str(seed)]
+    for s in overrides:
+        argv += ["--set", s]
+    if ground_station:
+        try:
+            plan = from_scenario(sc, list(params) + ([f"CTL_TYPE={CONTROLLERS.index(controller)}"]
+                                                     if controller else []))
+        except ValueError as e:            # ScenarioPlanError
+            raise LockstepError(str(e)) from None
+        unattended = "start" in sc.foreign
+        plan.params.setdefault("COM_END_DISARM", 1.0)
+        if not unattended and plan.mission:
+            plan.params.setdefault("COM_RDY_HOLD_S", 5.0)
+        argv.append("--gcs-setup")
+        for k, v in plan.boot_params.items():
+            argv += ["--param", f"{k}={v!r}"]
+    else:
+        for p in params:
+            argv += ["--param", p]
+        if controller:
+            argv += ["--controller", controller]
+    try:
+        ap, home, meta = autopilot_app._configure(autopilot_app.build_parser().parse_args(argv))
+    except (ValueError, KeyError) as e:
+        raise LockstepError(str(e)) from None
+    sim = Simulation(sc, seed)
+    vehicle = ap.handle()
+    flight = Flight(sim, ap)
+    start_on_ready = False
+    if plan is not None:
+        flight.setup = _ground_station_setup(vehicle, plan)
+        start_on_ready = "start" not in sc.foreign and bool(plan.mission)
+        flight.setup["start"] = ("scenario" if "start" in sc.foreign else
+                                 "ground station" if plan.mission else "none")
+    sim_codec = SimCodec(sc.values["home"]["heading_deg"])
+    ap_codec = AutopilotCodec(home, int(ap.store["MAV_SYS_ID"]))
+    cmd = RotorCommand()
+    counters = {"frames": 0, "resends": 0, "late_replies": 0, "duplicate_replies": 0, "future_replies": 0}
+    log = ap_log = None
+    if truth_log:
+        from simulator.log import TruthLog
+        log = TruthLog(truth_log, sim, seed, truth_log_rate_hz)
+    if autopilot_log:
+        from autopilot import __version__
+        from autopilot.log.flight_log import FlightLog
+        ap_log = FlightLog(autopilot_log, {**meta, "seed": seed, "version": __version__,
+                                           "controller": ap.controller_name, "feedback": ap.feedback},
+                           ap.store, ap.ekf, autopilot_log_rate_hz)
+    end_on_disarm = plan is not None
+    was_armed = announced_ready = False
+    frame = sim.frame
+    if log is not None:
+        log.frame(frame, cmd, counters)
+    while True:
+        got = ap_codec.decode_datagram(link_frame(sim_codec, sim, frame))
+        f = got.frame if not got.gps else replace(got.frame, gps=tuple(got.gps))
+        if script is not None:
+            script(f.t_us / 1e6, vehicle)
+        result = ap.tick(f, vehicle.take())
+        out = result.output
+        flight.events.extend(result.events)
+        if flight.frames % record_every == 0:
+            vs = out.state
+            flight.records.append({
+                "t_s": f.t_us / 1e6, "truth": list(frame.state[:6]),
+                "flown": None if vs is None else [vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps],
+                "u": [out.left, out.right], "mode": str(result.status.mode), "armed": out.armed})
+        if start_on_ready and not announced_ready and ap.pre_arm_failure() is None:
+            announced_ready = True          # the clock waits here for the ground station (COM_RDY_HOLD_S)
+            for c in (C.Arm(), C.MissionStart()):
+                v = vehicle.submit(c)
+                if not v.accepted:
+                    flight.outcome = f"the vehicle refused {type(c).__name__}: {v.text}"
+        was_armed |= out.armed
+        end_session = end_on_disarm and was_armed and not out.armed and ap.store["COM_END_DISARM"]
+        if ap_log is not None:
+            ap_log.tick(f, result)
+        for t_us, controls, mode in sim_codec.replies(ap_codec.actuators(f.t_us, out.left, out.right, out.armed)):
+            if t_us == frame.t_us:
+                cmd.set_from(controls, mode)
+        frame = sim.advance(*cmd.fractions())
+        flight.frames += 1
+        counters["frames"] += 1
+        if log is not None:
+            log.frame(frame, cmd, counters)
+        if sim.finished:
+            break
+        if end_session:
+            flight.outcome = "the autopilot ended the session"
+            break
+    if log is not None:
+        log.close({"scenario": sc.name, "seed": seed, "outcome": flight.outcome, "sim_time_s": sim.t_s,
+                   **counters, "crashed": sim.crashed, "events": sim.events})
+    if ap_log is not None:
+        ap_log.close({"outcome": flight.outcome, "controller": ap.controller_name, "feedback": ap.feedback,
+                      "sim_time_s": f.t_us / 1e6, "events": [e.as_dict() for e in flight.events]})
+    return flight
+
+
+def fly_summary(scenario: str, seed: int = 0, controller: str | None = None, feedback: str = "estimate",
+                sets: tuple = (), params: tuple = (), duration_s: float | None = None, skip_s: float = 0.0,
+                log_rate_hz: float = 50.0, keep_logs: str | None = None) -> dict:
+    """Fly as ``tandem fly`` does (``ground_station=True``) and return the figures ``tandem fly
+    --json`` gives for that flight: RMS and peak position error (``skip_s``: leave out the first
+    seconds of each phase, as ``tandem analyze --skip-s``), per phase, the final parameter
+    estimates, crashed, the mission items reached; plus wall time and real-time factor of this
+    process. The two logs are written at ``log_rate_hz`` into ``keep_logs`` (a run folder that
+    ``tandem analyze`` reads) or a temporary folder, and summarised by ``gcs_tools.analysis``."""
+    with tempfile.TemporaryDirectory(prefix="lockstep-") as tmp:
+        d = Path(keep_logs) if keep_logs else Path(tmp)
+        d.mkdir(parents=True, exist_ok=True)
+        ap_path, sim_path = d / "autopilot.mcap", d / "sim.mcap"
+        wall0 = time.perf_counter()
+        fl = fly(scenario, seed, duration_s, tuple(sets), tuple(params), controller, feedback,
+                 record_every=1 << 30, truth_log=str(sim_path), truth_log_rate_hz=log_rate_hz,
+                 autopilot_log=str(ap_path), autopilot_log_rate_hz=log_rate_hz, ground_station=True)
+        wall = time.perf_counter() - wall0
+        ap, sim = Log(str(ap_path)), Log(str(sim_path))
+        out = {"scenario": fl.sim.scenario.name, "controller": fl.autopilot.controller_name, "seed": seed,
+               "feedback": feedback, "sim_time_s": fl.sim.t_s, "wall_time_s": wall,
+               "real_time_factor": fl.sim.t_s / wall if wall > 0 else None}
+        out.update(analysis.summarize(ap, sim, skip_s))
+    out["crashed"] = fl.sim.crashed
+    reached = sorted({int(e.fields["seq"]) for e in fl.events if e.kind == EventKind.ITEM_REACHED})
+    out["ground_station"] = {**fl.setup, "mission_items": fl.setup["uploaded"]["mission"], "reached": reached,
+                             "landed": any(e.kind == EventKind.LANDED for e in fl.events) and not fl.autopilot.status.armed}
+    out["outcome"] = fl.outcome
+    return out
