@@ -231,10 +231,10 @@ def fly_summary(scenario: str, seed: int = 0, controller: str | None = None, fee
                 sets: tuple = (), params: tuple = (), duration_s: float | None = None, skip_s: float = 0.0,
                 log_rate_hz: float = 50.0, keep_logs: str | None = None) -> dict:
     """Fly as ``tandem fly`` does (``ground_station=True``) and return the figures ``tandem fly
-    --json`` gives for that flight: RMS and peak position error (``skip_s``: leave out the first
-    seconds of each phase, as ``tandem analyze --skip-s``), per phase, the final parameter
+    --json`` gives for that flight: RMS and peak position error, per phase, the final parameter
     estimates, crashed, the mission items reached; plus wall time and real-time factor of this
-    process. The two logs are written at ``log_rate_hz`` into ``keep_logs`` (a run folder that
+    process. ``skip_s`` > 0 adds ``skip``: the same error figures leaving out the first ``skip_s``
+    of the flight and of each phase (as ``tandem analyze --skip-s``). The two logs are written at ``log_rate_hz`` into ``keep_logs`` (a run folder that
     ``tandem analyze`` reads) or a temporary folder, and summarised by ``gcs_tools.analysis``."""
     with tempfile.TemporaryDirectory(prefix="lockstep-") as tmp:
         d = Path(keep_logs) if keep_logs else Path(tmp)
@@ -249,7 +249,11 @@ def fly_summary(scenario: str, seed: int = 0, controller: str | None = None, fee
         out = {"scenario": fl.sim.scenario.name, "controller": fl.autopilot.controller_name, "seed": seed,
                "feedback": feedback, "sim_time_s": fl.sim.t_s, "wall_time_s": wall,
                "real_time_factor": fl.sim.t_s / wall if wall > 0 else None}
-        out.update(analysis.summarize(ap, sim, skip_s))
+        out.update(analysis.summarize(ap, sim))
+        if skip_s > 0.0:
+            sk = analysis.summarize(ap, sim, skip_s)
+            out["skip"] = {"skip_s": skip_s, **{k: sk[k] for k in ("rms_position_error_m", "max_position_error_m",
+                                                                  "phases")}}
     out["crashed"] = fl.sim.crashed
     reached = sorted({int(e.fields["seq"]) for e in fl.events if e.kind == EventKind.ITEM_REACHED})
     out["ground_station"] = {**fl.setup, "mission_items": fl.setup["uploaded"]["mission"], "reached": reached,
