@@ -60,7 +60,7 @@ GRID_KEYS = {"m_p": ("plant.m_p_kg", 0.0, 10.0), "l_p": ("plant.l_p_m", 0.0, 2.0
 REFERENCE = "full"          # the controller the share compares with its peers
 ROW_FIELDS = ("scenario", "controller", "seed", "m_p_kg", "l_p_m", "c_t", "plant_change", "skip_s", "rms_m",
               "peak_m", "rms_flight_m", "peak_flight_m", "crashed", "items_reached", "mission_items",
-              "sim_time_s", "wall_time_s", "error")
+              "sim_time_s", "wall_time_s", "cpu_time_s", "error")
 
 
 class SweepError(ValueError):
@@ -112,6 +112,7 @@ def run_one(spec: RunSpec) -> dict:
     row = {k: None for k in ROW_FIELDS}
     row.update(scenario=spec.scenario, controller=spec.controller, seed=spec.seed, m_p_kg=spec.m_p_kg,
                l_p_m=spec.l_p_m, c_t=spec.c_t, plant_change=spec.plant_change, skip_s=spec.skip_s)
+    cpu0 = time.process_time()
     try:
         s = fly_summary(spec.scenario, spec.seed, spec.controller, sets=spec.sets(), duration_s=spec.duration_s,
                         skip_s=spec.skip_s)
@@ -122,7 +123,7 @@ def run_one(spec: RunSpec) -> dict:
     row.update(rms_m=skipped[0], peak_m=skipped[1], rms_flight_m=s["rms_position_error_m"],
                peak_flight_m=s["max_position_error_m"], crashed=bool(s["crashed"]),
                items_reached=len(s["ground_station"]["reached"]), mission_items=s["ground_station"]["mission_items"],
-               sim_time_s=s["sim_time_s"], wall_time_s=s["wall_time_s"])
+               sim_time_s=s["sim_time_s"], wall_time_s=s["wall_time_s"], cpu_time_s=time.process_time() - cpu0)
     return row
 
 
@@ -222,6 +223,20 @@ def table(agg: list[dict], reference: str = REFERENCE) -> str:
         lines.append(f"| {a['scenario']} | {a['controller']} | {a['flights']} ({a['plants']}) | {_f(a['mean_rms_m'])} | "
                      f"{_f(a['p95_rms_m'])} | {_f(a['worst_rms_m'])} | {a['crashes']}{failed} | {share} | {crash} |")
     return "\n".join(lines)
+
+
+def per_flight(rows: list[dict]) -> str:
+    """Mean wall and CPU time per flight and scenario, in the worker (the CPU time is what the
+    machine's load does not change)."""
+    out = []
+    for sc in dict.fromkeys(r["scenario"] for r in rows):
+        g = [r for r in rows if r["scenario"] == sc and r["wall_time_s"]]
+        if g:
+            cpu = [r["cpu_time_s"] for r in g if r.get("cpu_time_s")]
+            out.append(f"{sc}: {sum(r['sim_time_s'] for r in g) / len(g):.0f} s flights, "
+                       f"{sum(r['wall_time_s'] for r in g) / len(g):.1f} s wall"
+                       + (f", {sum(cpu) / len(cpu):.1f} s CPU" if cpu else "") + " per flight")
+    return "\n".join(out)
 
 
 # -- files -------------------------------------------------------------------------------------
@@ -366,15 +381,15 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(r))
     else:
         print(table(agg))
-        flown = [r["wall_time_s"] for r in rows if r["wall_time_s"]]
-        print(f"\n{len(rows)} flights in {wall:.0f} s on {a.workers} worker(s); "
-              f"{sum(flown) / max(len(flown), 1):.1f} s of wall time per flight in its worker")
+        print(f"\n{len(rows)} flights in {wall:.0f} s on {a.workers} worker(s)")
+        print(per_flight(rows))
     if a.out:
         d = Path(a.out)
         d.mkdir(parents=True, exist_ok=True)
         write_csv(rows, d / "rows.csv")
         cmd = "python bench/payload_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
-        (d / "summary.md").write_text(f"`{cmd}`\n\n{table(agg)}\n\n{len(rows)} flights in {wall:.0f} s\n")
+        (d / "summary.md").write_text(f"`{cmd}`\n\n{table(agg)}\n\n{len(rows)} flights in {wall:.0f} s on "
+                                      f"{a.workers} worker(s)\n{per_flight(rows)}\n")
         (d / "aggregate.json").write_text(json.dumps(agg, indent=1))
         plot(rows, d / "rms_per_plant.png")
         print(f"wrote {d / 'rows.csv'}, {d / 'summary.md'}, {d / 'rms_per_plant.png'}", file=sys.stderr)

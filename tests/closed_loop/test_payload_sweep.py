@@ -114,3 +114,19 @@ def test_bad_arguments_are_named(argv, why, capsys):
     with pytest.raises(SystemExit) as e:
         ps.main(argv)
     assert e.value.code == 2 and why in capsys.readouterr().err
+
+
+def test_the_command_line_prints_a_json_object_per_flight_and_writes_its_files(tmp_path, capsys):
+    import csv
+    import json
+    code = ps.main(["--grid", "m_p=2", "l_p=0.4", "c_t=1", "--seeds", "0", "--controllers", "full,pid",
+                    "--scenarios", "paper-main", "--duration-s", "5", "--workers", "1", "--json", "--out", str(tmp_path)])
+    out = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert code == 0 and [(r["controller"], r["m_p_kg"], r["l_p_m"], r["c_t"]) for r in out] == [
+        ("full", 2.0, 0.4, 1.0), ("pid", 2.0, 0.4, 1.0)]
+    assert all(r["cpu_time_s"] > 0 and r["sim_time_s"] == pytest.approx(5.0) for r in out)
+    with open(tmp_path / "rows.csv") as fh:
+        assert [r["controller"] for r in csv.DictReader(fh)] == ["full", "pid"]
+    assert len((tmp_path / "rows.jsonl").read_text().splitlines()) == 2
+    assert "| paper-main | pid | 1 (1) |" in (tmp_path / "summary.md").read_text()
+    assert (tmp_path / "rms_per_plant.png").stat().st_size > 10_000
