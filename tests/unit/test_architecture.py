@@ -1,8 +1,9 @@
 """The programs stay apart: each module's imports, read with ``ast``, obey the layering.
 
-- ``simulator`` and ``gcs_tools`` import nothing from ``autopilot``, but for ``gcs_tools/lockstep.py``:
-  the in-process lockstep flight composes both programs in one process (as ``tandem fly`` composes
-  them as processes), for the closed-loop tests and the benchmarks; the rest of ``gcs_tools`` stays
+- ``simulator`` and ``gcs_tools`` import nothing from ``autopilot``, but for ``gcs_tools/lockstep.py``
+  (the in-process lockstep flight composes both programs in one process, as ``tandem fly`` composes
+  them as processes, for the closed-loop tests and the benchmarks) and ``gcs_tools/plan.py``
+  (``tandem plan`` runs the vehicle's own planner without flying); the rest of ``gcs_tools`` stays
   a ground station that knows the vehicle through MAVLink only;
 - ``autopilot`` imports nothing from ``simulator`` or ``gcs_tools``;
 - ``simulator`` imports nothing from ``gcs_tools``;
@@ -32,7 +33,8 @@ FORBIDDEN = {
     "tandem_common": {"simulator", "autopilot", "gcs_tools"},
 }
 # the one gcs_tools module that may import the autopilot (see the module docstring)
-COMPOSERS = {"gcs_tools/lockstep.py": {"autopilot"}}
+COMPOSERS = {"gcs_tools/lockstep.py": {"autopilot"},
+             "gcs_tools/plan.py": {"autopilot"}}   # tandem plan: the vehicle's own planner, without flying
 PYMAVLINK_ALLOWED = {"tandem_common/mavlink.py", "gcs_tools/client.py"}
 SHARED_MAVLINK = "tandem_common.mavlink"
 SHARED_MAVLINK_USERS = {"simulator": {"simulator/link.py"}, "autopilot": {"autopilot/link/mav.py"},
