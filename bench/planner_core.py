@@ -63,6 +63,8 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--radius-scale", type=float, default=None)
     ap.add_argument("--goal-every", type=int, default=None)
+    ap.add_argument("--no-kdtree", action="store_true", help="scan all nodes instead of the k-d tree")
+    ap.add_argument("--maps", nargs="+", default=None)
     a = ap.parse_args(argv)
     p = params.ParamStore().as_dict()
     model = LinearModel.double_integrator_2d(p["PLN_R"])
@@ -71,7 +73,11 @@ def main(argv=None):
         kw["radius_scale"] = a.radius_scale
     if a.goal_every is not None:
         kw["goal_every"] = a.goal_every
+    if a.no_kdtree:
+        kw["kdtree"] = False
     for name, world in maps(p).items():
+        if a.maps and name not in a.maps:
+            continue
         for seed in a.seeds:
             pl, first, at = run(model, world, seed, a.seconds, **kw)
             f = "none" if first is None else f"{first[0] * 1e3:.1f} ms CPU, iteration {first[1]}, cost {first[2]:.3f}"

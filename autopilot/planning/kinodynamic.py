@@ -30,10 +30,41 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import expm
 from scipy.optimize import minimize_scalar
 
 DOUBLE_INTEGRATOR = "double_integrator"
+EXPM_THETA = 0.5      # scale each matrix to a 1-norm at most this, then Taylor to degree 14
+EXPM_DEGREE = 14
+
+
+def expm(M: np.ndarray) -> np.ndarray:
+    """Matrix exponential of one matrix or a stack ``(..., k, k)``: scaling and squaring with a
+    Taylor polynomial, matrix products only. The truncation at norm 0.5 is below
+    ``0.5^15/15! = 2e-17``. (scipy.linalg.expm would do, but its LAPACK solves run on threaded
+    OpenBLAS: on a busy machine each call of these small matrices took 200 times longer, 18 ms
+    instead of 0.09; products do not suffer.)"""
+    M = np.asarray(M, float)
+    shape = M.shape
+    X = M.reshape((-1,) + shape[-2:])
+    k = shape[-1]
+    norm = np.abs(X).sum(axis=-2).max(axis=-1)
+    with np.errstate(divide="ignore"):
+        sq = np.where(norm > EXPM_THETA, np.ceil(np.log2(np.maximum(norm, 1e-300) / EXPM_THETA)), 0.0)
+    sq = sq.astype(int)
+    out = np.empty_like(X)
+    eye = np.eye(k)
+    for s_ in np.unique(sq):
+        sel = sq == s_
+        Y = X[sel] / (2.0 ** s_)
+        E = eye + Y / EXPM_DEGREE
+        for j in range(EXPM_DEGREE - 1, 0, -1):     # Horner: I + Y/1 (I + Y/2 (I + ...))
+            E = eye + (Y @ E) / j
+        for _ in range(s_):
+            E = E @ E
+        out[sel] = E
+    return out.reshape(shape)
+
+
 HOVER = "hover"
 
 

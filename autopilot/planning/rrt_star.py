@@ -115,7 +115,7 @@ class Planner:
     def __init__(self, model: LinearModel, world: World, start, goal, seed: int, bounds=None, *,
                  goal_every: int = 20, radius_scale: float = 1.0, k_nearest: int = 6,
                  k_rrt: float = 4.0, max_parent_checks: int = 12, max_nodes: int = 200_000,
-                 kdtree: bool = True):
+                 kdtree: bool = True, rebuild_min: int = 64):
         self.model, self.world = model, world
         n = model.n
         self.start = np.asarray(start, float).reshape(-1)
@@ -142,6 +142,7 @@ class Planner:
         self.max_parent_checks = int(max_parent_checks)
         self.max_nodes = int(max_nodes)
         self.use_kdtree = bool(kdtree)
+        self.rebuild_min = int(rebuild_min)
         self.is_di = model.kind == DOUBLE_INTEGRATOR
 
         cap = 1024
@@ -226,7 +227,7 @@ class Planner:
 
     def _maybe_rebuild(self):
         pending = self.n - self._tree_n
-        if self.use_kdtree and pending >= max(64, self._tree_n // 4):
+        if self.use_kdtree and pending >= max(self.rebuild_min, self._tree_n // 4):
             J = self._radius()
             if self.is_di and math.isfinite(J) and J > 0:
                 self._vel_scale = 3.0 * J / 8.0       # position/velocity half-widths of the box

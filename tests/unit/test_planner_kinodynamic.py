@@ -140,6 +140,17 @@ def test_reach_box_holds_every_state_within_the_cost():
         assert np.all(inside[reach])
 
 
+def test_expm_agrees_with_scipy():
+    from scipy.linalg import expm as scipy_expm
+    m = LinearModel.hover_linearisation(3.0, 2.0, 0.5, 0.4, 9.81, 1.0)
+    W = K.composite_matrix(m)
+    hs = np.array([1e-4, 0.01, 0.3, 1.0, 2.5])
+    ours = K.expm(hs[:, None, None] * W)
+    for h, E in zip(hs, ours):
+        ref = scipy_expm(h * W)
+        assert np.abs(E - ref).max() <= 1e-12 * np.abs(ref).max()
+
+
 def test_bad_models_are_refused_with_a_reason():
     with pytest.raises(ValueError, match="r_weight"):
         LinearModel.double_integrator_2d(0.0)

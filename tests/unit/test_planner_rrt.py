@@ -69,6 +69,19 @@ def test_same_inputs_and_seed_give_the_identical_plan():
     assert not np.array_equal(p3.X[:p3.nodes][1:5], p1.X[:p1.nodes][1:5])
 
 
+def test_the_k_d_tree_finds_the_same_neighbours_as_a_scan():
+    """The tree (rebuilt in batches) and a plain scan of all nodes give the same plan."""
+    w = wall_world()
+    a, b = M.state_from(2.0, 3.0), M.state_from(28.0, 3.0)
+    p1 = Planner(M, w, a, b, seed=5, rebuild_min=8)
+    p2 = Planner(M, w, a, b, seed=5, kdtree=False)
+    p1.step(80)
+    p2.step(80)
+    assert p1._tree is not None and p1._tree_n >= 24
+    assert p1.cost_history == p2.cost_history
+    assert np.array_equal(p1.X[:p1.nodes], p2.X[:p2.nodes])
+
+
 def test_open_map_the_direct_connection_is_tried_first_and_is_optimal():
     w = World(boundary=BOX, limits=LIM)
     p = Planner(M, w, M.state_from(2.0, 3.0), M.state_from(28.0, 3.0), seed=0)
