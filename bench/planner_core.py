@@ -81,7 +81,7 @@ def main(argv=None):
         for seed in a.seeds:
             pl, first, at = run(model, world, seed, a.seconds, **kw)
             f = "none" if first is None else f"{first[0] * 1e3:.1f} ms CPU, iteration {first[1]}, cost {first[2]:.3f}"
-            print(f"{name} seed {seed}: first plan {f}; lower bound {pl._lb_start_goal:.3f}")
+            print(f"{name} seed {seed}: first plan {f}; lower bound {pl.lower_bound:.3f}")
             for m, (it, c) in sorted(at.items()):
                 print(f"   {m:5.2f} s: iteration {it:6d}, best {c:.3f}")
             if pl.optimal:

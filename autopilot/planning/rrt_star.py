@@ -177,6 +177,11 @@ class Planner:
     def nodes(self) -> int:
         return self.n
 
+    @property
+    def lower_bound(self) -> float:
+        """No plan from start to goal costs less (the unconstrained optimum, the speed limits)."""
+        return self._lb_start_goal
+
     def _add(self, x, parent, conn, g, h=None) -> int:
         i = self.n
         if i == len(self.g):

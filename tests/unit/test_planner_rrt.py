@@ -41,7 +41,7 @@ def test_wall_with_a_gap_plan_is_feasible_and_improves_without_ever_rising():
     h = np.array(p.cost_history)
     assert len(h) == p.iterations == 150
     assert np.all(np.diff(h[np.isfinite(h)]) <= 0.0)
-    assert h[-1] < h[p.first_solution_iteration - 1] or h[-1] == p._lb_start_goal
+    assert h[-1] < h[p.first_solution_iteration - 1] or h[-1] == p.lower_bound
     plan = p.best
     assert plan.cost == pytest.approx(h[-1], rel=1e-12)
     assert np.allclose(plan.states(0.0), start) and np.allclose(plan.states(plan.duration_s), goal)
@@ -87,7 +87,7 @@ def test_open_map_the_direct_connection_is_tried_first_and_is_optimal():
     p = Planner(M, w, M.state_from(2.0, 3.0), M.state_from(28.0, 3.0), seed=0)
     p.step(5)
     assert p.first_solution_iteration == 1 and len(p.best.connections) == 1
-    assert p.optimal and p.best.cost == pytest.approx(p._lb_start_goal)
+    assert p.optimal and p.best.cost == pytest.approx(p.lower_bound)
 
 
 def test_no_plan_breaks_a_limit_or_enters_an_obstacle_on_random_maps():
