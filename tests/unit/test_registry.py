@@ -13,7 +13,7 @@ from autopilot.core import Autopilot
 from autopilot.messages import SensorFrame
 
 # registry parameters that are not controller gains (the estimator, navigation, the commander,
-# the links) and the one that picks the controller
+# the links, the planner) and the one that picks the controller
 NOT_GAINS = ("EKF_", "NAV_", "COM_", "MIS_", "MAV_", "PLN_")
 # parameter-dataclass fields that are deliberately not registry parameters
 UNMAPPED = {
