@@ -258,5 +258,7 @@ def fly_summary(scenario: str, seed: int = 0, controller: str | None = None, fee
     reached = sorted({int(e.fields["seq"]) for e in fl.events if e.kind == EventKind.ITEM_REACHED})
     out["ground_station"] = {**fl.setup, "mission_items": fl.setup["uploaded"]["mission"], "reached": reached,
                              "landed": any(e.kind == EventKind.LANDED for e in fl.events) and not fl.autopilot.status.armed}
+    out["mission_completed"] = analysis.mission_completed([e.as_dict() for e in fl.events],
+                                                          fl.setup.get("uploaded", {}).get("mission", 0))
     out["outcome"] = fl.outcome
     return out
