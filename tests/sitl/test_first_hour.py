@@ -74,6 +74,21 @@ def _until_landed(port: int, timeout_s: float = 60.0):
     return reached, texts, disarmed
 
 
+def _texts_until(port: int, text: str, timeout_s: float = 60.0) -> list[str]:
+    """Listen (sending nothing) until a STATUSTEXT ``text`` comes: the texts seen."""
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
+    texts = []
+    end = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < end and text not in texts:
+            msg = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=1.0)
+            if msg is not None:
+                texts.append(msg.text)
+    finally:
+        conn.close()
+    return texts
+
+
 def test_a_mission_flown_with_the_one_shot_commands_only(tmp_path):
     n = free_instance()
     port = instance_ports(n)["gcs_port"]
@@ -104,7 +119,9 @@ def test_start_arm_and_the_not_armed_refusal_explains_itself(tmp_path):
     with sitl(tmp_path, "--lockstep-max", "--instance", n, "--no-upload"):
         assert tandem("mission", "upload", MISSION, "--instance", n).returncode == 0
         assert tandem("arm", "--instance", n).returncode == 0
-        time.sleep(2.0)           # lockstep-max: many simulated seconds, more than COM_DISARM_PRFLT (10 s)
+        # lockstep-max: the 10 s of COM_DISARM_PRFLT pass in well under a second of wall time on an
+        # idle machine; wait for the disarm itself, whatever the load
+        assert "disarmed" in _texts_until(instance_ports(n)["gcs_port"], "disarmed")
         r = tandem("start", "--instance", n)
         assert r.returncode == 1
         assert ("mission start refused: not armed — the vehicle disarms itself COM_DISARM_PRFLT = 10 s after arming"
