@@ -135,14 +135,16 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
 def _hold_for_ground_station(vehicle: VehicleHandle, gcs, hold_s: float) -> float:
     """COM_RDY_HOLD_S: the vehicle has just become ready to arm. Before the reply to this frame
     goes out (so, in lockstep, with the simulator's clock stopped), serve the ground station until
-    it has armed the vehicle and given it something to do, or ``hold_s`` of wall time has passed.
-    Its commands are then carried out at the next tick, whatever the wall clock did: a flight
-    started by a ground station repeats bit for bit. Returns the wall time held."""
+    it has armed the vehicle and given it something to do, or refused one of its commands (the
+    ground station then has its answer: nothing to wait for), or ``hold_s`` of wall time has
+    passed. Its commands are then carried out at the next tick, whatever the wall clock did: a
+    flight started by a ground station repeats bit for bit. Returns the wall time held."""
     if hold_s <= 0.0:
         return 0.0
     t0 = time.perf_counter()
     end = t0 + hold_s
-    while not vehicle.tasked() and time.perf_counter() < end:
+    refused = vehicle.refused
+    while not vehicle.tasked() and vehicle.refused == refused and time.perf_counter() < end:
         gcs.service()
         time.sleep(0.0005)
     return time.perf_counter() - t0
@@ -228,14 +230,14 @@ def _run(args) -> int:
                 outcome, code = f"simulator silent for {timeout:g} s", EXIT_SILENT
                 break
             frame = got.frame
-            if got.gps:
+            if got.gps and (frame is None or frame.t_us > last_t):   # a resent frame's fix was taken already
                 pending_gps.extend(got.gps)
             if got.end:
                 break
             if frame is None:
                 continue
             started = True
-            if frame.t_us == last_t:            # a resent frame: same answer
+            if frame.t_us == last_t:            # a resent frame: same answer (its GPS fix not taken twice)
                 link.stats.duplicate_frames += 1
                 link.send(reply)
                 continue

@@ -30,7 +30,7 @@ from .commander.commander import LAND, LANDED, STANDBY, TAKEOFF, Commander, Star
 from .control.interface import VehicleState
 from .control import registry
 from .estimation.ekf import EkfParams, PlanarEkf
-from .messages import (Command, Event, EventKind, LandedState, SensorFrame, TickOutput, TickResult, Verdict,
+from .messages import (Arm, Command, Event, EventKind, LandedState, SensorFrame, TickOutput, TickResult, Verdict,
                        VehicleStatus)
 
 
@@ -258,6 +258,7 @@ class VehicleHandle:
         self._ap = ap
         self.params = ap.store
         self._queue: list = []
+        self.refused = 0            # arms and tasking commands refused so far (COM_RDY_HOLD_S stops waiting)
 
     @property
     def status(self) -> VehicleStatus:
@@ -269,6 +270,8 @@ class VehicleHandle:
     def submit(self, command: Command) -> Verdict:
         """Check a command; if it is accepted, it is carried out at the next tick (``at_once``: now)."""
         v = self._ap.check(command, self._queue)
+        if not v.accepted and (command.tasks or isinstance(command, Arm)):
+            self.refused += 1
         if v.accepted and v.act:
             if command.at_once:
                 self._ap.apply_now(command)

@@ -159,8 +159,9 @@ PARAMS: tuple[Param, ...] = (
     _P("MIS_RETRY_S", 0.02, 0.005, 10.0, "s", "mission upload: ask again for an item after this much silence (wall time; SITL loopback answers in 0.1 ms: raise it on a radio link)"),
     _P("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id towards the ground station", "int"),
     _P("COM_LINK_TO", 10.0, 0.5, 600.0, "s", "end the session when the simulator link is silent this long (wall time)"),
-    _P("COM_RDY_HOLD_S", 0.0, 0.0, 9.0, "s", "lockstep: when first ready to arm, stop the clock until a ground station "
-       "has armed the vehicle and given it something to do, at most this long (wall time; 0: never; tandem fly: 5)"),
+    _P("COM_RDY_HOLD_S", 0.0, 0.0, 600.0, "s", "lockstep: when first ready to arm, stop the clock until a ground station "
+       "has armed the vehicle and given it something to do (or a command of it was refused), at most this long "
+       "(wall time; 0: never; tandem fly: 60)"),
     _P("COM_END_DISARM", 0, 0, 1, "", "1: end the simulation session when the vehicle disarms after having been armed "
        "(tandem fly)", "bool"),
     # -- the kinodynamic RRT* planner (planning/rrt_star.py, docs/planner.md)

@@ -260,7 +260,7 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
     # the clock waits for it at the moment the vehicle becomes ready (see the module's docstring)
     plan.params.setdefault("COM_END_DISARM", 1.0)
     if not unattended and plan.mission:
-        plan.params.setdefault("COM_RDY_HOLD_S", 5.0)
+        plan.params.setdefault("COM_RDY_HOLD_S", 60.0)
     d = run_dir(out, scenario, controller, seed)
     sim_log, ap_log = d / "sim.mcap", d / "autopilot.mcap"
     env = dict(os.environ, PYTHONUNBUFFERED="1")

@@ -140,7 +140,7 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         unattended = "start" in sc.foreign
         plan.params.setdefault("COM_END_DISARM", 1.0)
         if not unattended and plan.mission:
-            plan.params.setdefault("COM_RDY_HOLD_S", 5.0)
+            plan.params.setdefault("COM_RDY_HOLD_S", 60.0)
         argv.append("--gcs-setup")
         for k, v in plan.boot_params.items():
             argv += ["--param", f"{k}={v!r}"]
