@@ -4,6 +4,7 @@
                                   [--seeds 0-2] [--controllers full,pid,lqr]
                                   [--scenarios paper-appendix-robust,paper-main] [--duration-s S]
                                   [--plant-change drop|keep] [--workers 2] [--json] [--out DIR]
+                                  [--from-rows ROWS.jsonl]
 
 Each flight is the in-process lockstep flight (``gcs_tools.lockstep.fly_summary``: simulator and
 autopilot in one process, the real HIL datagrams through both codecs, the EKF in the loop, unit
@@ -23,13 +24,14 @@ once at the grid's first ``l_p``, so the full grid is 30 plants, not 36.
 The figure per flight is its RMS position error after ``skip_s`` (the appendix: the first 20 s,
 the take-off transient of a vehicle started with the thrusts of Table III's plant, as the
 appendix targets; ``paper-main``: the whole flight, as ``tandem fly --json`` reports it). The
-table gives, per scenario and controller, mean, p95 (numpy's linear interpolation) and worst of
+table gives, per scenario and controller, mean, median, p95 (numpy's linear interpolation) and worst of
 that RMS over all flights, crashes, and for each peer the share of plants where ``full`` beats it
 (its mean RMS over the seeds lower; a crash on any seed loses) and the plants where ``full``
 crashed but the peer did not. ``--json`` prints one object per flight instead (JSON lines).
 ``--out DIR`` writes ``rows.jsonl`` as the flights end, then ``rows.csv``, ``summary.md``,
 ``aggregate.json`` and ``rms_per_plant.png`` (mean RMS per plant,
-one line per controller, a cross where a controller crashed).
+one line per controller, a cross where a controller crashed); ``--from-rows`` reads back the
+``rows.jsonl`` of a sweep and prints (and writes) its table and figure without flying.
 
 The interface a campaign runner can take over: ``specs(...)`` builds the list of ``RunSpec``,
 ``run_all(specs, workers)`` returns one result row (a flat dict) per spec, in order.
@@ -185,11 +187,16 @@ def aggregate(rows: list[dict], reference: str = REFERENCE) -> list[dict]:
     for r in rows:
         if r["crashed"]:
             crashed_on.setdefault((r["scenario"], r["controller"]), set()).add((r["m_p_kg"], r["l_p_m"], r["c_t"]))
+    sc_order = list(dict.fromkeys(r["scenario"] for r in rows))
+    order = sorted(groups, key=lambda k: (sc_order.index(k[0]), k[1] != reference,
+                                          CONTROLLERS.index(k[1]) if k[1] in CONTROLLERS else len(CONTROLLERS)))
     out = []
-    for (sc, c), g in groups.items():
+    for sc, c in order:
+        g = groups[(sc, c)]
         vals = [r["rms_m"] for r in g if r["rms_m"] is not None and not r["error"]]
         a = {"scenario": sc, "controller": c, "flights": len(g), "plants": len(pp[(sc, c)]),
              "mean_rms_m": sum(vals) / len(vals) if vals else None,
+             "median_rms_m": _percentile(vals, 50) if vals else None,
              "p95_rms_m": _percentile(vals, 95) if vals else None, "worst_rms_m": max(vals) if vals else None,
              "crashes": sum(1 for r in g if r["crashed"]), "failed": sum(1 for r in g if r["error"]),
              "compared_plants": None, "reference_beats": None, "reference_crashed_where_it_flew": None}
@@ -211,9 +218,9 @@ def _f(v, nd=3) -> str:
 
 
 def table(agg: list[dict], reference: str = REFERENCE) -> str:
-    lines = [f"| scenario | controller | flights (plants) | mean RMS (m) | p95 RMS (m) | worst RMS (m) | crashes | "
-             f"{reference} beats it on | {reference} crashed where it flew |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [f"| scenario | controller | flights (plants) | mean RMS (m) | median RMS (m) | p95 RMS (m) | "
+             f"worst RMS (m) | crashes | {reference} beats it on | {reference} crashed where it flew |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for a in agg:
         share = "-" if a["compared_plants"] is None else (
             f"{a['reference_beats']}/{a['compared_plants']} plants "
@@ -221,7 +228,7 @@ def table(agg: list[dict], reference: str = REFERENCE) -> str:
         crash = "-" if a["reference_crashed_where_it_flew"] is None else str(a["reference_crashed_where_it_flew"])
         failed = f", {a['failed']} failed" if a["failed"] else ""
         lines.append(f"| {a['scenario']} | {a['controller']} | {a['flights']} ({a['plants']}) | {_f(a['mean_rms_m'])} | "
-                     f"{_f(a['p95_rms_m'])} | {_f(a['worst_rms_m'])} | {a['crashes']}{failed} | {share} | {crash} |")
+                     f"{_f(a['median_rms_m'])} | {_f(a['p95_rms_m'])} | {_f(a['worst_rms_m'])} | {a['crashes']}{failed} | {share} | {crash} |")
     return "\n".join(lines)
 
 
@@ -268,7 +275,7 @@ def plot(rows: list[dict], path: Path) -> str:
                     label=c)
             bad = [x for x, y in zip(xs, ys) if not math.isfinite(y)]
             if bad:
-                ax.plot(bad, [top] * len(bad), "x", color=f"C{k}", ms=8)
+                ax.plot(bad, [top * 0.8 ** k] * len(bad), "x", color=f"C{k}", ms=7)   # one row per controller
         ax.set_xticks(xs)
         ax.set_xticklabels([f"{m:g}/{l:g}/{c:g}" for m, l, c in plant_list], rotation=90, fontsize=7)
         ax.set(ylabel="RMS position error (m)", yscale="log",
@@ -326,6 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", action="store_true", help="print one JSON object per flight (and no table)")
     ap.add_argument("--out", default=None, help="write rows.csv, summary.md and rms_per_plant.png here")
+    ap.add_argument("--from-rows", default=None, metavar="ROWS.jsonl",
+                    help="fly nothing: the table (and with --out the files) of the rows a sweep wrote")
     return ap
 
 
@@ -350,6 +359,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(e))
     plan = specs(scenarios, controllers, grid, seeds, a.duration_s, a.plant_change)
     t0 = time.perf_counter()
+    if a.from_rows:
+        try:
+            rows = [json.loads(line) for line in Path(a.from_rows).read_text().splitlines() if line.strip()]
+        except (OSError, json.JSONDecodeError) as e:
+            ap.error(f"--from-rows {a.from_rows}: {e}")
+        return _report(a, argv, rows, None)
 
     def progress(i, n, r):
         what = (f"RMS {_f(r['rms_m'])} m, {r['wall_time_s']:.1f} s" if not r["error"] else f"FAILED: {r['error']}")
@@ -373,23 +388,27 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if log is not None:
             log.close()
-    wall = time.perf_counter() - t0
+    return _report(a, argv, rows, time.perf_counter() - t0)
+
+
+def _report(a, argv, rows: list[dict], wall: float | None) -> int:
     agg = aggregate(rows)
+    how = (f"{len(rows)} flights in {wall:.0f} s on {a.workers} worker(s)" if wall is not None
+           else f"{len(rows)} flights read from {a.from_rows}")
     failed = [r for r in rows if r["error"]]
     if a.json:
         for r in rows:
             print(json.dumps(r))
     else:
         print(table(agg))
-        print(f"\n{len(rows)} flights in {wall:.0f} s on {a.workers} worker(s)")
+        print(f"\n{how}")
         print(per_flight(rows))
     if a.out:
         d = Path(a.out)
         d.mkdir(parents=True, exist_ok=True)
         write_csv(rows, d / "rows.csv")
         cmd = "python bench/payload_sweep.py " + " ".join(argv if argv is not None else sys.argv[1:])
-        (d / "summary.md").write_text(f"`{cmd}`\n\n{table(agg)}\n\n{len(rows)} flights in {wall:.0f} s on "
-                                      f"{a.workers} worker(s)\n{per_flight(rows)}\n")
+        (d / "summary.md").write_text(f"`{cmd}`\n\n{table(agg)}\n\n{how}\n{per_flight(rows)}\n")
         (d / "aggregate.json").write_text(json.dumps(agg, indent=1))
         plot(rows, d / "rms_per_plant.png")
         print(f"wrote {d / 'rows.csv'}, {d / 'summary.md'}, {d / 'rms_per_plant.png'}", file=sys.stderr)
