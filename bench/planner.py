@@ -84,6 +84,7 @@ JUDGE_DT_S = 1e-3
 LIMIT_TOL = 1e-6
 GOAL_TOL = 0.5          # OMPL control goal region radius in [x, z, xd, zd]
 PROP_STEP_S = 0.05      # OMPL control propagation step
+RRTSTAR_SLACK_M = 0.01  # geometric RRT*: kept beyond the clearance, for its timing's (sub-mm) drift
 OUR_BATCH = 20          # iterations per step() call of our planner
 
 
@@ -188,6 +189,46 @@ class ScalarClearance:
                     inside = not inside
             c = min(c, -d if inside else d)
         return min(c - self.need, z - self.ground)
+
+    def segment_clear(self, ax: float, az: float, bx: float, bz: float, slack: float) -> bool:
+        """Whether the whole straight segment from ``a`` to ``b`` keeps ``slack`` beyond the
+        clearance (exact: the box and the ground are convex, so both ends suffice for them;
+        circles by the distance to the segment; polygons by the distance between the segment
+        and each edge, zero where they cross)."""
+        if min(self(ax, az), self(bx, bz)) < slack:
+            return False
+        need = self.need + slack
+        for cx, cz, r in self.circles:
+            if _point_segment(cx, cz, ax, az, bx, bz) < r + need:
+                return False
+        for V in self.polys:
+            n = len(V)
+            for i in range(n):
+                px, pz = V[i]
+                qx, qz = V[(i + 1) % n]
+                if _segment_segment(ax, az, bx, bz, px, pz, qx, qz) < need:
+                    return False
+        return True
+
+
+def _point_segment(px, pz, ax, az, bx, bz) -> float:
+    ex, ez = bx - ax, bz - az
+    L2 = ex * ex + ez * ez
+    t = 0.0 if L2 == 0.0 else max(0.0, min(1.0, ((px - ax) * ex + (pz - az) * ez) / L2))
+    return math.hypot(px - ax - t * ex, pz - az - t * ez)
+
+
+def _segment_segment(ax, az, bx, bz, px, pz, qx, qz) -> float:
+    def orient(ux, uz, vx, vz, wx, wz):
+        return (vx - ux) * (wz - uz) - (vz - uz) * (wx - ux)
+    d1 = orient(px, pz, qx, qz, ax, az)
+    d2 = orient(px, pz, qx, qz, bx, bz)
+    d3 = orient(ax, az, bx, bz, px, pz)
+    d4 = orient(ax, az, bx, bz, qx, qz)
+    if ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)):
+        return 0.0
+    return min(_point_segment(ax, az, px, pz, qx, qz), _point_segment(bx, bz, px, pz, qx, qz),
+               _point_segment(px, pz, ax, az, bx, bz), _point_segment(qx, qz, ax, az, bx, bz))
 
 
 # ============================================================================================
@@ -470,9 +511,15 @@ def run_ompl_rrtstar(m: dict, env: Envelope, budget_s: float, seed: int) -> Run:
     space.setBounds(b)
     si = ob.SpaceInformation(space)
     free = ScalarClearance(m, env)
-    resolution_m = 0.05
-    si.setStateValidityChecker(lambda s: free(s[0], s[1]) >= resolution_m / 2.0)
-    si.setStateValidityCheckingResolution(resolution_m / space.getMaximumExtent())
+    slack = RRTSTAR_SLACK_M
+
+    class Segments(ob.MotionValidator):
+        def checkMotion(self, s1, s2):
+            return free.segment_clear(s1[0], s1[1], s2[0], s2[1], slack)
+
+    si.setStateValidityChecker(lambda s: free(s[0], s[1]) >= slack)
+    validator = Segments(si)       # held here for as long as the planner runs
+    si.setMotionValidator(validator)
     si.setup()
     start, goal = si.allocState(), si.allocState()
     for i in range(2):

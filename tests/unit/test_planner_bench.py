@@ -52,6 +52,21 @@ def test_our_world_takes_the_map_and_agrees_with_the_judge():
                                    atol=1e-9, err_msg=name)
 
 
+def test_segment_check_is_exact():
+    """A segment with both ends clear that crosses the gap map's wall, or grazes a circle,
+    is caught; one that keeps the clearance is not."""
+    free = bench.ScalarClearance(MAPS["gap"], ENV)
+    assert free(10.0, 3.0) > 0 and free(30.0, 3.0) > 0
+    assert not free.segment_clear(10.0, 3.0, 30.0, 3.0, 0.0)
+    assert free.segment_clear(10.0, 7.5, 30.0, 7.5, 0.0)         # through the gap's middle
+    assert not free.segment_clear(10.0, 6.6, 30.0, 6.6, 0.0)     # 0.6 m from its lower side
+    circ = bench.ScalarClearance(MAPS["slalom"], ENV)
+    # passes (8, 5, r 2) at 2.7 m from its centre: inside the 0.75 m clearance
+    assert circ(5.0, 7.7) > 0 and circ(11.0, 7.7) > 0
+    assert not circ.segment_clear(5.0, 7.7, 11.0, 7.7, 0.0)
+    assert circ.segment_clear(5.0, 7.8, 11.0, 7.8, 0.0)
+
+
 def test_slalom_holds_the_paper_main_fence():
     assert {(8.0, 5.0, 2.0), (22.0, 7.0, 2.5), (33.0, 1.5, 1.5)} <= set(MAPS["slalom"]["circles"])
 
