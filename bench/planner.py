@@ -84,6 +84,7 @@ JUDGE_DT_S = 1e-3
 LIMIT_TOL = 1e-6
 GOAL_TOL = 0.5          # OMPL control goal region radius in [x, z, xd, zd]
 PROP_STEP_S = 0.05      # OMPL control propagation step
+RESAMPLE_M = 0.1        # geometric RRT*: point spacing of the path that is timed
 RRTSTAR_SLACK_M = 0.01  # geometric RRT*: kept beyond the clearance, for its timing's (sub-mm) drift
 OUR_BATCH = 20          # iterations per step() call of our planner
 
@@ -460,38 +461,53 @@ def run_ompl_rrt(m: dict, env: Envelope, budget_s: float, seed: int) -> Run:
     return run
 
 
-def time_parametrise(P: np.ndarray, env: Envelope, a_lim: float):
+def path_geometry(P: np.ndarray):
+    """Segment lengths, unit tangents at the points and the curvature (turn angle per length)
+    of a dense polyline ``P (n, 2)``."""
+    d = np.diff(P, axis=0)
+    ds = np.hypot(*d.T)
+    keep = np.concatenate([[True], ds > 1e-9])
+    P = P[keep]
+    d = np.diff(P, axis=0)
+    ds = np.hypot(*d.T)
+    T = d / ds[:, None]                                   # segment tangents
+    Tp = np.vstack([T[:1], T[:-1] + T[1:], T[-1:]])       # at the points: mean of the neighbours
+    Tp /= np.hypot(*Tp.T)[:, None]
+    kappa = np.zeros(len(Tp))
+    cross = T[:-1, 0] * T[1:, 1] - T[:-1, 1] * T[1:, 0]
+    dot = np.sum(T[:-1] * T[1:], axis=1)
+    kappa[1:-1] = np.abs(np.arctan2(cross, dot)) / (0.5 * (ds[:-1] + ds[1:]))
+    return ds, Tp, kappa
+
+
+def time_parametrise(P: np.ndarray, env: Envelope, a_lim: float, geometry=None):
     """Rest-to-rest timing of the polyline ``P (n, 2)`` (dense, a few cm between points) for the
     double integrator: a forward-backward pass with the speed along the path bounded by the
     limits per axis and by the curvature (``v^2 kappa <= a_lim``), the acceleration by ``a_lim``
     (tangential and normal together). Returns the inputs and durations of the segments, constant
     input over each."""
-    d = np.diff(P, axis=0)
-    ds = np.hypot(*d.T)
-    keep = ds > 1e-9
-    d, ds = d[keep], ds[keep]
-    T = d / ds[:, None]                                   # segment tangents
-    # at the points: tangent (mean of the neighbours), curvature from the turn angle
-    Tp = np.vstack([T[:1], T[:-1] + T[1:], T[-1:]])
-    Tp /= np.hypot(*Tp.T)[:, None]
-    turn = np.zeros(len(Tp))
-    cross = T[:-1, 0] * T[1:, 1] - T[:-1, 1] * T[1:, 0]
-    dot = np.sum(T[:-1] * T[1:], axis=1)
-    turn[1:-1] = np.abs(np.arctan2(cross, dot)) / (0.5 * (ds[:-1] + ds[1:]))
+    ds, Tp, kappa = geometry or path_geometry(P)
     with np.errstate(divide="ignore"):
         v_lim = np.minimum.reduce([
-            np.where(turn > 1e-12, np.sqrt(a_lim / np.maximum(turn, 1e-12)), np.inf),
+            np.where(kappa > 1e-12, np.sqrt(a_lim / np.maximum(kappa, 1e-12)), np.inf),
             env.v_max_mps / np.maximum(np.abs(Tp[:, 0]), 1e-12),
             env.vz_max_mps / np.maximum(np.abs(Tp[:, 1]), 1e-12),
         ])
     v_lim[0] = v_lim[-1] = 0.0
-    v = v_lim.copy()
-    for i in range(len(ds)):                                # forward
-        at = math.sqrt(max(a_lim * a_lim - (v[i] * v[i] * turn[i]) ** 2, 0.0))
-        v[i + 1] = min(v[i + 1], math.sqrt(v[i] * v[i] + 2.0 * at * ds[i]))
-    for i in range(len(ds) - 1, -1, -1):                    # backward
-        at = math.sqrt(max(a_lim * a_lim - (v[i + 1] * v[i + 1] * turn[i + 1]) ** 2, 0.0))
-        v[i] = min(v[i], math.sqrt(v[i + 1] * v[i + 1] + 2.0 * at * ds[i]))
+    v = v_lim.tolist()
+    k = kappa.tolist()
+    L = ds.tolist()
+    a2 = a_lim * a_lim
+    sqrt = math.sqrt
+    for i in range(len(L)):                                 # forward
+        w = v[i] * v[i]
+        n = w * k[i]
+        v[i + 1] = min(v[i + 1], sqrt(w + 2.0 * sqrt(max(a2 - n * n, 0.0)) * L[i]))
+    for i in range(len(L) - 1, -1, -1):                     # backward
+        w = v[i + 1] * v[i + 1]
+        n = w * k[i + 1]
+        v[i] = min(v[i], sqrt(w + 2.0 * sqrt(max(a2 - n * n, 0.0)) * L[i]))
+    v = np.array(v)
     dt = 2.0 * ds / np.maximum(v[:-1] + v[1:], 1e-12)
     V = v[:, None] * Tp
     U = (V[1:] - V[:-1]) / dt[:, None]
@@ -539,7 +555,10 @@ def run_ompl_rrtstar(m: dict, env: Envelope, budget_s: float, seed: int) -> Run:
     slice_s = 0.05
     while clock.spent < budget_s:
         clock.start()
-        planner.solve(ob.timedPlannerTerminationCondition(min(slice_s, max(budget_s - clock.spent, 1e-3))))
+        ptc = ob.timedPlannerTerminationCondition(min(slice_s, max(budget_s - clock.spent, 1e-3)))
+        if not pdef.hasExactSolution():    # the first plan: stop the moment there is one
+            ptc = ob.plannerOrTerminationCondition(ptc, ob.exactSolnPlannerTerminationCondition(pdef))
+        planner.solve(ptc)
         item = None
         if pdef.hasExactSolution():
             length = float(planner.bestCost().value())
@@ -565,15 +584,16 @@ def _smooth_and_time(path, si, simplifier, env: Envelope):
     simplifier.reduceVertices(copy)
     simplifier.smoothBSpline(copy, 3)
     pts = np.array([(copy.getState(k)[0], copy.getState(k)[1]) for k in range(copy.getStateCount())])
-    # resample every 5 cm along the polyline
+    # resample evenly along the polyline
     seg = np.hypot(*np.diff(pts, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
-    n = max(3, int(math.ceil(s[-1] / 0.05)) + 1)
+    n = max(3, int(math.ceil(s[-1] / RESAMPLE_M)) + 1)
     ss = np.linspace(0.0, s[-1], n)
     P = np.column_stack([np.interp(ss, s, pts[:, 0]), np.interp(ss, s, pts[:, 1])])
+    geometry = path_geometry(P)
     best = None
     for k in (1.0, 0.7, 0.5, 0.35, 0.25):
-        U, dt = time_parametrise(P, env, 0.95 * k * env.rho_mps2)
+        U, dt = time_parametrise(P, env, 0.95 * k * env.rho_mps2, geometry)
         own = eq11_piecewise(U, dt, env.r_weight)
         if best is None or own < best[0]:
             best = (own, [tuple(u) for u in U], list(dt))
