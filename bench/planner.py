@@ -328,6 +328,7 @@ class Run:
     planner: str
     candidates: list = field(default_factory=list)   # (ready_s, own_cost, make_samples)
     nodes: int = 0
+    node_trace: list = field(default_factory=list)   # (elapsed_s, nodes), ours only
     note: str = ""
 
 
@@ -357,6 +358,7 @@ def run_ours(m: dict, budget_s: float, seed: int) -> tuple[Run, Envelope]:
         clock.start()
         planner.step(1 if planner.best is None else OUR_BATCH)   # the first plan timed finely
         ready = clock.stop()
+        run.node_trace.append((ready, int(planner.nodes)))
         if planner.best_cost < last:
             last = planner.best_cost
             run.candidates.append((ready, float(last), _our_samples(planner.best)))
@@ -652,8 +654,13 @@ def _our_samples(plan):
 # scoring and output
 # ============================================================================================
 
-def score(m: dict, env: Envelope, run: Run, checkpoints) -> dict:
-    out = {"planner": run.planner, "nodes": run.nodes}
+def score(m: dict, env: Envelope, run: Run, checkpoints, nodes_at: float | None = None) -> dict:
+    """The judged figures of a run; ``nodes`` at ``nodes_at`` seconds where the run traced them
+    (ours, which may run on to 60 s), else at its end."""
+    nodes = run.nodes
+    if run.node_trace and nodes_at is not None:
+        nodes = max([n for t, n in run.node_trace if t <= nodes_at] or [1])
+    out = {"planner": run.planner, "nodes": nodes}
     verdicts = {}
 
     def verdict(i):
@@ -729,7 +736,10 @@ def main(argv=None) -> int:
                 cps, r = checkpoints, run_ompl_rrt(m, env, budget, a.seed)
             else:
                 cps, r = checkpoints, run_ompl_rrtstar(m, env, budget, a.seed)
-            row = {"map": name, **score(m, env, r, cps), "checkpoints_s": list(cps), "seed": a.seed}
+            row = {"map": name, **score(m, env, r, cps, nodes_at=budget), "checkpoints_s": list(cps),
+                   "seed": a.seed}
+            if p == "ours" and a.long:
+                row["nodes_60s"] = r.nodes
             rows.append(row)
             if a.json:
                 print(json.dumps(row), flush=True)
@@ -747,7 +757,30 @@ def main(argv=None) -> int:
                 cells.append(fmt(r.get("cost_60s")))
             cells.append(str(r["nodes"]))
             print("| " + " | ".join(cells) + " |")
+        for line in targets(rows, checkpoints, a.long):
+            print(line)
     return 0
+
+
+def targets(rows, checkpoints, long: bool) -> list[str]:
+    """The issue's targets for our planner: a first plan within 0.2 s on the open and gap maps;
+    after 2 s within 10 % of its own best after 60 s (``--long``)."""
+    out = []
+    for r in rows:
+        if r["planner"] != "ours":
+            continue
+        if r["map"] in ("open", "gap"):
+            t = r["first_solution_s"]
+            ok = t is not None and t <= 0.2
+            out.append(f"- {r['map']}: ours, first plan {fmt(t)} s (target 0.2 s): {'met' if ok else 'MISSED'}")
+        c2, c60 = r.get("cost_2s"), r.get("cost_60s")
+        if long and isinstance(c2, float) and isinstance(c60, float):
+            ex = 100.0 * (c2 / c60 - 1.0)
+            out.append(f"- {r['map']}: ours after 2 s, {ex:.1f} % above its 60 s best (target 10 %): "
+                       f"{'met' if ex <= 10.0 else 'MISSED'}")
+    if out:
+        out.insert(0, "")
+    return out
 
 
 if __name__ == "__main__":
