@@ -27,8 +27,8 @@ The OMPL side, and why. The strongest fit for this problem in OMPL is the contro
 (``ompl.control.SST``, asymptotically near-optimal for kinodynamic systems) on the same ODE with
 an objective that is eq. 11: OMPL 2's ``OptimizationObjective.controlCost(control, steps)`` can
 be overridden from Python and SST adds it to every motion. But the PyPI wheels (ompl 2.0.0 and
-2.0.1, the newest) bind ``SST`` (and ``PDST``) without a constructor, so no SST can be made from
-Python. What is left, both run here:
+2.0.1, the newest; the source of 2.0.2 too) bind ``SST`` (and ``PDST``) without a constructor, so
+no SST can be made from Python. What is left, both run here:
 
 - ``ompl-rrt``: control-based RRT (``ompl.control.RRT``, goal bias 0.05) on the same ODE, the
   exact discretisation of the double integrator under a constant input over each propagation step
@@ -43,18 +43,24 @@ Python. What is left, both run here:
   The goal is a region: within 0.5 (Euclidean in ``[x, z, xd, zd]``, metres and m/s) of the goal
   state; the judge reports how far the plan ends from it.
 - ``ompl-rrtstar``: geometric RRT* (``ompl.geometric.RRTstar``, path length, asymptotically
-  optimal) in ``(x, z)``, each improved path then shortened and smoothed by OMPL's
-  ``PathSimplifier`` and time-parametrised by us for the double integrator: a forward-backward
-  pass (rest at both ends) with the acceleration bounded by ``k rho``, ``rho`` the radius of the
-  largest disc of accelerations that the thrust and pitch limits all allow (conservative), the
-  speed by the limits per axis; ``k`` from 1 down to 0.25, the cheapest in eq. 11 kept (the
-  correction for a path planner that optimises length, not eq. 11). The post-processing counts in
-  its wall time. It plans the geometry well and fast but knows nothing of the dynamics.
+  optimal) in ``(x, z)``, its motions checked exactly as whole segments (a Python
+  ``MotionValidator``: distances from the segment to circles and polygon edges), 1 cm kept beyond
+  the clearance for the timing's drift (below 1 mm: the timed trajectory follows the 10 cm points
+  with a constant input between them). Each improved path is shortened and B-spline-smoothed by
+  OMPL's ``PathSimplifier``, resampled every 10 cm and timed by us for the double integrator: a
+  forward-backward pass (rest at both ends) with the acceleration, tangential and normal together,
+  bounded by ``0.95 k rho``, ``rho`` the radius of the largest disc of accelerations that the
+  thrust and pitch limits all allow (conservative), the speed by the limits per axis; ``k`` from 1
+  down to 0.25, the cheapest in eq. 11 kept (the correction for a path planner that optimises
+  length, not eq. 11). The post-processing counts in its wall time. It plans the geometry well and
+  fast but knows nothing of the dynamics.
 
-Nodes: ours, the tree's nodes; ``ompl-rrt``, the states of all its trees summed over restarts;
-``ompl-rrtstar``, the vertices of its tree. Our planner is budgeted in iterations: it is stepped in
-small batches and the clock read between them; a plan counts at a checkpoint when the batch
-(or, for OMPL, the solve call and its post-processing) that made it ended by then. The judge's own
+Nodes: ours, the tree's nodes (after pruning) at the last checkpoint; ``ompl-rrt``, the states of
+all its trees summed over restarts; ``ompl-rrtstar``, the vertices of its tree. Our planner is
+budgeted in iterations: it is stepped one iteration at a time until its first plan, then in
+batches of 20, the clock read between them; a plan counts at a checkpoint when the batch (or, for
+OMPL, the solve call and its post-processing) that made it ended by then; RRT*'s first solve stops
+at its first solution, later ones run in slices of 0.05 s growing to 0.5 s. The judge's own
 time is not counted for anyone. OMPL's callbacks (propagation, validity) are Python, as all of
 our planner is; both run single-threaded.
 """
