@@ -67,6 +67,23 @@ def test_segment_check_is_exact():
     assert circ.segment_clear(5.0, 7.8, 11.0, 7.8, 0.0)
 
 
+def test_the_judge_agrees_with_our_planner_on_its_own_plan():
+    """The judge's eq. 11 integral over 1 ms samples is the planner's own cost of the plan, and
+    the plan is feasible and ends on the goal: the judge scores both sides alike."""
+    pytest.importorskip("autopilot.planning.rrt_star")
+    m = MAPS["gap"]
+    model, world, planner = bench._our_planner(m, 0)
+    env = bench.envelope(world, bench._r_weight(model))
+    planner.step(100)
+    plan = planner.best
+    assert plan is not None
+    t, S = bench._our_samples(plan)()
+    v = bench.judge(m, env, t, S)
+    assert v.feasible, v.why
+    assert v.cost == pytest.approx(plan.cost, rel=1e-4)
+    assert v.goal_error < 1e-6
+
+
 def test_slalom_holds_the_paper_main_fence():
     assert {(8.0, 5.0, 2.0), (22.0, 7.0, 2.5), (33.0, 1.5, 1.5)} <= set(MAPS["slalom"]["circles"])
 
@@ -138,12 +155,12 @@ def test_a_tiny_ompl_run_is_scored(which):
     pytest.importorskip("ompl")
     m = MAPS["open"]
     fn = bench.run_ompl_rrt if which == "ompl-rrt" else bench.run_ompl_rrtstar
-    run = fn(m, ENV, 1.5, 0)
+    run = fn(m, ENV, 1.0, 0)
     assert run.nodes > 0
-    out = bench.score(m, ENV, run, (1.5,))
+    out = bench.score(m, ENV, run, (1.0,))
     assert out["planner"] == which
-    if which == "ompl-rrtstar":     # RRT* finds the open map at once; the control RRT may not in 1.5 s
-        assert out["first_solution_s"] is not None and out["first_solution_s"] <= 1.5
-        assert isinstance(out["cost_1_5s"], float) and out["cost_1_5s"] > 8.0
+    if which == "ompl-rrtstar":     # RRT* finds the open map at once; the control RRT may not in 1 s
+        assert out["first_solution_s"] is not None and out["first_solution_s"] <= 1.0
+        assert isinstance(out["cost_1s"], float) and out["cost_1s"] > 8.0
     if out["first_solution_s"] is not None:
-        assert out["goal_error_1_5s"] <= bench.GOAL_TOL + 1e-9
+        assert out["goal_error_1s"] <= bench.GOAL_TOL + 1e-9
