@@ -50,9 +50,10 @@ no SST can be made from Python. What is left, both run here:
   OMPL's ``PathSimplifier``, resampled every 10 cm and timed by us for the double integrator: a
   forward-backward pass (rest at both ends) with the acceleration, tangential and normal together,
   bounded by ``0.95 k rho``, ``rho`` the radius of the largest disc of accelerations that the
-  thrust and pitch limits all allow (conservative), the speed by the limits per axis; ``k`` from 1
-  down to 0.25, the cheapest in eq. 11 kept (the correction for a path planner that optimises
-  length, not eq. 11). The post-processing counts in its wall time. It plans the geometry well and
+  thrust and pitch limits all allow (conservative), the speed by the limits per axis times ``s``;
+  ``k`` from 1 down to 0.1 and ``s`` from 1 down to 0.65 (21 timings), the cheapest in eq. 11
+  kept (the correction for a path planner that optimises length, not eq. 11: eq. 11 with
+  ``R = 0.5`` wants gentle accelerations and less than the top speed). The post-processing counts in its wall time. It plans the geometry well and
   fast but knows nothing of the dynamics.
 
 Nodes: ours, the tree's nodes (after pruning) at the last checkpoint; ``ompl-rrt``, the states of
@@ -90,6 +91,8 @@ JUDGE_DT_S = 1e-3
 LIMIT_TOL = 1e-6
 GOAL_TOL = 0.5          # OMPL control goal region radius in [x, z, xd, zd]
 PROP_STEP_S = 0.05      # OMPL control propagation step
+ACCEL_SCALES = (1.0, 0.6, 0.4, 0.28, 0.2, 0.14, 0.1)   # geometric RRT*: the timings tried, k
+SPEED_SCALES = (1.0, 0.8, 0.65)                         # and the speed limits scaled by these
 RESAMPLE_M = 0.1        # geometric RRT*: point spacing of the path that is timed
 RRTSTAR_SLACK_M = 0.01  # geometric RRT*: kept beyond the clearance, for its timing's (sub-mm) drift
 OUR_BATCH = 20          # iterations per step() call of our planner
@@ -322,7 +325,9 @@ def piecewise_constant(x0, us, durations, dt: float = JUDGE_DT_S):
 
 
 def eq11_piecewise(us, durations, r_weight: float) -> float:
-    return float(sum(d * (1.0 + r_weight * (u[0] * u[0] + u[1] * u[1])) for u, d in zip(us, durations)))
+    """Eq. 11 of constant inputs ``us`` held for ``durations``, exactly."""
+    U = np.asarray(us, float).reshape(-1, 2)
+    return float(np.sum(np.asarray(durations, float) * (1.0 + r_weight * np.sum(U * U, axis=1))))
 
 
 # ============================================================================================
@@ -488,18 +493,18 @@ def path_geometry(P: np.ndarray):
     return ds, Tp, kappa
 
 
-def time_parametrise(P: np.ndarray, env: Envelope, a_lim: float, geometry=None):
+def time_parametrise(P: np.ndarray, env: Envelope, a_lim: float, geometry=None, speed_scale=1.0):
     """Rest-to-rest timing of the polyline ``P (n, 2)`` (dense, a few cm between points) for the
     double integrator: a forward-backward pass with the speed along the path bounded by the
-    limits per axis and by the curvature (``v^2 kappa <= a_lim``), the acceleration by ``a_lim``
-    (tangential and normal together). Returns the inputs and durations of the segments, constant
+    limits per axis (times ``speed_scale``) and by the curvature (``v^2 kappa <= a_lim``), the
+    acceleration by ``a_lim`` (tangential and normal together). Returns the inputs and durations of the segments, constant
     input over each."""
     ds, Tp, kappa = geometry or path_geometry(P)
     with np.errstate(divide="ignore"):
         v_lim = np.minimum.reduce([
             np.where(kappa > 1e-12, np.sqrt(a_lim / np.maximum(kappa, 1e-12)), np.inf),
-            env.v_max_mps / np.maximum(np.abs(Tp[:, 0]), 1e-12),
-            env.vz_max_mps / np.maximum(np.abs(Tp[:, 1]), 1e-12),
+            speed_scale * env.v_max_mps / np.maximum(np.abs(Tp[:, 0]), 1e-12),
+            speed_scale * env.vz_max_mps / np.maximum(np.abs(Tp[:, 1]), 1e-12),
         ])
     v_lim[0] = v_lim[-1] = 0.0
     v = v_lim.tolist()
@@ -600,11 +605,12 @@ def _smooth_and_time(path, si, simplifier, env: Envelope):
     P = np.column_stack([np.interp(ss, s, pts[:, 0]), np.interp(ss, s, pts[:, 1])])
     geometry = path_geometry(P)
     best = None
-    for k in (1.0, 0.7, 0.5, 0.35, 0.25):
-        U, dt = time_parametrise(P, env, 0.95 * k * env.rho_mps2, geometry)
-        own = eq11_piecewise(U, dt, env.r_weight)
-        if best is None or own < best[0]:
-            best = (own, [tuple(u) for u in U], list(dt))
+    for k in ACCEL_SCALES:
+        for sv in SPEED_SCALES:
+            U, dt = time_parametrise(P, env, 0.95 * k * env.rho_mps2, geometry, sv)
+            own = eq11_piecewise(U, dt, env.r_weight)
+            if best is None or own < best[0]:
+                best = (own, U, dt)
     return best
 
 
