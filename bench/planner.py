@@ -769,7 +769,10 @@ def main(argv=None) -> int:
                 cells.append(fmt(r.get("cost_60s")))
             cells.append(str(r["nodes"]))
             print("| " + " | ".join(cells) + " |")
-        for line in targets(rows, checkpoints, a.long):
+        notes = [f"- {r['map']}, {r['planner']}: the judge rejected {what}: {r[k]}"
+                 for r in rows for k, what in (("first_rejected", "its first plan"),
+                                               ("rejected", "a plan at a checkpoint")) if k in r]
+        for line in ([""] + notes if notes else []) + targets(rows, checkpoints, a.long):
             print(line)
     return 0
 
