@@ -105,7 +105,8 @@ class Autopilot:
         else:
             self.ctl_params = controller_params(name, self.ctl, self.store)
         # on the ground the skids hold the pitch: the pitch law must not adapt to that
-        self.ctl_params_ground = (replace(self.ctl_params, gamma_th=0.0)
+        # (nor integrate its error or learn a wind: the integral surfaces and w_hat are frozen)
+        self.ctl_params_ground = (replace(self.ctl_params, gamma_th=0.0, integrate=False)
                                   if hasattr(self.ctl_params, "gamma_th") else self.ctl_params)
         # after a touch-down the ground carries the weight: the outer law must not learn that either
         # (it drove a_hat_out to its floor while LAND waited for the land detector)

@@ -69,6 +69,22 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_KD_X", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
     _P("CTL_KD_Z", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_z term (0: the paper's law)"),
     _P("CTL_KD_TH", 0.0, 0.0, 100.0, "N m s", "extra -k_D s_th term (0: the paper's law)"),
+    # -- integral action and wind estimate of the sliding law (control/sliding.py; docs/paper.md,
+    # "Reproducing the paper"): both 0 is the paper's law
+    _P("CTL_INT", 0, 0, 1, "", "1: integral sliding surfaces s = e_dot + lam e + lam_I int e (Slotine and Li 7.1.3); 0: eqs. 19-20, 29", "bool"),
+    _P("CTL_LAMI_X", 1.0, 0.0, 1000.0, "1/s^2", "integral slope lam_I of s_x (lam_x^2/4: both roots of s_x = 0 at -lam_x/2)"),
+    _P("CTL_LAMI_Z", 1.0, 0.0, 1000.0, "1/s^2", "integral slope lam_I of s_z"),
+    _P("CTL_LAMI_TH", 9.0, 0.0, 10000.0, "1/s^2", "integral slope lam_I of s_th"),
+    _P("CTL_EI_MAX_X", 2.0, 0.0, 1000.0, "m s", "anti-windup: bound of int x_tilde"),
+    _P("CTL_EI_MAX_Z", 2.0, 0.0, 1000.0, "m s", "anti-windup: bound of int z_tilde"),
+    _P("CTL_EI_MAX_TH", 0.1, 0.0, 100.0, "rad s", "anti-windup: bound of int th_tilde"),
+    _P("CTL_WIND", 0, 0, 1, "", "1: adaptive wind estimate w_hat (force x, z and moment) in u1, u2, M_T,d; 0: the paper's law", "bool"),
+    _P("CTL_GAM_WX", 2.0, 0.0, 1000.0, "N s/m", "wind estimate: adaptation gain, w_hat_x_dot = this x s_x (per s)"),
+    _P("CTL_GAM_WZ", 2.0, 0.0, 1000.0, "N s/m", "wind estimate: adaptation gain, w_hat_z_dot = this x s_z (per s)"),
+    _P("CTL_GAM_WTH", 1.0, 0.0, 1000.0, "N m s", "wind estimate: adaptation gain, w_hat_th_dot = this x s_th (per s)"),
+    _P("CTL_WMAX_X", 20.0, 0.0, 1000.0, "N", "wind estimate: projection bound |w_hat_x| (before c_t)"),
+    _P("CTL_WMAX_Z", 20.0, 0.0, 1000.0, "N", "wind estimate: projection bound |w_hat_z| (before c_t)"),
+    _P("CTL_WMAX_TH", 3.0, 0.0, 1000.0, "N m", "wind estimate: projection bound |w_hat_th| (before c_t)"),
     # -- the 'pid' baseline, a PX4-style cascade (control/pid.py): PX4's names where PX4 has the
     # gain; defaults are the ones pid.py documents (PX4's, or why not)
     _P("MPC_XY_P", 0.95, 0.0, 20.0, "1/s", "pid: position P gain, x"),

@@ -143,6 +143,8 @@ def parameter_estimates(ap: Log, sim: Log) -> dict:
     ctl = [r for r in ap.get("/autopilot/control") if r.get("a_hat_out")]
     plants = sim.get("/sim/plant")
     out = {"a_out_hat": ctl[-1]["a_hat_out"] if ctl else None, "a_in_hat": ctl[-1]["a_hat_in"] if ctl else None}
+    if ctl and ctl[-1].get("w_hat"):   # the wind estimate [x force, z force, moment], before c_t
+        out["w_hat"] = ctl[-1]["w_hat"]
     if plants:
         tp = true_parameters(plants[-1])
         out.update(a_out_true=tp["a_out"], a_in_true=tp["a_in"])
@@ -163,7 +165,8 @@ def estimates_per_phase(ap: Log, sim: Log, bounds: list[float]) -> list[dict]:
         out.append({"t_s": c["t_s"], "a_out_hat": c["a_hat_out"], "a_in_hat": c["a_hat_in"],
                     "a_out_true": tp["a_out"], "a_in_true": tp["a_in"],
                     "a_out_rel_error": [(h - t) / t for h, t in zip(c["a_hat_out"], tp["a_out"])],
-                    "a_in_rel_error": [(h - t) / t for h, t in zip(c["a_hat_in"], tp["a_in"])]})
+                    "a_in_rel_error": [(h - t) / t for h, t in zip(c["a_hat_in"], tp["a_in"])],
+                    **({"w_hat": c["w_hat"]} if c.get("w_hat") else {})})
     return out
 
 

@@ -75,6 +75,8 @@ def cmd_fly(a) -> int:
         if pe.get("a_out_hat"):
             print(f"  a_hat_out {[round(v, 3) for v in pe['a_out_hat']]} (true {[round(v, 3) for v in pe.get('a_out_true', [])]})")
             print(f"  a_hat_in  {[round(v, 3) for v in pe['a_in_hat']]} (true {[round(v, 3) for v in pe.get('a_in_true', [])]})")
+        if pe.get("w_hat"):
+            print(f"  w_hat     {[round(v, 3) for v in pe['w_hat']]} (wind estimate: x, z force N, moment N m, before c_t)")
         g = s.get("ground_station") or {}
         if g:
             up = ", ".join(f"{k} {n}" for k, n in g["uploaded"].items() if n) or "nothing"
@@ -151,7 +153,7 @@ def cmd_analyze(a) -> int:
     for e in s["estimates_per_phase"]:
         print(f"  at {e['t_s']:.1f} s: a_hat_out {[round(v, 3) for v in e['a_out_hat']]} (true "
               f"{[round(v, 3) for v in e['a_out_true']]}), a_hat_in {[round(v, 3) for v in e['a_in_hat']]} (true "
-              f"{[round(v, 3) for v in e['a_in_true']]})")
+              f"{[round(v, 3) for v in e['a_in_true']]})" + (f", w_hat {[round(v, 3) for v in e['w_hat']]}" if e.get("w_hat") else ""))
     for f in s.get("plots", []):
         print(f"  plot: {f}")
     return 0

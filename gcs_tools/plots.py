@@ -4,12 +4,15 @@
 - ``errors.png``: position error in x, z and its norm over time;
 - ``pitch.png``: ``th`` against ``th_d``;
 - ``thrust.png``: the rotor thrusts (actual, from the simulator) and their commands;
-- ``estimates.png``: the four parameter estimates against their true values (Fig. 4).
+- ``estimates.png``: the four parameter estimates against their true values (Fig. 4), and, when the
+  law has one, the wind estimate ``w_hat`` against the simulator's wind force (along the thrust
+  axis, in x and z) and moment over ``c_t`` (the z row also takes up any error of ``a_hat_out1 g``).
 Time plots have their background shaded by flight mode and a line at each plant change.
 """
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import matplotlib
@@ -104,7 +107,8 @@ def plot_run(run: analysis.Run, out_dir: str) -> list[str]:
 
     c3 = [r for r in ctl if r.get("a_hat_out")]
     plants = sim.get("/sim/plant")
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    cw = [r for r in c3 if r.get("w_hat")]
+    fig, axes = plt.subplots(3 if cw else 2, 2, figsize=(10, 9 if cw else 6), sharex=True)
     labels = [("a_hat_out", 0, "(m+m_p)/c_t"), ("a_hat_out", 1, "c_d/c_t"), ("a_hat_in", 0, "I_yy/c_t"),
               ("a_hat_in", 1, "-m_p l_p g/c_t")]
     end = ts[-1] if ts else (c3[-1]["t_s"] if c3 else 1.0)
@@ -120,8 +124,29 @@ def plot_run(run: analysis.Run, out_dir: str) -> list[str]:
             tv += [v, v]
         ax.plot(tt, tv, "k--", lw=1, label="true")
         ax.set(title=lab)
-    axes[1, 0].set_xlabel("t (s)")
-    axes[1, 1].set_xlabel("t (s)")
+    if cw:
+        ct = [(p["t_s"], p["c_t"]) for p in plants] or [(0.0, 1.0)]
+
+        def c_t_at(t):
+            return [c for t0, c in ct if t0 <= t][-1] if t >= ct[0][0] else ct[0][1]
+        wt = [(r["t_s"], -r["F_W_N"] * math.sin(r["th_rad"]) / c_t_at(r["t_s"]),
+               r["F_W_N"] * math.cos(r["th_rad"]) / c_t_at(r["t_s"]), r["M_W_Nm"] / c_t_at(r["t_s"]))
+              for r in st if r.get("F_W_N") is not None]
+        ax = axes[2, 0]
+        _shade(ax, legs, changes)
+        for i, lab in ((0, "x"), (1, "z")):
+            ax.plot(_col(cw, "t_s"), [r["w_hat"][i] for r in cw], lw=0.9, label=f"w_hat_{lab}")
+            ax.plot([w[0] for w in wt], [w[1 + i] for w in wt], "--", lw=0.6, label=f"wind {lab} / c_t")
+        ax.set(title="wind force (N)")
+        ax.legend(loc="best", fontsize="small")
+        ax = axes[2, 1]
+        _shade(ax, legs, changes)
+        ax.plot(_col(cw, "t_s"), [r["w_hat"][2] for r in cw], lw=0.9, label="w_hat_th")
+        ax.plot([w[0] for w in wt], [w[3] for w in wt], "k--", lw=0.6, label="M_W / c_t")
+        ax.set(title="wind moment (N m)")
+        ax.legend(loc="best", fontsize="small")
+    axes[-1, 0].set_xlabel("t (s)")
+    axes[-1, 1].set_xlabel("t (s)")
     axes[0, 0].legend(loc="best")
     fig.suptitle(f"parameter estimates, {title}")
     files.append(_save(fig, out / "estimates.png"))

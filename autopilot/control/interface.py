@@ -136,6 +136,7 @@ class ControlOutput:
     saturated: bool = False  # True when a rotor command was clamped to 0 or T_max
     fault: Optional[str] = None  # None when healthy; a short reason when a safe output was used
     th_d_cmd_rad: float = NAN  # raw outer-loop th_d before any command filter (NaN if n/a)
+    w_hat: Optional[Tuple[float, ...]] = None  # wind estimate (x force, z force, moment) used, if any
 
     def is_finite(self) -> bool:
         return all(

@@ -92,6 +92,20 @@ SLIDING: ParamMap = {
     "CTL_KD_X": "k_D_x",
     "CTL_KD_Z": "k_D_z",
     "CTL_KD_TH": "k_D_th",
+    "CTL_INT": _f("integral", bool),
+    "CTL_LAMI_X": "lam_I_x",
+    "CTL_LAMI_Z": "lam_I_z",
+    "CTL_LAMI_TH": "lam_I_th",
+    "CTL_EI_MAX_X": "e_int_max_x",
+    "CTL_EI_MAX_Z": "e_int_max_z",
+    "CTL_EI_MAX_TH": "e_int_max_th",
+    "CTL_WIND": _f("wind", bool),
+    "CTL_GAM_WX": "gamma_w_x",
+    "CTL_GAM_WZ": "gamma_w_z",
+    "CTL_GAM_WTH": "gamma_w_th",
+    "CTL_WMAX_X": "w_max_x",
+    "CTL_WMAX_Z": "w_max_z",
+    "CTL_WMAX_TH": "w_max_th",
 }
 
 # the PX4-style cascade (pid.PIDParams): PX4's parameter names where PX4 has the gain

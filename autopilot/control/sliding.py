@@ -116,6 +116,11 @@ def sat(x: float) -> float:
     return x
 
 
+def _clip(x: float, bound: float) -> float:
+    """``x`` clipped to ``[-bound, bound]`` (the projection of a symmetric bound)."""
+    return bound if x > bound else (-bound if x < -bound else x)
+
+
 def boundary_layer(s: float, Phi: float) -> Tuple[float, float]:
     """``(sat(s/Phi), s - Phi sat(s/Phi))``: the robustness term's switch and the dead-zone
     sliding variable ``s_d`` of one loop, in one call (what the step uses for every loop)."""
@@ -177,6 +182,23 @@ class SlidingParams:
     k_th_balanced: bool = False
     airmode: bool = False  # True: the mixer keeps the moment and shifts the collective (PX4 airmode)
     u1_min: float = 0.0  # th_d = -atan2(u2, max(u1, u1_min)): bounds the tilt-command gain 1/u1
+    # integral sliding surfaces s = e_dot + lam e + lam_I int e (Slotine and Li, sec. 7.1.3)
+    integral: bool = False
+    lam_I_x: float = 1.0  # 1/s^2; lam_I = lam^2/4 puts both roots of s = 0 at -lam/2
+    lam_I_z: float = 1.0
+    lam_I_th: float = 9.0
+    e_int_max_x: float = 2.0  # bound of int e (m s, m s, rad s): anti-windup
+    e_int_max_z: float = 2.0
+    e_int_max_th: float = 0.1
+    # adaptive wind estimate w_hat = (x force, z force, moment), before c_t (the paper's future work)
+    wind: bool = False
+    gamma_w_x: float = 2.0  # w_hat_dot = gamma_w s (N per m/s per s; N m per rad/s per s)
+    gamma_w_z: float = 2.0
+    gamma_w_th: float = 1.0
+    w_max_x: float = 20.0  # projection bounds |w_hat| <= w_max (N, N, N m)
+    w_max_z: float = 20.0
+    w_max_th: float = 3.0
+    integrate: bool = True  # False freezes int e and w_hat (the autopilot: on the ground)
     # derived in __post_init__
     adapt: bool = field(init=False, default=True)
     linear: bool = field(init=False, default=False)
@@ -211,6 +233,12 @@ class SlidingState(NamedTuple):
     thd_f: float = 0.0
     filt_ready: bool = False  # False until the first tick seeds the filter with th_d
     t_s: float = 0.0  # integrated time (for logs)
+    ei_x: float = 0.0  # int e of the integral sliding surfaces (x, z: m s; th: rad s)
+    ei_z: float = 0.0
+    ei_th: float = 0.0
+    w_x: float = 0.0  # wind estimate w_hat: force (x, z) and moment, before c_t
+    w_z: float = 0.0
+    w_th: float = 0.0
 
 
 def initial_estimates(p: SlidingParams) -> Tuple[float, float, float, float]:
@@ -239,21 +267,29 @@ def inner_law(
     b1: float,
     b2: float,
     p: SlidingParams,
+    ei: float = 0.0,
+    w: float = 0.0,
 ) -> Tuple[float, float, float, float, float, float]:
-    """Inner loop: ``(M_T,d, s_th, s_dth, b1_dot, b2_dot, thdd_r)`` (rates 0 if not adapting)."""
+    """Inner loop: ``(M_T,d, s_th, s_dth, b1_dot, b2_dot, thdd_r)`` (rates 0 if not adapting).
+    ``ei`` is ``int tht`` (used when ``p.integral``), ``w`` the wind moment estimate (subtracted)."""
     lam = p.lam_th
     Phi = p.Phi_th
     tht = wrap_pi(th - th_d)
     thtd = thd - thd_d
-    s = thtd + lam * tht
-    thdd_r = thdd_d - lam * thtd
+    if p.integral:
+        lI = p.lam_I_th
+        s = thtd + lam * tht + lI * ei
+        thdd_r = thdd_d - lam * thtd - lI * tht
+    else:
+        s = thtd + lam * tht
+        thdd_r = thdd_d - lam * thtd
     _, y2 = inner_regressor(thdd_r, th, p.linear)
     if p.k_th_balanced and b1 > 0.0:
         k = lam * Phi * b1
     else:
         k = p.k_th
     sq, sd = boundary_layer(s, Phi)
-    M = thdd_r * b1 + y2 * b2 - k * sq - p.k_D_th * s
+    M = thdd_r * b1 + y2 * b2 - w - k * sq - p.k_D_th * s
     if p.adapt:
         gs = p.gamma_th * sd
         return M, s, sd, -thdd_r * gs, -y2 * gs, thdd_r
@@ -316,17 +352,29 @@ class SlidingController:
         Px = p.Phi_x
         ztd = zd - ref.zd_d_mps
         xtd = xd - ref.xd_d_mps
-        s_z = ztd + lz * (z - ref.z_d_m)
-        s_x = xtd + lx * (x - ref.x_d_m)
+        zt = z - ref.z_d_m
+        xt = x - ref.x_d_m
+        s_z = ztd + lz * zt
+        s_x = xtd + lx * xt
         zdd_r = ref.zdd_d_mps2 - lz * ztd
         xdd_r = ref.xdd_d_mps2 - lx * xtd
+        integral = p.integral
+        if integral:   # integral sliding surfaces: s = e_dot + lam e + lam_I int e
+            s_z += p.lam_I_z * st.ei_z
+            s_x += p.lam_I_x * st.ei_x
+            zdd_r -= p.lam_I_z * zt
+            xdd_r -= p.lam_I_x * xt
+        wind = p.wind and p.adapt
+        w_x = st.w_x if wind else 0.0
+        w_z = st.w_z if wind else 0.0
+        w_th = st.w_th if wind else 0.0
         (Yz1, Yz2), (Yx1, Yx2) = outer_regressor(zdd_r, xdd_r, zd, xd, g, linear)
         a1 = st.a_out1
         a2 = st.a_out2
         sz, s_dz = boundary_layer(s_z, Pz)
         sx, s_dx = boundary_layer(s_x, Px)
-        u1 = Yz1 * a1 + Yz2 * a2 - p.k_z * sz - p.k_D_z * s_z
-        u2 = Yx1 * a1 + Yx2 * a2 - p.k_x * sx - p.k_D_x * s_x
+        u1 = Yz1 * a1 + Yz2 * a2 - w_z - p.k_z * sz - p.k_D_z * s_z
+        u2 = Yx1 * a1 + Yx2 * a2 - w_x - p.k_x * sx - p.k_D_x * s_x
         # eq. 26; with u1_min > 0 the pitch command uses max(u1, u1_min), so that at a low
         # collective (dth_d/du2 = u1/F^2 ~ 1/u1) a small step in u2 is not a large step in th_d
         th_cmd = -_atan2(u2, u1 if u1 >= p.u1_min else p.u1_min)
@@ -341,7 +389,7 @@ class SlidingController:
         # ---- inner loop (eqs. 29-33): the same inner_law the unit tests check ----
         b1 = st.a_in1
         b2 = st.a_in2
-        M, s_th, s_dth, _, _, thdd_r = inner_law(th, thd, y, yd, ydd, b1, b2, p)
+        M, s_th, s_dth, _, _, thdd_r = inner_law(th, thd, y, yd, ydd, b1, b2, p, st.ei_th, w_th)
         Yt1, Yt2 = inner_regressor(thdd_r, th, linear)
 
         # ---- adaptation, explicit Euler over dt ----
@@ -379,10 +427,26 @@ class SlidingController:
         else:
             TL, TR, satd = clamp_thrusts(TL, TR, veh.T_max_N)
 
+        # ---- integral action and wind estimate: anti-windup (frozen while a rotor is clamped or
+        # the autopilot says so, i.e. on the ground), bounds by projection ----
+        ei_x, ei_z, ei_th = st.ei_x, st.ei_z, st.ei_th
+        w_xn, w_zn, w_thn = w_x, w_z, w_th
+        if p.integrate and not satd:
+            if integral:
+                ei_x = _clip(ei_x + xt * dt_s, p.e_int_max_x)
+                ei_z = _clip(ei_z + zt * dt_s, p.e_int_max_z)
+                ei_th = _clip(ei_th + wrap_pi(th - y) * dt_s, p.e_int_max_th)
+            if wind:
+                w_xn = _clip(w_x + p.gamma_w_x * s_x * dt_s, p.w_max_x)
+                w_zn = _clip(w_z + p.gamma_w_z * s_z * dt_s, p.w_max_z)
+                w_thn = _clip(w_th + p.gamma_w_th * s_th * dt_s, p.w_max_th)
+
         out = ControlOutput(
             TL, TR, F, M, y, yd, ydd,
             (s_x, s_z, s_th), (s_dx, s_dz, s_dth),
             (a1, a2), (b1, b2),
             u1, u2, satd, None, th_cmd,
+            (w_x, w_z, w_th) if wind else None,
         )
-        return out, SlidingState(a1n, a2n, b1n, b2n, y_next, yd_next, True, st.t_s + dt_s)
+        return out, SlidingState(a1n, a2n, b1n, b2n, y_next, yd_next, True, st.t_s + dt_s,
+                                 ei_x, ei_z, ei_th, w_xn, w_zn, w_thn)

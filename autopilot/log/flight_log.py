@@ -6,7 +6,8 @@
 - ``/autopilot/reference``: the reference flown, with mode and armed state (``rate_hz``);
 - ``/autopilot/truth``: ground truth as received in ``HIL_STATE_QUATERNION``, for analysis only;
 - ``/autopilot/control``: controller internals (``s``, ``s_delta``, ``a_hat_out``, ``a_hat_in``,
-  ``u1``, ``u2``, ``th_d``, ``F_T,d``, ``M_T,d``) and the rotor commands (``rate_hz``);
+  ``u1``, ``u2``, ``th_d``, ``F_T,d``, ``M_T,d``; ``w_hat``, the wind estimate ``[x force N, z force
+  N, moment N m]`` before ``c_t``, when the law has one) and the rotor commands (``rate_hz``);
 - ``/autopilot/innovation``: every gated EKF measurement (innovation, ``S`` diagonal, NIS, gate,
   accepted);
 - ``/autopilot/params``: every parameter, when the flight starts and after each change (a ground
@@ -53,7 +54,7 @@ SCHEMAS = {
     "/autopilot/control": obj("tandem.Control", {
         "t_s": _N, "u_L": _N, "u_R": _N, "s": _ARR, "s_delta": _ARR, "a_hat_out": _OPT_ARR, "a_hat_in": _OPT_ARR,
         "u1": _NN, "u2": _NN, "th_d_rad": _NN, "thd_d_radps": _NN, "F_T_d_N": _NN, "M_T_d_Nm": _NN,
-        "T_L_d_N": _NN, "T_R_d_N": _NN, "saturated": _B}, required=("t_s", "u_L", "u_R")),
+        "T_L_d_N": _NN, "T_R_d_N": _NN, "saturated": _B, "w_hat": _OPT_ARR}, required=("t_s", "u_L", "u_R")),
     "/autopilot/innovation": obj("tandem.Innovation", {"t_s": _N, "sensor": _S, "y": _ARR, "S_diag": _ARR,
                                                        "nis": _N, "gate": _N, "accepted": _B}),
     "/autopilot/status": obj("tandem.AutopilotStatus", {"t_s": _N, "mode": _S, "armed": _B, "faults": {"type": "integer"},
@@ -79,6 +80,7 @@ _TRUTH_FMT = '{"t_s":%.6f,"x_m":%.6f,"z_m":%.6f,"th_rad":%.7f,"xd_mps":%.6f,"zd_
 _CTL_FMT = ('{"t_s":%.6f,"u_L":%.6f,"u_R":%.6f,"s":[%.6f,%.6f,%.6f],"s_delta":[%.6f,%.6f,%.6f],'
             '"a_hat_out":[%.6f,%.6f],"a_hat_in":[%.6f,%.6f],"u1":%.5f,"u2":%.5f,"th_d_rad":%.7f,'
             '"thd_d_radps":%.7f,"F_T_d_N":%.5f,"M_T_d_Nm":%.5f,"T_L_d_N":%.5f,"T_R_d_N":%.5f,"saturated":%s}')
+_CTL_W_FMT = _CTL_FMT[:-1] + ',"w_hat":[%.5f,%.5f,%.5f]}'   # with a wind estimate
 
 
 
@@ -156,9 +158,11 @@ class FlightLog:
         if c is not None and c.a_hat_out and c.a_hat_in:       # the sliding laws: every field a number
             cv = (t_s, out.left, out.right, *c.s, *c.s_delta, *c.a_hat_out, *c.a_hat_in, c.u1, c.u2, c.th_d_rad,
                   c.thd_d_radps, c.F_T_d_N, c.M_T_d_Nm, c.T_L_d_N, c.T_R_d_N)
-            if len(cv) == 21 and math.isfinite(sum(cv)):
+            wh = c.w_hat
+            if len(cv) == 21 and math.isfinite(sum(cv)) and (wh is None or (len(wh) == 3 and math.isfinite(sum(wh)))):
+                satd = "true" if c.saturated else "false"
                 w.add_message(ch["/autopilot/control"], t_ns,
-                              (_CTL_FMT % (*cv, "true" if c.saturated else "false")).encode(), t_ns)
+                              (_CTL_FMT % (*cv, satd) if wh is None else _CTL_W_FMT % (*cv, satd, *wh)).encode(), t_ns)
                 return
         rec = {"t_s": t_s, "u_L": out.left, "u_R": out.right}
         if c is not None:
@@ -168,6 +172,8 @@ class FlightLog:
                        u1=_f(c.u1), u2=_f(c.u2), th_d_rad=_f(c.th_d_rad), thd_d_radps=_f(c.thd_d_radps),
                        F_T_d_N=_f(c.F_T_d_N), M_T_d_Nm=_f(c.M_T_d_Nm), T_L_d_N=_f(c.T_L_d_N), T_R_d_N=_f(c.T_R_d_N),
                        saturated=c.saturated)
+            if c.w_hat:
+                rec["w_hat"] = [_f(v) for v in c.w_hat]
         self._put("/autopilot/control", t_ns, rec)
 
     def close(self, summary: dict | None = None) -> None:

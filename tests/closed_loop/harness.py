@@ -28,7 +28,8 @@ from simulator.session import Simulation
 @dataclass
 class Flight:
     """What a harness flight leaves: the two sides, and one record every ``record_every`` frames
-    (simulated time, truth, the state flown on, the rotor commands, the mode)."""
+    (simulated time, truth, the state flown on, the reference position ``[x_d_m, z_d_m]`` or None,
+    the rotor commands, the mode, and the controller's output ``ctl``, a ``ControlOutput`` or None)."""
     sim: Simulation
     autopilot: object
     records: list = field(default_factory=list)
@@ -76,9 +77,11 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         flight.events.extend(result.events)
         if flight.frames % record_every == 0:
             vs = out.state
+            r = out.reference
             flight.records.append({
                 "t_s": f.t_us / 1e6, "truth": list(frame.state[:6]),
                 "flown": None if vs is None else [vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps],
+                "ref": None if r is None else [r.x_d_m, r.z_d_m], "ctl": out.control,
                 "u": [out.left, out.right], "mode": str(result.status.mode), "armed": out.armed})
         for t_us, controls, mode in sim_codec.replies(ap_codec.actuators(f.t_us, out.left, out.right, out.armed)):
             if t_us == frame.t_us:
@@ -94,3 +97,41 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         log.close({"scenario": sc.name, "seed": seed, "outcome": "duration reached", "sim_time_s": sim.t_s,
                    **counters, "crashed": sim.crashed, "events": sim.events})
     return flight
+
+
+def ground_station(scenario: str, sets: tuple = ()):
+    """The script ``tandem fly`` plays for a scenario without ``[start]``: upload its fence, rally
+    points and mission (positions rounded as ``MISSION_ITEM_INT`` carries them), arm once the
+    pre-arm checks pass, start the mission. Returns ``(script, said)``: ``said`` collects the
+    vehicle's verdicts."""
+    import math
+
+    import numpy as np
+
+    from autopilot import messages as C
+    from autopilot.commander import mission as MI
+    from gcs_tools.scenario_plan import from_scenario
+
+    plan = from_scenario(scn.load(scenario, list(sets)))
+
+    def raw(seq, it):
+        s = 1.0 if it.frame == MI.F_MISSION else 1e7
+        f32 = lambda v: float(np.float32(v))     # noqa: E731 (REAL32 on the wire)
+        xi = (int(round(it.x * s)) if math.isfinite(it.x) else 0) / s
+        yi = (int(round(it.y * s)) if math.isfinite(it.y) else 0) / s
+        return MI.RawItem(seq, it.frame, it.command, 1 if seq == 0 else 0, it.autocontinue,
+                          tuple(f32(v) for v in it.params), xi, yi, f32(it.z))
+
+    said: list = []
+
+    def script(t_s, vehicle):
+        if not said:
+            for kind, items in plan.lists.items():
+                if items:
+                    said.append(vehicle.submit(C.SetList(kind, tuple(raw(i, it) for i, it in enumerate(items)))))
+        elif len(said) == sum(1 for v in plan.lists.values() if v) and vehicle.status.pre_arm_failure is None:
+            said.append(vehicle.submit(C.Arm()))
+            if plan.mission:
+                said.append(vehicle.submit(C.MissionStart()))
+
+    return script, said
