@@ -184,8 +184,8 @@ class SlidingParams:
     u1_min: float = 0.0  # th_d = -atan2(u2, max(u1, u1_min)): bounds the tilt-command gain 1/u1
     # integral sliding surfaces s = e_dot + lam e + lam_I int e (Slotine and Li, sec. 7.1.3)
     integral: bool = False
-    lam_I_x: float = 1.0  # 1/s^2; lam_I = lam^2/4 puts both roots of s = 0 at -lam/2
-    lam_I_z: float = 1.0
+    lam_I_x: float = 2.0  # 1/s^2; with lam 2 the roots of s = 0 are -1 +- i (lam^2/4: a double root)
+    lam_I_z: float = 2.0
     lam_I_th: float = 9.0
     e_int_max_x: float = 2.0  # bound of int e (m s, m s, rad s): anti-windup
     e_int_max_z: float = 2.0
