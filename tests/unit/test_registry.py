@@ -17,7 +17,8 @@ from autopilot.messages import SensorFrame
 NOT_GAINS = ("EKF_", "NAV_", "COM_", "MIS_", "MAV_")
 # parameter-dataclass fields that are deliberately not registry parameters
 UNMAPPED = {
-    "full": {"variant", "vehicle", "plant", "a_hat_out0", "a_hat_in0"},  # explicit estimate overrides
+    # explicit estimate overrides; integrate: the autopilot's freeze of int e and w_hat on the ground
+    "full": {"variant", "vehicle", "plant", "a_hat_out0", "a_hat_in0", "integrate"},
     "pid": {"vehicle", "mass_nominal_kg"},   # the nominal mass only seeds the hover-thrust estimate
     "lqr": {"vehicle", "plant"},
 }

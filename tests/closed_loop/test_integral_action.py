@@ -1,0 +1,31 @@
+"""paper-main (the ground station's mission among the obstacles, EKF in the loop) in a steady
+headwind: the integral sliding surfaces hold the pitch on its command at cruise, where the paper's
+surfaces leave the wind's bias inside the boundary layers (docs/paper.md, "Reproducing the paper")."""
+import math
+
+import harness
+
+WIND = ("wind.intensity=0", "wind.steady_x_mps=-1.5")   # a steady 1.5 m/s headwind, no gusts
+
+
+def cruise_pitch_bias(params: tuple = ()) -> tuple[float, float]:
+    """Mean ``th - th_d`` (rad) over the mission while flying faster than 1.5 m/s, and the RMS
+    position error (m) over the mission."""
+    script, said = harness.ground_station("paper-main", WIND)
+    f = harness.fly("paper-main", 0, None, sets=WIND, params=params, controller="full", script=script,
+                    record_every=5)
+    assert all(v.accepted for v in said), [v.text for v in said]
+    assert not f.sim.crashed
+    mission = [r for r in f.records if r["mode"] == "MISSION" and r["ctl"] is not None]
+    cruise = [r["truth"][2] - r["ctl"].th_d_rad for r in mission if abs(r["truth"][3]) > 1.5]
+    assert len(cruise) > 250                     # more than 5 s at cruise
+    err = [math.hypot(r["truth"][0] - r["ref"][0], r["truth"][1] - r["ref"][1]) for r in mission]
+    return sum(cruise) / len(cruise), math.sqrt(sum(e * e for e in err) / len(err))
+
+
+def test_full_holds_the_pitch_at_cruise_in_a_steady_wind():
+    bias, rms = cruise_pitch_bias()
+    assert abs(bias) < 0.01, bias
+    paper_bias, paper_rms = cruise_pitch_bias(("CTL_INT=0",))   # the paper's surfaces, same flight
+    assert abs(paper_bias) > 0.05, paper_bias
+    assert rms < 0.7 * paper_rms, (rms, paper_rms)
