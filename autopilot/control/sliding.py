@@ -67,6 +67,25 @@ Options beyond the literal law, all off by default:
   the rotors' authority ``F l/2`` at that collective; the rotors saturated and the vehicle
   tumbled.  The bound caps that gain at ``1/u1_min`` (CTL_U1_MIN, about half the hover thrust).
 
+* ``integral``: integral sliding surfaces (Slotine and Li, sec. 7.1.3) on every loop,
+  ``s = e_dot + lam e + lam_I int e`` with ``e_ddot_r = e_ddot_d - lam e_dot - lam_I e`` (so
+  ``zdd_r``, ``xdd_r``, ``thdd_r`` of eqs. 20-21 and 31 take ``- lam_I e``, and the regressors
+  and the adaptation use them): inside a boundary layer the law becomes a PID, and a slowly
+  varying wind no longer leaves a bias (about 0.05 rad of pitch at cruise on ``paper-main``).
+  ``lam_I = lam^2/4`` puts both roots of ``s = 0`` at ``-lam/2``; Slotine's
+  ``e_dot + 2 lam' e + lam'^2 int e`` is ``lam = 2 lam'``, ``lam_I = lam'^2``.
+* ``wind``: an adaptive estimate ``w_hat = (w_x, w_z, w_th)`` of the wind force and moment
+  (before ``c_t``; the paper's future work): ``u1 -= w_z``, ``u2 -= w_x``, ``M_T,d -= w_th``,
+  ``w_hat_dot = diag(gamma_w) s`` (on ``s``, not ``s_d``: it must integrate inside the boundary
+  layer), projected onto ``|w_hat| <= w_max``. With ``V + sum w~^2/(2 gamma_w)`` the proof's
+  ``V_dot = -sum gamma_i k_i s_d,i sat(s_i/Phi_i)`` is unchanged (ideal inner loop). Not in the
+  ``nonadaptive`` variant. ``ControlOutput.w_hat`` is the estimate used in the tick.
+* anti-windup of both: ``int e`` and ``w_hat`` do not move in a tick whose rotor commands were
+  clamped (``saturated``); while ``u1 < u1_min`` (an upward gust has taken the collective below
+  what eq. 26 uses) x does not integrate and z only in the direction that raises ``u1``; nor do they
+  move while ``integrate`` is False (the autopilot's ground parameters, in
+  TAKEOFF and LAND on the ground), and each is clipped to its bound (``e_int_max_*``, ``w_max_*``).
+
 Safety: if any input (state, reference, dt) is non-finite, or ``dt < 0``, or a result is, the
 step returns a safe output (thrust ``a_hat_out[0] g`` split evenly, zero moment, ``th_d = 0``,
 ``fault`` set, internals NaN) and returns the state unchanged.
@@ -432,13 +451,20 @@ class SlidingController:
         ei_x, ei_z, ei_th = st.ei_x, st.ei_z, st.ei_th
         w_xn, w_zn, w_thn = w_x, w_z, w_th
         if p.integrate and not satd:
+            # below u1_min the collective no longer delivers the outer demand (eq. 26 uses u1_min):
+            # x stops integrating, and z only integrates the way that raises u1 again
+            low = u1 < p.u1_min
             if integral:
-                ei_x = _clip(ei_x + xt * dt_s, p.e_int_max_x)
-                ei_z = _clip(ei_z + zt * dt_s, p.e_int_max_z)
+                if not low:
+                    ei_x = _clip(ei_x + xt * dt_s, p.e_int_max_x)
+                if not (low and zt > 0.0):
+                    ei_z = _clip(ei_z + zt * dt_s, p.e_int_max_z)
                 ei_th = _clip(ei_th + wrap_pi(th - y) * dt_s, p.e_int_max_th)
             if wind:
-                w_xn = _clip(w_x + p.gamma_w_x * s_x * dt_s, p.w_max_x)
-                w_zn = _clip(w_z + p.gamma_w_z * s_z * dt_s, p.w_max_z)
+                if not low:
+                    w_xn = _clip(w_x + p.gamma_w_x * s_x * dt_s, p.w_max_x)
+                if not (low and s_z > 0.0):
+                    w_zn = _clip(w_z + p.gamma_w_z * s_z * dt_s, p.w_max_z)
                 w_thn = _clip(w_th + p.gamma_w_th * s_th * dt_s, p.w_max_th)
 
         out = ControlOutput(

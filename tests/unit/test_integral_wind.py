@@ -1,5 +1,5 @@
 """The sliding law's integral surfaces and wind estimate (autopilot/control/sliding.py): hand values
-of one step, the anti-windup (saturation, the autopilot's freeze, the bounds), the wind estimate
+of one step, the anti-windup (saturation, low collective, the autopilot's freeze, the bounds), the wind estimate
 converging on a constant wind in a closed loop on the planar plant, and its projection bounds.
 
 Table IV gains, Table III plant: a_out = (5, 1.57), a_in = (0.414, -7.848)."""
@@ -62,6 +62,15 @@ def test_anti_windup_saturation_freeze_and_bounds():
     assert (st2.ei_x, st2.ei_z, st2.ei_th, st2.w_x, st2.w_z, st2.w_th) == (0.0,) * 6
     out, st2 = c.step(st, near, ref, p, 0.004)
     assert st2.ei_x > 0.0 and st2.ei_z > 0.0 and st2.w_x > 0.0 and st2.w_z > 0.0
+    # an upward gust: climbing at 3 m/s, u1 falls below u1_min (here 40 N, about 25 N left):
+    # x stops integrating, z does not integrate the way that would lower u1 further
+    gust = VehicleState(0.3, 10.3, 0.0, 0.0, 3.0, 0.0)
+    q = p.with_(u1_min=40.0)
+    out, st2 = c.step(st, gust, ref, q, 0.004)
+    assert out.u1 < 40.0 and not out.saturated
+    assert (st2.ei_x, st2.ei_z, st2.w_x, st2.w_z) == (0.0,) * 4
+    out, st2 = c.step(st, VehicleState(0.3, 9.7, 0.0, 0.0, 3.0, 0.0), ref, q, 0.004)   # below it: z integrates
+    assert out.u1 < 40.0 and not out.saturated and st2.ei_z < 0.0 and st2.ei_x == 0.0
     # the bounds: a held error integrates up to e_int_max and stays there
     q = p.with_(e_int_max_x=0.05, e_int_max_z=0.02, wind=False, gamma_x=0.0, gamma_z=0.0, gamma_th=0.0)
     for _ in range(200):
