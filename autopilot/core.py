@@ -71,6 +71,7 @@ class Autopilot:
         self._configure_controller(initial=True)
         self.ekf = PlanarEkf(ekf_params(self.store))
         self._ekf_seeded = False
+        self._down_in_land = False   # latched at the first estimate below GROUND_Z_M in LAND
         self._events: list = []                # this tick's events (the commander appends to the same list)
         self.commander = Commander(self.store, self.plan, self.reference, events=self._events, home=self.home)
         self._t_prev_us: int | None = None
@@ -164,6 +165,10 @@ class Autopilot:
                 left = right = self._safe_fraction(vs)
             else:
                 on_ground = vs.z_m < GROUND_Z_M and cmd.mode in (TAKEOFF, LAND)
+                # in LAND, once down, stay down: the estimate's noise across GROUND_Z_M after the
+                # touch-down must not let the laws adapt (or integrate) for a few ticks again
+                self._down_in_land = cmd.mode == LAND and (self._down_in_land or on_ground)
+                on_ground = on_ground or self._down_in_land
                 params = (self.ctl_params if not on_ground else
                           self.ctl_params_landed if cmd.mode == LAND else self.ctl_params_ground)
                 out, st = self.ctl.step(self.ctl_state, vs, ref, params, dt)
