@@ -57,7 +57,8 @@ class LockstepError(ValueError):
 @dataclass
 class Flight:
     """What a lockstep flight leaves: the two sides, and one record every ``record_every`` frames
-    (simulated time, truth, the state flown on, the rotor commands, the mode)."""
+    (simulated time, truth, the state flown on, the reference position ``[x_d_m, z_d_m]`` or None, the
+    rotor commands, the mode, and the controller's output ``ctl``, a ``ControlOutput`` or None)."""
     sim: Simulation
     autopilot: object
     records: list = field(default_factory=list)
@@ -191,9 +192,11 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         flight.events.extend(result.events)
         if flight.frames % record_every == 0:
             vs = out.state
+            r = out.reference
             flight.records.append({
                 "t_s": f.t_us / 1e6, "truth": list(frame.state[:6]),
                 "flown": None if vs is None else [vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps],
+                "ref": None if r is None else [r.x_d_m, r.z_d_m], "ctl": out.control,
                 "u": [out.left, out.right], "mode": str(result.status.mode), "armed": out.armed})
         if start_on_ready and not announced_ready and ap.pre_arm_failure() is None:
             announced_ready = True          # the clock waits here for the ground station (COM_RDY_HOLD_S)

@@ -67,6 +67,25 @@ Options beyond the literal law, all off by default:
   the rotors' authority ``F l/2`` at that collective; the rotors saturated and the vehicle
   tumbled.  The bound caps that gain at ``1/u1_min`` (CTL_U1_MIN, about half the hover thrust).
 
+* ``integral``: integral sliding surfaces (Slotine and Li, sec. 7.1.3) on every loop,
+  ``s = e_dot + lam e + lam_I int e`` with ``e_ddot_r = e_ddot_d - lam e_dot - lam_I e`` (so
+  ``zdd_r``, ``xdd_r``, ``thdd_r`` of eqs. 20-21 and 31 take ``- lam_I e``, and the regressors
+  and the adaptation use them): inside a boundary layer the law becomes a PID, and a slowly
+  varying wind no longer leaves a bias (about 0.05 rad of pitch at cruise on ``paper-main``).
+  ``lam_I = lam^2/4`` puts both roots of ``s = 0`` at ``-lam/2``; Slotine's
+  ``e_dot + 2 lam' e + lam'^2 int e`` is ``lam = 2 lam'``, ``lam_I = lam'^2``.
+* ``wind``: an adaptive estimate ``w_hat = (w_x, w_z, w_th)`` of the wind force and moment
+  (before ``c_t``; the paper's future work): ``u1 -= w_z``, ``u2 -= w_x``, ``M_T,d -= w_th``,
+  ``w_hat_dot = diag(gamma_w) s`` (on ``s``, not ``s_d``: it must integrate inside the boundary
+  layer), projected onto ``|w_hat| <= w_max``. With ``V + sum w~^2/(2 gamma_w)`` the proof's
+  ``V_dot = -sum gamma_i k_i s_d,i sat(s_i/Phi_i)`` is unchanged (ideal inner loop). Not in the
+  ``nonadaptive`` variant. ``ControlOutput.w_hat`` is the estimate used in the tick.
+* anti-windup of both: ``int e`` and ``w_hat`` do not move in a tick whose rotor commands were
+  clamped (``saturated``); while ``u1 < u1_min`` (an upward gust has taken the collective below
+  what eq. 26 uses) x does not integrate and z only in the direction that raises ``u1``; nor do they
+  move while ``integrate`` is False (the autopilot's ground parameters, in
+  TAKEOFF and LAND on the ground), and each is clipped to its bound (``e_int_max_*``, ``w_max_*``).
+
 Safety: if any input (state, reference, dt) is non-finite, or ``dt < 0``, or a result is, the
 step returns a safe output (thrust ``a_hat_out[0] g`` split evenly, zero moment, ``th_d = 0``,
 ``fault`` set, internals NaN) and returns the state unchanged.
@@ -114,6 +133,11 @@ def sat(x: float) -> float:
     if x < -1.0:
         return -1.0
     return x
+
+
+def _clip(x: float, bound: float) -> float:
+    """``x`` clipped to ``[-bound, bound]`` (the projection of a symmetric bound)."""
+    return bound if x > bound else (-bound if x < -bound else x)
 
 
 def boundary_layer(s: float, Phi: float) -> Tuple[float, float]:
@@ -177,6 +201,23 @@ class SlidingParams:
     k_th_balanced: bool = False
     airmode: bool = False  # True: the mixer keeps the moment and shifts the collective (PX4 airmode)
     u1_min: float = 0.0  # th_d = -atan2(u2, max(u1, u1_min)): bounds the tilt-command gain 1/u1
+    # integral sliding surfaces s = e_dot + lam e + lam_I int e (Slotine and Li, sec. 7.1.3)
+    integral: bool = False
+    lam_I_x: float = 2.0  # 1/s^2; with lam 2 the roots of s = 0 are -1 +- i (lam^2/4: a double root)
+    lam_I_z: float = 2.0
+    lam_I_th: float = 9.0
+    e_int_max_x: float = 2.0  # bound of int e (m s, m s, rad s): anti-windup
+    e_int_max_z: float = 2.0
+    e_int_max_th: float = 0.1
+    # adaptive wind estimate w_hat = (x force, z force, moment), before c_t (the paper's future work)
+    wind: bool = False
+    gamma_w_x: float = 2.0  # w_hat_dot = gamma_w s (N per m/s per s; N m per rad/s per s)
+    gamma_w_z: float = 2.0
+    gamma_w_th: float = 1.0
+    w_max_x: float = 20.0  # projection bounds |w_hat| <= w_max (N, N, N m)
+    w_max_z: float = 20.0
+    w_max_th: float = 3.0
+    integrate: bool = True  # False freezes int e and w_hat (the autopilot: on the ground)
     # derived in __post_init__
     adapt: bool = field(init=False, default=True)
     linear: bool = field(init=False, default=False)
@@ -211,6 +252,12 @@ class SlidingState(NamedTuple):
     thd_f: float = 0.0
     filt_ready: bool = False  # False until the first tick seeds the filter with th_d
     t_s: float = 0.0  # integrated time (for logs)
+    ei_x: float = 0.0  # int e of the integral sliding surfaces (x, z: m s; th: rad s)
+    ei_z: float = 0.0
+    ei_th: float = 0.0
+    w_x: float = 0.0  # wind estimate w_hat: force (x, z) and moment, before c_t
+    w_z: float = 0.0
+    w_th: float = 0.0
 
 
 def initial_estimates(p: SlidingParams) -> Tuple[float, float, float, float]:
@@ -239,21 +286,29 @@ def inner_law(
     b1: float,
     b2: float,
     p: SlidingParams,
+    ei: float = 0.0,
+    w: float = 0.0,
 ) -> Tuple[float, float, float, float, float, float]:
-    """Inner loop: ``(M_T,d, s_th, s_dth, b1_dot, b2_dot, thdd_r)`` (rates 0 if not adapting)."""
+    """Inner loop: ``(M_T,d, s_th, s_dth, b1_dot, b2_dot, thdd_r)`` (rates 0 if not adapting).
+    ``ei`` is ``int tht`` (used when ``p.integral``), ``w`` the wind moment estimate (subtracted)."""
     lam = p.lam_th
     Phi = p.Phi_th
     tht = wrap_pi(th - th_d)
     thtd = thd - thd_d
-    s = thtd + lam * tht
-    thdd_r = thdd_d - lam * thtd
+    if p.integral:
+        lI = p.lam_I_th
+        s = thtd + lam * tht + lI * ei
+        thdd_r = thdd_d - lam * thtd - lI * tht
+    else:
+        s = thtd + lam * tht
+        thdd_r = thdd_d - lam * thtd
     _, y2 = inner_regressor(thdd_r, th, p.linear)
     if p.k_th_balanced and b1 > 0.0:
         k = lam * Phi * b1
     else:
         k = p.k_th
     sq, sd = boundary_layer(s, Phi)
-    M = thdd_r * b1 + y2 * b2 - k * sq - p.k_D_th * s
+    M = thdd_r * b1 + y2 * b2 - w - k * sq - p.k_D_th * s
     if p.adapt:
         gs = p.gamma_th * sd
         return M, s, sd, -thdd_r * gs, -y2 * gs, thdd_r
@@ -316,17 +371,29 @@ class SlidingController:
         Px = p.Phi_x
         ztd = zd - ref.zd_d_mps
         xtd = xd - ref.xd_d_mps
-        s_z = ztd + lz * (z - ref.z_d_m)
-        s_x = xtd + lx * (x - ref.x_d_m)
+        zt = z - ref.z_d_m
+        xt = x - ref.x_d_m
+        s_z = ztd + lz * zt
+        s_x = xtd + lx * xt
         zdd_r = ref.zdd_d_mps2 - lz * ztd
         xdd_r = ref.xdd_d_mps2 - lx * xtd
+        integral = p.integral
+        if integral:   # integral sliding surfaces: s = e_dot + lam e + lam_I int e
+            s_z += p.lam_I_z * st.ei_z
+            s_x += p.lam_I_x * st.ei_x
+            zdd_r -= p.lam_I_z * zt
+            xdd_r -= p.lam_I_x * xt
+        wind = p.wind and p.adapt
+        w_x = st.w_x if wind else 0.0
+        w_z = st.w_z if wind else 0.0
+        w_th = st.w_th if wind else 0.0
         (Yz1, Yz2), (Yx1, Yx2) = outer_regressor(zdd_r, xdd_r, zd, xd, g, linear)
         a1 = st.a_out1
         a2 = st.a_out2
         sz, s_dz = boundary_layer(s_z, Pz)
         sx, s_dx = boundary_layer(s_x, Px)
-        u1 = Yz1 * a1 + Yz2 * a2 - p.k_z * sz - p.k_D_z * s_z
-        u2 = Yx1 * a1 + Yx2 * a2 - p.k_x * sx - p.k_D_x * s_x
+        u1 = Yz1 * a1 + Yz2 * a2 - w_z - p.k_z * sz - p.k_D_z * s_z
+        u2 = Yx1 * a1 + Yx2 * a2 - w_x - p.k_x * sx - p.k_D_x * s_x
         # eq. 26; with u1_min > 0 the pitch command uses max(u1, u1_min), so that at a low
         # collective (dth_d/du2 = u1/F^2 ~ 1/u1) a small step in u2 is not a large step in th_d
         th_cmd = -_atan2(u2, u1 if u1 >= p.u1_min else p.u1_min)
@@ -341,7 +408,7 @@ class SlidingController:
         # ---- inner loop (eqs. 29-33): the same inner_law the unit tests check ----
         b1 = st.a_in1
         b2 = st.a_in2
-        M, s_th, s_dth, _, _, thdd_r = inner_law(th, thd, y, yd, ydd, b1, b2, p)
+        M, s_th, s_dth, _, _, thdd_r = inner_law(th, thd, y, yd, ydd, b1, b2, p, st.ei_th, w_th)
         Yt1, Yt2 = inner_regressor(thdd_r, th, linear)
 
         # ---- adaptation, explicit Euler over dt ----
@@ -379,10 +446,33 @@ class SlidingController:
         else:
             TL, TR, satd = clamp_thrusts(TL, TR, veh.T_max_N)
 
+        # ---- integral action and wind estimate: anti-windup (frozen while a rotor is clamped or
+        # the autopilot says so, i.e. on the ground), bounds by projection ----
+        ei_x, ei_z, ei_th = st.ei_x, st.ei_z, st.ei_th
+        w_xn, w_zn, w_thn = w_x, w_z, w_th
+        if p.integrate and not satd:
+            # below u1_min the collective no longer delivers the outer demand (eq. 26 uses u1_min):
+            # x stops integrating, and z only integrates the way that raises u1 again
+            low = u1 < p.u1_min
+            if integral:
+                if not low:
+                    ei_x = _clip(ei_x + xt * dt_s, p.e_int_max_x)
+                if not (low and zt > 0.0):
+                    ei_z = _clip(ei_z + zt * dt_s, p.e_int_max_z)
+                ei_th = _clip(ei_th + wrap_pi(th - y) * dt_s, p.e_int_max_th)
+            if wind:
+                if not low:
+                    w_xn = _clip(w_x + p.gamma_w_x * s_x * dt_s, p.w_max_x)
+                if not (low and s_z > 0.0):
+                    w_zn = _clip(w_z + p.gamma_w_z * s_z * dt_s, p.w_max_z)
+                w_thn = _clip(w_th + p.gamma_w_th * s_th * dt_s, p.w_max_th)
+
         out = ControlOutput(
             TL, TR, F, M, y, yd, ydd,
             (s_x, s_z, s_th), (s_dx, s_dz, s_dth),
             (a1, a2), (b1, b2),
             u1, u2, satd, None, th_cmd,
+            (w_x, w_z, w_th) if wind else None,
         )
-        return out, SlidingState(a1n, a2n, b1n, b2n, y_next, yd_next, True, st.t_s + dt_s)
+        return out, SlidingState(a1n, a2n, b1n, b2n, y_next, yd_next, True, st.t_s + dt_s,
+                                 ei_x, ei_z, ei_th, w_xn, w_zn, w_thn)
