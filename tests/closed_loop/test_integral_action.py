@@ -25,5 +25,7 @@ def test_full_holds_the_pitch_at_cruise_in_a_steady_wind():
     bias, rms = cruise_pitch_bias()
     assert abs(bias) < 0.01, bias
     paper_bias, paper_rms = cruise_pitch_bias(("CTL_INT=0",))   # the paper's surfaces, same flight
-    assert abs(paper_bias) > 0.05, paper_bias
+    # (0.085 rad on the straight legs before the planner; 0.04 rad on the planned legs, which cruise
+    # less of the time above 1.5 m/s)
+    assert abs(paper_bias) > max(0.02, 3 * abs(bias)), (paper_bias, bias)
     assert rms < 0.7 * paper_rms, (rms, paper_rms)
