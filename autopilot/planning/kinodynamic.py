@@ -404,7 +404,7 @@ def _quartic_ferrari(a, b, q):
     return t
 
 
-def di_cost_batch(x0, x1, r):
+def di_cost_batch(x0, x1, r, ferrari: bool | None = None):
     """Optimal ``(tau, cost)`` of double-integrator pairs, arrays broadcast to ``(N, 2k)``.
 
     ``c_dot(tau) = 0`` is ``tau^4 - a tau^2 + 2 b tau - 3 q = 0``. Its roots come from the
@@ -412,11 +412,12 @@ def di_cost_batch(x0, x1, r):
     and the cost is evaluated at every positive real one; the cheapest wins (``c`` may have two
     local minima). From ``FERRARI_MIN_PAIRS`` pairs on, the roots come from Ferrari's formula
     instead (the same roots to about 1e-13, cheaper in bulk). The same state at rest gives ``tau =
-    cost = 0`` (in motion it is a loop, of cost ``2 sqrt(a)``)."""
+    cost = 0`` (in motion it is a loop, of cost ``2 sqrt(a)``). ``ferrari`` forces the path
+    (None: by the number of pairs)."""
     x0, x1 = np.broadcast_arrays(np.atleast_2d(np.asarray(x0, float)), np.atleast_2d(np.asarray(x1, float)))
     a, b, q = di_coefficients(x0, x1, r)
     N = a.shape[0]
-    if N >= FERRARI_MIN_PAIRS:
+    if (N >= FERRARI_MIN_PAIRS) if ferrari is None else ferrari:
         t = _quartic_ferrari(a, b, q)
     else:
         C = np.zeros((N, 4, 4))

@@ -37,6 +37,11 @@ from .kinodynamic import (DOUBLE_INTEGRATOR, Connection, LinearModel, PolyConnec
 from .world import World
 
 
+SAMPLE_GROUP = 32      # candidate samples screened together; a group gives at most one sample
+SAMPLE_TRIES = 8       # groups an iteration may use before it gives up
+SAMPLE_BLOCK = 64      # groups drawn into the buffer at once
+
+
 class PlanningError(ValueError):
     pass
 
@@ -170,6 +175,11 @@ class Planner:
         self._tree_n = 0
         self._vel_scale = 1.0
         self._plan_cache = None
+        n_s = len(self.start)
+        self._buf_S = np.zeros((0, n_s))
+        self._buf_free = np.zeros(0, bool)
+        self._buf_tin = self._buf_tout = self._buf_lb = np.zeros(0)
+        self._buf_pos = 0
         self.stats = {"samples": 0, "rejected": 0, "checks": 0, "rewired": 0, "pruned": 0}
 
     # -- the tree --------------------------------------------------------------------------
@@ -307,32 +317,82 @@ class Planner:
         return self._generic_batch(X0, X1)
 
     # -- one iteration ---------------------------------------------------------------------
-    def _sample(self, batch: int = 32, tries: int = 8):
-        """The first acceptable of up to ``batch * tries`` draws, screened ``batch`` at a time."""
+    def _draw_block(self, groups: int):
+        """Draw ``groups * SAMPLE_GROUP`` candidate samples and what does not change about them:
+        clear of the world or not, and the time part of their lower bound through them."""
         lim = self.world.limits
         (xl, xh), (zl, zh) = self.bounds
-        for _ in range(tries):
-            u = self.rng.random((batch, 4))
-            x = xl + (xh - xl) * u[:, 0]
-            z = zl + (zh - zl) * u[:, 1]
-            xd = lim.v_max_mps * (2.0 * u[:, 2] - 1.0)
-            zd = lim.vz_max_mps * (2.0 * u[:, 3] - 1.0)
-            ok = self.world.point_free(x, z, 0.5 * self.world.eps_m)
-            S = np.stack([self.model.state_from(*r) for r in zip(x, z, xd, zd)]) if not self.is_di \
-                else np.stack([x, z, xd, zd], axis=1)
-            if math.isfinite(self.best_cost) and ok.any():
-                k = len(S)
-                lb = lower_bound_cost(self.model, self.world,
-                                      np.vstack([np.broadcast_to(self.start, S.shape), S]),
-                                      np.vstack([S, np.broadcast_to(self.goal, S.shape)]))
-                ok &= lb[:k] + lb[k:] < self.best_cost
-            self.stats["samples"] += batch
-            hit = np.flatnonzero(ok)
-            if len(hit):
-                self.stats["rejected"] += int(hit[0])
-                return S[hit[0]]
-            self.stats["rejected"] += batch
-        return None
+        u = self.rng.random((groups * SAMPLE_GROUP, 4))
+        x = xl + (xh - xl) * u[:, 0]
+        z = zl + (zh - zl) * u[:, 1]
+        xd = lim.v_max_mps * (2.0 * u[:, 2] - 1.0)
+        zd = lim.vz_max_mps * (2.0 * u[:, 3] - 1.0)
+        free = self.world.point_free(x, z, 0.5 * self.world.eps_m)
+        S = np.stack([x, z, xd, zd], axis=1) if self.is_di else \
+            np.stack([self.model.state_from(*r) for r in zip(x, z, xd, zd)])
+        ix, iz = self.model.pos_idx
+        t_in = np.maximum(np.abs(x - self.start[ix]) / lim.v_max_mps, np.abs(z - self.start[iz]) / lim.vz_max_mps)
+        t_out = np.maximum(np.abs(self.goal[ix] - x) / lim.v_max_mps, np.abs(self.goal[iz] - z) / lim.vz_max_mps)
+        return S, free, t_in, t_out
+
+    def _sample(self, batch: int = SAMPLE_GROUP, tries: int = SAMPLE_TRIES):
+        """The first acceptable of up to ``batch * tries`` draws, screened ``batch`` at a time: a
+        sample is acceptable when it is clear of the world and (once there is a plan) its lower
+        bound through it, ``lb(start, s) + lb(s, goal)``, is below the best cost; a group's other
+        draws are dropped once it gives one.
+
+        The draws come from a buffer filled ``SAMPLE_BLOCK`` groups at a time (the same stream of
+        random numbers, in the same order, as drawing group by group). The lower bounds are
+        computed in one vectorised call for the buffer's remaining samples that can still pass,
+        lazily (clear ones whose time bound alone is below the best; the best only falls, so a
+        sample the time bound rejects stays rejected)."""
+        if batch != SAMPLE_GROUP:
+            raise ValueError(f"sample batch {batch} must be {SAMPLE_GROUP}")
+        B = SAMPLE_GROUP
+        if self._buf_pos + tries * B > len(self._buf_free):
+            S, free, t_in, t_out = self._draw_block(max(SAMPLE_BLOCK, tries))
+            k = self._buf_pos
+            self._buf_S = np.concatenate([self._buf_S[k:], S])
+            self._buf_free = np.concatenate([self._buf_free[k:], free])
+            self._buf_tin = np.concatenate([self._buf_tin[k:], t_in])
+            self._buf_tout = np.concatenate([self._buf_tout[k:], t_out])
+            self._buf_lb = np.concatenate([self._buf_lb[k:], np.full(len(free), np.nan)])
+            self._buf_pos = 0
+        k0 = self._buf_pos
+        sl = slice(k0, k0 + tries * B)
+        ok = self._buf_free[sl]
+        best = self.best_cost
+        if math.isfinite(best) and ok.any():
+            rest = slice(k0, None)
+            need = self._buf_free[rest] & (self._buf_tin[rest] + self._buf_tout[rest] < best) & \
+                np.isnan(self._buf_lb[rest])
+            if need.any():
+                i = k0 + np.flatnonzero(need)
+                self._buf_lb[i] = self._lb_sum(self._buf_S[i], self._buf_tin[i], self._buf_tout[i])
+            ok = ok & (self._buf_lb[sl] < best)      # NaN (not computed: the time bound rejects) too
+        okg = ok.reshape(tries, B)
+        anyg = okg.any(axis=1)
+        if not anyg.any():
+            self.stats["samples"] += tries * B
+            self.stats["rejected"] += tries * B
+            self._buf_pos += tries * B
+            return None
+        gi = int(np.argmax(anyg))
+        j = int(np.argmax(okg[gi]))
+        self.stats["samples"] += (gi + 1) * B
+        self.stats["rejected"] += gi * B + j
+        self._buf_pos += (gi + 1) * B
+        return self._buf_S[k0 + gi * B + j]
+
+    def _lb_sum(self, S, t_in, t_out):
+        """``lb(start, s) + lb(s, goal)`` of samples (``lower_bound_cost``, given its time part)."""
+        if not self.is_di:
+            return t_in + t_out
+        k = len(S)
+        r = self.model.consts["r"]
+        _, c = di_cost_batch(np.vstack([np.broadcast_to(self.start, S.shape), S]),
+                             np.vstack([S, np.broadcast_to(self.goal, S.shape)]), r, ferrari=True)
+        return np.maximum(t_in, c[:k]) + np.maximum(t_out, c[k:])
 
     def _feasible(self, a, x, aux) -> Connection | None:
         """The connection from node ``a`` to ``x`` if it is feasible; ``aux`` its duration
