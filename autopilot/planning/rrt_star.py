@@ -140,6 +140,7 @@ class Planner:
             raise PlanningError(f"sampling bounds {bounds!r} are empty")
         self.bounds = ((float(xl), float(xh)), (float(zl), float(zh)))
         self.rng = np.random.default_rng(seed)
+        world.use_grid(self.bounds)
         self.goal_every = max(1, int(goal_every))
         self.radius_scale = float(radius_scale)
         self.k_nearest = int(k_nearest)

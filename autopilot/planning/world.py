@@ -113,6 +113,53 @@ def polygon_signed_distance(v: np.ndarray, px, pz, edges=None):
     return np.where(inside, -d, d)
 
 
+GRID_MAX_NODES = 40_000
+
+
+class ClearanceGrid:
+    """``World.clearance`` measured at the nodes of a regular grid (cell ``h``), to decide most
+    points without measuring them.
+
+    Why it cannot skip an obstacle: the clearance is 1-Lipschitz (the distance to a circle less
+    its radius, the signed distance to a polygon, the distance inside a boundary, the height above
+    the ground are each 1-Lipschitz, and so is their minimum). A point ``p`` is at most ``d =
+    h sqrt(2)/2`` from its nearest node ``n``, so ``c(n) - d <= c(p) <= c(n) + d``: when ``c(n) -
+    d >= extra`` the point is clear, when ``c(n) + d < extra`` it is not, and only the points in
+    between (and outside the grid) are measured exactly. So every answer is the exact one."""
+
+    def __init__(self, world: "World", xl, xh, zl, zh, max_nodes: int = GRID_MAX_NODES):
+        if not (xh > xl and zh > zl):
+            raise ValueError(f"clearance grid: empty box x {xl!r}..{xh!r}, z {zl!r}..{zh!r}")
+        h = math.sqrt((xh - xl) * (zh - zl) / max_nodes)
+        self.nx = int(math.ceil((xh - xl) / h)) + 1
+        self.nz = int(math.ceil((zh - zl) / h)) + 1
+        self.x0, self.z0, self.h = float(xl), float(zl), float(h)
+        xs = self.x0 + self.h * np.arange(self.nx)
+        zs = self.z0 + self.h * np.arange(self.nz)
+        self.c = world.clearance(xs[:, None], zs[None, :])
+        self.c_flat = self.c.reshape(-1)
+        # the nearest node is within h/2 per axis; a little more for the rounding of the indices
+        self.d = self.h * math.sqrt(0.5) * (1.0 + 1e-9) + 1e-12
+        self.x1 = float(xs[-1])
+        self.z1 = float(zs[-1])
+
+    def covers(self, xl, xh, zl, zh) -> bool:
+        return self.x0 <= xl and xh <= self.x1 and self.z0 <= zl and zh <= self.z1
+
+    def decide(self, px, pz, extra_m: float):
+        """``(free, unsure)``: boolean arrays, ``free`` where the grid proves ``clearance >=
+        extra_m``; ``unsure`` where it cannot decide (measure those); neither: in collision."""
+        with np.errstate(invalid="ignore"):
+            i = np.rint((px - self.x0) * (1.0 / self.h))
+            j = np.rint((pz - self.z0) * (1.0 / self.h))
+        inside = (i >= 0) & (i < self.nx) & (j >= 0) & (j < self.nz)
+        k = np.where(inside, i * self.nz + j, 0).astype(np.intp)
+        c = self.c_flat[k]
+        free = inside & (c - self.d >= extra_m)
+        unsure = ~inside | ((c + self.d >= extra_m) & ~free)
+        return free, unsure
+
+
 class World:
     """Exclusion circles ``(x, z, r)`` and polygons (vertex lists) in the x-z plane, an optional
     inclusion boundary (a circle tuple or a vertex list), the ground, the clearance and the
@@ -142,6 +189,7 @@ class World:
         self.clearance_m = self.margin_m + 0.5 * self.arm_l_m
         self.limits = limits or Limits()
         self.eps_m = float(eps_m)
+        self._grid = None
 
     # -- points --------------------------------------------------------------------------
     def clearance(self, px, pz, cap_m: float = math.inf):
@@ -174,7 +222,40 @@ class World:
         return np.minimum(out, cap_m) if math.isfinite(cap_m) else out
 
     def point_free(self, px, pz, extra_m: float = 0.0):
-        return self.clearance(px, pz, cap_m=extra_m + 1.0) >= extra_m
+        """``clearance(px, pz) >= extra_m`` (arrays). With a clearance grid (``use_grid``) the
+        points the grid decides are not measured again; the answer is the same."""
+        if self._grid is None:
+            return self.clearance(px, pz, cap_m=extra_m + 1.0) >= extra_m
+        px, pz = np.broadcast_arrays(np.asarray(px, float), np.asarray(pz, float))
+        free, unsure = self._grid.decide(px, pz, extra_m)
+        if unsure.any():
+            free[unsure] = self.clearance(px[unsure], pz[unsure], cap_m=extra_m + 1.0) >= extra_m
+        return free
+
+    def all_free(self, px, pz, extra_m: float = 0.0) -> bool:
+        """``all(point_free(px, pz, extra_m))``, stopping at the first point the grid finds in
+        collision."""
+        if self._grid is None:
+            return bool(np.all(self.point_free(px, pz, extra_m)))
+        px, pz = np.asarray(px, float), np.asarray(pz, float)
+        free, unsure = self._grid.decide(px, pz, extra_m)
+        if not np.all(free | unsure):
+            return False
+        if not unsure.any():
+            return True
+        return bool(np.all(self.clearance(px[unsure], pz[unsure], cap_m=extra_m + 1.0) >= extra_m))
+
+    def use_grid(self, bounds, max_nodes: int = GRID_MAX_NODES, pad_m: float = 2.0) -> "ClearanceGrid":
+        """Precompute the clearance on a grid over ``bounds`` grown by ``pad_m`` (kept: a later
+        call whose bounds the grid covers reuses it). It only makes ``point_free`` and
+        ``collision_free`` faster: their answers do not change (``ClearanceGrid``)."""
+        (xl, xh), (zl, zh) = bounds
+        xl, xh, zl, zh = xl - pad_m, xh + pad_m, zl - pad_m, zh + pad_m
+        g = self._grid
+        if g is not None and g.covers(xl, xh, zl, zh):
+            return g
+        self._grid = ClearanceGrid(self, xl, xh, zl, zh, max_nodes)
+        return self._grid
 
     def bounds(self):
         """The boundary's bounding box ``((x_lo, x_hi), (z_lo, z_hi))``, or None."""
@@ -233,6 +314,8 @@ class World:
         ix, iz = conn.model.pos_idx
         px, pz = s[..., ix], s[..., iz]
         extra = 0.5 * self.eps_m
+        if self._grid is not None:
+            return self.all_free(px, pz, extra)
         if len(t) > 32:     # every 8th sample first: most colliding connections fail there, cheaply
             if not np.all(self.point_free(px[::8], pz[::8], extra)):
                 return False
