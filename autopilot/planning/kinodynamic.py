@@ -355,52 +355,44 @@ FERRARI_MIN_PAIRS = 24
 
 def _quartic_ferrari(a, b, q):
     """Roots of ``tau^4 - a tau^2 + 2 b tau - 3 q`` by Ferrari (the quartic is already depressed):
-    the largest root ``m`` of the resolvent cubic ``8 m^3 + 8 p m^2 + (2 p^2 - 8 r) m - s^2``
-    (``p = -a, s = 2b, r = -3q``; Cardano or the trigonometric form, polished by Newton) splits
-    it into ``tau^2 -+ sqrt(2m) tau + p/2 + m +- s/(2 sqrt(2m))``; ``b = 0`` is biquadratic.
-    Returns the candidate roots ``(N, 4)`` (NaN where not real). About 5 times cheaper per pair
-    than the eigenvalues of the companion matrix, dearer for a handful of pairs."""
+    the largest root ``m`` of the resolvent cubic ``m^3 - a m^2 + (a^2/4 + 3 q) m - b^2/2``
+    (Cardano or the trigonometric form, polished by Newton) splits it into ``(tau^2 - w tau + m -
+    a/2 + b/w) (tau^2 + w tau + m - a/2 - b/w)`` with ``w = sqrt(2 m)``; ``b = 0`` is biquadratic.
+    Returns the candidate positive roots ``(N, 3)`` (NaN where not real; the second factor's
+    other root ``(-w - sqrt(.))/2`` is never positive). About 5 times cheaper per pair than the
+    eigenvalues of the companion matrix, dearer for a handful of pairs."""
     a = np.asarray(a, float); b = np.asarray(b, float); q = np.asarray(q, float)
-    p = -a; s = 2.0 * b; r = -3.0 * q
-    # resolvent m^3 + A m^2 + B m + C = 0
-    A = p; B = p * p / 4.0 - r; C = -s * s / 8.0
-    P = B - A * A / 3.0
-    Qc = 2.0 * A ** 3 / 27.0 - A * B / 3.0 + C
-    D = (Qc / 2.0) ** 2 + (P / 3.0) ** 3
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        a2 = a * a
+        hb2 = 0.5 * b * b
+        B = 0.25 * a2 + 3.0 * q           # resolvent m^3 - a m^2 + B m - b^2/2, m = y + a/3:
+        P = 3.0 * q - a2 / 12.0           # y^3 + P y + Qc
+        Qc = a * (a2 / 108.0 + q) - hb2
+        D = 0.25 * Qc * Qc + P * P * P / 27.0
         sq = np.sqrt(np.maximum(D, 0.0))
-        y1 = np.cbrt(-Qc / 2.0 + sq) + np.cbrt(-Qc / 2.0 - sq)
+        y1 = np.cbrt(-0.5 * Qc + sq) + np.cbrt(-0.5 * Qc - sq)
         Pn = np.minimum(P, -1e-300)
-        arg = np.clip((3.0 * Qc / (2.0 * Pn)) * np.sqrt(-3.0 / Pn), -1.0, 1.0)
+        arg = np.clip((1.5 * Qc / Pn) * np.sqrt(-3.0 / Pn), -1.0, 1.0)
         y3 = 2.0 * np.sqrt(-Pn / 3.0) * np.cos(np.arccos(arg) / 3.0)
-    y = np.where(D > 0, y1, y3)
-    m = y - A / 3.0
-    for _ in range(2):
-        f = ((m + A) * m + B) * m + C
-        fp = (3.0 * m + 2.0 * A) * m + B
-        with np.errstate(invalid="ignore", divide="ignore"):
-            st = np.where(fp > 0, f / fp, 0.0)
-        m = m - st
-    m = np.maximum(m, 0.0)
-    w = np.sqrt(2.0 * m)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        k = np.where(w > 1e-12 * (1 + np.abs(p)), s / (2.0 * w), 0.0)
-    # factors tau^2 -+ w tau + (p/2 + m +- k)
-    roots = []
-    for sgn in (1.0, -1.0):
-        cc = p / 2.0 + m + sgn * k
-        bb = -sgn * w
-        disc = bb * bb - 4.0 * cc
-        sd = np.sqrt(np.maximum(disc, 0.0))
-        ok = disc >= -1e-12 * (bb * bb + 4 * np.abs(cc) + 1e-300)
-        roots += [np.where(ok, (-bb + sd) / 2.0, np.nan), np.where(ok, (-bb - sd) / 2.0, np.nan)]
-    # s = 0 (b = 0): biquadratic, tau^2 = (a + sqrt(a^2 + 12 q))/2; Ferrari's m is 0 there
-    bq = ~(w > 1e-12 * (1 + np.abs(p)))
-    tb = np.sqrt(np.maximum((a + np.sqrt(a * a + 12.0 * q)) / 2.0, 0.0))
-    roots[0] = np.where(bq, tb, roots[0])
-    for i in (1, 2, 3):
-        roots[i] = np.where(bq, np.nan, roots[i])
-    t = np.stack(roots, axis=-1)
+        m = np.where(D > 0, y1, y3) + a / 3.0
+        for _ in range(2):
+            f = ((m - a) * m + B) * m - hb2
+            fp = (3.0 * m - 2.0 * a) * m + B
+            m = m - np.where(fp > 0, f / fp, 0.0)
+        m = np.maximum(m, 0.0)
+        w = np.sqrt(2.0 * m)
+        bq = ~(w > 1e-12 * (1.0 + np.abs(a)))      # b = 0: biquadratic, Ferrari's m is 0 there
+        k = np.where(bq, 0.0, b / w)
+        tol = 1e-12 * (2.0 * m + 4.0 * np.abs(m - 0.5 * a) + 4.0 * np.abs(k) + 1e-300)
+        d1 = 2.0 * (a - m) - 4.0 * k          # tau^2 - w tau + (m - a/2 + k)
+        d2 = 2.0 * (a - m) + 4.0 * k          # tau^2 + w tau + (m - a/2 - k)
+        s1 = np.where(d1 >= -tol, np.sqrt(np.maximum(d1, 0.0)), np.nan)
+        s2 = np.where(d2 >= -tol, np.sqrt(np.maximum(d2, 0.0)), np.nan)
+        tb = np.sqrt(np.maximum(0.5 * (a + np.sqrt(a2 + 12.0 * q)), 0.0))
+        t = np.empty(a.shape + (3,))
+        t[..., 0] = np.where(bq, tb, 0.5 * (w + s1))
+        t[..., 1] = np.where(bq, np.nan, 0.5 * (w - s1))
+        t[..., 2] = np.where(bq, np.nan, 0.5 * (s2 - w))
     return t
 
 
@@ -429,22 +421,27 @@ def di_cost_batch(x0, x1, r, ferrari: bool | None = None):
         tr = roots.real
         real = np.abs(roots.imag) <= 1e-6 * (1.0 + np.abs(roots))
         t = np.where(real & (tr > 0.0), tr, np.nan)
-    A_, B_, Q_ = a[:, None], b[:, None], q[:, None]
-    for _ in range(2):                                  # Newton polish on the quartic
-        f = t ** 4 - A_ * t ** 2 + 2.0 * B_ * t - 3.0 * Q_
-        fp = 4.0 * t ** 3 - 2.0 * A_ * t + 2.0 * B_
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.where(fp != 0.0, f / fp, 0.0)
-        t = np.where(np.abs(step) < 0.5 * t, t - step, t)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cost = t + A_ / t - B_ / t ** 2 + Q_ / t ** 3
-    cost = np.where(np.isfinite(cost) & (t > 0.0), cost, np.inf)
-    j = np.argmin(cost, axis=1)
-    rows = np.arange(N)
-    tau = t[rows, j]
-    best = cost[rows, j]
-    same = ~np.isfinite(best)
-    if same.any():       # no positive real root: a = b = q = 0, the same state at rest
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # the cheapest candidate root: the cost is flat at a root (c_dot = 0), so the roots'
+        # rounding hardly moves it; then two Newton steps on the quartic polish the chosen one
+        u = 1.0 / t
+        cost = t + u * (a[:, None] + u * (q[:, None] * u - b[:, None]))
+        cost = np.where(t > 0.0, cost, np.inf)
+        cost = np.where(np.isnan(cost), np.inf, cost)
+        j = np.argmin(cost, axis=1)
+        rows = np.arange(N)
+        tau = t[rows, j]
+        same = ~np.isfinite(cost[rows, j])      # no positive real root: a = b = q = 0, at rest
+        tau = np.where(same, 1.0, tau)
+        for _ in range(2):
+            t2 = tau * tau
+            f = ((t2 - a) * tau + 2.0 * b) * tau - 3.0 * q
+            fp = (4.0 * t2 - 2.0 * a) * tau + 2.0 * b
+            step = f / fp
+            tau = np.where(np.abs(step) < 0.5 * tau, tau - step, tau)
+        u = 1.0 / tau
+        best = tau + u * (a + u * (q * u - b))
+    if same.any():
         tau = np.where(same, 0.0, tau)
         best = np.where(same, 0.0, best)
     return tau, best
