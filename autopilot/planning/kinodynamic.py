@@ -447,6 +447,49 @@ def di_cost_batch(x0, x1, r, ferrari: bool | None = None):
     return tau, best
 
 
+def di_cost_at(x0, x1, tau, r):
+    """``c(tau) = tau + a/tau - b/tau^2 + q/tau^3`` of double-integrator pairs at given durations
+    (arrays broadcast; ``tau > 0``)."""
+    a, b, q = di_coefficients(x0, x1, r)
+    u = 1.0 / np.asarray(tau, float)
+    return tau + u * (a + u * (q * u - b))
+
+
+def di_poly(x0, x1, tau):
+    """``(alpha, beta)`` of the connections of double-integrator pairs ``(N, 2k)`` with durations
+    ``tau`` (N): per axis ``u(t) = alpha + beta t`` (as ``PolyConnection``; zero where ``tau <=
+    0``). ``r`` cancels: ``u = R^-1 B^T y``."""
+    x0 = np.asarray(x0, float)
+    x1 = np.asarray(x1, float)
+    k = x0.shape[-1] // 2
+    tau = np.asarray(tau, float)
+    pos = tau > 0.0
+    ts = np.where(pos, tau, 1.0)[:, None]
+    dp = x1[:, :k] - x0[:, :k] - x0[:, k:] * ts
+    dv = x1[:, k:] - x0[:, k:]
+    d1 = 12.0 * dp / ts ** 3 - 6.0 * dv / ts ** 2
+    d2 = -6.0 * dp / ts ** 2 + 4.0 * dv / ts
+    alpha = np.where(pos[:, None], d2 + ts * d1, 0.0)
+    beta = np.where(pos[:, None], -d1, 0.0)
+    return alpha, beta
+
+
+def di_velocity_extremes(v0, alpha, beta, tau):
+    """Exact least and largest velocity per axis over ``[0, tau]``: ``(lo, hi)``, each ``(N, k)``."""
+    tau = np.asarray(tau, float)[:, None]
+    v1 = v0 + alpha * tau + 0.5 * beta * tau * tau
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ts = np.where(beta != 0.0, -alpha / beta, -1.0)
+    inside = (ts > 0.0) & (ts < tau)
+    vt = np.where(inside, v0 + alpha * ts + 0.5 * beta * ts * ts, v0)
+    return np.minimum(np.minimum(v0, v1), vt), np.maximum(np.maximum(v0, v1), vt)
+
+
+# Time-scaled steering: when the optimal duration breaks a limit, the durations tau* times these
+# factors are tried and the cheapest that holds the limits is taken (docs/planner.md).
+TAU_LADDER = 1.15 ** np.arange(1, 17)
+
+
 def steer_double_integrator(model: LinearModel, x0, x1) -> PolyConnection:
     tau, cost = di_cost_batch(x0, x1, model.consts["r"])
     return PolyConnection(model, x0, x1, tau[0], cost[0])

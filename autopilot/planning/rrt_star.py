@@ -32,8 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .kinodynamic import (DOUBLE_INTEGRATOR, Connection, LinearModel, PolyConnection, di_cost_batch,
-                          di_reach_box, steer)
+from .kinodynamic import (DOUBLE_INTEGRATOR, TAU_LADDER, Connection, LinearModel, PolyConnection,
+                          di_cost_at, di_cost_batch, di_poly, di_reach_box, steer)
 from .world import World
 
 
@@ -120,7 +120,7 @@ class Planner:
     def __init__(self, model: LinearModel, world: World, start, goal, seed: int, bounds=None, *,
                  goal_every: int = 20, radius_scale: float = 1.0, k_nearest: int = 6,
                  k_rrt: float = 4.0, max_parent_checks: int = 12, max_nodes: int = 200_000,
-                 kdtree: bool = True, rebuild_min: int = 64):
+                 kdtree: bool = True, rebuild_min: int = 64, tau_ladder=TAU_LADDER):
         self.model, self.world = model, world
         n = model.n
         self.start = np.asarray(start, float).reshape(-1)
@@ -149,7 +149,10 @@ class Planner:
         self.max_nodes = int(max_nodes)
         self.use_kdtree = bool(kdtree)
         self.rebuild_min = int(rebuild_min)
-        self.is_di = model.kind == DOUBLE_INTEGRATOR
+        self.is_di = model.kind == DOUBLE_INTEGRATOR and model.consts.get("axes") == 2
+        self.tau_ladder = np.sort(np.asarray([] if tau_ladder is None else tau_ladder, float))
+        if np.any(self.tau_ladder <= 1.0):
+            raise PlanningError(f"tau_ladder {self.tau_ladder.tolist()} must be factors > 1")
 
         cap = 1024
         self.X = np.zeros((cap, n))
@@ -408,14 +411,78 @@ class Planner:
         return conn
 
     def _choose_parent(self, x, idx, c, aux, limit):
+        if self.is_di:
+            return self._choose_parent_di(x, idx, c, aux, limit)
         total = self.g[idx] + c
         order = np.argsort(total, kind="stable")
         for j in order[:self.max_parent_checks]:
             if total[j] >= limit:
                 break
-            conn = self._feasible(idx[j], x, (aux[j], c[j]) if self.is_di else aux[j])
+            conn = self._feasible(idx[j], x, aux[j])
             if conn is not None:
                 return int(idx[j]), conn, float(self.g[idx[j]] + conn.cost)
+        return None
+
+    # -- the double integrator: many connections at once -------------------------------------
+    def _di_connect(self, X0, X1, tau, c):
+        """Durations and costs of the connections ``X0 -> X1`` (optimal ``tau``, ``c``) that hold
+        the limits: the optimum where it does, else the cheapest duration ``tau * f`` over the
+        factors ``f`` of ``tau_ladder`` that does (time-scaled steering), else ``inf`` cost.
+        Returns ``(tau, cost, alpha, beta)``."""
+        X0, X1 = np.broadcast_arrays(np.atleast_2d(X0), np.atleast_2d(X1))
+        tau = np.asarray(tau, float).copy()
+        c = np.asarray(c, float).copy()
+        alpha, beta = di_poly(X0, X1, tau)
+        ok = self.world.di_limits_ok(X0, alpha, beta, tau)
+        bad = np.flatnonzero(~ok & (tau > 0.0))
+        c[~ok] = np.inf
+        L = len(self.tau_ladder)
+        if len(bad) and L:
+            r = self.model.consts["r"]
+            Xa = np.repeat(X0[bad], L, axis=0)
+            Xb = np.repeat(X1[bad], L, axis=0)
+            tl = (tau[bad][:, None] * self.tau_ladder[None, :]).reshape(-1)
+            al, be = di_poly(Xa, Xb, tl)
+            okl = self.world.di_limits_ok(Xa, al, be, tl)
+            cl = np.where(okl, di_cost_at(Xa, Xb, tl, r), np.inf).reshape(len(bad), L)
+            j = np.argmin(cl, axis=1)                 # the cheapest that holds (first of equals)
+            cb = cl[np.arange(len(bad)), j]
+            got = np.isfinite(cb)
+            if got.any():
+                rows = bad[got]
+                pick = np.arange(len(bad))[got] * L + j[got]
+                tau[rows] = tl[pick]
+                c[rows] = cb[got]
+                alpha[rows] = al[pick]
+                beta[rows] = be[pick]
+        return tau, c, alpha, beta
+
+    def _di_make(self, x0, x1, tau, c) -> PolyConnection:
+        return PolyConnection(self.model, x0, x1, float(tau), float(c))
+
+    def _choose_parent_di(self, x, idx, c, t, limit):
+        """The least ``g + cost`` of the ``max_parent_checks`` candidates of least ``g + c*``
+        (``c*`` the unconstrained optimum, a lower bound of the connection's cost), among those
+        whose connection holds the limits (time-scaled if need be) and is clear."""
+        total = self.g[idx] + c
+        order = np.argsort(total, kind="stable")[:self.max_parent_checks]
+        order = order[total[order] < limit]
+        if not len(order):
+            return None
+        cand = idx[order]
+        X0 = self.X[cand]
+        tau, ce, al, be = self._di_connect(X0, x, t[order], c[order])
+        tot = self.g[cand] + ce
+        o2 = np.argsort(tot, kind="stable")
+        o2 = o2[tot[o2] < limit]
+        self.stats["checks"] += len(o2)
+        for chunk in (o2[:2], o2[2:]):
+            if not len(chunk):
+                continue
+            free = self.world.di_collision_free(X0[chunk], al[chunk], be[chunk], tau[chunk])
+            if free.any():
+                j = chunk[int(np.argmax(free))]
+                return int(cand[j]), self._di_make(X0[j], x, tau[j], ce[j]), float(tot[j])
         return None
 
     def _set_goal(self, p, conn, g_new):
@@ -473,22 +540,42 @@ class Planner:
         if idx_f is None:
             idx_f, c_f, a_f = self._near_from(s, J)
         better = (g_new + c_f < self.g[idx_f] - 1e-9) & (idx_f != p) & (idx_f != 0) & (idx_f != new)
-        for j in np.flatnonzero(better)[np.argsort((g_new + c_f - self.g[idx_f])[better], kind="stable")]:
-            m = int(idx_f[j])
-            if g_new + c_f[j] >= self.g[m] - 1e-9:
-                continue
-            conn_m = self._feasible(new, self.X[m], (a_f[j], c_f[j]) if self.is_di else a_f[j])
-            if conn_m is not None:
-                self._reparent(m, new, conn_m, g_new + conn_m.cost)
+        if self.is_di and better.any():
+            jb = np.flatnonzero(better)
+            tau_b, c_e, al, be = self._di_connect(s, self.X[idx_f[jb]], a_f[jb], c_f[jb])
+            still = g_new + c_e < self.g[idx_f[jb]] - 1e-9
+            jb, tau_b, c_e, al, be = jb[still], tau_b[still], c_e[still], al[still], be[still]
+            self.stats["checks"] += len(jb)
+            free = self.world.di_collision_free(np.broadcast_to(s, (len(jb), len(s))), al, be, tau_b)
+            for k in np.flatnonzero(free)[np.argsort((g_new + c_e - self.g[idx_f[jb]])[free], kind="stable")]:
+                m = int(idx_f[jb[k]])
+                if g_new + c_e[k] >= self.g[m] - 1e-9:
+                    continue
+                self._reparent(m, new, self._di_make(s, self.X[m], tau_b[k], c_e[k]), g_new + c_e[k])
+        else:
+            for j in np.flatnonzero(better)[np.argsort((g_new + c_f - self.g[idx_f])[better], kind="stable")]:
+                m = int(idx_f[j])
+                if g_new + c_f[j] >= self.g[m] - 1e-9:
+                    continue
+                conn_m = self._feasible(new, self.X[m], a_f[j])
+                if conn_m is not None:
+                    self._reparent(m, new, conn_m, g_new + conn_m.cost)
         # the goal from the new node
         if self.goal_idx != new and g_new + h_s < self.best_cost:
             if cg is None:
                 cgs, ags = self._pairs(s, self.goal)
                 cg, ag = float(cgs[0]), ags[0]
             if g_new + cg < self.best_cost:
-                conn_g = self._feasible(new, self.goal, ag)
-                if conn_g is not None:
-                    self._set_goal(new, conn_g, g_new + conn_g.cost)
+                if self.is_di:
+                    found = self._choose_parent_di(self.goal, np.array([new]), np.array([cg]),
+                                                   np.array([ag[0] if isinstance(ag, tuple) else ag]),
+                                                   self.best_cost)
+                    if found is not None:
+                        self._set_goal(*found)
+                else:
+                    conn_g = self._feasible(new, self.goal, ag)
+                    if conn_g is not None:
+                        self._set_goal(new, conn_g, g_new + conn_g.cost)
 
     def _time_bound(self, x0, x1):
         ix, iz = self.model.pos_idx

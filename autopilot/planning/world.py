@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinodynamic import Connection, PolyConnection
+from .kinodynamic import Connection, PolyConnection, di_velocity_extremes
 
 
 @dataclass(frozen=True)
@@ -323,6 +323,48 @@ class World:
             rest[::8] = False
             px, pz = px[rest], pz[rest]
         return bool(np.all(self.point_free(px, pz, extra)))
+
+    # -- many double-integrator connections at once ----------------------------------------
+    def di_limits_ok(self, x0, alpha, beta, tau) -> np.ndarray:
+        """``limits_ok`` of planar double-integrator connections given by their start states
+        ``x0`` (N, 4), inputs ``alpha + beta t`` (N, 2) and durations ``tau`` (N), vectorised."""
+        lim = self.limits
+        tau = np.asarray(tau, float)
+        lo, hi = di_velocity_extremes(x0[:, 2:], alpha, beta, tau)
+        ok = (np.maximum(-lo[:, 0], hi[:, 0]) <= lim.v_max_mps + 1e-9) & \
+            (np.maximum(-lo[:, 1], hi[:, 1]) <= lim.vz_max_mps + 1e-9)
+        a1 = alpha + beta * tau[:, None]
+        ok &= lim.accel_ok(alpha[:, 0], alpha[:, 1]) & lim.accel_ok(a1[:, 0], a1[:, 1])
+        # F_min: least distance from (0, -g) to the segment alpha-a1
+        px, pz = alpha[:, 0], alpha[:, 1] + lim.g
+        ex, ez = a1[:, 0] - alpha[:, 0], a1[:, 1] - alpha[:, 1]
+        L2 = ex * ex + ez * ez
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sg = np.where(L2 > 0.0, np.clip(-(px * ex + pz * ez) / L2, 0.0, 1.0), 0.0)
+        ok &= lim.mass_kg * np.hypot(px + sg * ex, pz + sg * ez) >= lim.f_min_n * (1 - 1e-9)
+        return ok
+
+    def di_collision_free(self, x0, alpha, beta, tau) -> np.ndarray:
+        """``collision_free`` of planar double-integrator connections (as ``di_limits_ok``), in
+        one pass: each is sampled as ``check_times`` would (spacing ``eps_m`` over its exact speed
+        bound), every sample is checked with the ``eps_m/2`` inflation."""
+        tau = np.asarray(tau, float)
+        N = len(tau)
+        if N == 0:
+            return np.zeros(0, bool)
+        lo, hi = di_velocity_extremes(x0[:, 2:], alpha, beta, tau)
+        vmax = np.sqrt(np.sum(np.maximum(np.abs(lo), np.abs(hi)) ** 2, axis=1))
+        n = np.where(tau > 0.0, np.maximum(2, np.ceil(tau * vmax / self.eps_m) + 1), 1).astype(np.intp)
+        start = np.concatenate([[0], np.cumsum(n)[:-1]])
+        owner = np.repeat(np.arange(N), n)
+        i = np.arange(len(owner)) - start[owner]
+        dt = np.where(n > 1, tau / np.maximum(n - 1, 1), 0.0)
+        t = (i * dt[owner])[:, None]
+        last = start + n - 1
+        t[last, 0] = np.where(n > 1, tau, 0.0)
+        p = x0[owner, :2] + t * (x0[owner, 2:] + t * (0.5 * alpha[owner] + t * (beta[owner] / 6.0)))
+        free = self.point_free(p[:, 0], p[:, 1], 0.5 * self.eps_m)
+        return np.bincount(owner, weights=~free, minlength=N) == 0
 
     def connection_ok(self, conn: Connection) -> bool:
         return self.limits_ok(conn) and self.collision_free(conn)
