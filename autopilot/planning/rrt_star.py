@@ -40,6 +40,7 @@ from .world import World
 SAMPLE_GROUP = 32      # candidate samples screened together; a group gives at most one sample
 SAMPLE_TRIES = 8       # groups an iteration may use before it gives up
 SAMPLE_BLOCK = 64      # groups drawn into the buffer at once
+KDTREE_MIN_NODES = 3000  # below this a box query scans the node array (cheaper than the tree)
 
 
 class PlanningError(ValueError):
@@ -120,7 +121,8 @@ class Planner:
     def __init__(self, model: LinearModel, world: World, start, goal, seed: int, bounds=None, *,
                  goal_every: int = 20, radius_scale: float = 1.0, k_nearest: int = 6,
                  k_rrt: float = 4.0, max_parent_checks: int = 12, max_nodes: int = 200_000,
-                 kdtree: bool = True, rebuild_min: int = 64, tau_ladder=TAU_LADDER):
+                 kdtree: bool = True, rebuild_min: int = 64, kdtree_min_nodes: int = KDTREE_MIN_NODES,
+                 tau_ladder=TAU_LADDER):
         self.model, self.world = model, world
         n = model.n
         self.start = np.asarray(start, float).reshape(-1)
@@ -149,6 +151,7 @@ class Planner:
         self.max_nodes = int(max_nodes)
         self.use_kdtree = bool(kdtree)
         self.rebuild_min = int(rebuild_min)
+        self.kdtree_min_nodes = int(kdtree_min_nodes)
         self.is_di = model.kind == DOUBLE_INTEGRATOR and model.consts.get("axes") == 2
         self.tau_ladder = np.sort(np.asarray([] if tau_ladder is None else tau_ladder, float))
         if np.any(self.tau_ladder <= 1.0):
@@ -158,6 +161,8 @@ class Planner:
         self.X = np.zeros((cap, n))
         self.g = np.zeros(cap)
         self.h = np.zeros(cap)
+        self.cg = np.zeros(cap)        # double integrator: the optimal cost and duration to the goal
+        self.tg = np.zeros(cap)
         self.active = np.zeros(cap, bool)
         self.parent = np.full(cap, -1, int)
         self.conn: list[Connection | None] = []
@@ -196,18 +201,25 @@ class Planner:
         """No plan from start to goal costs less (the unconstrained optimum, the speed limits)."""
         return self._lb_start_goal
 
-    def _add(self, x, parent, conn, g, h=None) -> int:
+    def _add(self, x, parent, conn, g, h=None, cg=None) -> int:
         i = self.n
         if i == len(self.g):
             grow = len(self.g)
             self.X = np.vstack([self.X, np.zeros((grow, self.X.shape[1]))])
             self.g = np.concatenate([self.g, np.zeros(grow)])
             self.h = np.concatenate([self.h, np.zeros(grow)])
+            self.cg = np.concatenate([self.cg, np.zeros(grow)])
+            self.tg = np.concatenate([self.tg, np.zeros(grow)])
             self.active = np.concatenate([self.active, np.zeros(grow, bool)])
             self.parent = np.concatenate([self.parent, np.full(grow, -1, int)])
         self.X[i] = x
         self.g[i] = g
         self.h[i] = lower_bound_cost(self.model, self.world, x, self.goal)[0] if h is None else h
+        if self.is_di:
+            if cg is None:
+                t, c = di_cost_batch(x, self.goal, self.model.consts["r"])
+                cg = (t[0], c[0])
+            self.tg[i], self.cg[i] = cg
         self.active[i] = True
         self.parent[i] = parent
         self.conn.append(conn)
@@ -246,7 +258,8 @@ class Planner:
 
     def _maybe_rebuild(self):
         pending = self.n - self._tree_n
-        if self.use_kdtree and pending >= max(self.rebuild_min, self._tree_n // 4):
+        if self.use_kdtree and self.n >= self.kdtree_min_nodes and \
+                pending >= max(self.rebuild_min, self._tree_n // 4):
             J = self._radius()
             if self.is_di and math.isfinite(J) and J > 0:
                 self._vel_scale = 3.0 * J / 8.0       # position/velocity half-widths of the box
@@ -254,7 +267,10 @@ class Planner:
             self._tree_n = self.n
 
     def _box(self, lo, hi) -> np.ndarray:
-        """Active nodes inside the box."""
+        """Active nodes inside the box (ascending)."""
+        if self._tree is None:
+            X = self.X[:self.n]
+            return np.flatnonzero(np.all((X >= lo) & (X <= hi), axis=1) & self.active[:self.n])
         parts = []
         if self._tree is not None:
             c = self._scaled(0.5 * (lo + hi))
@@ -331,7 +347,7 @@ class Planner:
         z = zl + (zh - zl) * u[:, 1]
         xd = lim.v_max_mps * (2.0 * u[:, 2] - 1.0)
         zd = lim.vz_max_mps * (2.0 * u[:, 3] - 1.0)
-        free = self.world.point_free(x, z, 0.5 * self.world.eps_m)
+        free = self.world.point_free(x, z, 0.5 * self.world.eps_m, build=False)
         S = np.stack([x, z, xd, zd], axis=1) if self.is_di else \
             np.stack([self.model.state_from(*r) for r in zip(x, z, xd, zd)])
         ix, iz = self.model.pos_idx
@@ -497,7 +513,10 @@ class Planner:
             act = act[act != self.goal_idx]
         if not len(act):
             return
-        c, aux = self._pairs(self.X[act], self.goal)
+        if self.is_di:          # each node's optimal connection to the goal is kept
+            c, aux = self.cg[act], self.tg[act]
+        else:
+            c, aux = self._pairs(self.X[act], self.goal)
         found = self._choose_parent(self.goal, act, c, aux, self.best_cost)
         if found is not None:
             self._set_goal(*found)
@@ -535,7 +554,7 @@ class Planner:
         if found is None:
             return
         p, conn, g_new = found
-        new = self._add(s, p, conn, g_new, h_s)
+        new = self._add(s, p, conn, g_new, h_s, None if cg is None else (float(ag[0]), cg))
         # rewire
         if idx_f is None:
             idx_f, c_f, a_f = self._near_from(s, J)

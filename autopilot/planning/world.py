@@ -113,50 +113,71 @@ def polygon_signed_distance(v: np.ndarray, px, pz, edges=None):
     return np.where(inside, -d, d)
 
 
-GRID_MAX_NODES = 40_000
+GRID_TILE = 16           # nodes per side of a tile of the clearance grid, measured when first met
+GRID_TILES_PER_CALL = 8  # at most this many tiles measured per call (the rest: exact, for now)
 
 
 class ClearanceGrid:
     """``World.clearance`` measured at the nodes of a regular grid (cell ``h``), to decide most
-    points without measuring them.
+    points without measuring them. The grid is measured lazily, a tile of ``GRID_TILE`` x
+    ``GRID_TILE`` nodes when a point first falls in it (at most ``GRID_TILES_PER_CALL`` tiles
+    per call, so no call is long).
 
     Why it cannot skip an obstacle: the clearance is 1-Lipschitz (the distance to a circle less
     its radius, the signed distance to a polygon, the distance inside a boundary, the height above
     the ground are each 1-Lipschitz, and so is their minimum). A point ``p`` is at most ``d =
     h sqrt(2)/2`` from its nearest node ``n``, so ``c(n) - d <= c(p) <= c(n) + d``: when ``c(n) -
     d >= extra`` the point is clear, when ``c(n) + d < extra`` it is not, and only the points in
-    between (and outside the grid) are measured exactly. So every answer is the exact one."""
+    between (and outside the grid or in a tile not measured yet) are measured exactly. So every
+    answer is the exact one."""
 
-    def __init__(self, world: "World", xl, xh, zl, zh, max_nodes: int = GRID_MAX_NODES):
-        if not (xh > xl and zh > zl):
-            raise ValueError(f"clearance grid: empty box x {xl!r}..{xh!r}, z {zl!r}..{zh!r}")
-        h = math.sqrt((xh - xl) * (zh - zl) / max_nodes)
-        self.nx = int(math.ceil((xh - xl) / h)) + 1
-        self.nz = int(math.ceil((zh - zl) / h)) + 1
+    def __init__(self, world: "World", xl, xh, zl, zh, h):
+        if not (xh > xl and zh > zl and h > 0):
+            raise ValueError(f"clearance grid: empty box x {xl!r}..{xh!r}, z {zl!r}..{zh!r} or cell {h!r}")
+        T = GRID_TILE
+        self.world = world
+        self.tx = int(math.ceil((xh - xl) / h / T)) + 1
+        self.tz = int(math.ceil((zh - zl) / h / T)) + 1
+        self.nx, self.nz = self.tx * T, self.tz * T
         self.x0, self.z0, self.h = float(xl), float(zl), float(h)
-        xs = self.x0 + self.h * np.arange(self.nx)
-        zs = self.z0 + self.h * np.arange(self.nz)
-        self.c = world.clearance(xs[:, None], zs[None, :])
+        self.c = np.full((self.nx, self.nz), np.nan)
         self.c_flat = self.c.reshape(-1)
+        self.built = np.zeros(self.tx * self.tz, bool)
         # the nearest node is within h/2 per axis; a little more for the rounding of the indices
         self.d = self.h * math.sqrt(0.5) * (1.0 + 1e-9) + 1e-12
-        self.x1 = float(xs[-1])
-        self.z1 = float(zs[-1])
+        self.x1 = self.x0 + self.h * (self.nx - 1)
+        self.z1 = self.z0 + self.h * (self.nz - 1)
+        self._off = np.stack(np.meshgrid(np.arange(T), np.arange(T), indexing="ij"), -1).reshape(-1, 2)
 
     def covers(self, xl, xh, zl, zh) -> bool:
         return self.x0 <= xl and xh <= self.x1 and self.z0 <= zl and zh <= self.z1
 
-    def decide(self, px, pz, extra_m: float):
+    def _build(self, tiles):
+        T = GRID_TILE
+        ti, tj = np.divmod(tiles, self.tz)
+        i = (ti[:, None] * T + self._off[None, :, 0]).reshape(-1)
+        j = (tj[:, None] * T + self._off[None, :, 1]).reshape(-1)
+        self.c[i, j] = self.world.clearance(self.x0 + self.h * i, self.z0 + self.h * j)
+        self.built[tiles] = True
+
+    def decide(self, px, pz, extra_m: float, build: bool = True):
         """``(free, unsure)``: boolean arrays, ``free`` where the grid proves ``clearance >=
-        extra_m``; ``unsure`` where it cannot decide (measure those); neither: in collision."""
+        extra_m``; ``unsure`` where it cannot decide (measure those); neither: in collision.
+        ``build``: measure up to ``GRID_TILES_PER_CALL`` of the tiles the points meet first."""
         with np.errstate(invalid="ignore"):
-            i = np.rint((px - self.x0) * (1.0 / self.h))
-            j = np.rint((pz - self.z0) * (1.0 / self.h))
-        inside = (i >= 0) & (i < self.nx) & (j >= 0) & (j < self.nz)
-        k = np.where(inside, i * self.nz + j, 0).astype(np.intp)
-        c = self.c_flat[k]
+            fi = np.rint((px - self.x0) * (1.0 / self.h))
+            fj = np.rint((pz - self.z0) * (1.0 / self.h))
+        inside = (fi >= 0) & (fi < self.nx) & (fj >= 0) & (fj < self.nz)
+        i = np.where(inside, fi, 0).astype(np.intp)
+        j = np.where(inside, fj, 0).astype(np.intp)
+        if build:
+            tile = (i // GRID_TILE) * self.tz + j // GRID_TILE
+            new = inside & ~self.built[tile]
+            if new.any():
+                self._build(np.unique(tile[new])[:GRID_TILES_PER_CALL])
+        c = self.c_flat[i * self.nz + j]         # NaN in a tile not measured: unsure
         free = inside & (c - self.d >= extra_m)
-        unsure = ~inside | ((c + self.d >= extra_m) & ~free)
+        unsure = ~inside | (~(c + self.d < extra_m) & ~free)
         return free, unsure
 
 
@@ -221,13 +242,14 @@ class World:
             out = np.minimum(out, pz - self.ground_z_m - self.margin_m)
         return np.minimum(out, cap_m) if math.isfinite(cap_m) else out
 
-    def point_free(self, px, pz, extra_m: float = 0.0):
+    def point_free(self, px, pz, extra_m: float = 0.0, build: bool = True):
         """``clearance(px, pz) >= extra_m`` (arrays). With a clearance grid (``use_grid``) the
-        points the grid decides are not measured again; the answer is the same."""
+        points the grid decides are not measured again; the answer is the same. ``build``: let
+        the grid measure the tiles the points meet."""
         if self._grid is None:
             return self.clearance(px, pz, cap_m=extra_m + 1.0) >= extra_m
         px, pz = np.broadcast_arrays(np.asarray(px, float), np.asarray(pz, float))
-        free, unsure = self._grid.decide(px, pz, extra_m)
+        free, unsure = self._grid.decide(px, pz, extra_m, build)
         if unsure.any():
             free[unsure] = self.clearance(px[unsure], pz[unsure], cap_m=extra_m + 1.0) >= extra_m
         return free
@@ -245,16 +267,17 @@ class World:
             return True
         return bool(np.all(self.clearance(px[unsure], pz[unsure], cap_m=extra_m + 1.0) >= extra_m))
 
-    def use_grid(self, bounds, max_nodes: int = GRID_MAX_NODES, pad_m: float = 2.0) -> "ClearanceGrid":
-        """Precompute the clearance on a grid over ``bounds`` grown by ``pad_m`` (kept: a later
-        call whose bounds the grid covers reuses it). It only makes ``point_free`` and
-        ``collision_free`` faster: their answers do not change (``ClearanceGrid``)."""
+    def use_grid(self, bounds, cell_m: float | None = None, pad_m: float = 2.0) -> "ClearanceGrid":
+        """Measure the clearance on a grid (cell ``cell_m``, default ``2 eps_m``) over ``bounds``
+        grown by ``pad_m``, lazily (kept: a later call whose bounds the grid covers reuses it). It
+        only makes ``point_free`` and ``collision_free`` faster: their answers do not change
+        (``ClearanceGrid``)."""
         (xl, xh), (zl, zh) = bounds
         xl, xh, zl, zh = xl - pad_m, xh + pad_m, zl - pad_m, zh + pad_m
         g = self._grid
         if g is not None and g.covers(xl, xh, zl, zh):
             return g
-        self._grid = ClearanceGrid(self, xl, xh, zl, zh, max_nodes)
+        self._grid = ClearanceGrid(self, xl, xh, zl, zh, 2.0 * self.eps_m if cell_m is None else cell_m)
         return self._grid
 
     def bounds(self):

@@ -73,7 +73,7 @@ def test_the_k_d_tree_finds_the_same_neighbours_as_a_scan():
     """The tree (rebuilt in batches) and a plain scan of all nodes give the same plan."""
     w = wall_world()
     a, b = M.state_from(2.0, 3.0), M.state_from(28.0, 3.0)
-    p1 = Planner(M, w, a, b, seed=5, rebuild_min=8)
+    p1 = Planner(M, w, a, b, seed=5, rebuild_min=8, kdtree_min_nodes=0)
     p2 = Planner(M, w, a, b, seed=5, kdtree=False)
     p1.step(80)
     p2.step(80)
