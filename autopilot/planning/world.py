@@ -113,6 +113,7 @@ def polygon_signed_distance(v: np.ndarray, px, pz, edges=None):
     return np.where(inside, -d, d)
 
 
+COARSE = 8               # di_collision_free looks at every COARSE-th sample first
 GRID_TILE = 16           # nodes per side of a tile of the clearance grid, measured when first met
 GRID_TILES_PER_CALL = 8  # at most this many tiles measured per call (the rest: exact, for now)
 
@@ -159,6 +160,22 @@ class ClearanceGrid:
         j = (tj[:, None] * T + self._off[None, :, 1]).reshape(-1)
         self.c[i, j] = self.world.clearance(self.x0 + self.h * i, self.z0 + self.h * j)
         self.built[tiles] = True
+
+    def lower(self, px, pz, build: bool = True):
+        """``c(n) - d`` at each point's nearest node, a lower bound of its clearance (NaN where
+        not known: outside the grid, or in a tile not measured)."""
+        with np.errstate(invalid="ignore"):
+            fi = np.rint((px - self.x0) * (1.0 / self.h))
+            fj = np.rint((pz - self.z0) * (1.0 / self.h))
+        inside = (fi >= 0) & (fi < self.nx) & (fj >= 0) & (fj < self.nz)
+        i = np.where(inside, fi, 0).astype(np.intp)
+        j = np.where(inside, fj, 0).astype(np.intp)
+        if build:
+            tile = (i // GRID_TILE) * self.tz + j // GRID_TILE
+            new = inside & ~self.built[tile]
+            if new.any():
+                self._build(np.unique(tile[new])[:GRID_TILES_PER_CALL])
+        return np.where(inside, self.c_flat[i * self.nz + j] - self.d, np.nan)
 
     def decide(self, px, pz, extra_m: float, build: bool = True):
         """``(free, unsure)``: boolean arrays, ``free`` where the grid proves ``clearance >=
@@ -268,7 +285,7 @@ class World:
         return bool(np.all(self.clearance(px[unsure], pz[unsure], cap_m=extra_m + 1.0) >= extra_m))
 
     def use_grid(self, bounds, cell_m: float | None = None, pad_m: float = 2.0) -> "ClearanceGrid":
-        """Measure the clearance on a grid (cell ``cell_m``, default ``2 eps_m``) over ``bounds``
+        """Measure the clearance on a grid (cell ``cell_m``, default ``eps_m``) over ``bounds``
         grown by ``pad_m``, lazily (kept: a later call whose bounds the grid covers reuses it). It
         only makes ``point_free`` and ``collision_free`` faster: their answers do not change
         (``ClearanceGrid``)."""
@@ -277,7 +294,7 @@ class World:
         g = self._grid
         if g is not None and g.covers(xl, xh, zl, zh):
             return g
-        self._grid = ClearanceGrid(self, xl, xh, zl, zh, 2.0 * self.eps_m if cell_m is None else cell_m)
+        self._grid = ClearanceGrid(self, xl, xh, zl, zh, self.eps_m if cell_m is None else cell_m)
         return self._grid
 
     def bounds(self):
@@ -369,25 +386,72 @@ class World:
 
     def di_collision_free(self, x0, alpha, beta, tau) -> np.ndarray:
         """``collision_free`` of planar double-integrator connections (as ``di_limits_ok``), in
-        one pass: each is sampled as ``check_times`` would (spacing ``eps_m`` over its exact speed
-        bound), every sample is checked with the ``eps_m/2`` inflation."""
+        one pass, with the same answers: each is sampled as ``check_times`` would (times ``i dt``,
+        ``v_max dt <= eps_m`` with its exact speed bound ``v_max``) and every sample is checked
+        with the ``eps_m/2`` inflation.
+
+        Coarse to fine: every ``COARSE``-th sample is looked at first. The path within ``COARSE/2``
+        steps of it stays within ``rho = v_max dt COARSE/2`` of it, so where its clearance (a lower
+        bound of it: the grid's) is at least ``eps_m/2 + rho``, those samples are clear too and
+        are not looked at; the others are checked one by one."""
         tau = np.asarray(tau, float)
         N = len(tau)
         if N == 0:
             return np.zeros(0, bool)
+        extra = 0.5 * self.eps_m
+        K = COARSE
         lo, hi = di_velocity_extremes(x0[:, 2:], alpha, beta, tau)
         vmax = np.sqrt(np.sum(np.maximum(np.abs(lo), np.abs(hi)) ** 2, axis=1))
         n = np.where(tau > 0.0, np.maximum(2, np.ceil(tau * vmax / self.eps_m) + 1), 1).astype(np.intp)
-        start = np.concatenate([[0], np.cumsum(n)[:-1]])
-        owner = np.repeat(np.arange(N), n)
-        i = np.arange(len(owner)) - start[owner]
         dt = np.where(n > 1, tau / np.maximum(n - 1, 1), 0.0)
-        t = (i * dt[owner])[:, None]
-        last = start + n - 1
-        t[last, 0] = np.where(n > 1, tau, 0.0)
-        p = x0[owner, :2] + t * (x0[owner, 2:] + t * (0.5 * alpha[owner] + t * (beta[owner] / 6.0)))
-        free = self.point_free(p[:, 0], p[:, 1], 0.5 * self.eps_m)
-        return np.bincount(owner, weights=~free, minlength=N) == 0
+        rho = vmax * dt * (K // 2) * (1.0 + 1e-9) + 1e-12
+        # per connection: p0, v0, alpha/2, beta/6 (positions are cubic), dt, tau, n - 1
+        coef = np.concatenate([x0[:, :4], 0.5 * alpha, beta / 6.0, dt[:, None], tau[:, None],
+                               (n - 1)[:, None]], axis=1)
+
+        def points(owner, i):
+            k = coef[owner]
+            t = np.where(i == k[:, 10], k[:, 9], i * k[:, 8])[:, None]
+            return k[:, 0:2] + t * (k[:, 2:4] + t * (k[:, 4:6] + t * k[:, 6:8]))
+
+        m = (n + K - 2) // K + 1              # coarse samples: 0, K, 2K, ... and the last
+        start = np.concatenate([[0], np.cumsum(m)[:-1]])
+        owner = np.repeat(np.arange(N), m)
+        ic = np.minimum((np.arange(len(owner)) - start[owner]) * K, n[owner] - 1)
+        p = points(owner, ic)
+        lb = self.clearance_lower_bound(p[:, 0], p[:, 1])
+        open_ = ~(lb >= extra + rho[owner])   # not certified (NaN: not known)
+        bad = np.zeros(N, bool)
+        if open_.any():
+            ow, io = owner[open_], ic[open_]
+            off = np.arange(-(K // 2), K // 2 + 1)
+            i = np.clip(io[:, None] + off[None, :], 0, (n[ow] - 1)[:, None]).reshape(-1)
+            ow = np.repeat(ow, len(off))
+            q = points(ow, i)
+            if self._grid is None:
+                free = self.point_free(q[:, 0], q[:, 1], extra)
+                return np.bincount(ow, weights=~free, minlength=N) == 0
+            # what the grid decides first; the rest is measured only for the connections that
+            # the grid finds nowhere in collision
+            free, unsure = self._grid.decide(q[:, 0], q[:, 1], extra)
+            bad = np.bincount(ow, weights=~(free | unsure), minlength=N) > 0
+            need = unsure & ~bad[ow]
+            if need.any():
+                ok = self.clearance(q[need, 0], q[need, 1], cap_m=extra + 1.0) >= extra
+                bad |= np.bincount(ow[need], weights=~ok, minlength=N) > 0
+        return ~bad
+
+    def clearance_lower_bound(self, px, pz):
+        """A lower bound of the clearance at points: the grid's where it has measured, else the
+        exact value (``clearance``)."""
+        px, pz = np.asarray(px, float), np.asarray(pz, float)
+        if self._grid is None:
+            return self.clearance(px, pz)
+        lb = self._grid.lower(px, pz)
+        unk = np.isnan(lb)
+        if unk.any():
+            lb[unk] = self.clearance(px[unk], pz[unk])
+        return lb
 
     def connection_ok(self, conn: Connection) -> bool:
         return self.limits_ok(conn) and self.collision_free(conn)
