@@ -266,10 +266,12 @@ class World:
         if self._grid is None:
             return self.clearance(px, pz, cap_m=extra_m + 1.0) >= extra_m
         px, pz = np.broadcast_arrays(np.asarray(px, float), np.asarray(pz, float))
+        shape = px.shape
+        px, pz = px.reshape(-1), pz.reshape(-1)
         free, unsure = self._grid.decide(px, pz, extra_m, build)
         if unsure.any():
             free[unsure] = self.clearance(px[unsure], pz[unsure], cap_m=extra_m + 1.0) >= extra_m
-        return free
+        return free.reshape(shape)
 
     def all_free(self, px, pz, extra_m: float = 0.0) -> bool:
         """``all(point_free(px, pz, extra_m))``, stopping at the first point the grid finds in

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from autopilot import params
+from autopilot.planning import kinodynamic as K
 from autopilot.planning.kinodynamic import LinearModel
 from autopilot.planning.rrt_star import Plan, Planner, PlanningError, plan_through
 from autopilot.planning.world import Limits, World
@@ -149,3 +150,41 @@ def test_bad_requests_get_a_reason():
     closed = World(polygons=[[(14, 0), (16, 0), (16, 15), (14, 15)]], boundary=BOX, limits=LIM)
     with pytest.raises(PlanningError, match="leg 1"):
         plan_through(M, closed, [(2.0, 3.0), (28.0, 3.0)], seed=0, iterations_per_leg=20)
+
+
+def test_time_scaled_steering_takes_off_straight_up_at_iteration_1_within_the_climb_limit():
+    """A take-off leg (0, 0) -> (0, 5) at rest with a 1 m/s climb limit: the unconstrained
+    optimum climbs at 1.6 m/s and is refused; the time-scaled connection (the cheapest duration
+    on the ladder that holds the limits) is the plan at iteration 1, straight up."""
+    lim = Limits.from_vehicle(P["VEH_MASS"], P["VEH_PAY_MASS"], P["VEH_CT"], P["VEH_TMAX"],
+                              P["PLN_THR_MARGIN"], 2.0, 1.0, P["PLN_PITCHMAX_RAD"], P["VEH_GRAVITY"])
+    w = World(circles=[(8, 5, 2), (22, 7, 2.5), (33, 1.5, 1.5)], ground_z_m=-0.55,
+              margin_m=P["PLN_MARGIN_M"], arm_l_m=P["VEH_ARM_L"], limits=lim)
+    a, b = M.state_from(0.0, 0.0), M.state_from(0.0, 5.0)
+    bounds = ((-10.0, 10.0), (-0.55, 17.0))
+    p = Planner(M, w, a, b, seed=0, bounds=bounds)
+    p.step(1)
+    assert p.first_solution_iteration == 1
+    plan = p.best
+    assert len(plan.connections) == 1
+    t = np.linspace(0.0, plan.duration_s, 4001)
+    x, z, xd, zd, xdd, zdd = plan.sample(t)
+    assert np.abs(x).max() < 1e-9 and np.abs(xd).max() < 1e-9
+    assert np.abs(zd).max() <= 1.0 + 1e-9
+    assert np.abs(zd).max() > 0.9                  # the limit binds: no slower than it must be
+    assert dense_violations(plan, w) == []
+    assert np.allclose(plan.states(plan.duration_s), b)
+    # the cheapest on the ladder: the optimum and the rung below break the limit
+    tau_opt, c_opt = K.di_cost_batch(a, b, P["PLN_R"])
+    f = plan.duration_s / tau_opt[0]
+    k = int(np.argmin(np.abs(K.TAU_LADDER - f)))
+    assert K.TAU_LADDER[k] == pytest.approx(f, rel=1e-12)
+    for tau in (tau_opt[0], tau_opt[0] * (K.TAU_LADDER[k - 1] if k else 1.0)):
+        al, be = K.di_poly(a[None], b[None], np.array([tau]))
+        assert not w.di_limits_ok(a[None], al, be, np.array([tau]))[0]
+    assert plan.cost == pytest.approx(float(K.di_cost_at(a, b, plan.duration_s, P["PLN_R"])), rel=1e-12)
+    assert plan.cost > c_opt[0]
+    # without the ladder the direct connection is refused
+    q = Planner(M, w, a, b, seed=0, bounds=bounds, tau_ladder=None)
+    q.step(1)
+    assert q.best is None
