@@ -492,14 +492,13 @@ class Planner:
         o2 = np.argsort(tot, kind="stable")
         o2 = o2[tot[o2] < limit]
         self.stats["checks"] += len(o2)
-        for chunk in (o2[:2], o2[2:]):
-            if not len(chunk):
-                continue
-            free = self.world.di_collision_free(X0[chunk], al[chunk], be[chunk], tau[chunk])
-            if free.any():
-                j = chunk[int(np.argmax(free))]
-                return int(cand[j]), self._di_make(X0[j], x, tau[j], ce[j]), float(tot[j])
-        return None
+        if not len(o2):
+            return None
+        free = self.world.di_collision_free(X0[o2], al[o2], be[o2], tau[o2])
+        if not free.any():
+            return None
+        j = o2[int(np.argmax(free))]
+        return int(cand[j]), self._di_make(X0[j], x, tau[j], ce[j]), float(tot[j])
 
     def _set_goal(self, p, conn, g_new):
         if self.goal_idx is None:
@@ -559,42 +558,50 @@ class Planner:
         if idx_f is None:
             idx_f, c_f, a_f = self._near_from(s, J)
         better = (g_new + c_f < self.g[idx_f] - 1e-9) & (idx_f != p) & (idx_f != 0) & (idx_f != new)
-        if self.is_di and better.any():
+        try_goal = self.goal_idx != new and g_new + h_s < self.best_cost
+        if try_goal and cg is None:
+            cgs, ags = self._pairs(s, self.goal)
+            cg, ag = float(cgs[0]), (ags[0] if self.is_di else ags[0])
+        try_goal = try_goal and g_new + cg < self.best_cost
+        if self.is_di:
+            # the rewiring candidates and the goal: their connections from s in one go (the
+            # goal's does not depend on the rewiring: g_new stays, s descends from no candidate)
             jb = np.flatnonzero(better)
-            tau_b, c_e, al, be = self._di_connect(s, self.X[idx_f[jb]], a_f[jb], c_f[jb])
-            still = g_new + c_e < self.g[idx_f[jb]] - 1e-9
-            jb, tau_b, c_e, al, be = jb[still], tau_b[still], c_e[still], al[still], be[still]
-            self.stats["checks"] += len(jb)
-            free = self.world.di_collision_free(np.broadcast_to(s, (len(jb), len(s))), al, be, tau_b)
-            for k in np.flatnonzero(free)[np.argsort((g_new + c_e - self.g[idx_f[jb]])[free], kind="stable")]:
+            tg = float(ag[0]) if isinstance(ag, tuple) else float(ag) if try_goal else 0.0
+            Xt = np.vstack([self.X[idx_f[jb]], self.goal[None]]) if try_goal else self.X[idx_f[jb]]
+            tt = np.append(a_f[jb], tg) if try_goal else a_f[jb]
+            ct = np.append(c_f[jb], cg) if try_goal else c_f[jb]
+            if not len(tt):
+                return
+            tau_b, c_e, al, be = self._di_connect(s, Xt, tt, ct)
+            lim_b = np.append(self.g[idx_f[jb]] - 1e-9, self.best_cost) if try_goal else self.g[idx_f[jb]] - 1e-9
+            still = np.flatnonzero(g_new + c_e < lim_b)
+            self.stats["checks"] += len(still)
+            free = np.zeros(len(tt), bool)
+            free[still] = self.world.di_collision_free(np.broadcast_to(s, (len(still), len(s))), al[still],
+                                                       be[still], tau_b[still])
+            nr = len(jb)
+            fr = np.flatnonzero(free[:nr])
+            for k in fr[np.argsort((g_new + c_e[:nr] - self.g[idx_f[jb]])[fr], kind="stable")]:
                 m = int(idx_f[jb[k]])
                 if g_new + c_e[k] >= self.g[m] - 1e-9:
                     continue
                 self._reparent(m, new, self._di_make(s, self.X[m], tau_b[k], c_e[k]), g_new + c_e[k])
-        else:
-            for j in np.flatnonzero(better)[np.argsort((g_new + c_f - self.g[idx_f])[better], kind="stable")]:
-                m = int(idx_f[j])
-                if g_new + c_f[j] >= self.g[m] - 1e-9:
-                    continue
-                conn_m = self._feasible(new, self.X[m], a_f[j])
-                if conn_m is not None:
-                    self._reparent(m, new, conn_m, g_new + conn_m.cost)
+            if try_goal and free[nr]:
+                self._set_goal(new, self._di_make(s, self.goal, tau_b[nr], c_e[nr]), float(g_new + c_e[nr]))
+            return
+        for j in np.flatnonzero(better)[np.argsort((g_new + c_f - self.g[idx_f])[better], kind="stable")]:
+            m = int(idx_f[j])
+            if g_new + c_f[j] >= self.g[m] - 1e-9:
+                continue
+            conn_m = self._feasible(new, self.X[m], a_f[j])
+            if conn_m is not None:
+                self._reparent(m, new, conn_m, g_new + conn_m.cost)
         # the goal from the new node
-        if self.goal_idx != new and g_new + h_s < self.best_cost:
-            if cg is None:
-                cgs, ags = self._pairs(s, self.goal)
-                cg, ag = float(cgs[0]), ags[0]
-            if g_new + cg < self.best_cost:
-                if self.is_di:
-                    found = self._choose_parent_di(self.goal, np.array([new]), np.array([cg]),
-                                                   np.array([ag[0] if isinstance(ag, tuple) else ag]),
-                                                   self.best_cost)
-                    if found is not None:
-                        self._set_goal(*found)
-                else:
-                    conn_g = self._feasible(new, self.goal, ag)
-                    if conn_g is not None:
-                        self._set_goal(new, conn_g, g_new + conn_g.cost)
+        if try_goal:
+            conn_g = self._feasible(new, self.goal, ag)
+            if conn_g is not None:
+                self._set_goal(new, conn_g, g_new + conn_g.cost)
 
     def _time_bound(self, x0, x1):
         ix, iz = self.model.pos_idx
