@@ -339,7 +339,8 @@ class Planner:
     # -- one iteration ---------------------------------------------------------------------
     def _draw_block(self, groups: int):
         """Draw ``groups * SAMPLE_GROUP`` candidate samples and what does not change about them:
-        clear of the world or not, and the time part of their lower bound through them."""
+        the time part of their lower bound through them, and clear of the world or not (False
+        where the time bound alone already rejects them)."""
         lim = self.world.limits
         (xl, xh), (zl, zh) = self.bounds
         u = self.rng.random((groups * SAMPLE_GROUP, 4))
@@ -347,12 +348,15 @@ class Planner:
         z = zl + (zh - zl) * u[:, 1]
         xd = lim.v_max_mps * (2.0 * u[:, 2] - 1.0)
         zd = lim.vz_max_mps * (2.0 * u[:, 3] - 1.0)
-        free = self.world.point_free(x, z, 0.5 * self.world.eps_m, build=False)
         S = np.stack([x, z, xd, zd], axis=1) if self.is_di else \
             np.stack([self.model.state_from(*r) for r in zip(x, z, xd, zd)])
         ix, iz = self.model.pos_idx
         t_in = np.maximum(np.abs(x - self.start[ix]) / lim.v_max_mps, np.abs(z - self.start[iz]) / lim.vz_max_mps)
         t_out = np.maximum(np.abs(self.goal[ix] - x) / lim.v_max_mps, np.abs(self.goal[iz] - z) / lim.vz_max_mps)
+        # clear or not: only where the time bound can still beat the best (it only falls)
+        free = np.zeros(len(x), bool)
+        may = t_in + t_out < self.best_cost
+        free[may] = self.world.point_free(x[may], z[may], 0.5 * self.world.eps_m, build=False)
         return S, free, t_in, t_out
 
     def _sample(self, batch: int = SAMPLE_GROUP, tries: int = SAMPLE_TRIES):
