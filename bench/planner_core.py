@@ -4,6 +4,8 @@ among circles (double integrator, the default parameters).
 
     .venv/bin/python bench/planner_core.py                 # 2 s per map
     .venv/bin/python bench/planner_core.py --seconds 60    # the long run the 2 s cost is held against
+    .venv/bin/python bench/planner_core.py --iterations 3000   # mean CPU per iteration, the maps
+                                                            # and the paper-main mission's legs
 
 Times are the process's CPU time (``time.process_time``), so a busy machine slows the figures
 less than wall time would; the planner itself counts only iterations.
@@ -38,6 +40,45 @@ def maps(p):
     }
 
 
+# the paper-main mission's legs as the autopilot plans them (take-off to 5 m, then the waypoints,
+# each at rest; cruise 2 m/s, take-off climb 1 m/s; no inclusion boundary: the leg's box with the
+# obstacles it meets, grown by 10 m, above the ground, lowered below a take-off's start)
+PAPER_MAIN_CIRCLES = [(8.0, 5.0, 2.0), (22.0, 7.0, 2.5), (33.0, 1.5, 1.5)]
+PAPER_MAIN_LEGS = [((0.0, 0.0), (0.0, 5.0), 2.0, 1.0), ((0.0, 5.0), (15.0, 8.0), 2.0, 3.0),
+                   ((15.0, 8.0), (30.0, 4.0), 2.0, 3.0), ((30.0, 4.0), (40.0, 6.0), 2.0, 3.0)]
+
+
+def paper_main_legs(p):
+    out = []
+    for n, ((x0, z0), (x1, z1), vmax, vzmax) in enumerate(PAPER_MAIN_LEGS):
+        lim = Limits.from_vehicle(p["VEH_MASS"], p["VEH_PAY_MASS"], p["VEH_CT"], p["VEH_TMAX"], p["PLN_THR_MARGIN"],
+                                  vmax, vzmax, p["PLN_PITCHMAX_RAD"], p["VEH_GRAVITY"])
+        m = p["PLN_MARGIN_M"]
+        ground = min(z0, z1) - m - 0.05 if min(z0, z1) < m + 0.05 else 0.0
+        w = World(PAPER_MAIN_CIRCLES, (), None, ground, m, p["VEH_ARM_L"], lim)
+        lo, hi = min(x0, x1) - 10.0, max(x0, x1) + 10.0
+        zs = [z0, z1] + [cz + k * r for cx, cz, r in PAPER_MAIN_CIRCLES if lo <= cx <= hi for k in (-1, 1)]
+        bounds = ((lo, hi), (max(min(zs) - 10.0, ground), max(zs) + 10.0))
+        out.append((f"paper-main leg {n + 1}", w, (x0, z0), (x1, z1), bounds, n))
+    return out
+
+
+def per_iteration(model, p, iterations, **kw):
+    """Mean CPU per iteration over the first ``iterations``, the maps and the paper-main legs."""
+    runs = [(name, w, (2.0, 5.0), (38.0, 5.0), None, 0) for name, w in maps(p).items()] + paper_main_legs(p)
+    for name, w, a, b, bounds, seed in runs:
+        t0 = time.process_time()
+        pl = Planner(model, w, model.state_from(*a), model.state_from(*b), seed=seed, bounds=bounds, **kw)
+        t1 = time.process_time()
+        pl.step(iterations)
+        t = time.process_time() - t1
+        it = pl.first_solution_iteration
+        first = "none" if it is None else f"iteration {it}, cost {pl.cost_history[it - 1]:.3f}"
+        note = " (optimal at once: no iteration works)" if pl.optimal and it == 1 else ""
+        print(f"{name}: {t / iterations * 1e3:.3f} ms CPU per iteration{note} (set-up {(t1 - t0) * 1e3:.1f} ms), "
+              f"{pl.nodes} nodes; first plan {first}; best {pl.best_cost:.3f}, lower bound {pl.lower_bound:.3f}")
+
+
 def run(model, world, seed, seconds, chunk=10, marks=(0.05, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 30.0, 60.0),
         **kw):
     p = Planner(model, world, model.state_from(2.0, 5.0), model.state_from(38.0, 5.0), seed=seed, **kw)
@@ -65,6 +106,8 @@ def main(argv=None):
     ap.add_argument("--goal-every", type=int, default=None)
     ap.add_argument("--no-kdtree", action="store_true", help="scan all nodes instead of the k-d tree")
     ap.add_argument("--maps", nargs="+", default=None)
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="mean CPU per iteration over this many, the maps and the paper-main legs")
     a = ap.parse_args(argv)
     p = params.ParamStore().as_dict()
     model = LinearModel.double_integrator_2d(p["PLN_R"])
@@ -75,6 +118,9 @@ def main(argv=None):
         kw["goal_every"] = a.goal_every
     if a.no_kdtree:
         kw["kdtree"] = False
+    if a.iterations:
+        per_iteration(model, p, a.iterations, **kw)
+        return
     for name, world in maps(p).items():
         if a.maps and name not in a.maps:
             continue

@@ -101,3 +101,61 @@ def test_bad_worlds_are_refused_with_a_reason():
         World(polygons=[[(0, 0), (1, 1)]])
     with pytest.raises(ValueError, match="not a circle"):
         World(circles=[(1.0, 2.0)])
+
+
+def _cluttered(grid):
+    w = World(circles=[(6.0, 4.0, 1.0), (12.0, 7.0, 0.4)],
+              polygons=[[(14, 0), (14.01, 0), (14.01, 6), (14, 6)], [(2, 6), (4, 6), (3, 8.5)]],
+              boundary=[(0, 0), (20, 0), (20, 10), (0, 10)], margin_m=0.3, arm_l_m=0.2, limits=LIM)
+    if grid:
+        w.use_grid(((0.0, 20.0), (0.0, 10.0)))
+    return w
+
+
+def test_the_clearance_grid_gives_the_exact_answers():
+    """The grid decides a point only where the 1-Lipschitz bound is conclusive: point_free and
+    the collision check answer as without it, on points crowded about the obstacles' edges (a
+    1 cm wall among them) and on random fast connections; its bounds hold."""
+    exact, gridded = _cluttered(False), _cluttered(True)
+    rng = np.random.default_rng(9)
+    px = rng.uniform(-3.0, 23.0, 40_000)
+    pz = rng.uniform(-3.0, 13.0, 40_000)
+    c = exact.clearance(px, pz)
+    near = np.abs(c - 0.025) < 0.2          # most of these are where the grid cannot decide
+    assert near.sum() > 2000
+    g = gridded._grid
+    for _ in range(3):       # tiles measured a few per call: partly measured, then all of them
+        for extra in (0.0, 0.025, 0.3):
+            assert np.array_equal(gridded.point_free(px, pz, extra), exact.point_free(px, pz, extra))
+        for _ in range(60):
+            lb = g.lower(px, pz)
+    known = np.isfinite(lb)
+    assert known.mean() > 0.85 and g.built.all()      # the rest is outside the grid
+    assert np.all(lb[known] <= c[known]) and np.all(c[known] <= lb[known] + 2 * g.d)
+    seen = {True: 0, False: 0}
+    for _ in range(150):
+        a = np.concatenate([rng.uniform([0, 0], [20, 10]), rng.uniform(-3, 3, 2)])
+        b = np.concatenate([a[:2] + rng.uniform(-4, 4, 2), rng.uniform(-3, 3, 2)])
+        conn = steer(M, a, b)
+        want = exact.collision_free(conn)
+        seen[want] += 1
+        assert gridded.collision_free(conn) == want
+        al, be = conn.alpha[None], conn.beta[None]
+        for w in (exact, gridded):          # coarse to fine, with and without the grid
+            assert w.di_collision_free(a[None], al, be, np.array([conn.tau_s]))[0] == want
+    assert seen[True] > 10 and seen[False] > 10
+
+
+def test_the_thin_wall_is_caught_with_the_grid_and_coarse_to_fine():
+    x0 = M.state_from(0.0, 5.0, 10.0, 0.0)
+    x1 = M.state_from(20.0, 5.0, 10.0, 0.0)
+    c = steer(M, x0, x1)
+    wall = [(10.3, 0.0), (10.31, 0.0), (10.31, 10.0), (10.3, 10.0)]
+    w = World(polygons=[wall], ground_z_m=None, margin_m=0.0, arm_l_m=0.0, limits=LIM, eps_m=0.05)
+    w.use_grid(((0.0, 20.0), (0.0, 10.0)))
+    assert w._grid.h > 0.01                  # the wall is thinner than a cell
+    assert not w.collision_free(c)
+    assert not w.di_collision_free(x0[None], c.alpha[None], c.beta[None], np.array([c.tau_s]))[0]
+    free = World(ground_z_m=None, margin_m=0.0, arm_l_m=0.0, limits=LIM)
+    free.use_grid(((0.0, 20.0), (0.0, 10.0)))
+    assert free.di_collision_free(x0[None], c.alpha[None], c.beta[None], np.array([c.tau_s]))[0]
