@@ -627,6 +627,29 @@ def cost_batch(model: LinearModel, x0, x1):
     return tau, cost
 
 
+def di_cost_lower(x0, x1, r, tau_max, rungs: int = 12, rho: float = 0.75):
+    """A cheap lower bound of the optimal cost of double-integrator pairs ``(N, 4)``, valid for
+    every pair whose optimal cost is below ``tau_max`` (the others cost at least ``tau_max``).
+
+    Per pair ``c(tau) = tau + (r/tau) (12 |P/tau - vbar|^2 + |dv|^2)`` (``vbar = (v0 + v1)/2``,
+    ``dv = v1 - v0``; the coefficients of ``di_coefficients`` regrouped), which is at least
+    ``g(tau) = tau + (r/tau) (12 (|P|/tau - |vbar|)_+^2 + |dv|^2)``. Its optimum ``tau* <= c* <
+    tau_max``; on each interval ``[lo, hi]`` of ``(0, tau_max]`` (ends ``tau_max rho^k``, the
+    last down to 0) ``g >= lo + (r/hi) (12 (|P|/hi - |vbar|)_+^2 + |dv|^2)``, every term being
+    monotone in ``tau``. The least of these over the intervals is below ``c*``."""
+    x0 = np.asarray(x0, float)
+    x1 = np.asarray(x1, float)
+    P = np.hypot(x1[:, 0] - x0[:, 0], x1[:, 1] - x0[:, 1])[:, None]
+    V = 0.5 * np.hypot(x0[:, 2] + x1[:, 2], x0[:, 3] + x1[:, 3])[:, None]
+    dv2 = ((x1[:, 2] - x0[:, 2]) ** 2 + (x1[:, 3] - x0[:, 3]) ** 2)[:, None]
+    hi = tau_max * rho ** np.arange(rungs)
+    lo = hi * rho
+    lo[-1] = 0.0
+    e = np.maximum(P / hi - V, 0.0)
+    g = lo + r * (12.0 * e * e + dv2) / hi
+    return g.min(axis=1) * (1.0 - 1e-12)
+
+
 def di_reach_box(x, J, r, forward=True):
     """Bounding box ``(lo, hi)`` of the states a double-integrator state ``x`` (``2k``) reaches
     (``forward``) or is reached from (backward) at cost at most ``J``.

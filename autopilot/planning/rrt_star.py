@@ -33,7 +33,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .kinodynamic import (DOUBLE_INTEGRATOR, TAU_LADDER, Connection, LinearModel, PolyConnection,
-                          di_cost_at, di_cost_batch, di_poly, di_reach_box, steer)
+                          di_cost_at, di_cost_batch, di_cost_lower, di_poly, di_reach_box, steer)
 from .world import World
 
 
@@ -392,7 +392,7 @@ class Planner:
                 np.isnan(self._buf_lb[rest])
             if need.any():
                 i = k0 + np.flatnonzero(need)
-                self._buf_lb[i] = self._lb_sum(self._buf_S[i], self._buf_tin[i], self._buf_tout[i])
+                self._buf_lb[i] = self._lb_sum(self._buf_S[i], self._buf_tin[i], self._buf_tout[i], best)
             ok = ok & (self._buf_lb[sl] < best)      # NaN (not computed: the time bound rejects) too
         okg = ok.reshape(tries, B)
         anyg = okg.any(axis=1)
@@ -408,15 +408,31 @@ class Planner:
         self._buf_pos += (gi + 1) * B
         return self._buf_S[k0 + gi * B + j]
 
-    def _lb_sum(self, S, t_in, t_out):
-        """``lb(start, s) + lb(s, goal)`` of samples (``lower_bound_cost``, given its time part)."""
+    def _lb_sum(self, S, t_in, t_out, best=math.inf):
+        """``lb(start, s) + lb(s, goal)`` of samples (``lower_bound_cost``, given its time part).
+        For the double integrator, where the cheap bound of ``di_cost_lower`` already reaches
+        ``best`` (the sample is rejected whatever its exact bound) that bound is returned instead:
+        a value at least ``best`` either way."""
         if not self.is_di:
             return t_in + t_out
-        k = len(S)
         r = self.model.consts["r"]
-        _, c = di_cost_batch(np.vstack([np.broadcast_to(self.start, S.shape), S]),
-                             np.vstack([S, np.broadcast_to(self.goal, S.shape)]), r, ferrari=True)
-        return np.maximum(t_in, c[:k]) + np.maximum(t_out, c[k:])
+        out = np.empty(len(S))
+        todo = np.arange(len(S))
+        if math.isfinite(best):
+            st = np.broadcast_to(self.start, S.shape)
+            gl = np.broadcast_to(self.goal, S.shape)
+            cheap = np.maximum(t_in, di_cost_lower(st, S, r, best)) + \
+                np.maximum(t_out, di_cost_lower(S, gl, r, best))
+            done = cheap >= best
+            out[done] = cheap[done]
+            todo = np.flatnonzero(~done)
+        if len(todo):
+            Sx = S[todo]
+            k = len(Sx)
+            _, c = di_cost_batch(np.vstack([np.broadcast_to(self.start, Sx.shape), Sx]),
+                                 np.vstack([Sx, np.broadcast_to(self.goal, Sx.shape)]), r, ferrari=True)
+            out[todo] = np.maximum(t_in[todo], c[:k]) + np.maximum(t_out[todo], c[k:])
+        return out
 
     def _feasible(self, a, x, aux) -> Connection | None:
         """The connection from node ``a`` to ``x`` if it is feasible; ``aux`` its duration
@@ -444,11 +460,13 @@ class Planner:
         return None
 
     # -- the double integrator: many connections at once -------------------------------------
-    def _di_connect(self, X0, X1, tau, c):
+    def _di_connect(self, X0, X1, tau, c, useful=None):
         """Durations and costs of the connections ``X0 -> X1`` (optimal ``tau``, ``c``) that hold
         the limits: the optimum where it does, else the cheapest duration ``tau * f`` over the
         factors ``f`` of ``tau_ladder`` that does (time-scaled steering), else ``inf`` cost.
-        Returns ``(tau, cost, alpha, beta)``."""
+        ``useful``: per pair, a cost at or above which the connection is of no use to the caller
+        (its rungs there are not checked; such a pair may come back ``inf``). Returns ``(tau,
+        cost, alpha, beta)``."""
         X0, X1 = np.broadcast_arrays(np.atleast_2d(X0), np.atleast_2d(X1))
         tau = np.asarray(tau, float).copy()
         c = np.asarray(c, float).copy()
@@ -459,22 +477,29 @@ class Planner:
         L = len(self.tau_ladder)
         if len(bad) and L:
             r = self.model.consts["r"]
-            Xa = np.repeat(X0[bad], L, axis=0)
-            Xb = np.repeat(X1[bad], L, axis=0)
+            rows = np.repeat(bad, L)
             tl = (tau[bad][:, None] * self.tau_ladder[None, :]).reshape(-1)
-            al, be = di_poly(Xa, Xb, tl)
-            okl = self.world.di_limits_ok(Xa, al, be, tl)
-            cl = np.where(okl, di_cost_at(Xa, Xb, tl, r), np.inf).reshape(len(bad), L)
-            j = np.argmin(cl, axis=1)                 # the cheapest that holds (first of equals)
-            cb = cl[np.arange(len(bad)), j]
-            got = np.isfinite(cb)
-            if got.any():
-                rows = bad[got]
-                pick = np.arange(len(bad))[got] * L + j[got]
-                tau[rows] = tl[pick]
-                c[rows] = cb[got]
-                alpha[rows] = al[pick]
-                beta[rows] = be[pick]
+            cl = di_cost_at(X0[rows], X1[rows], tl, r)
+            keep = np.isfinite(cl)
+            if useful is not None:      # a little slack: the callers compare exactly
+                u = np.asarray(useful, float)[rows]
+                keep &= cl < u + 1e-9 * (1.0 + np.abs(u))
+            k = np.flatnonzero(keep)
+            if len(k):
+                al, be = di_poly(X0[rows[k]], X1[rows[k]], tl[k])
+                okl = self.world.di_limits_ok(X0[rows[k]], al, be, tl[k])
+                k, al, be = k[okl], al[okl], be[okl]
+            if len(k):
+                # per pair the cheapest rung that holds (the first of equals): sort by pair, cost
+                o = np.lexsort((k, cl[k], rows[k]))
+                first = np.ones(len(o), bool)
+                first[1:] = rows[k[o[1:]]] != rows[k[o[:-1]]]
+                pick = o[first]
+                dst = rows[k[pick]]
+                tau[dst] = tl[k[pick]]
+                c[dst] = cl[k[pick]]
+                alpha[dst] = al[pick]
+                beta[dst] = be[pick]
         return tau, c, alpha, beta
 
     def _di_make(self, x0, x1, tau, c) -> PolyConnection:
@@ -491,7 +516,7 @@ class Planner:
             return None
         cand = idx[order]
         X0 = self.X[cand]
-        tau, ce, al, be = self._di_connect(X0, x, t[order], c[order])
+        tau, ce, al, be = self._di_connect(X0, x, t[order], c[order], limit - self.g[cand])
         tot = self.g[cand] + ce
         o2 = np.argsort(tot, kind="stable")
         o2 = o2[tot[o2] < limit]
@@ -577,8 +602,8 @@ class Planner:
             ct = np.append(c_f[jb], cg) if try_goal else c_f[jb]
             if not len(tt):
                 return
-            tau_b, c_e, al, be = self._di_connect(s, Xt, tt, ct)
             lim_b = np.append(self.g[idx_f[jb]] - 1e-9, self.best_cost) if try_goal else self.g[idx_f[jb]] - 1e-9
+            tau_b, c_e, al, be = self._di_connect(s, Xt, tt, ct, lim_b - g_new)
             still = np.flatnonzero(g_new + c_e < lim_b)
             self.stats["checks"] += len(still)
             free = np.zeros(len(tt), bool)
