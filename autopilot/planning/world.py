@@ -369,21 +369,38 @@ class World:
     # -- many double-integrator connections at once ----------------------------------------
     def di_limits_ok(self, x0, alpha, beta, tau) -> np.ndarray:
         """``limits_ok`` of planar double-integrator connections given by their start states
-        ``x0`` (N, 4), inputs ``alpha + beta t`` (N, 2) and durations ``tau`` (N), vectorised."""
+        ``x0`` (N, 4), inputs ``alpha + beta t`` (N, 2) and durations ``tau`` (N), vectorised:
+        the speed at the ends and at the vertex (``v0 - alpha^2/(2 beta)`` at ``t = -alpha/beta``),
+        the pitch and thrust at the two ends of the acceleration segment (as squares and a
+        tangent: no angle is taken), and ``F_min`` as the distance from ``(0, -g)`` to the
+        segment."""
         lim = self.limits
-        tau = np.asarray(tau, float)
-        lo, hi = di_velocity_extremes(x0[:, 2:], alpha, beta, tau)
-        ok = (np.maximum(-lo[:, 0], hi[:, 0]) <= lim.v_max_mps + 1e-9) & \
-            (np.maximum(-lo[:, 1], hi[:, 1]) <= lim.vz_max_mps + 1e-9)
-        a1 = alpha + beta * tau[:, None]
-        ok &= lim.accel_ok(alpha[:, 0], alpha[:, 1]) & lim.accel_ok(a1[:, 0], a1[:, 1])
-        # F_min: least distance from (0, -g) to the segment alpha-a1
-        px, pz = alpha[:, 0], alpha[:, 1] + lim.g
+        t = np.asarray(tau, float)[:, None]
+        v0 = x0[:, 2:]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v1 = v0 + t * (alpha + 0.5 * beta * t)
+            ts = -alpha / beta
+            vt = np.where((ts > 0.0) & (ts < t), np.abs(v0 + 0.5 * alpha * ts), 0.0)
+        vm = np.maximum(np.maximum(np.abs(v0), np.abs(v1)), vt)
+        ok = (vm[:, 0] <= lim.v_max_mps + 1e-9) & (vm[:, 1] <= lim.vz_max_mps + 1e-9)
+        a1 = alpha + beta * t
+        ax = np.concatenate([alpha[:, 0], a1[:, 0]])
+        w = np.concatenate([alpha[:, 1], a1[:, 1]]) + lim.g
+        f2 = ax * ax + w * w
+        fmax = lim.f_max_n * (1 + 1e-9) / lim.mass_kg
+        fmin2 = (lim.f_min_n * (1 - 1e-9) / lim.mass_kg) ** 2
+        pitch_ok = np.abs(ax) <= math.tan(min(lim.pitch_max_rad + 1e-9, 0.5 * math.pi - 1e-9)) * w
+        end = pitch_ok & (f2 <= fmax * fmax) & (f2 >= fmin2)
+        N = len(t)
+        ok &= end[:N] & end[N:]
+        # F_min inside the segment: least distance from (0, -g) to it
         ex, ez = a1[:, 0] - alpha[:, 0], a1[:, 1] - alpha[:, 1]
+        px, pz = ax[:N], w[:N]
         L2 = ex * ex + ez * ez
         with np.errstate(divide="ignore", invalid="ignore"):
             sg = np.where(L2 > 0.0, np.clip(-(px * ex + pz * ez) / L2, 0.0, 1.0), 0.0)
-        ok &= lim.mass_kg * np.hypot(px + sg * ex, pz + sg * ez) >= lim.f_min_n * (1 - 1e-9)
+        qx, qz = px + sg * ex, pz + sg * ez
+        ok &= qx * qx + qz * qz >= fmin2
         return ok
 
     def di_collision_free(self, x0, alpha, beta, tau) -> np.ndarray:
