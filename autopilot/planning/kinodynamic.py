@@ -342,6 +342,14 @@ def di_coefficients(x0, x1, r):
     x0 = np.asarray(x0, float)
     x1 = np.asarray(x1, float)
     k = x0.shape[-1] // 2
+    if k == 2:          # the planar case column by column (sums over a short axis are slow)
+        x0, x1 = np.broadcast_arrays(x0, x1)
+        Px, Pz = x1[..., 0] - x0[..., 0], x1[..., 1] - x0[..., 1]
+        ux, uz, wx, wz = x0[..., 2], x0[..., 3], x1[..., 2], x1[..., 3]
+        a = (4.0 * r) * ((ux * ux + ux * wx + wx * wx) + (uz * uz + uz * wz + wz * wz))
+        b = (12.0 * r) * (Px * (ux + wx) + Pz * (uz + wz))
+        q = (12.0 * r) * (Px * Px + Pz * Pz)
+        return a, b, q
     P = x1[..., :k] - x0[..., :k]
     v0, v1 = x0[..., k:], x1[..., k:]
     a = 4.0 * r * np.sum(v0 * v0 + v0 * v1 + v1 * v1, axis=-1)
