@@ -287,7 +287,7 @@ class World:
         return bool(np.all(self.clearance(px[unsure], pz[unsure], cap_m=extra_m + 1.0) >= extra_m))
 
     def use_grid(self, bounds, cell_m: float | None = None, pad_m: float = 2.0) -> "ClearanceGrid":
-        """Measure the clearance on a grid (cell ``cell_m``, default ``eps_m``) over ``bounds``
+        """Measure the clearance on a grid (cell ``cell_m``, default ``2 eps_m``) over ``bounds``
         grown by ``pad_m``, lazily (kept: a later call whose bounds the grid covers reuses it). It
         only makes ``point_free`` and ``collision_free`` faster: their answers do not change
         (``ClearanceGrid``)."""
@@ -296,7 +296,7 @@ class World:
         g = self._grid
         if g is not None and g.covers(xl, xh, zl, zh):
             return g
-        self._grid = ClearanceGrid(self, xl, xh, zl, zh, self.eps_m if cell_m is None else cell_m)
+        self._grid = ClearanceGrid(self, xl, xh, zl, zh, 2.0 * self.eps_m if cell_m is None else cell_m)
         return self._grid
 
     def bounds(self):
