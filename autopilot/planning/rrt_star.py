@@ -19,6 +19,10 @@ quarter of the tree; the newer ones are scanned directly), then filtered by the 
 computed in one vectorised call. When none is in reach, the ``k_nearest`` nearest nodes are tried.
 Other models use the ``k_rrt log n`` nearest nodes.
 
+Time-scaled steering (double integrator): a connection whose optimal duration breaks a limit is
+replaced by the cheapest of the durations ``tau* f`` (``f`` on ``kinodynamic.TAU_LADDER``) that
+holds the limits, if any; candidates are ordered by these costs (docs/planner.md).
+
 Branch and bound: when the best cost falls, the nodes whose cost-to-come plus a lower bound of
 cost-to-go exceed it are dropped from every later neighbourhood. The bound is consistent (the
 unconstrained optimal cost, and the least time at the speed limits), so a dropped node's
