@@ -116,6 +116,7 @@ def polygon_signed_distance(v: np.ndarray, px, pz, edges=None):
 COARSE = 8               # di_collision_free looks at every COARSE-th sample first
 GRID_TILE = 16           # nodes per side of a tile of the clearance grid, measured when first met
 GRID_TILES_PER_CALL = 8  # at most this many tiles measured per call (the rest: exact, for now)
+GRID_MAX_NODES = 2_000_000   # the cell grows beyond its default when a world is larger than this
 
 
 class ClearanceGrid:
@@ -135,6 +136,7 @@ class ClearanceGrid:
     def __init__(self, world: "World", xl, xh, zl, zh, h):
         if not (xh > xl and zh > zl and h > 0):
             raise ValueError(f"clearance grid: empty box x {xl!r}..{xh!r}, z {zl!r}..{zh!r} or cell {h!r}")
+        h = max(float(h), math.sqrt((xh - xl) * (zh - zl) / GRID_MAX_NODES))   # a large world: coarser
         T = GRID_TILE
         self.world = world
         self.tx = int(math.ceil((xh - xl) / h / T)) + 1
