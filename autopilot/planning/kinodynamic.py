@@ -342,6 +342,14 @@ def di_coefficients(x0, x1, r):
     x0 = np.asarray(x0, float)
     x1 = np.asarray(x1, float)
     k = x0.shape[-1] // 2
+    if k == 2:          # the planar case column by column (sums over a short axis are slow)
+        x0, x1 = np.broadcast_arrays(x0, x1)
+        Px, Pz = x1[..., 0] - x0[..., 0], x1[..., 1] - x0[..., 1]
+        ux, uz, wx, wz = x0[..., 2], x0[..., 3], x1[..., 2], x1[..., 3]
+        a = (4.0 * r) * ((ux * ux + ux * wx + wx * wx) + (uz * uz + uz * wz + wz * wz))
+        b = (12.0 * r) * (Px * (ux + wx) + Pz * (uz + wz))
+        q = (12.0 * r) * (Px * Px + Pz * Pz)
+        return a, b, q
     P = x1[..., :k] - x0[..., :k]
     v0, v1 = x0[..., k:], x1[..., k:]
     a = 4.0 * r * np.sum(v0 * v0 + v0 * v1 + v1 * v1, axis=-1)
@@ -355,56 +363,48 @@ FERRARI_MIN_PAIRS = 24
 
 def _quartic_ferrari(a, b, q):
     """Roots of ``tau^4 - a tau^2 + 2 b tau - 3 q`` by Ferrari (the quartic is already depressed):
-    the largest root ``m`` of the resolvent cubic ``8 m^3 + 8 p m^2 + (2 p^2 - 8 r) m - s^2``
-    (``p = -a, s = 2b, r = -3q``; Cardano or the trigonometric form, polished by Newton) splits
-    it into ``tau^2 -+ sqrt(2m) tau + p/2 + m +- s/(2 sqrt(2m))``; ``b = 0`` is biquadratic.
-    Returns the candidate roots ``(N, 4)`` (NaN where not real). About 5 times cheaper per pair
-    than the eigenvalues of the companion matrix, dearer for a handful of pairs."""
+    the largest root ``m`` of the resolvent cubic ``m^3 - a m^2 + (a^2/4 + 3 q) m - b^2/2``
+    (Cardano or the trigonometric form, polished by Newton) splits it into ``(tau^2 - w tau + m -
+    a/2 + b/w) (tau^2 + w tau + m - a/2 - b/w)`` with ``w = sqrt(2 m)``; ``b = 0`` is biquadratic.
+    Returns the candidate positive roots ``(N, 3)`` (NaN where not real; the second factor's
+    other root ``(-w - sqrt(.))/2`` is never positive). About 5 times cheaper per pair than the
+    eigenvalues of the companion matrix, dearer for a handful of pairs."""
     a = np.asarray(a, float); b = np.asarray(b, float); q = np.asarray(q, float)
-    p = -a; s = 2.0 * b; r = -3.0 * q
-    # resolvent m^3 + A m^2 + B m + C = 0
-    A = p; B = p * p / 4.0 - r; C = -s * s / 8.0
-    P = B - A * A / 3.0
-    Qc = 2.0 * A ** 3 / 27.0 - A * B / 3.0 + C
-    D = (Qc / 2.0) ** 2 + (P / 3.0) ** 3
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        a2 = a * a
+        hb2 = 0.5 * b * b
+        B = 0.25 * a2 + 3.0 * q           # resolvent m^3 - a m^2 + B m - b^2/2, m = y + a/3:
+        P = 3.0 * q - a2 / 12.0           # y^3 + P y + Qc
+        Qc = a * (a2 / 108.0 + q) - hb2
+        D = 0.25 * Qc * Qc + P * P * P / 27.0
         sq = np.sqrt(np.maximum(D, 0.0))
-        y1 = np.cbrt(-Qc / 2.0 + sq) + np.cbrt(-Qc / 2.0 - sq)
+        y1 = np.cbrt(-0.5 * Qc + sq) + np.cbrt(-0.5 * Qc - sq)
         Pn = np.minimum(P, -1e-300)
-        arg = np.clip((3.0 * Qc / (2.0 * Pn)) * np.sqrt(-3.0 / Pn), -1.0, 1.0)
+        arg = np.clip((1.5 * Qc / Pn) * np.sqrt(-3.0 / Pn), -1.0, 1.0)
         y3 = 2.0 * np.sqrt(-Pn / 3.0) * np.cos(np.arccos(arg) / 3.0)
-    y = np.where(D > 0, y1, y3)
-    m = y - A / 3.0
-    for _ in range(2):
-        f = ((m + A) * m + B) * m + C
-        fp = (3.0 * m + 2.0 * A) * m + B
-        with np.errstate(invalid="ignore", divide="ignore"):
-            st = np.where(fp > 0, f / fp, 0.0)
-        m = m - st
-    m = np.maximum(m, 0.0)
-    w = np.sqrt(2.0 * m)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        k = np.where(w > 1e-12 * (1 + np.abs(p)), s / (2.0 * w), 0.0)
-    # factors tau^2 -+ w tau + (p/2 + m +- k)
-    roots = []
-    for sgn in (1.0, -1.0):
-        cc = p / 2.0 + m + sgn * k
-        bb = -sgn * w
-        disc = bb * bb - 4.0 * cc
-        sd = np.sqrt(np.maximum(disc, 0.0))
-        ok = disc >= -1e-12 * (bb * bb + 4 * np.abs(cc) + 1e-300)
-        roots += [np.where(ok, (-bb + sd) / 2.0, np.nan), np.where(ok, (-bb - sd) / 2.0, np.nan)]
-    # s = 0 (b = 0): biquadratic, tau^2 = (a + sqrt(a^2 + 12 q))/2; Ferrari's m is 0 there
-    bq = ~(w > 1e-12 * (1 + np.abs(p)))
-    tb = np.sqrt(np.maximum((a + np.sqrt(a * a + 12.0 * q)) / 2.0, 0.0))
-    roots[0] = np.where(bq, tb, roots[0])
-    for i in (1, 2, 3):
-        roots[i] = np.where(bq, np.nan, roots[i])
-    t = np.stack(roots, axis=-1)
+        m = np.where(D > 0, y1, y3) + a / 3.0
+        for _ in range(2):
+            f = ((m - a) * m + B) * m - hb2
+            fp = (3.0 * m - 2.0 * a) * m + B
+            m = m - np.where(fp > 0, f / fp, 0.0)
+        m = np.maximum(m, 0.0)
+        w = np.sqrt(2.0 * m)
+        bq = ~(w > 1e-12 * (1.0 + np.abs(a)))      # b = 0: biquadratic, Ferrari's m is 0 there
+        k = np.where(bq, 0.0, b / w)
+        tol = 1e-12 * (2.0 * m + 4.0 * np.abs(m - 0.5 * a) + 4.0 * np.abs(k) + 1e-300)
+        d1 = 2.0 * (a - m) - 4.0 * k          # tau^2 - w tau + (m - a/2 + k)
+        d2 = 2.0 * (a - m) + 4.0 * k          # tau^2 + w tau + (m - a/2 - k)
+        s1 = np.where(d1 >= -tol, np.sqrt(np.maximum(d1, 0.0)), np.nan)
+        s2 = np.where(d2 >= -tol, np.sqrt(np.maximum(d2, 0.0)), np.nan)
+        tb = np.sqrt(np.maximum(0.5 * (a + np.sqrt(a2 + 12.0 * q)), 0.0))
+        t = np.empty(a.shape + (3,))
+        t[..., 0] = np.where(bq, tb, 0.5 * (w + s1))
+        t[..., 1] = np.where(bq, np.nan, 0.5 * (w - s1))
+        t[..., 2] = np.where(bq, np.nan, 0.5 * (s2 - w))
     return t
 
 
-def di_cost_batch(x0, x1, r):
+def di_cost_batch(x0, x1, r, ferrari: bool | None = None):
     """Optimal ``(tau, cost)`` of double-integrator pairs, arrays broadcast to ``(N, 2k)``.
 
     ``c_dot(tau) = 0`` is ``tau^4 - a tau^2 + 2 b tau - 3 q = 0``. Its roots come from the
@@ -412,11 +412,12 @@ def di_cost_batch(x0, x1, r):
     and the cost is evaluated at every positive real one; the cheapest wins (``c`` may have two
     local minima). From ``FERRARI_MIN_PAIRS`` pairs on, the roots come from Ferrari's formula
     instead (the same roots to about 1e-13, cheaper in bulk). The same state at rest gives ``tau =
-    cost = 0`` (in motion it is a loop, of cost ``2 sqrt(a)``)."""
+    cost = 0`` (in motion it is a loop, of cost ``2 sqrt(a)``). ``ferrari`` forces the path
+    (None: by the number of pairs)."""
     x0, x1 = np.broadcast_arrays(np.atleast_2d(np.asarray(x0, float)), np.atleast_2d(np.asarray(x1, float)))
     a, b, q = di_coefficients(x0, x1, r)
     N = a.shape[0]
-    if N >= FERRARI_MIN_PAIRS:
+    if (N >= FERRARI_MIN_PAIRS) if ferrari is None else ferrari:
         t = _quartic_ferrari(a, b, q)
     else:
         C = np.zeros((N, 4, 4))
@@ -428,25 +429,73 @@ def di_cost_batch(x0, x1, r):
         tr = roots.real
         real = np.abs(roots.imag) <= 1e-6 * (1.0 + np.abs(roots))
         t = np.where(real & (tr > 0.0), tr, np.nan)
-    A_, B_, Q_ = a[:, None], b[:, None], q[:, None]
-    for _ in range(2):                                  # Newton polish on the quartic
-        f = t ** 4 - A_ * t ** 2 + 2.0 * B_ * t - 3.0 * Q_
-        fp = 4.0 * t ** 3 - 2.0 * A_ * t + 2.0 * B_
-        with np.errstate(divide="ignore", invalid="ignore"):
-            step = np.where(fp != 0.0, f / fp, 0.0)
-        t = np.where(np.abs(step) < 0.5 * t, t - step, t)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cost = t + A_ / t - B_ / t ** 2 + Q_ / t ** 3
-    cost = np.where(np.isfinite(cost) & (t > 0.0), cost, np.inf)
-    j = np.argmin(cost, axis=1)
-    rows = np.arange(N)
-    tau = t[rows, j]
-    best = cost[rows, j]
-    same = ~np.isfinite(best)
-    if same.any():       # no positive real root: a = b = q = 0, the same state at rest
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # the cheapest candidate root: the cost is flat at a root (c_dot = 0), so the roots'
+        # rounding hardly moves it; then two Newton steps on the quartic polish the chosen one
+        u = 1.0 / t
+        cost = t + u * (a[:, None] + u * (q[:, None] * u - b[:, None]))
+        cost = np.where(t > 0.0, cost, np.inf)
+        cost = np.where(np.isnan(cost), np.inf, cost)
+        j = np.argmin(cost, axis=1)
+        rows = np.arange(N)
+        tau = t[rows, j]
+        same = ~np.isfinite(cost[rows, j])      # no positive real root: a = b = q = 0, at rest
+        tau = np.where(same, 1.0, tau)
+        for _ in range(2):
+            t2 = tau * tau
+            f = ((t2 - a) * tau + 2.0 * b) * tau - 3.0 * q
+            fp = (4.0 * t2 - 2.0 * a) * tau + 2.0 * b
+            step = f / fp
+            tau = np.where(np.abs(step) < 0.5 * tau, tau - step, tau)
+        u = 1.0 / tau
+        best = tau + u * (a + u * (q * u - b))
+    if same.any():
         tau = np.where(same, 0.0, tau)
         best = np.where(same, 0.0, best)
     return tau, best
+
+
+def di_cost_at(x0, x1, tau, r):
+    """``c(tau) = tau + a/tau - b/tau^2 + q/tau^3`` of double-integrator pairs at given durations
+    (arrays broadcast; ``tau > 0``)."""
+    a, b, q = di_coefficients(x0, x1, r)
+    u = 1.0 / np.asarray(tau, float)
+    return tau + u * (a + u * (q * u - b))
+
+
+def di_poly(x0, x1, tau):
+    """``(alpha, beta)`` of the connections of double-integrator pairs ``(N, 2k)`` with durations
+    ``tau`` (N): per axis ``u(t) = alpha + beta t`` (as ``PolyConnection``; zero where ``tau <=
+    0``). ``r`` cancels: ``u = R^-1 B^T y``."""
+    x0 = np.asarray(x0, float)
+    x1 = np.asarray(x1, float)
+    k = x0.shape[-1] // 2
+    tau = np.asarray(tau, float)
+    pos = tau > 0.0
+    ts = np.where(pos, tau, 1.0)[:, None]
+    dp = x1[:, :k] - x0[:, :k] - x0[:, k:] * ts
+    dv = x1[:, k:] - x0[:, k:]
+    d1 = 12.0 * dp / ts ** 3 - 6.0 * dv / ts ** 2
+    d2 = -6.0 * dp / ts ** 2 + 4.0 * dv / ts
+    alpha = np.where(pos[:, None], d2 + ts * d1, 0.0)
+    beta = np.where(pos[:, None], -d1, 0.0)
+    return alpha, beta
+
+
+def di_velocity_extremes(v0, alpha, beta, tau):
+    """Exact least and largest velocity per axis over ``[0, tau]``: ``(lo, hi)``, each ``(N, k)``."""
+    tau = np.asarray(tau, float)[:, None]
+    v1 = v0 + alpha * tau + 0.5 * beta * tau * tau
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ts = np.where(beta != 0.0, -alpha / beta, -1.0)
+    inside = (ts > 0.0) & (ts < tau)
+    vt = np.where(inside, v0 + alpha * ts + 0.5 * beta * ts * ts, v0)
+    return np.minimum(np.minimum(v0, v1), vt), np.maximum(np.maximum(v0, v1), vt)
+
+
+# Time-scaled steering: when the optimal duration breaks a limit, the durations tau* times these
+# factors are tried and the cheapest that holds the limits is taken (docs/planner.md).
+TAU_LADDER = 1.15 ** np.arange(1, 17)
 
 
 def steer_double_integrator(model: LinearModel, x0, x1) -> PolyConnection:
@@ -584,6 +633,29 @@ def cost_batch(model: LinearModel, x0, x1):
         if c is not None:
             tau[i], cost[i] = c.tau_s, c.cost
     return tau, cost
+
+
+def di_cost_lower(x0, x1, r, tau_max, rungs: int = 12, rho: float = 0.75):
+    """A cheap lower bound of the optimal cost of double-integrator pairs ``(N, 4)``, valid for
+    every pair whose optimal cost is below ``tau_max`` (the others cost at least ``tau_max``).
+
+    Per pair ``c(tau) = tau + (r/tau) (12 |P/tau - vbar|^2 + |dv|^2)`` (``vbar = (v0 + v1)/2``,
+    ``dv = v1 - v0``; the coefficients of ``di_coefficients`` regrouped), which is at least
+    ``g(tau) = tau + (r/tau) (12 (|P|/tau - |vbar|)_+^2 + |dv|^2)``. Its optimum ``tau* <= c* <
+    tau_max``; on each interval ``[lo, hi]`` of ``(0, tau_max]`` (ends ``tau_max rho^k``, the
+    last down to 0) ``g >= lo + (r/hi) (12 (|P|/hi - |vbar|)_+^2 + |dv|^2)``, every term being
+    monotone in ``tau``. The least of these over the intervals is below ``c*``."""
+    x0 = np.asarray(x0, float)
+    x1 = np.asarray(x1, float)
+    P = np.hypot(x1[:, 0] - x0[:, 0], x1[:, 1] - x0[:, 1])[:, None]
+    V = 0.5 * np.hypot(x0[:, 2] + x1[:, 2], x0[:, 3] + x1[:, 3])[:, None]
+    dv2 = ((x1[:, 2] - x0[:, 2]) ** 2 + (x1[:, 3] - x0[:, 3]) ** 2)[:, None]
+    hi = tau_max * rho ** np.arange(rungs)
+    lo = hi * rho
+    lo[-1] = 0.0
+    e = np.maximum(P / hi - V, 0.0)
+    g = lo + r * (12.0 * e * e + dv2) / hi
+    return g.min(axis=1) * (1.0 - 1e-12)
 
 
 def di_reach_box(x, J, r, forward=True):

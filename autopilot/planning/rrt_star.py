@@ -19,6 +19,10 @@ quarter of the tree; the newer ones are scanned directly), then filtered by the 
 computed in one vectorised call. When none is in reach, the ``k_nearest`` nearest nodes are tried.
 Other models use the ``k_rrt log n`` nearest nodes.
 
+Time-scaled steering (double integrator): a connection whose optimal duration breaks a limit is
+replaced by the cheapest of the durations ``tau* f`` (``f`` on ``kinodynamic.TAU_LADDER``) that
+holds the limits, if any; candidates are ordered by these costs (docs/planner.md).
+
 Branch and bound: when the best cost falls, the nodes whose cost-to-come plus a lower bound of
 cost-to-go exceed it are dropped from every later neighbourhood. The bound is consistent (the
 unconstrained optimal cost, and the least time at the speed limits), so a dropped node's
@@ -32,9 +36,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .kinodynamic import (DOUBLE_INTEGRATOR, Connection, LinearModel, PolyConnection, di_cost_batch,
-                          di_reach_box, steer)
+from .kinodynamic import (DOUBLE_INTEGRATOR, TAU_LADDER, Connection, LinearModel, PolyConnection,
+                          di_cost_at, di_cost_batch, di_cost_lower, di_poly, di_reach_box, steer)
 from .world import World
+
+
+SAMPLE_GROUP = 32      # candidate samples screened together; a group gives at most one sample
+SAMPLE_TRIES = 8       # groups an iteration may use before it gives up
+SAMPLE_BLOCK = 64      # groups drawn into the buffer at once
+KDTREE_MIN_NODES = 3000  # below this a box query scans the node array (cheaper than the tree)
 
 
 class PlanningError(ValueError):
@@ -115,7 +125,8 @@ class Planner:
     def __init__(self, model: LinearModel, world: World, start, goal, seed: int, bounds=None, *,
                  goal_every: int = 20, radius_scale: float = 1.0, k_nearest: int = 6,
                  k_rrt: float = 4.0, max_parent_checks: int = 12, max_nodes: int = 200_000,
-                 kdtree: bool = True, rebuild_min: int = 64):
+                 kdtree: bool = True, rebuild_min: int = 64, kdtree_min_nodes: int = KDTREE_MIN_NODES,
+                 tau_ladder=TAU_LADDER):
         self.model, self.world = model, world
         n = model.n
         self.start = np.asarray(start, float).reshape(-1)
@@ -135,6 +146,7 @@ class Planner:
             raise PlanningError(f"sampling bounds {bounds!r} are empty")
         self.bounds = ((float(xl), float(xh)), (float(zl), float(zh)))
         self.rng = np.random.default_rng(seed)
+        world.use_grid(self.bounds)
         self.goal_every = max(1, int(goal_every))
         self.radius_scale = float(radius_scale)
         self.k_nearest = int(k_nearest)
@@ -143,12 +155,18 @@ class Planner:
         self.max_nodes = int(max_nodes)
         self.use_kdtree = bool(kdtree)
         self.rebuild_min = int(rebuild_min)
-        self.is_di = model.kind == DOUBLE_INTEGRATOR
+        self.kdtree_min_nodes = int(kdtree_min_nodes)
+        self.is_di = model.kind == DOUBLE_INTEGRATOR and model.consts.get("axes") == 2
+        self.tau_ladder = np.sort(np.asarray([] if tau_ladder is None else tau_ladder, float))
+        if np.any(self.tau_ladder <= 1.0):
+            raise PlanningError(f"tau_ladder {self.tau_ladder.tolist()} must be factors > 1")
 
         cap = 1024
         self.X = np.zeros((cap, n))
         self.g = np.zeros(cap)
         self.h = np.zeros(cap)
+        self.cg = np.zeros(cap)        # double integrator: the optimal cost and duration to the goal
+        self.tg = np.zeros(cap)
         self.active = np.zeros(cap, bool)
         self.parent = np.full(cap, -1, int)
         self.conn: list[Connection | None] = []
@@ -170,6 +188,11 @@ class Planner:
         self._tree_n = 0
         self._vel_scale = 1.0
         self._plan_cache = None
+        n_s = len(self.start)
+        self._buf_S = np.zeros((0, n_s))
+        self._buf_free = np.zeros(0, bool)
+        self._buf_tin = self._buf_tout = self._buf_lb = np.zeros(0)
+        self._buf_pos = 0
         self.stats = {"samples": 0, "rejected": 0, "checks": 0, "rewired": 0, "pruned": 0}
 
     # -- the tree --------------------------------------------------------------------------
@@ -182,18 +205,25 @@ class Planner:
         """No plan from start to goal costs less (the unconstrained optimum, the speed limits)."""
         return self._lb_start_goal
 
-    def _add(self, x, parent, conn, g, h=None) -> int:
+    def _add(self, x, parent, conn, g, h=None, cg=None) -> int:
         i = self.n
         if i == len(self.g):
             grow = len(self.g)
             self.X = np.vstack([self.X, np.zeros((grow, self.X.shape[1]))])
             self.g = np.concatenate([self.g, np.zeros(grow)])
             self.h = np.concatenate([self.h, np.zeros(grow)])
+            self.cg = np.concatenate([self.cg, np.zeros(grow)])
+            self.tg = np.concatenate([self.tg, np.zeros(grow)])
             self.active = np.concatenate([self.active, np.zeros(grow, bool)])
             self.parent = np.concatenate([self.parent, np.full(grow, -1, int)])
         self.X[i] = x
         self.g[i] = g
         self.h[i] = lower_bound_cost(self.model, self.world, x, self.goal)[0] if h is None else h
+        if self.is_di:
+            if cg is None:
+                t, c = di_cost_batch(x, self.goal, self.model.consts["r"])
+                cg = (t[0], c[0])
+            self.tg[i], self.cg[i] = cg
         self.active[i] = True
         self.parent[i] = parent
         self.conn.append(conn)
@@ -232,7 +262,8 @@ class Planner:
 
     def _maybe_rebuild(self):
         pending = self.n - self._tree_n
-        if self.use_kdtree and pending >= max(self.rebuild_min, self._tree_n // 4):
+        if self.use_kdtree and self.n >= self.kdtree_min_nodes and \
+                pending >= max(self.rebuild_min, self._tree_n // 4):
             J = self._radius()
             if self.is_di and math.isfinite(J) and J > 0:
                 self._vel_scale = 3.0 * J / 8.0       # position/velocity half-widths of the box
@@ -240,7 +271,10 @@ class Planner:
             self._tree_n = self.n
 
     def _box(self, lo, hi) -> np.ndarray:
-        """Active nodes inside the box."""
+        """Active nodes inside the box (ascending)."""
+        if self._tree is None:
+            X = self.X[:self.n]
+            return np.flatnonzero(np.all((X >= lo) & (X <= hi), axis=1) & self.active[:self.n])
         parts = []
         if self._tree is not None:
             c = self._scaled(0.5 * (lo + hi))
@@ -307,32 +341,102 @@ class Planner:
         return self._generic_batch(X0, X1)
 
     # -- one iteration ---------------------------------------------------------------------
-    def _sample(self, batch: int = 32, tries: int = 8):
-        """The first acceptable of up to ``batch * tries`` draws, screened ``batch`` at a time."""
+    def _draw_block(self, groups: int):
+        """Draw ``groups * SAMPLE_GROUP`` candidate samples and what does not change about them:
+        the time part of their lower bound through them, and clear of the world or not (False
+        where the time bound alone already rejects them)."""
         lim = self.world.limits
         (xl, xh), (zl, zh) = self.bounds
-        for _ in range(tries):
-            u = self.rng.random((batch, 4))
-            x = xl + (xh - xl) * u[:, 0]
-            z = zl + (zh - zl) * u[:, 1]
-            xd = lim.v_max_mps * (2.0 * u[:, 2] - 1.0)
-            zd = lim.vz_max_mps * (2.0 * u[:, 3] - 1.0)
-            ok = self.world.point_free(x, z, 0.5 * self.world.eps_m)
-            S = np.stack([self.model.state_from(*r) for r in zip(x, z, xd, zd)]) if not self.is_di \
-                else np.stack([x, z, xd, zd], axis=1)
-            if math.isfinite(self.best_cost) and ok.any():
-                k = len(S)
-                lb = lower_bound_cost(self.model, self.world,
-                                      np.vstack([np.broadcast_to(self.start, S.shape), S]),
-                                      np.vstack([S, np.broadcast_to(self.goal, S.shape)]))
-                ok &= lb[:k] + lb[k:] < self.best_cost
-            self.stats["samples"] += batch
-            hit = np.flatnonzero(ok)
-            if len(hit):
-                self.stats["rejected"] += int(hit[0])
-                return S[hit[0]]
-            self.stats["rejected"] += batch
-        return None
+        u = self.rng.random((groups * SAMPLE_GROUP, 4))
+        x = xl + (xh - xl) * u[:, 0]
+        z = zl + (zh - zl) * u[:, 1]
+        xd = lim.v_max_mps * (2.0 * u[:, 2] - 1.0)
+        zd = lim.vz_max_mps * (2.0 * u[:, 3] - 1.0)
+        S = np.stack([x, z, xd, zd], axis=1) if self.is_di else \
+            np.stack([self.model.state_from(*r) for r in zip(x, z, xd, zd)])
+        ix, iz = self.model.pos_idx
+        t_in = np.maximum(np.abs(x - self.start[ix]) / lim.v_max_mps, np.abs(z - self.start[iz]) / lim.vz_max_mps)
+        t_out = np.maximum(np.abs(self.goal[ix] - x) / lim.v_max_mps, np.abs(self.goal[iz] - z) / lim.vz_max_mps)
+        # clear or not: only where the time bound can still beat the best (it only falls)
+        free = np.zeros(len(x), bool)
+        may = t_in + t_out < self.best_cost
+        free[may] = self.world.point_free(x[may], z[may], 0.5 * self.world.eps_m, build=False)
+        return S, free, t_in, t_out
+
+    def _sample(self, batch: int = SAMPLE_GROUP, tries: int = SAMPLE_TRIES):
+        """The first acceptable of up to ``batch * tries`` draws, screened ``batch`` at a time: a
+        sample is acceptable when it is clear of the world and (once there is a plan) its lower
+        bound through it, ``lb(start, s) + lb(s, goal)``, is below the best cost; a group's other
+        draws are dropped once it gives one.
+
+        The draws come from a buffer filled ``SAMPLE_BLOCK`` groups at a time (the same stream of
+        random numbers, in the same order, as drawing group by group). The lower bounds are
+        computed in one vectorised call for the buffer's remaining samples that can still pass,
+        lazily (clear ones whose time bound alone is below the best; the best only falls, so a
+        sample the time bound rejects stays rejected)."""
+        if batch != SAMPLE_GROUP:
+            raise ValueError(f"sample batch {batch} must be {SAMPLE_GROUP}")
+        B = SAMPLE_GROUP
+        if self._buf_pos + tries * B > len(self._buf_free):
+            S, free, t_in, t_out = self._draw_block(max(SAMPLE_BLOCK, tries))
+            k = self._buf_pos
+            self._buf_S = np.concatenate([self._buf_S[k:], S])
+            self._buf_free = np.concatenate([self._buf_free[k:], free])
+            self._buf_tin = np.concatenate([self._buf_tin[k:], t_in])
+            self._buf_tout = np.concatenate([self._buf_tout[k:], t_out])
+            self._buf_lb = np.concatenate([self._buf_lb[k:], np.full(len(free), np.nan)])
+            self._buf_pos = 0
+        k0 = self._buf_pos
+        sl = slice(k0, k0 + tries * B)
+        ok = self._buf_free[sl]
+        best = self.best_cost
+        if math.isfinite(best) and ok.any():
+            rest = slice(k0, None)
+            need = self._buf_free[rest] & (self._buf_tin[rest] + self._buf_tout[rest] < best) & \
+                np.isnan(self._buf_lb[rest])
+            if need.any():
+                i = k0 + np.flatnonzero(need)
+                self._buf_lb[i] = self._lb_sum(self._buf_S[i], self._buf_tin[i], self._buf_tout[i], best)
+            ok = ok & (self._buf_lb[sl] < best)      # NaN (not computed: the time bound rejects) too
+        okg = ok.reshape(tries, B)
+        anyg = okg.any(axis=1)
+        if not anyg.any():
+            self.stats["samples"] += tries * B
+            self.stats["rejected"] += tries * B
+            self._buf_pos += tries * B
+            return None
+        gi = int(np.argmax(anyg))
+        j = int(np.argmax(okg[gi]))
+        self.stats["samples"] += (gi + 1) * B
+        self.stats["rejected"] += gi * B + j
+        self._buf_pos += (gi + 1) * B
+        return self._buf_S[k0 + gi * B + j]
+
+    def _lb_sum(self, S, t_in, t_out, best=math.inf):
+        """``lb(start, s) + lb(s, goal)`` of samples (``lower_bound_cost``, given its time part).
+        For the double integrator, where the cheap bound of ``di_cost_lower`` already reaches
+        ``best`` (the sample is rejected whatever its exact bound) that bound is returned instead:
+        a value at least ``best`` either way."""
+        if not self.is_di:
+            return t_in + t_out
+        r = self.model.consts["r"]
+        out = np.empty(len(S))
+        todo = np.arange(len(S))
+        if math.isfinite(best):
+            st = np.broadcast_to(self.start, S.shape)
+            gl = np.broadcast_to(self.goal, S.shape)
+            cheap = np.maximum(t_in, di_cost_lower(st, S, r, best)) + \
+                np.maximum(t_out, di_cost_lower(S, gl, r, best))
+            done = cheap >= best
+            out[done] = cheap[done]
+            todo = np.flatnonzero(~done)
+        if len(todo):
+            Sx = S[todo]
+            k = len(Sx)
+            _, c = di_cost_batch(np.vstack([np.broadcast_to(self.start, Sx.shape), Sx]),
+                                 np.vstack([Sx, np.broadcast_to(self.goal, Sx.shape)]), r, ferrari=True)
+            out[todo] = np.maximum(t_in[todo], c[:k]) + np.maximum(t_out[todo], c[k:])
+        return out
 
     def _feasible(self, a, x, aux) -> Connection | None:
         """The connection from node ``a`` to ``x`` if it is feasible; ``aux`` its duration
@@ -347,15 +451,87 @@ class Planner:
         return conn
 
     def _choose_parent(self, x, idx, c, aux, limit):
+        if self.is_di:
+            return self._choose_parent_di(x, idx, c, aux, limit)
         total = self.g[idx] + c
         order = np.argsort(total, kind="stable")
         for j in order[:self.max_parent_checks]:
             if total[j] >= limit:
                 break
-            conn = self._feasible(idx[j], x, (aux[j], c[j]) if self.is_di else aux[j])
+            conn = self._feasible(idx[j], x, aux[j])
             if conn is not None:
                 return int(idx[j]), conn, float(self.g[idx[j]] + conn.cost)
         return None
+
+    # -- the double integrator: many connections at once -------------------------------------
+    def _di_connect(self, X0, X1, tau, c, useful=None):
+        """Durations and costs of the connections ``X0 -> X1`` (optimal ``tau``, ``c``) that hold
+        the limits: the optimum where it does, else the cheapest duration ``tau * f`` over the
+        factors ``f`` of ``tau_ladder`` that does (time-scaled steering), else ``inf`` cost.
+        ``useful``: per pair, a cost at or above which the connection is of no use to the caller
+        (its rungs there are not checked; such a pair may come back ``inf``). Returns ``(tau,
+        cost, alpha, beta)``."""
+        X0, X1 = np.broadcast_arrays(np.atleast_2d(X0), np.atleast_2d(X1))
+        tau = np.asarray(tau, float).copy()
+        c = np.asarray(c, float).copy()
+        alpha, beta = di_poly(X0, X1, tau)
+        ok = self.world.di_limits_ok(X0, alpha, beta, tau)
+        bad = np.flatnonzero(~ok & (tau > 0.0))
+        c[~ok] = np.inf
+        L = len(self.tau_ladder)
+        if len(bad) and L:
+            r = self.model.consts["r"]
+            rows = np.repeat(bad, L)
+            tl = (tau[bad][:, None] * self.tau_ladder[None, :]).reshape(-1)
+            cl = di_cost_at(X0[rows], X1[rows], tl, r)
+            keep = np.isfinite(cl)
+            if useful is not None:      # a little slack: the callers compare exactly
+                u = np.asarray(useful, float)[rows]
+                keep &= cl < u + 1e-9 * (1.0 + np.abs(u))
+            k = np.flatnonzero(keep)
+            if len(k):
+                al, be = di_poly(X0[rows[k]], X1[rows[k]], tl[k])
+                okl = self.world.di_limits_ok(X0[rows[k]], al, be, tl[k])
+                k, al, be = k[okl], al[okl], be[okl]
+            if len(k):
+                # per pair the cheapest rung that holds (the first of equals): sort by pair, cost
+                o = np.lexsort((k, cl[k], rows[k]))
+                first = np.ones(len(o), bool)
+                first[1:] = rows[k[o[1:]]] != rows[k[o[:-1]]]
+                pick = o[first]
+                dst = rows[k[pick]]
+                tau[dst] = tl[k[pick]]
+                c[dst] = cl[k[pick]]
+                alpha[dst] = al[pick]
+                beta[dst] = be[pick]
+        return tau, c, alpha, beta
+
+    def _di_make(self, x0, x1, tau, c) -> PolyConnection:
+        return PolyConnection(self.model, x0, x1, float(tau), float(c))
+
+    def _choose_parent_di(self, x, idx, c, t, limit):
+        """The least ``g + cost`` of the ``max_parent_checks`` candidates of least ``g + c*``
+        (``c*`` the unconstrained optimum, a lower bound of the connection's cost), among those
+        whose connection holds the limits (time-scaled if need be) and is clear."""
+        total = self.g[idx] + c
+        order = np.argsort(total, kind="stable")[:self.max_parent_checks]
+        order = order[total[order] < limit]
+        if not len(order):
+            return None
+        cand = idx[order]
+        X0 = self.X[cand]
+        tau, ce, al, be = self._di_connect(X0, x, t[order], c[order], limit - self.g[cand])
+        tot = self.g[cand] + ce
+        o2 = np.argsort(tot, kind="stable")
+        o2 = o2[tot[o2] < limit]
+        self.stats["checks"] += len(o2)
+        if not len(o2):
+            return None
+        free = self.world.di_collision_free(X0[o2], al[o2], be[o2], tau[o2])
+        if not free.any():
+            return None
+        j = o2[int(np.argmax(free))]
+        return int(cand[j]), self._di_make(X0[j], x, tau[j], ce[j]), float(tot[j])
 
     def _set_goal(self, p, conn, g_new):
         if self.goal_idx is None:
@@ -369,7 +545,10 @@ class Planner:
             act = act[act != self.goal_idx]
         if not len(act):
             return
-        c, aux = self._pairs(self.X[act], self.goal)
+        if self.is_di:          # each node's optimal connection to the goal is kept
+            c, aux = self.cg[act], self.tg[act]
+        else:
+            c, aux = self._pairs(self.X[act], self.goal)
         found = self._choose_parent(self.goal, act, c, aux, self.best_cost)
         if found is not None:
             self._set_goal(*found)
@@ -407,27 +586,55 @@ class Planner:
         if found is None:
             return
         p, conn, g_new = found
-        new = self._add(s, p, conn, g_new, h_s)
+        new = self._add(s, p, conn, g_new, h_s, None if cg is None else (float(ag[0]), cg))
         # rewire
         if idx_f is None:
             idx_f, c_f, a_f = self._near_from(s, J)
         better = (g_new + c_f < self.g[idx_f] - 1e-9) & (idx_f != p) & (idx_f != 0) & (idx_f != new)
+        try_goal = self.goal_idx != new and g_new + h_s < self.best_cost
+        if try_goal and cg is None:
+            cgs, ags = self._pairs(s, self.goal)
+            cg, ag = float(cgs[0]), (ags[0] if self.is_di else ags[0])
+        try_goal = try_goal and g_new + cg < self.best_cost
+        if self.is_di:
+            # the rewiring candidates and the goal: their connections from s in one go (the
+            # goal's does not depend on the rewiring: g_new stays, s descends from no candidate)
+            jb = np.flatnonzero(better)
+            tg = float(ag[0]) if isinstance(ag, tuple) else float(ag) if try_goal else 0.0
+            Xt = np.vstack([self.X[idx_f[jb]], self.goal[None]]) if try_goal else self.X[idx_f[jb]]
+            tt = np.append(a_f[jb], tg) if try_goal else a_f[jb]
+            ct = np.append(c_f[jb], cg) if try_goal else c_f[jb]
+            if not len(tt):
+                return
+            lim_b = np.append(self.g[idx_f[jb]] - 1e-9, self.best_cost) if try_goal else self.g[idx_f[jb]] - 1e-9
+            tau_b, c_e, al, be = self._di_connect(s, Xt, tt, ct, lim_b - g_new)
+            still = np.flatnonzero(g_new + c_e < lim_b)
+            self.stats["checks"] += len(still)
+            free = np.zeros(len(tt), bool)
+            free[still] = self.world.di_collision_free(np.broadcast_to(s, (len(still), len(s))), al[still],
+                                                       be[still], tau_b[still])
+            nr = len(jb)
+            fr = np.flatnonzero(free[:nr])
+            for k in fr[np.argsort((g_new + c_e[:nr] - self.g[idx_f[jb]])[fr], kind="stable")]:
+                m = int(idx_f[jb[k]])
+                if g_new + c_e[k] >= self.g[m] - 1e-9:
+                    continue
+                self._reparent(m, new, self._di_make(s, self.X[m], tau_b[k], c_e[k]), g_new + c_e[k])
+            if try_goal and free[nr]:
+                self._set_goal(new, self._di_make(s, self.goal, tau_b[nr], c_e[nr]), float(g_new + c_e[nr]))
+            return
         for j in np.flatnonzero(better)[np.argsort((g_new + c_f - self.g[idx_f])[better], kind="stable")]:
             m = int(idx_f[j])
             if g_new + c_f[j] >= self.g[m] - 1e-9:
                 continue
-            conn_m = self._feasible(new, self.X[m], (a_f[j], c_f[j]) if self.is_di else a_f[j])
+            conn_m = self._feasible(new, self.X[m], a_f[j])
             if conn_m is not None:
                 self._reparent(m, new, conn_m, g_new + conn_m.cost)
         # the goal from the new node
-        if self.goal_idx != new and g_new + h_s < self.best_cost:
-            if cg is None:
-                cgs, ags = self._pairs(s, self.goal)
-                cg, ag = float(cgs[0]), ags[0]
-            if g_new + cg < self.best_cost:
-                conn_g = self._feasible(new, self.goal, ag)
-                if conn_g is not None:
-                    self._set_goal(new, conn_g, g_new + conn_g.cost)
+        if try_goal:
+            conn_g = self._feasible(new, self.goal, ag)
+            if conn_g is not None:
+                self._set_goal(new, conn_g, g_new + conn_g.cost)
 
     def _time_bound(self, x0, x1):
         ix, iz = self.model.pos_idx
