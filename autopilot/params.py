@@ -185,7 +185,7 @@ PARAMS: tuple[Param, ...] = (
     _P("PLN_MARGIN_M", 0.5, 0.0, 20.0, "m", "planner: clearance kept from every obstacle and the boundary (plus VEH_ARM_L/2) and the ground"),
     _P("PLN_R", 0.5, 1e-3, 1000.0, "s^5/m^2", "planner: control weight R of the cost integral (1 + u^T R u) dt (eq. 11), per axis"),
     _P("PLN_ITER", 3000, 1, 1000000, "", "planner: iterations budget per plan", "int"),
-    _P("PLN_ITER_TICK", 20, 1, 100000, "", "planner: iterations run per control tick while a plan improves", "int"),
+    _P("PLN_ITER_TICK", 5, 1, 100000, "", "planner: iterations run per control tick while a plan improves (about 1-4 ms of CPU at 5; the tick is 4 ms)", "int"),
     _P("PLN_V_MAX_MPS", 5.0, 0.1, 50.0, "m/s", "planner: largest horizontal speed"),
     _P("PLN_VZ_MAX_MPS", 3.0, 0.1, 50.0, "m/s", "planner: largest vertical speed"),
     _P("PLN_PITCHMAX_RAD", 0.6, 0.01, 1.5, "rad", "planner: largest pitch |atan2(xdd, zdd + g)|"),

@@ -94,7 +94,7 @@ def test_a_planned_leg_is_a_trajectory_source_that_ends_at_rest_on_its_goal():
     plan = mp.legs[1].plan
     src = MP.PlannedLeg(plan, 100.0)
     assert src.t_end_s == pytest.approx(100.0 + plan.duration_s) and (src.x1_m, src.z1_m) == pytest.approx((12.0, 6.0))
-    for t in np.linspace(0.0, plan.duration_s, 37):
+    for t in np.linspace(0.0, plan.duration_s, 37)[:-1]:       # (from its end on: the goal, at rest)
         r = src.sample(100.0 + t)
         want = plan.sample(t)
         assert (r.x_d_m, r.z_d_m, r.xd_d_mps, r.zd_d_mps, r.xdd_d_mps2, r.zdd_d_mps2) == pytest.approx(
