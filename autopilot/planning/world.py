@@ -163,9 +163,9 @@ class ClearanceGrid:
         self.c[i, j] = self.world.clearance(self.x0 + self.h * i, self.z0 + self.h * j)
         self.built[tiles] = True
 
-    def lower(self, px, pz, build: bool = True):
-        """``c(n) - d`` at each point's nearest node, a lower bound of its clearance (NaN where
-        not known: outside the grid, or in a tile not measured)."""
+    def _nodes(self, px, pz, build: bool):
+        """Each point's nearest node ``(i, j)`` and whether it is inside the grid; ``build``:
+        measure up to ``GRID_TILES_PER_CALL`` of the tiles the points meet first."""
         with np.errstate(invalid="ignore"):
             fi = np.rint((px - self.x0) * (1.0 / self.h))
             fj = np.rint((pz - self.z0) * (1.0 / self.h))
@@ -177,23 +177,19 @@ class ClearanceGrid:
             new = inside & ~self.built[tile]
             if new.any():
                 self._build(np.unique(tile[new])[:GRID_TILES_PER_CALL])
+        return i, j, inside
+
+    def lower(self, px, pz, build: bool = True):
+        """``c(n) - d`` at each point's nearest node, a lower bound of its clearance (NaN where
+        not known: outside the grid, or in a tile not measured)."""
+        i, j, inside = self._nodes(px, pz, build)
         return np.where(inside, self.c_flat[i * self.nz + j] - self.d, np.nan)
 
     def decide(self, px, pz, extra_m: float, build: bool = True):
         """``(free, unsure)``: boolean arrays, ``free`` where the grid proves ``clearance >=
         extra_m``; ``unsure`` where it cannot decide (measure those); neither: in collision.
         ``build``: measure up to ``GRID_TILES_PER_CALL`` of the tiles the points meet first."""
-        with np.errstate(invalid="ignore"):
-            fi = np.rint((px - self.x0) * (1.0 / self.h))
-            fj = np.rint((pz - self.z0) * (1.0 / self.h))
-        inside = (fi >= 0) & (fi < self.nx) & (fj >= 0) & (fj < self.nz)
-        i = np.where(inside, fi, 0).astype(np.intp)
-        j = np.where(inside, fj, 0).astype(np.intp)
-        if build:
-            tile = (i // GRID_TILE) * self.tz + j // GRID_TILE
-            new = inside & ~self.built[tile]
-            if new.any():
-                self._build(np.unique(tile[new])[:GRID_TILES_PER_CALL])
+        i, j, inside = self._nodes(px, pz, build)
         c = self.c_flat[i * self.nz + j]         # NaN in a tile not measured: unsure
         free = inside & (c - self.d >= extra_m)
         unsure = ~inside | (~(c + self.d < extra_m) & ~free)
