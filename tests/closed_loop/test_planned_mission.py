@@ -16,6 +16,11 @@ def test_paper_main_flies_its_mission_around_the_obstacles(tmp_path):
     assert all(e["fields"]["state"] == "planned" and e["fields"]["cost"] > 0 for e in plans)
     scene = Log(str(tmp_path / "autopilot.mcap")).get("/autopilot/plan")
     assert [m["entities"][0]["id"] for m in scene] == ["plan-leg-1", "plan-leg-2", "plan-leg-3", "plan-leg-4"]
+    import jsonschema
+    from autopilot.log.flight_log import SCHEMAS
+    for m in scene:                                   # what Foxglove reads: valid against its schema
+        jsonschema.validate(m, SCHEMAS["/autopilot/plan"])
+        assert len(m["entities"][0]["lines"][0]["points"]) > 2
 
 
 def test_without_the_planner_paper_main_hits_an_obstacle():

@@ -45,7 +45,10 @@ def test_every_channel_round_trips_and_validates_against_its_schema(step_run):
                 assert sch == declared[channel.topic]
                 jsonschema.validate(json.loads(message.data), sch)
                 seen[channel.topic] = seen.get(channel.topic, 0) + 1
-        assert set(seen) == set(declared), (key, set(declared) - set(seen))
+        # /autopilot/plan carries the planner's legs: this flight has no mission (see
+        # tests/closed_loop/test_planned_mission.py, which validates it on paper-main)
+        expected = set(declared) - {"/autopilot/plan"}
+        assert set(seen) == expected, (key, expected ^ set(seen))
         meta = {m.name: m.metadata for m in make_reader(open(step_run["logs"][key], "rb")).iter_metadata()}
         assert meta["run"]["wall_clock_start"] and meta["run"]["scenario"] == "step" and meta["run"]["seed"] == "2"
         assert meta["run"]["version"]

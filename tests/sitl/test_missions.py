@@ -96,6 +96,9 @@ def test_fence_and_rally_lists_are_separate(vehicle, tmp_path):
     assert code == 6 and "vertex count" in text
     assert len(mission_download(v, MF.FENCE)) == 4
     assert mission_clear(v, MF.RALLY) == (0, "accepted") and mission_download(v, MF.RALLY) == []
+    # (the fence's circle sits on the flights of the tests below: the planner would refuse their
+    # waypoints next to it)
+    assert mission_clear(v, MF.FENCE) == (0, "accepted") and mission_download(v, MF.FENCE) == []
 
 
 def test_second_count_mid_upload_restarts_and_a_dropped_upload_is_abandoned(vehicle):
