@@ -268,9 +268,9 @@ def test_mavsdk_mission_with_delay_camera_and_gimbal_items_then_goto_and_speed(s
         assert denied.value.result == ActionResult.COMMAND_DENIED
         assert any("off the flight plane" in x for x in texts[-5:]), texts
         a.land()
-        end = time.monotonic() + 30
+        end = time.monotonic() + 60
         while time.monotonic() < end and t.armed():
             time.sleep(0.1)
-        assert not t.armed()
+        assert not t.armed(), (t.position(), t.landed_state(), texts[-12:])   # (once in CI: still armed after 30 s)
     finally:
         m.destroy()
