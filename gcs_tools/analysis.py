@@ -300,16 +300,25 @@ def flown_controller(ap: Log) -> str | None:
     return ap.metadata.get("run", {}).get("controller")
 
 
-def obstacle_clearance(sim: Log) -> float | None:
-    """Closest approach of the true path's centre (``/sim/truth``, joined by straight lines) to any
-    exclusion shape of the scenario's fence (as the simulator's log recorded the scenario), in
-    metres, negative inside one; None when the scenario has no exclusion shape."""
+def fence_obstacles(sim: Log):
+    """The exclusion shapes of the scenario's fence as the simulator's log recorded the scenario
+    (``tandem_common.obstacles.Obstacles``), or None without a fence or with one it cannot read."""
     raw = sim.metadata.get("scenario_foreign", {}).get("fence")
     if raw is None:
         return None
     try:
         obstacles, _ = read_fence(json.loads(raw), "the simulator's log")
     except (ScenarioError, TypeError, json.JSONDecodeError):
+        return None
+    return obstacles
+
+
+def obstacle_clearance(sim: Log) -> float | None:
+    """Closest approach of the true path's centre (``/sim/truth``, joined by straight lines) to any
+    exclusion shape of the scenario's fence (as the simulator's log recorded the scenario), in
+    metres, negative inside one; None when the scenario has no exclusion shape."""
+    obstacles = fence_obstacles(sim)
+    if obstacles is None:
         return None
     return obstacles.clearance_m((r["x_m"], r["z_m"]) for r in sim.get("/sim/truth")
                                  if r.get("x_m") is not None and r.get("z_m") is not None)

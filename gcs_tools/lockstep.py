@@ -73,7 +73,7 @@ def _f32(v: float) -> float:
     return struct.unpack("<f", struct.pack("<f", float(v)))[0]
 
 
-def _wire_item(seq: int, it) -> MI.RawItem:
+def wire_item(seq: int, it) -> MI.RawItem:
     """A ground station's item as the vehicle decodes it from ``MISSION_ITEM_INT``
     (``gcs_tools.client.mission_upload`` sends it, ``autopilot.link.mission_proto`` decodes it)."""
     def to_int(v: float, scale: float) -> int:
@@ -108,7 +108,7 @@ def _ground_station_setup(vehicle, plan) -> dict:
         uploaded[word] = len(items)
         if not items:
             continue
-        v = vehicle.submit(C.SetList(kind, tuple(_wire_item(i, it) for i, it in enumerate(items))))
+        v = vehicle.submit(C.SetList(kind, tuple(wire_item(i, it) for i, it in enumerate(items))))
         if not v.accepted:
             raise LockstepError(f"the vehicle refused the {word}: {v.text}")
     return {"params_set": len(plan.params), "uploaded": uploaded}

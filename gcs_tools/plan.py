@@ -1,7 +1,7 @@
 """``tandem plan``: the autopilot's mission planner without flying.
 
 The scenario's mission and fence go the way ``tandem fly`` sends them (``scenario_plan``: MAVLink
-items in the global frame), are read back as the vehicle reads them (``commander.mission``:
+items in the global frame, rounded as ``MISSION_ITEM_INT`` carries them), are read back as the vehicle reads them (``commander.mission``:
 validated items in plane coordinates) and planned by the vehicle's own ``MissionPlan``
 (``planning/mission_plan.py``) from home on the ground, leg by leg, ``PLN_ITER`` iterations a
 leg (``--budget``), seed ``PLN_SEED`` (``--seed``). So this prints what the vehicle will fly.
@@ -23,17 +23,13 @@ from autopilot.planning.world import World
 from simulator import scenario as scn
 
 from . import scenario_plan as SP
+from .lockstep import wire_item
 
 SAMPLE_HZ = 50.0
 
 
 class PlanError(Exception):
     """A scenario that cannot be planned (exit code 2): a bad file, or a leg with no plan."""
-
-
-def _raws(items, frame_ref) -> list:
-    return [MI.RawItem(seq, it.frame, it.command, 0, 1, tuple(it.params), it.x, it.y, it.z)
-            for seq, it in enumerate(items)]
 
 
 def plan_scenario(scenario: str, budget: int | None = None, seed: int | None = None, sets=(), params=()) -> dict:
@@ -54,8 +50,8 @@ def plan_scenario(scenario: str, budget: int | None = None, seed: int | None = N
         raise PlanError(f"{sc.path}: {e}") from None
     frame = SP.frame_of(sc, gp.boot_params)
     try:
-        mission = MI.validate_list(MI.MISSION, _raws(gp.mission, frame), frame, p["NAV_XTRACK_TOL"])
-        fence = MI.validate_list(MI.FENCE, _raws(gp.lists[SP.FENCE], frame), frame, p["NAV_XTRACK_TOL"])
+        mission = MI.validate_list(MI.MISSION, [wire_item(k, it) for k, it in enumerate(gp.mission)], frame, p["NAV_XTRACK_TOL"])
+        fence = MI.validate_list(MI.FENCE, [wire_item(k, it) for k, it in enumerate(gp.lists[SP.FENCE])], frame, p["NAV_XTRACK_TOL"])
     except MI.ItemError as e:
         raise PlanError(f"{sc.path}: {e}") from None
     if not mission:

@@ -11,7 +11,6 @@ Time plots have their background shaded by flight mode and a line at each plant 
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -19,6 +18,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+
+from tandem_common.obstacles import Circle  # noqa: E402
 
 from . import analysis  # noqa: E402
 
@@ -31,25 +32,6 @@ def _shade(ax, legs, changes):
         ax.axvspan(leg["t_start_s"], leg["t_end_s"], color=_MODE_COLOURS.get(leg["mode"], "#fafafa"), zorder=0, lw=0)
     for c in changes:
         ax.axvline(c, color="k", ls="--", lw=0.8)
-
-
-def _obstacles(sim) -> list[dict]:
-    fence = sim.metadata.get("scenario_foreign", {}).get("fence")
-    if not fence:
-        return []
-    try:
-        return [c for c in json.loads(fence).get("circles", []) if not c.get("inclusion", False)]
-    except (json.JSONDecodeError, AttributeError):
-        return []
-
-
-def _polygons(sim) -> list[list]:
-    fence = sim.metadata.get("scenario_foreign", {}).get("fence")
-    try:
-        return [pg["vertices"] for pg in json.loads(fence).get("polygons", []) if not pg.get("inclusion", False)] \
-            if fence else []
-    except (json.JSONDecodeError, AttributeError, KeyError, TypeError):
-        return []
 
 
 def planned_legs(ap) -> list[list]:
@@ -81,10 +63,12 @@ def plot_run(run: analysis.Run, out_dir: str) -> list[str]:
     for i, leg in enumerate(planned_legs(ap)):
         ax.plot([p[0] for p in leg], [p[1] for p in leg], "C2", lw=2.5, alpha=0.5, zorder=2,
                 label="planned" if i == 0 else None)
-    for c in _obstacles(sim):
-        ax.add_patch(plt.Circle((c["x_m"], c["z_m"]), c["radius_m"], color="C3", alpha=0.3))
-    for v in _polygons(sim):
-        ax.add_patch(plt.Polygon(v, closed=True, color="C3", alpha=0.3))
+    obstacles = analysis.fence_obstacles(sim)
+    for shape in obstacles.shapes if obstacles else ():
+        if isinstance(shape, Circle):
+            ax.add_patch(plt.Circle((shape.x_m, shape.z_m), shape.radius_m, color="C3", alpha=0.3))
+        else:
+            ax.add_patch(plt.Polygon(shape.vertices, closed=True, color="C3", alpha=0.3))
     ax.axhline(0.0, color="saddlebrown", lw=2)
     ax.set(xlabel="x (m)", ylabel="z (m)", title=f"path, {title}", aspect="equal")
     ax.legend(loc="best")

@@ -34,9 +34,6 @@ from .world import Limits, World
 
 
 # -- the fence as the planner's world -------------------------------------------------------------
-FENCE_POLY_IN, FENCE_POLY_EX, FENCE_CIRCLE_IN, FENCE_CIRCLE_EX = 5001, 5002, 5003, 5004
-
-
 @dataclass(frozen=True)
 class FenceShapes:
     """The fence's shapes in plane coordinates: exclusion circles ``(x, z, r)`` and polygons
@@ -50,19 +47,20 @@ def fence_shapes(items) -> FenceShapes:
     """Group validated fence items (``commander.mission.Item``: consecutive polygon vertices with
     the same command form one polygon). More than one inclusion shape: the first is the boundary
     (a vehicle in the vertical plane has one flyable region)."""
+    from ..commander import mission as MI     # (here: commander imports this module)
     circles, polygons, inclusions = [], [], []
     i = 0
     while i < len(items):
         it = items[i]
         cmd = it.raw.command
-        if cmd in (FENCE_CIRCLE_EX, FENCE_CIRCLE_IN):
+        if cmd in (MI.FENCE_CIRCLE_EX, MI.FENCE_CIRCLE_IN):
             c = (it.x_m, it.z_m, it.raw.params[0])
-            (circles if cmd == FENCE_CIRCLE_EX else inclusions).append(c)
+            (circles if cmd == MI.FENCE_CIRCLE_EX else inclusions).append(c)
             i += 1
             continue
         n = int(it.raw.params[0])
         poly = tuple((v.x_m, v.z_m) for v in items[i:i + n])
-        (polygons if cmd == FENCE_POLY_EX else inclusions).append(poly)
+        (polygons if cmd == MI.FENCE_POLY_EX else inclusions).append(poly)
         i += n
     return FenceShapes(tuple(circles), tuple(polygons), inclusions[0] if inclusions else None)
 
