@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 
 from . import params as P
 from .commander.commander import LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
+from tandem_common.modes import MISSION
 from .control.interface import VehicleState
 from .control import registry
 from .estimation.ekf import EkfParams, PlanarEkf
@@ -34,7 +35,7 @@ from .messages import (Arm, Command, Event, EventKind, LandedState, SensorFrame,
                        VehicleStatus)
 
 
-GROUND_Z_M = 0.15   # below this, in take-off or landing, the vehicle counts as on the ground
+GROUND_Z_M = 0.15   # below this, in take-off, mission or landing, the vehicle counts as on the ground
 
 
 def ekf_params(store: P.ParamStore) -> EkfParams:
@@ -164,7 +165,8 @@ class Autopilot:
             if vs is None or ref is None:
                 left = right = self._safe_fraction(vs)
             else:
-                on_ground = vs.z_m < GROUND_Z_M and cmd.mode in (TAKEOFF, LAND)
+                # (a mission's take-off flies in MISSION: on the ground there, it waits for its leg)
+                on_ground = vs.z_m < GROUND_Z_M and cmd.mode in (TAKEOFF, LAND, MISSION)
                 # in LAND, once down, stay down: the estimate's noise across GROUND_Z_M after the
                 # touch-down must not let the laws adapt (or integrate) for a few ticks again
                 self._down_in_land = cmd.mode == LAND and (self._down_in_land or on_ground)
