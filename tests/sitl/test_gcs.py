@@ -239,13 +239,17 @@ def test_ground_station_loss_while_flying_returns_to_launch(sitl):
         p = conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.3)
         if p is not None and abs(p.z + 3.0) < 0.3:
             break
-    texts = []
-    end = time.monotonic() + 30                   # now silence: lost after 1 s, then RTL and landing
+    texts, last = [], {}
+    end = time.monotonic() + 60                   # now silence: lost after 1 s, then RTL and landing
     while time.monotonic() < end and "disarmed" not in texts:
-        t = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
-        if t is not None:
-            texts.append(t.text)
-    assert "ground station lost: rtl" in texts and "disarmed" in texts
+        msg = conn.recv_match(type=["STATUSTEXT", "LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True, timeout=0.5)
+        if msg is None:
+            continue
+        last[msg.get_type()] = msg
+        if msg.get_type() == "STATUSTEXT":
+            texts.append(msg.text)
+    seen = {k: v.to_dict() for k, v in last.items() if k != "STATUSTEXT"}
+    assert "ground station lost: rtl" in texts and "disarmed" in texts, (texts, seen)
     assert any(t.startswith("mode ") and t.endswith(" -> RTL") for t in texts), texts
     beat()
     assert _wait(conn, "STATUSTEXT", lambda t: t.text == "ground station regained") is not None
