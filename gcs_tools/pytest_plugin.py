@@ -21,7 +21,9 @@ what it last saw (value, mode, simulated time) and the run's log folder.
 
 Teardown stops the processes (SIGTERM, then SIGKILL for their whole process group) and closes the
 ports also when the test fails, a wait runs out, or the run is interrupted (Ctrl-C; SIGTERM is
-turned into the same interruption when nothing else handles it).
+turned into the same interruption when nothing else handles it). Should pytest itself be killed
+(SIGKILL), Linux sends ``tandem sitl`` SIGTERM as its parent dies (``PR_SET_PDEATHSIG``; the
+parent is the thread that started the vehicle: start vehicles from the test's own thread).
 
 Logs: each vehicle writes ``sim.mcap``, ``autopilot.mcap`` and ``tandem-sitl.log`` into a folder of
 its own, removed when its tests pass. A failed test names the folder in its report. It is in
@@ -131,6 +133,17 @@ class Seen:
 
 # -- the processes of one vehicle -------------------------------------------------------------
 
+def _term_with_parent() -> None:
+    """In the child, before exec (Linux): SIGTERM when the process that started it dies, even by
+    SIGKILL, so tandem sitl stops simulator and autopilot when pytest is killed outright."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+
 class SitlRun:
     """``tandem sitl`` for one vehicle: started, watched, stopped (process group and ports)."""
 
@@ -166,7 +179,7 @@ class SitlRun:
         # a session of its own: a Ctrl-C in the terminal reaches pytest only, whose teardown stops
         # the vehicle; killpg then reaches simulator and autopilot too
         self.proc = subprocess.Popen(cmd, stdout=self._out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                     env=env, start_new_session=True)
+                                     env=env, start_new_session=True, preexec_fn=_term_with_parent)
         _ACTIVE.append(self)
         end = time.monotonic() + ready_timeout_s
         while True:
