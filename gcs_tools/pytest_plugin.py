@@ -57,6 +57,14 @@ PREARM_CHECK = 0x10000000         # MAV_SYS_STATUS_PREARM_CHECK
 # what every wait listens to (the state is updated from every message, whatever the wait reads)
 TRACKED = ["HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "LOCAL_POSITION_NED", "ATTITUDE",
            "GLOBAL_POSITION_INT", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "SYSTEM_TIME"]
+# The vehicle streams telemetry on the wall clock (HEARTBEAT at 1 Hz ...), so at lockstep-max a
+# second of it spans many simulated seconds. The ground station asks for the state it waits on at
+# STATE_HZ (wall), and a wait whose simulated time has run out still reads until each of these
+# (or the message it waits for) has come once more, for at most GRACE_WALL_S: it fails on the
+# state at its deadline, not on a report from before it.
+STATE = ["HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "LOCAL_POSITION_NED", "MISSION_CURRENT"]
+STATE_HZ = 50.0
+GRACE_WALL_S = 3.0
 
 _ACTIVE: list["SitlRun"] = []     # the runs alive in this process (teardown, atexit, failure reports)
 
@@ -245,6 +253,7 @@ class GroundStation:
         self.client = client
         self.run = run
         self.seen = Seen()
+        self._heard: dict[str, int] = {}       # messages received, by type
         self.conn.message_hooks.append(self._hook)
 
     # the connection and what was heard
@@ -280,6 +289,14 @@ class GroundStation:
     def _hook(self, conn, msg) -> None:
         if msg.get_srcSystem() == self.client.target_system and msg.get_type() != "BAD_DATA":
             self.seen.see(msg)
+            self._heard[msg.get_type()] = self._heard.get(msg.get_type(), 0) + 1
+
+    def stream_state(self, rate_hz: float = STATE_HZ) -> None:
+        """Ask for the messages the waits read (``STATE``) at ``rate_hz`` (wall time)."""
+        from pymavlink.dialects.v20 import common as m
+        for kind in STATE:
+            self._checked(f"message interval of {kind}", self.client.set_interval(
+                getattr(m, f"MAVLINK_MSG_ID_{kind}"), rate_hz), True)
 
     def close(self) -> None:
         self.client.close()
@@ -400,21 +417,27 @@ class GroundStation:
                           + (f"; last texts {new}" if new else "") + self._logs())
 
     def wait_until(self, cond, what: str, timeout_s: float = 30.0, wall_timeout_s: float | None = None,
-                   types: list[str] | None = None):
+                   types: list[str] | None = None, fresh: list[str] | None = None):
         """Read until ``cond(seen)`` is true (``seen``: ``Seen``, updated from every message); fail
-        after ``timeout_s`` of simulated time, or ``wall_timeout_s`` of wall time (default
-        ``wall_guard_s(timeout_s)``), or when the vehicle's processes end. Returns ``seen``."""
+        after ``timeout_s`` of simulated time (and a fresh report of ``fresh``, default ``STATE``,
+        see GRACE_WALL_S), or ``wall_timeout_s`` of wall time (default ``wall_guard_s(timeout_s)``),
+        or when the vehicle's processes end. Returns ``seen``."""
         __tracebackhide__ = True
         wall = wall_guard_s(timeout_s) if wall_timeout_s is None else wall_timeout_s
+        fresh = STATE if fresh is None else fresh
         w0 = time.monotonic()
         t0 = self.seen.t_s
         n_texts = len(self.texts)
+        late = None                  # (wall time, messages heard) when the simulated time ran out
         while True:
             if cond(self.seen):
                 return self.seen
             if t0 is None:
                 t0 = self.seen.t_s
-            if t0 is not None and self.seen.t_s is not None and self.seen.t_s - t0 >= timeout_s:
+            if late is None and t0 is not None and self.seen.t_s is not None and self.seen.t_s - t0 >= timeout_s:
+                late = (time.monotonic(), dict(self._heard))
+            if late is not None and (time.monotonic() - late[0] > GRACE_WALL_S or all(
+                    self._heard.get(k, 0) > late[1].get(k, 0) for k in fresh)):
                 self._fail(what, f"not within {timeout_s:g} s of simulated time", t0, w0, n_texts)
             if time.monotonic() - w0 > wall:
                 self._fail(what, f"not within the wall-time guard of {wall:g} s", t0, w0, n_texts)
@@ -440,7 +463,7 @@ class GroundStation:
         self.conn.message_hooks.append(hook)
         try:
             self.wait_until(take, f"a {kind}" + (" that meets the condition" if cond else ""), timeout_s,
-                            wall_timeout_s, types=[kind] + [t for t in TRACKED if t != kind])
+                            wall_timeout_s, types=[kind] + [t for t in TRACKED if t != kind], fresh=[kind])
         except TandemError:
             if missing_ok:
                 return None
@@ -449,7 +472,8 @@ class GroundStation:
             self.conn.message_hooks.remove(hook)
         return got[0]
 
-    def wait_text(self, text: str, timeout_s: float = 30.0, since: int | None = None) -> str:
+    def wait_text(self, text: str, timeout_s: float = 30.0, since: int | None = None,
+                  wall_timeout_s: float | None = None) -> str:
         """The first STATUSTEXT containing ``text`` heard after index ``since`` of ``texts``
         (default: from now on)."""
         __tracebackhide__ = True
@@ -459,7 +483,7 @@ class GroundStation:
         def cond(seen):
             found[:] = [t for t in self.texts[start:] if text in t][:1]
             return bool(found)
-        self.wait_until(cond, f"a STATUSTEXT containing {text!r}", timeout_s)
+        self.wait_until(cond, f"a STATUSTEXT containing {text!r}", timeout_s, wall_timeout_s)
         return found[0]
 
     def wait_sim_s(self, dt_s: float) -> float:
@@ -471,7 +495,7 @@ class GroundStation:
             if t0[0] is None:
                 t0[0] = seen.t_s
             return seen.t_s is not None and t0[0] is not None and seen.t_s - t0[0] >= dt_s
-        self.wait_until(cond, f"{dt_s:g} s of simulated time to pass", dt_s + 5.0)
+        self.wait_until(cond, f"{dt_s:g} s of simulated time to pass", dt_s + 5.0, fresh=[])
         return self.seen.t_s
 
     def wait_altitude(self, alt_m: float, tol_m: float = 0.3, timeout_s: float = 30.0) -> float:
@@ -543,9 +567,10 @@ _PENDING: dict = {}       # run -> its ground-station connection, opened before 
 
 def start(scenario: str = "ground", seed: int = 0, params: dict | None = None, lockstep: str = "max",
           speed: float = 1.0, upload: bool = True, connect: bool = True, gcs_heartbeat: bool = True,
-          log_dir: Path | str = "tandem-run"):
+          log_dir: Path | str = "tandem-run", state_hz: float | None = STATE_HZ):
     """Start one vehicle; a ``GroundStation`` (``connect``), else its ``SitlRun`` (the ground-station
-    port, ``.gcs_port``, is then left for another ground station to bind). The caller stops it
+    port, ``.gcs_port``, is then left for another ground station to bind); ``state_hz``: the rate
+    asked for the messages the waits read (None: the vehicle's own rates). The caller stops it
     with ``stop``. Raises TandemError, with the processes stopped, when it cannot start."""
     run = SitlRun(scenario, seed, Path(log_dir), lockstep, speed, upload)
     gs = None
@@ -556,6 +581,8 @@ def start(scenario: str = "ground", seed: int = 0, params: dict | None = None, l
             _PENDING[run] = conn
             run.start(local_port(conn))
             gs = _connect(run, gcs_heartbeat)
+            if state_hz:
+                gs.stream_state(state_hz)
             for name, value in (params or {}).items():
                 gs.param_set(name, value)
             return gs
@@ -629,12 +656,13 @@ class _Factory:
         self.started: list = []
 
     def __call__(self, scenario: str = "ground", seed: int = 0, params: dict | None = None, lockstep: str = "max",
-                 speed: float = 1.0, upload: bool = True, connect: bool = True, gcs_heartbeat: bool = True):
+                 speed: float = 1.0, upload: bool = True, connect: bool = True, gcs_heartbeat: bool = True,
+                 state_hz: float | None = STATE_HZ):
         n = len(self.started) + 1
         d = self.root / self.name / f"{Path(str(scenario)).stem}-s{seed}-{n}"
         if d.exists():
             shutil.rmtree(d)
-        got = start(scenario, seed, params, lockstep, speed, upload, connect, gcs_heartbeat, d)
+        got = start(scenario, seed, params, lockstep, speed, upload, connect, gcs_heartbeat, d, state_hz)
         self.started.append(got)
         return got
 
@@ -673,7 +701,7 @@ def _name(node) -> str:
 @pytest.fixture
 def tandem_sitl(request, tmp_path_factory):
     """Factory: ``tandem_sitl(scenario, seed, params, lockstep, speed, upload, connect,
-    gcs_heartbeat)`` starts a vehicle for this test and returns its ``GroundStation`` (or its
+    gcs_heartbeat, state_hz)`` starts a vehicle for this test and returns its ``GroundStation`` (or its
     ``SitlRun`` with ``connect=False``); all are stopped at the test's end."""
     f = _Factory(request, _root(request, tmp_path_factory), _name(request.node))
     try:

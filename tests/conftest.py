@@ -1,11 +1,12 @@
 """The test tiers, and the shared fixture: a running `tandem sitl` with a ground-station port of its own.
 
+The SITL fixtures come from the tandem pytest plugin (gcs_tools/pytest_plugin.py, loaded through
+its pytest11 entry point): ``tandem_vehicle``, ``tandem_sitl``, ``tandem_sitl_module``.
+
 Every test is marked by its folder: ``tests/closed_loop`` -> ``closed_loop``, ``tests/sitl`` ->
 ``sitl``; ``tests/unit`` carries no mark. ``pytest -m "not sitl"`` runs the quick tiers.
 """
 import socket
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -29,16 +30,10 @@ def free_udp_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def sitl_process(tmp_path_factory):
-    """(process, port): tandem sitl ground --lockstep-max sending to 127.0.0.1:port."""
-    port = free_udp_port()
-    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "ground", "--lockstep-max",
-                          "--gcs", f"127.0.0.1:{port}", "--sim-port", "0", "--vehicle-port", "0",
-                          "--out", str(tmp_path_factory.mktemp("sitl"))],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = p.stdout.readline()
-    assert "ready" in line, line + p.stderr.read()
-    yield p, port
-    p.terminate()
-    out, err = p.communicate(timeout=30)
-    assert p.returncode == 0 and "stopped" in out, err
+def sitl_process(tandem_sitl_module):
+    """(process, port): tandem sitl ground --lockstep-max sending to 127.0.0.1:port, for a ground
+    station of the test's own (MAVSDK, MAVProxy, pymavlink) to bind. The tandem pytest plugin's
+    (gcs_tools/pytest_plugin.py): it stops the processes, and fails the module's teardown if
+    tandem sitl did not exit cleanly."""
+    run = tandem_sitl_module("ground", connect=False)
+    yield run.proc, run.gcs_port
