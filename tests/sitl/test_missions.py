@@ -1,5 +1,6 @@
 """Missions, fences and rally points over real UDP: upload, download, refusals, a lossy link,
-pymavlink's mavwp, and flying a mission to completion."""
+pymavlink's mavwp, and flying a mission to completion (the tandem plugin's vehicle: its waits
+count simulated time)."""
 import math
 import os
 import time
@@ -44,11 +45,10 @@ MISSION = [(3, 22, 0, 0, 0.0, 0.0, 4.0),        # take off to 4 m
 
 
 @pytest.fixture(scope="module")
-def vehicle(sitl_process):
-    _, port = sitl_process
-    v = Vehicle(f"udpin:127.0.0.1:{port}", 10.0)
-    yield v, port
-    v.close()
+def vehicle(tandem_sitl_module):
+    """(the client, its ground station): the tandem plugin's vehicle, whose waits count simulated time."""
+    gs = tandem_sitl_module("ground", gcs_heartbeat=False)
+    yield gs.client, gs
 
 
 def test_upload_download_compare_item_by_item(vehicle, tmp_path):
@@ -159,25 +159,13 @@ def test_pymavlink_mavwp_file_and_a_plain_upload_loop(vehicle, tmp_path):
 
 
 def test_fly_the_mission_to_completion(vehicle, tmp_path):
-    v, _ = vehicle
-    items = MF.load(wpl(tmp_path / "f.waypoints", MISSION))[MF.MISSION]
-    assert mission_upload(v, items)[0] == 0
-    v.param_set("COM_DISARM_PRFLT", -1)                          # lockstep-max: simulated time runs fast
-    res = v.arm()
-    assert res[0] == 0, res
-    res = v.set_mode("MISSION")
-    assert res[0] == 0, res
-    reached, disarmed = set(), False
-    end = time.monotonic() + 60
-    while time.monotonic() < end and not disarmed:
-        msg = v.recv(["MISSION_ITEM_REACHED", "HEARTBEAT"], 1.0)
-        if msg is None:
-            continue
-        if msg.get_type() == "MISSION_ITEM_REACHED":
-            reached.add(msg.seq)
-        elif not msg.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED and reached:
-            disarmed = True
-    assert reached == set(range(len(MISSION))) and disarmed
+    v, gs = vehicle
+    gs.upload_mission(MF.load(wpl(tmp_path / "f.waypoints", MISSION))[MF.MISSION])
+    gs.param_set("COM_DISARM_PRFLT", -1)                         # lockstep-max: simulated time runs fast
+    gs.arm()
+    gs.set_mode("MISSION")
+    reached = gs.wait_mission_complete(timeout_s=180, disarmed=True)
+    assert sorted(reached) == list(range(len(MISSION)))
     assert any("mission item 4 reached" in t for t in v.texts) or 4 in reached
 
 
@@ -185,42 +173,26 @@ def test_pause_continue_change_speed_and_flight_termination(vehicle, tmp_path):
     """DO_PAUSE_CONTINUE holds where the vehicle is and resumes the current item; DO_CHANGE_SPEED
     is taken; DO_FLIGHTTERMINATION cuts the rotors in flight (this test runs last: it drops the
     vehicle)."""
-    v, _ = vehicle
+    v, gs = vehicle
     rows = [(3, 22, 0, 0, 0.0, 0.0, 3.0), (3, 16, 0, 0.5, 14.0, 0.0, 3.0), (3, 21, 0, 0, 14.0, 0.0, 0.0)]
-    assert mission_upload(v, MF.load(wpl(tmp_path / "p.waypoints", rows))[MF.MISSION])[0] == 0
-    v.param_set("COM_DISARM_PRFLT", -1)
-    assert v.command(m.MAV_CMD_DO_CHANGE_SPEED, 1, 20.0)[0] == m.MAV_RESULT_DENIED            # outside [0.1, 10]
-    assert v.arm()[0] == 0 and v.start()[0] == 0
-
-    def north():
-        msg = v.recv(["LOCAL_POSITION_NED"], 2.0)
-        return msg.x if msg is not None else math.nan
-
-    end = time.monotonic() + 30
-    while time.monotonic() < end and not (2.0 < north() < 8.0):   # on its way to the waypoint
-        pass
-    assert v.command(m.MAV_CMD_DO_PAUSE_CONTINUE, 0)[0] == m.MAV_RESULT_ACCEPTED
-    time.sleep(0.3)                                                # several simulated seconds
-    x0 = north()
-    time.sleep(0.5)
-    assert abs(north() - x0) < 0.5 and x0 < 12.0                   # holding, short of the waypoint
-    hb = v.recv(["HEARTBEAT"], 3.0)
+    gs.upload_mission(MF.load(wpl(tmp_path / "p.waypoints", rows))[MF.MISSION])
+    gs.param_set("COM_DISARM_PRFLT", -1)
+    assert gs.command(m.MAV_CMD_DO_CHANGE_SPEED, 1, 20.0)[0] == m.MAV_RESULT_DENIED            # outside [0.1, 10]
+    gs.arm()
+    gs.start_mission()
+    gs.wait_until(lambda s: s.north_m is not None and 2.0 < s.north_m < 8.0, "on its way to the waypoint",
+                  timeout_s=60)
+    assert gs.command(m.MAV_CMD_DO_PAUSE_CONTINUE, 0)[0] == m.MAV_RESULT_ACCEPTED
+    gs.wait_sim_s(3.0)                                             # braking
+    x0 = gs.seen.north_m
+    gs.wait_sim_s(5.0)
+    assert abs(gs.seen.north_m - x0) < 0.5 and x0 < 12.0           # holding, short of the waypoint
+    hb = gs.wait_message("HEARTBEAT")
     assert ((hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF) == (4, 3)   # PX4 AUTO.LOITER
-    assert v.command(m.MAV_CMD_DO_PAUSE_CONTINUE, 1)[0] == m.MAV_RESULT_ACCEPTED
-    assert v.command(m.MAV_CMD_DO_CHANGE_SPEED, 1, 3.0)[0] == m.MAV_RESULT_ACCEPTED
-    reached = set()
-    end = time.monotonic() + 30
-    while time.monotonic() < end and 1 not in reached:
-        msg = v.recv(["MISSION_ITEM_REACHED"], 1.0)
-        if msg is not None:
-            reached.add(msg.seq)
-    assert 1 in reached and abs(north() - 14.0) < 1.0
-    assert v.command(m.MAV_CMD_DO_FLIGHTTERMINATION, 1)[0] == m.MAV_RESULT_ACCEPTED
-    hb = None
-    end = time.monotonic() + 5
-    while time.monotonic() < end:
-        hb = v.recv(["HEARTBEAT"], 1.0)
-        if hb is not None and not hb.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED:
-            break
-    assert hb is not None and not hb.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED
+    assert gs.command(m.MAV_CMD_DO_PAUSE_CONTINUE, 1)[0] == m.MAV_RESULT_ACCEPTED
+    assert gs.command(m.MAV_CMD_DO_CHANGE_SPEED, 1, 3.0)[0] == m.MAV_RESULT_ACCEPTED
+    gs.wait_until(lambda s: 1 in s.reached, "mission item 1 reached", timeout_s=60)
+    assert abs(gs.wait_message("LOCAL_POSITION_NED").x - 14.0) < 1.0
+    assert gs.command(m.MAV_CMD_DO_FLIGHTTERMINATION, 1)[0] == m.MAV_RESULT_ACCEPTED
+    gs.wait_until(lambda s: not s.armed, "disarmed by the termination", timeout_s=10)
     assert any("flight termination" in t for t in v.texts)
