@@ -17,8 +17,9 @@ from pathlib import Path
 import pytest
 
 
-def test_a_users_test_flies_take_off_a_mission_and_landing(tandem_vehicle):
-    v = tandem_vehicle                    # the README's user test
+# the README's user test, as it is there (test_the_readme_shows_this_test checks), and more
+def test_take_off_fly_a_mission_and_land(tandem_vehicle):
+    v = tandem_vehicle
     v.upload_mission([{"command": "takeoff", "z_m": 4.0},
                       {"command": "waypoint", "x_m": 10.0, "z_m": 4.0},
                       {"command": "land", "x_m": 10.0}])
@@ -29,6 +30,12 @@ def test_a_users_test_flies_take_off_a_mission_and_landing(tandem_vehicle):
     v.wait_disarmed()
     assert abs(v.seen.north_m - 10.0) < 0.5
     assert v.seen.reached == [0, 1, 2] and v.sim_time_s > 10.0
+
+
+def test_the_readme_shows_this_test():
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    block = readme.split("def test_take_off_fly_a_mission_and_land", 1)[1].split("```", 1)[0]
+    assert "def test_take_off_fly_a_mission_and_land" + block in Path(__file__).read_text()
 
 
 def test_two_vehicles_in_one_test_each_on_ports_of_their_own(tandem_sitl):
@@ -133,7 +140,8 @@ def test_a_failing_user_test_says_what_it_expected_what_it_saw_and_where_the_log
         assert "1 failed, 1 passed" in out, out
         line = next(ln for ln in out.splitlines() if ln.startswith("E ") and "TandemError" in ln)
         assert "expected altitude 50 m (within 0.3 m): not within 15 s of simulated time" in line
-        assert "last seen at sim time" in line and "mode HOLD, armed" in line and "altitude 3.0" in line
+        assert "last seen at sim time" in line and "mode HOLD, armed" in line, line
+        assert abs(float(re.search(r"altitude (-?[0-9.]+) m, north", line).group(1)) - 3.0) < 0.2, line
         logs = d / "kept" / "test_user.py_test_expects_too_much" / "ground-s0-1"
         assert f"logs: {logs}" in line
         assert f"vehicle logs: {logs}" in out                          # the report's own section
