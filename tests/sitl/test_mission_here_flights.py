@@ -2,7 +2,8 @@
 mean "where the vehicle is when the item starts"; in a waypoint they are refused, and why.
 
 A WPL 110 file flown over real UDP: take off and land where the vehicle is, at home and away
-from it (the validation on its own is in unit/test_mission_here.py)."""
+from it (the validation on its own is in unit/test_mission_here.py). The vehicle and the waits are
+the tandem pytest plugin's."""
 import math
 import os
 import time
@@ -13,7 +14,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
 from gcs_tools import missionfile as MF  # noqa: E402
-from gcs_tools.client import Vehicle, mission_download, mission_upload  # noqa: E402
+from gcs_tools.client import mission_download, mission_upload  # noqa: E402
 from tandem_common.geo import PlaneFrame  # noqa: E402
 
 HOME_LAT, HOME_LON, HOME_ALT = 47.397742, 8.545594, 488.0
@@ -38,42 +39,38 @@ def wpl(path, rows):
 
 
 @pytest.fixture(scope="module")
-def vehicle(sitl_process):
-    _, port = sitl_process
-    v = Vehicle(f"udpin:127.0.0.1:{port}", 10.0)
-    yield v
-    v.close()
+def ground(tandem_sitl_module):
+    """The tandem plugin's vehicle: a ground station (it beats while it reads) whose waits count
+    simulated time."""
+    return tandem_sitl_module("ground")
 
 
-def _fly(v, n_items, timeout_s=60.0):
-    """Arm, start the mission, follow it until disarmed; (items reached, [(x north, z up)])."""
-    v.param_set("COM_DISARM_PRFLT", -1)                  # lockstep-max: simulated time runs fast
-    assert v.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20000)[0] == 0   # 50 Hz
-    assert v.arm()[0] == 0
-    assert v.set_mode("MISSION")[0] == 0
-    reached, track, armed_seen = set(), [], False
-    end, beat = time.monotonic() + timeout_s, 0.0
-    while time.monotonic() < end:
-        if time.monotonic() - beat > 0.5:          # a ground station's heartbeat, or the vehicle returns (GCS loss)
-            beat = time.monotonic()
-            v.conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
-        msg = v.recv(["MISSION_ITEM_REACHED", "HEARTBEAT", "LOCAL_POSITION_NED"], 0.5)
-        if msg is None:
-            continue
-        kind = msg.get_type()
-        if kind == "MISSION_ITEM_REACHED":
-            reached.add(msg.seq)
-        elif kind == "LOCAL_POSITION_NED":
+@pytest.fixture(scope="module")
+def vehicle(ground):
+    return ground.client
+
+
+def _fly(gs, n_items, timeout_s=180.0):
+    """Arm, start the mission, follow it until disarmed (simulated time); (items reached, [(x north, z up)])."""
+    gs.param_set("COM_DISARM_PRFLT", -1)                 # lockstep-max: simulated time runs fast
+    assert gs.command(m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20000)[0] == 0   # 50 Hz
+    track = []
+
+    def follow(conn, msg):
+        if msg.get_type() == "LOCAL_POSITION_NED":
             track.append((msg.x, -msg.z))
-        elif msg.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED:
-            armed_seen = True
-        elif armed_seen and len(reached) == n_items:
-            break
-    assert reached == set(range(n_items)), (reached, v.texts[-5:])
+    gs.conn.message_hooks.append(follow)
+    try:
+        gs.arm()
+        gs.start_mission()
+        reached = gs.wait_mission_complete(timeout_s=timeout_s, disarmed=True)
+    finally:
+        gs.conn.message_hooks.remove(follow)
+    assert sorted(reached) == list(range(n_items)), (reached, gs.texts[-5:])
     return reached, track
 
 
-def test_wpl_file_with_takeoff_and_land_at_zero_flies_from_and_to_where_the_vehicle_is(vehicle, tmp_path):
+def test_wpl_file_with_takeoff_and_land_at_zero_flies_from_and_to_where_the_vehicle_is(vehicle, ground, tmp_path):
     v = vehicle
     # take off here to 4 m, 6 m ahead at 4 m, loiter here 5 s at 5 m (long enough for the track, sampled
     # at 50 Hz of wall time while lockstep runs some 20 times faster, to see it), land here
@@ -87,7 +84,7 @@ def test_wpl_file_with_takeoff_and_land_at_zero_flies_from_and_to_where_the_vehi
     back = mission_download(v)                               # kept as sent: 0/0, not a computed place
     assert [(b.command, b.x, b.y) for b in back if b.command != 16] == [(22, 0.0, 0.0), (19, 0.0, 0.0),
                                                                         (21, 0.0, 0.0)]
-    _, track = _fly(v, len(rows))
+    _, track = _fly(ground, len(rows))
     first_leg = next(i for i, (x, z) in enumerate(track) if x > 1.0)       # towards the waypoint
     climb = [x for x, z in track[:first_leg] if 0.3 < z < 3.5]              # below the take-off altitude, 4 m
     assert climb and max(abs(x) for x in climb) < 0.3, track[:first_leg]    # took off straight up where it stood
@@ -109,7 +106,7 @@ def test_wpl_file_with_takeoff_and_land_at_zero_flies_from_and_to_where_the_vehi
             break
         it = nan_items[msg.seq]
         conn.mav.mission_item_send(1, 1, msg.seq, it.frame, it.command, 0, 1, *it.params, it.x, it.y, it.z, 0)
-    _, track = _fly(v, len(nan_items))
+    _, track = _fly(ground, len(nan_items))
     assert max(z for x, z in track) > 2.5
     x0 = track[0][0]                                               # where it stood: 6 m ahead of home
     assert abs(x0 - 6.0) < 1.0
