@@ -196,8 +196,8 @@ class SitlRun:
             if line is not None:
                 self.vehicle_addr = line.split("answers on udp ", 1)[1].split(";")[0].strip()
                 return
-            if self.proc.poll() is not None or time.monotonic() > end:
-                why = (f"exited with code {self.proc.returncode}" if self.proc.poll() is not None
+            if not self.alive() or time.monotonic() > end:
+                why = (f"exited with code {self.proc.wait()}" if not self.alive()
                        else f"was not ready within {ready_timeout_s:g} s of wall time")
                 tail = "\n".join(text.strip().splitlines()[-10:])
                 raise TandemError(f"tandem_sitl(scenario={self.scenario!r}, seed={self.seed}): tandem sitl {why}; "
@@ -211,7 +211,17 @@ class SitlRun:
             return ""
 
     def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
+        """Whether tandem sitl runs. Its exit is not collected here (``os.waitid`` with
+        ``WNOWAIT``): until ``stop`` reaps it, its process id, the group's id, cannot be reused."""
+        p = self.proc
+        if p is None or p.returncode is not None:
+            return False
+        if not hasattr(os, "waitid"):
+            return p.poll() is None
+        try:
+            return os.waitid(os.P_PID, p.pid, os.WEXITED | os.WNOWAIT | os.WNOHANG) is None
+        except ChildProcessError:
+            return p.poll() is None
 
     def stop(self) -> None:
         """SIGTERM to tandem sitl (it stops both processes and closes their ports), SIGKILL for the
@@ -220,19 +230,17 @@ class SitlRun:
         if p is None:
             return
         try:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(STOP_TIMEOUT_S)
-                except subprocess.TimeoutExpired:
-                    pass
+            if self.alive():
+                os.kill(p.pid, signal.SIGTERM)         # (not Popen.send_signal: it would collect the exit)
+                end = time.monotonic() + STOP_TIMEOUT_S
+                while self.alive() and time.monotonic() < end:
+                    time.sleep(0.05)
         finally:
             try:
                 os.killpg(p.pid, signal.SIGKILL)       # whatever is left of simulator and autopilot
             except (ProcessLookupError, PermissionError):
                 pass
-            if p.poll() is None:
-                p.wait()
+            p.wait()                                    # (collected only now: see alive)
             if self.returncode is None:
                 self.returncode = p.returncode
             if self._out is not None:
@@ -295,65 +303,79 @@ class GroundStation:
         """Ask for the messages the waits read (``STATE``) at ``rate_hz`` (wall time)."""
         from pymavlink.dialects.v20 import common as m
         for kind in STATE:
-            self._checked(f"message interval of {kind}", self.client.set_interval(
-                getattr(m, f"MAVLINK_MSG_ID_{kind}"), rate_hz), True)
+            mid = getattr(m, f"MAVLINK_MSG_ID_{kind}")
+            self._checked(f"message interval of {kind}", lambda: self.client.set_interval(mid, rate_hz), True)
 
     def close(self) -> None:
         self.client.close()
 
     # verbs
-    def _checked(self, what: str, answer, check: bool):
+    def _call(self, what: str, fn):
+        """``fn()``, its ClientError (no answer, a bad name) as a TandemError saying what was asked."""
         __tracebackhide__ = True
+        from .client import ClientError
+        n = len(self.texts)
+        try:
+            return fn()
+        except ClientError as e:
+            said = self.texts[n:][-3:]
+            raise TandemError(f"{what}: {e}" + (f"; the vehicle said {said}" if said else "")
+                              + f" (last seen at {self.seen.describe()}){self._logs()}") from None
+
+    def _checked(self, what: str, fn, check: bool):
+        __tracebackhide__ = True
+        answer = self._call(what, fn)
         result, words = answer
         if check and result != 0:
-            raise TandemError(f"{what}: the vehicle refused: {words} ({self.seen.describe()}){self._logs()}")
+            raise TandemError(f"{what}: the vehicle refused: {words} (last seen at {self.seen.describe()}){self._logs()}")
         return answer
 
     def command(self, command: int, *params: float, check: bool = False, **kw) -> tuple[int, str]:
         """COMMAND_LONG (with retries); (result, in words)."""
         __tracebackhide__ = True
-        return self._checked(f"command {command}", self.client.command(command, *params, **kw), check)
+        return self._checked(f"command {command}", lambda: self.client.command(command, *params, **kw), check)
 
     def arm(self, force: bool = False, check: bool = True, ready_timeout_s: float = 30.0):
         """Wait (simulated time) until SYS_STATUS says the pre-arm checks pass, then arm."""
         __tracebackhide__ = True
         if not force:
             self.wait_until(lambda s: s.ready, "the pre-arm checks to pass (SYS_STATUS)", ready_timeout_s)
-        return self._checked("arm", self.client.arm(force), check)
+        return self._checked("arm", lambda: self.client.arm(force), check)
 
     def disarm(self, force: bool = False, check: bool = True):
         __tracebackhide__ = True
-        return self._checked("disarm", self.client.disarm(force), check)
+        return self._checked("disarm", lambda: self.client.disarm(force), check)
 
     def takeoff(self, alt_m: float, check: bool = True):
         __tracebackhide__ = True
-        return self._checked(f"takeoff({alt_m:g})", self.client.takeoff(alt_m), check)
+        return self._checked(f"takeoff({alt_m:g})", lambda: self.client.takeoff(alt_m), check)
 
     def land(self, check: bool = True):
         __tracebackhide__ = True
-        return self._checked("land", self.client.land(), check)
+        return self._checked("land", self.client.land, check)
 
     def rtl(self, check: bool = True):
         __tracebackhide__ = True
-        return self._checked("rtl", self.client.rtl(), check)
+        return self._checked("rtl", self.client.rtl, check)
 
     def set_mode(self, name: str, check: bool = True):
         __tracebackhide__ = True
-        return self._checked(f"set_mode({name!r})", self.client.set_mode(name), check)
+        return self._checked(f"set_mode({name!r})", lambda: self.client.set_mode(name), check)
 
     def start_mission(self, check: bool = True):
         __tracebackhide__ = True
         self.seen.reached.clear()
         self.seen.mission_state = "?"
-        return self._checked("start_mission", self.client.start(), check)
+        return self._checked("start_mission", self.client.start, check)
 
     def param_get(self, name: str) -> float:
-        return self.client.param_get(name)
+        __tracebackhide__ = True
+        return self._call(f"param_get({name.upper()})", lambda: self.client.param_get(name))
 
     def param_set(self, name: str, value: float, check: bool = True) -> tuple[bool, float, str]:
         """(accepted, value in force, why not)."""
         __tracebackhide__ = True
-        ok, now, why = self.client.param_set(name, value)
+        ok, now, why = self._call(f"param_set({name.upper()}, {value:g})", lambda: self.client.param_set(name, value))
         if check and not ok:
             raise TandemError(f"param_set({name.upper()}, {value:g}): refused: {why} (in force: {now:g}){self._logs()}")
         return ok, now, why
@@ -368,17 +390,18 @@ class GroundStation:
         if mission_type == 0:
             self.seen.reached.clear()
             self.seen.mission_state = "?"
-        return self._checked(f"upload_mission ({len(items)} items)", mission_upload(self.client, items, mission_type),
-                             check)
+        return self._checked(f"upload_mission ({len(items)} items)",
+                             lambda: mission_upload(self.client, items, mission_type), check)
 
     def download_mission(self, mission_type: int = 0) -> list:
+        __tracebackhide__ = True
         from .client import mission_download
-        return mission_download(self.client, mission_type)
+        return self._call("download_mission", lambda: mission_download(self.client, mission_type))
 
     def clear_mission(self, mission_type: int = 0, check: bool = True) -> tuple[int, str]:
         __tracebackhide__ = True
         from .client import mission_clear
-        return self._checked("clear_mission", mission_clear(self.client, mission_type), check)
+        return self._checked("clear_mission", lambda: mission_clear(self.client, mission_type), check)
 
     def _items(self, mission, mission_type: int) -> list:
         from . import missionfile as MF
@@ -442,8 +465,8 @@ class GroundStation:
             if time.monotonic() - w0 > wall:
                 self._fail(what, f"not within the wall-time guard of {wall:g} s", t0, w0, n_texts)
             if self.run is not None and not self.run.alive():
-                self._fail(what, f"the vehicle's processes ended (tandem sitl exit code {self.run.proc.returncode})",
-                           t0, w0, n_texts)
+                self._fail(what, "the vehicle's processes ended (tandem sitl exited; its output: "
+                           f"{self.run.out_path})", t0, w0, n_texts)
             self.client.recv(types or TRACKED, 0.2)
 
     def wait_message(self, kind: str, cond=None, timeout_s: float = 10.0, missing_ok: bool = False,

@@ -38,15 +38,28 @@ def test_the_readme_shows_this_test():
     assert "def test_take_off_fly_a_mission_and_land" + block in Path(__file__).read_text()
 
 
-def test_two_vehicles_in_one_test_each_on_ports_of_their_own(tandem_sitl):
+def test_two_vehicles_in_one_test_each_on_ports_of_their_own_and_bad_input_answered(tandem_sitl):
     a, b = tandem_sitl(seed=0), tandem_sitl(seed=1)
     assert a.run.gcs_port != b.run.gcs_port and a.run.vehicle_addr != b.run.vehicle_addr
     a.arm()
     a.takeoff(2.0)
     a.wait_altitude(2.0, timeout_s=30)
     assert not b.seen.armed and b.wait_mode("STANDBY", timeout_s=5) == "STANDBY"   # b did not hear a's commands
-    with pytest.raises(AssertionError, match="unknown mode"):
+    with pytest.raises(AssertionError, match="wait_mode.'SPORT'.: unknown mode"):
         a.wait_mode("SPORT")
+    with pytest.raises(AssertionError, match="set_mode.'SPORT'.: mode 'SPORT': unknown"):
+        b.set_mode("SPORT")
+    with pytest.raises(AssertionError, match=r"upload_mission: key 'mission.items\[0\].command' = 'fly'"):
+        b.upload_mission([{"command": "fly", "z_m": 3.0}])
+    with pytest.raises(AssertionError, match="param_set.NO_SUCH_PARAM, 1.: .*no parameter 'NO_SUCH_PARAM'"):
+        b.param_set("no_such_param", 1.0)
+    with pytest.raises(AssertionError, match="land: the vehicle refused: .*not flying"):
+        b.land()
+    assert b.land(check=False)[0] != 0
+    with pytest.raises(AssertionError, match=r"tandem_sitl\(scenario='nope', seed=0\): tandem sitl exited with code 2"):
+        tandem_sitl("nope")
+    with pytest.raises(AssertionError, match="lockstep='fast': must be one of 'max', 'realtime'"):
+        tandem_sitl(lockstep="fast")
 
 
 # -- user test files run by pytest in a subprocess -----------------------------------------
