@@ -9,14 +9,14 @@ Fixtures:
   it goes), as a connected ``GroundStation``. ``@pytest.mark.tandem(scenario=..., seed=...,
   params={...}, ...)`` on the test changes what it starts (the arguments of ``tandem_sitl``).
 - ``tandem_sitl``: the factory, ``tandem_sitl(scenario="ground", seed=0, params=None,
-  lockstep="max", speed=1.0, upload=True, connect=True, gcs_heartbeat=True)``; call it more than
-  once for several vehicles. ``tandem_sitl_module``: the same, shared by a module's tests.
+  lockstep="max", speed=1.0, upload=True, connect=True, gcs_heartbeat=True, state_hz=50.0)``;
+  call it more than once for several vehicles. ``tandem_sitl_module``: the same, shared by a module's tests.
 
 Each vehicle is ``tandem sitl`` on ports of its own (the ground-station port is bound before the
 processes start, the simulator's and the vehicle's are the free ports the system gives), so tests
 in parallel (pytest-xdist) do not clash. Waits count SIMULATED time, the vehicle's
 ``time_boot_ms``, with a wall-time guard against a hang: a loaded machine makes them slower, not
-wrong. A wait that runs out fails (``TandemError``, an ``AssertionError``) with what it expected,
+wrong (the vehicle streams on the wall clock: see STATE and GRACE_WALL_S). A wait that runs out fails (``TandemError``, an ``AssertionError``) with what it expected,
 what it last saw (value, mode, simulated time) and the run's log folder.
 
 Teardown stops the processes (SIGTERM, then SIGKILL for their whole process group) and closes the
