@@ -301,9 +301,9 @@ class GroundStation:
 
     def stream_state(self, rate_hz: float = STATE_HZ) -> None:
         """Ask for the messages the waits read (``STATE``) at ``rate_hz`` (wall time)."""
-        from pymavlink.dialects.v20 import common as m
+        from . import client          # (its dialect: pymavlink is the client's to import)
         for kind in STATE:
-            mid = getattr(m, f"MAVLINK_MSG_ID_{kind}")
+            mid = getattr(client.m, f"MAVLINK_MSG_ID_{kind}")
             self._checked(f"message interval of {kind}", lambda: self.client.set_interval(mid, rate_hz), True)
 
     def close(self) -> None:

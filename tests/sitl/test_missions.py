@@ -180,10 +180,11 @@ def test_pause_continue_change_speed_and_flight_termination(vehicle, tmp_path):
     assert gs.command(m.MAV_CMD_DO_CHANGE_SPEED, 1, 20.0)[0] == m.MAV_RESULT_DENIED            # outside [0.1, 10]
     gs.arm()
     gs.start_mission()
-    gs.wait_until(lambda s: s.north_m is not None and 2.0 < s.north_m < 8.0, "on its way to the waypoint",
-                  timeout_s=60)
+    # (the last test left the vehicle 12 m ahead: it flies back to take off at home first)
+    gs.wait_until(lambda s: s.mission_seq == 1 and s.north_m is not None and 2.0 < s.north_m < 8.0,
+                  "on its way to the waypoint (item 1)", timeout_s=90)
     assert gs.command(m.MAV_CMD_DO_PAUSE_CONTINUE, 0)[0] == m.MAV_RESULT_ACCEPTED
-    gs.wait_sim_s(3.0)                                             # braking
+    gs.wait_sim_s(5.0)                                             # braking
     x0 = gs.seen.north_m
     gs.wait_sim_s(5.0)
     assert abs(gs.seen.north_m - x0) < 0.5 and x0 < 12.0           # holding, short of the waypoint
