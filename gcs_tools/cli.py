@@ -78,6 +78,49 @@ def cmd_plan(a) -> int:
     return 0
 
 
+CAMPAIGN_EXIT_CODES = """exit codes:
+  0  every run flew (crashed runs included: a crash is a result, counted in the report)
+  1  a run failed or timed out (a row with its reason and logs), or the scheduler was unreachable
+  2  a bad spec or option (nothing was flown)
+  130  interrupted: the runs done so far are kept; --resume flies the rest"""
+
+
+def cmd_campaign(a) -> int:
+    from .campaign import CampaignError, campaign
+    from .campaign.driver import SchedulerError
+    if a.workers < 1:
+        print(f"tandem campaign: --workers {a.workers}: at least 1", file=sys.stderr)
+        return 2
+    if a.scheduler and not a.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+        print(f"tandem campaign: --scheduler {a.scheduler!r}: expected an address like tcp://HOST:PORT", file=sys.stderr)
+        return 2
+    try:
+        outcome, files, runs, d = campaign(a.spec, a.out, a.workers, a.scheduler, a.resume, a.in_process)
+    except CampaignError as e:
+        print(f"tandem campaign: {e}", file=sys.stderr)
+        return 2
+    except SchedulerError as e:
+        print(f"tandem campaign: {e}", file=sys.stderr)
+        return 1
+    rows = outcome.rows
+    bad = [r for r in rows if r["status"] in ("failed", "timeout")]
+    crashed = sum(1 for r in rows if r["status"] == "crashed")
+    print(f"{len(rows)}/{len(runs)} runs ({outcome.flown} flown in {outcome.wall_s:.0f} s on {outcome.workers} "
+          f"worker(s), {outcome.resumed} resumed): {len(rows) - len(bad) - crashed} ok, {crashed} crashed, "
+          f"{len(bad)} failed")
+    if files:
+        print(f"  results: {files['parquet']}, {files['csv']}")
+        print(f"  report: {files['report']}")
+    for r in bad:
+        print(f"  {r['status']}: run {r['run_id']} ({r['scenario']} {r['controller'] or ''} seed {r['seed']} "
+              f"{r['condition']}): {r['reason']}; logs {r['log_dir']}")
+    if outcome.interrupted:
+        print(f"tandem campaign: interrupted: {len(rows)} of {len(runs)} runs done; `tandem campaign {a.spec} "
+              f"--out {d} --resume` flies the rest", file=sys.stderr)
+        return 130
+    return 1 if bad else 0
+
+
 def cmd_fly(a) -> int:
     from .fly import EXIT_FAILED, EXIT_USAGE, FlyError, exit_code, fly
     try:
@@ -449,6 +492,19 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--no-plots", action="store_true", help="do not draw the run's figures")
     f.add_argument("--allow-crash", action="store_true", help="exit 0 when the vehicle crashes (studies)")
     f.set_defaults(func=cmd_fly)
+    ca = sub.add_parser("campaign", help="many flights on Dask: a grid or Monte Carlo draws, a table and a report",
+                        epilog=CAMPAIGN_EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter,
+                        description="Fly every run of SPEC.toml (docs/campaigns.md) and write results.parquet, "
+                                    "results.csv, report.md and report.png into the output folder.")
+    ca.add_argument("spec", metavar="SPEC.toml")
+    ca.add_argument("--workers", type=int, default=2, help="workers of the local Dask cluster (default 2)")
+    ca.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="an existing Dask cluster's scheduler, tcp://HOST:PORT (instead of a local one)")
+    ca.add_argument("--out", default=None, metavar="DIR", help="output folder (default runs/campaign-NAME)")
+    ca.add_argument("--resume", action="store_true", help="continue the campaign in --out: skip the runs done")
+    ca.add_argument("--in-process", action="store_true",
+                    help="fly each run in the worker's process (lockstep harness) instead of the two-process SITL")
+    ca.set_defaults(func=cmd_campaign)
     pn = sub.add_parser("plan", help="plan a scenario's mission among its fence without flying",
                         description="The vehicle's own planner (PLN_* parameters) from home on the ground: "
                                     "cost, duration, time to the first solution, nodes, and the plan at 50 Hz. "

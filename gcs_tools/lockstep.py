@@ -232,20 +232,21 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
 
 def fly_summary(scenario: str, seed: int = 0, controller: str | None = None, feedback: str = "estimate",
                 sets: tuple = (), params: tuple = (), duration_s: float | None = None, skip_s: float = 0.0,
-                log_rate_hz: float = 50.0, keep_logs: str | None = None) -> dict:
+                log_rate_hz: float = 50.0, keep_logs: str | None = None, script=None) -> dict:
     """Fly as ``tandem fly`` does (``ground_station=True``) and return the figures ``tandem fly
     --json`` gives for that flight: RMS and peak position error, per phase, the final parameter
     estimates, crashed, the mission items reached; plus wall time and real-time factor of this
     process. ``skip_s`` > 0 adds ``skip``: the same error figures leaving out the first ``skip_s``
     of the flight and of each phase (as ``tandem analyze --skip-s``). The two logs are written at ``log_rate_hz`` into ``keep_logs`` (a run folder that
-    ``tandem analyze`` reads) or a temporary folder, and summarised by ``gcs_tools.analysis``."""
+    ``tandem analyze`` reads) or a temporary folder, and summarised by ``gcs_tools.analysis``.
+    ``script``: as ``fly``'s (``tandem campaign`` stops a flight that overruns its wall time with it)."""
     with tempfile.TemporaryDirectory(prefix="lockstep-") as tmp:
         d = Path(keep_logs) if keep_logs else Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
         ap_path, sim_path = d / "autopilot.mcap", d / "sim.mcap"
         wall0 = time.perf_counter()
         fl = fly(scenario, seed, duration_s, tuple(sets), tuple(params), controller, feedback,
-                 record_every=1 << 30, truth_log=str(sim_path), truth_log_rate_hz=log_rate_hz,
+                 record_every=1 << 30, script=script, truth_log=str(sim_path), truth_log_rate_hz=log_rate_hz,
                  autopilot_log=str(ap_path), autopilot_log_rate_hz=log_rate_hz, ground_station=True)
         wall = time.perf_counter() - wall0
         ap, sim = Log(str(ap_path)), Log(str(sim_path))
