@@ -33,8 +33,12 @@ crashed but the peer did not. ``--json`` prints one object per flight instead (J
 one line per controller, a cross where a controller crashed); ``--from-rows`` reads back the
 ``rows.jsonl`` of a sweep and prints (and writes) its table and figure without flying.
 
-The interface a campaign runner can take over: ``specs(...)`` builds the list of ``RunSpec``,
-``run_all(specs, workers)`` returns one result row (a flat dict) per spec, in order.
+The sweep is a ``tandem campaign`` spec, ``bench/payload_sweep.toml`` (its grid, scenarios and
+controllers are this script's defaults; ``tandem campaign bench/payload_sweep.toml --in-process``
+flies the whole sweep), and this script a thin command line over the campaign's runner: ``specs(...)``
+builds the list of ``RunSpec``, ``run_all(specs, workers)`` flies them (``workers`` > 1: on a Dask
+``LocalCluster``; 1: one after another in this process) and returns one result row (a flat dict)
+per spec, in order.
 """
 from __future__ import annotations
 
@@ -42,23 +46,28 @@ import argparse
 import csv
 import json
 import math
+import os
 import sys
+import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from itertools import product
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from gcs_tools.lockstep import fly_summary  # noqa: E402
+from gcs_tools import campaign  # noqa: E402
+from gcs_tools.campaign import driver  # noqa: E402
+from gcs_tools.campaign.execute import execute  # noqa: E402
 from tandem_common.controllers import CONTROLLERS  # noqa: E402
 
-SCENARIOS = {"paper-appendix-robust": 20.0, "paper-main": 0.0}     # name: skip_s
-CONTROLLERS_DEFAULT = ("full", "pid", "lqr")
-GRID = {"m_p": (0.0, 1.0, 2.0, 3.0), "l_p": (0.0, 0.3, 0.6), "c_t": (0.8, 1.0, 1.2)}
-QUICK_GRID = {"m_p": (0.0, 3.0), "l_p": (0.3,), "c_t": (0.8, 1.2)}
+SPEC_FILE = Path(__file__).resolve().parent / "payload_sweep.toml"
+SPEC = campaign.load(str(SPEC_FILE))
 GRID_KEYS = {"m_p": ("plant.m_p_kg", 0.0, 10.0), "l_p": ("plant.l_p_m", 0.0, 2.0), "c_t": ("plant.c_t", 0.3, 2.0)}
+SCENARIOS = {e.label: e.skip_s for e in SPEC.scenarios}            # name: skip_s
+CONTROLLERS_DEFAULT = tuple(SPEC.controllers)
+GRID = {k: tuple(float(v) for v in SPEC.grid[key]) for k, (key, _, _) in GRID_KEYS.items()}
+QUICK_GRID = {"m_p": (0.0, 3.0), "l_p": (0.3,), "c_t": (0.8, 1.2)}
 REFERENCE = "full"          # the controller the share compares with its peers
 ROW_FIELDS = ("scenario", "controller", "seed", "m_p_kg", "l_p_m", "c_t", "plant_change", "skip_s", "rms_m",
               "peak_m", "rms_flight_m", "peak_flight_m", "crashed", "items_reached", "mission_items",
@@ -109,52 +118,49 @@ def specs(scenarios, controllers, grid: dict, seeds, duration_s: float | None = 
             for sc in scenarios for (m_p, l_p, c_t) in plants(grid) for s in seeds for c in controllers]
 
 
-def run_one(spec: RunSpec) -> dict:
-    """Fly one spec; a flat row (``error``: why it could not be flown, the figures then None)."""
+def campaign_run(spec: RunSpec) -> campaign.Run:
+    """The campaign's run of a spec: its plant as ``--set`` overrides, the duration last."""
+    sets = spec.sets() + ((f"scenario.duration_s={spec.duration_s!r}",) if spec.duration_s is not None else ())
+    return campaign.Run(spec.scenario, spec.scenario, spec.controller, spec.seed, sets, (), spec.skip_s,
+                        values=(("m_p_kg", spec.m_p_kg), ("l_p_m", spec.l_p_m), ("c_t", spec.c_t)))
+
+
+def sweep_row(spec: RunSpec, r: dict) -> dict:
+    """A campaign row as this sweep's flat row (``error``: why it could not be flown, the figures then None)."""
     row = {k: None for k in ROW_FIELDS}
     row.update(scenario=spec.scenario, controller=spec.controller, seed=spec.seed, m_p_kg=spec.m_p_kg,
                l_p_m=spec.l_p_m, c_t=spec.c_t, plant_change=spec.plant_change, skip_s=spec.skip_s)
-    cpu0 = time.process_time()
-    try:
-        s = fly_summary(spec.scenario, spec.seed, spec.controller, sets=spec.sets(), duration_s=spec.duration_s,
-                        skip_s=spec.skip_s)
-    except ValueError as e:           # a bad scenario, override or parameter (LockstepError)
-        row["error"] = str(e)
+    if r["status"] in ("failed", "timeout"):
+        row["error"] = r["reason"]
         return row
-    skipped = _rms_after(s, spec.skip_s)
-    row.update(rms_m=skipped[0], peak_m=skipped[1], rms_flight_m=s["rms_position_error_m"],
-               peak_flight_m=s["max_position_error_m"], crashed=bool(s["crashed"]),
-               items_reached=len(s["ground_station"]["reached"]), mission_items=s["ground_station"]["mission_items"],
-               sim_time_s=s["sim_time_s"], wall_time_s=s["wall_time_s"], cpu_time_s=time.process_time() - cpu0)
+    row.update({k: r[k] for k in ("rms_m", "peak_m", "rms_flight_m", "peak_flight_m", "crashed", "items_reached",
+                                  "mission_items", "sim_time_s", "wall_time_s", "cpu_time_s")})
     return row
 
 
-def _rms_after(summary: dict, skip_s: float) -> tuple[float | None, float | None]:
-    """RMS and peak over the flight after its first ``skip_s`` (fly_summary's ``skip``)."""
-    if skip_s <= 0.0:
-        return summary["rms_position_error_m"], summary["max_position_error_m"]
-    return summary["skip"]["rms_position_error_m"], summary["skip"]["max_position_error_m"]
+def run_one(spec: RunSpec) -> dict:
+    """Fly one spec in this process (the campaign's in-process run); its flat row."""
+    with tempfile.TemporaryDirectory(prefix="sweep-") as tmp:
+        return sweep_row(spec, execute(campaign_run(spec), 0, tmp, in_process=True))
 
 
 def run_all(run_specs: list[RunSpec], workers: int = 2, progress=None) -> list[dict]:
-    """One row per spec, in the order of the specs; ``workers`` processes (1: in this process).
+    """One row per spec, in the order of the specs: the campaign's in-process runs on a Dask
+    ``LocalCluster`` of ``workers`` processes (1: one after another in this process).
     ``progress(i, n, row)`` is called as each flight ends."""
-    rows: list[dict | None] = [None] * len(run_specs)
-    n = len(run_specs)
-    if workers <= 1:
-        for i, sp in enumerate(run_specs):
-            rows[i] = run_one(sp)
-            if progress:
-                progress(i + 1, n, rows[i])
-        return rows
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_one, sp): i for i, sp in enumerate(run_specs)}
-        for done, fut in enumerate(as_completed(futures), 1):
-            i = futures[fut]
-            rows[i] = fut.result()
-            if progress:
-                progress(done, n, rows[i])
-    return rows
+    runs = [campaign_run(sp) for sp in run_specs]
+    n, count = len(runs), [0]
+
+    def on_row(r):
+        count[0] += 1
+        if progress:
+            progress(count[0], n, sweep_row(run_specs[r["index"]], r))
+
+    with tempfile.TemporaryDirectory(prefix="sweep-") as tmp, open(os.devnull, "w") as quiet:
+        out = driver.run(runs, tmp, workers, in_process=True, serial=workers <= 1, stream=quiet, on_row=on_row)
+    if out.interrupted:
+        raise KeyboardInterrupt
+    return [sweep_row(sp, r) for sp, r in zip(run_specs, out.rows)]
 
 
 # -- the aggregate -------------------------------------------------------------------------------

@@ -122,6 +122,8 @@ def run(runs: list[Run], out_dir: str, workers: int = 2, scheduler: str | None =
                             f"it, or another --out")
     out.mkdir(parents=True, exist_ok=True)
     ids = {r.run_id: i for i, r in enumerate(runs)}
+    if len(ids) != len(runs):
+        raise ValueError("two runs fly the same flight (the same run id)")
     by_index: dict[int, dict] = {}
     if resume:
         for row in read_rows(rows_path):
