@@ -134,7 +134,13 @@ class _Checker:
             try:
                 scn.load(entry.name, list(self.spec.sets) + one)
             except ValueError as e:
-                why = getattr(e, "why", None) or str(e).split(": ", 1)[-1]
+                text = str(e)          # "FILE: key 'KEY' = VALUE: why" or "--set '...': why"
+                for lead in (f"key '{one[-1].split('=', 1)[0]}' = ", f"--set {one[-1]!r}: "):
+                    if lead in text:
+                        text = text.split(lead, 1)[1]
+                        text = text.split(": ", 1)[1] if lead.startswith("key") and ": " in text else text
+                        break
+                why = getattr(e, "why", None) or text
                 raise CampaignError(f"{self.spec.path}: key '{where}.{key}' = {v!r}: {why} (in {entry.label})") from None
             self.seen.add(memo)
         return sets
