@@ -1,0 +1,204 @@
+"""What ``tandem campaign`` costs and how fast it flies.
+
+    python bench/campaign.py [--only throughput,overhead,rtf,profile,big] [--flights 1000]
+                             [--duration-s 60] [--throughput-flights 8] [--throughput-duration-s 60]
+                             [--sitl]
+
+- ``throughput``: the same flights (``paper-appendix-robust``, Monte Carlo draws of wind intensity
+  and payload) on a LocalCluster of 1 worker, then of 2 workers, in one run: flights per hour of
+  each and their ratio (target on a 2-core machine: 2 workers >= 1.7x one). ``--sitl``: through
+  the two-process SITL instead of in-process.
+- ``overhead``: what the scheduler adds to a run: the campaign's wall time times its workers less
+  the runs' own wall time, per run, against a 300 s flight's run time (target: under 5 %); and a
+  Dask round trip of an empty task.
+- ``rtf``: the in-process real-time factor of ``paper-appendix-robust`` (300 s) on one core
+  (target 60x or better), wall and CPU.
+- ``profile``: where the time of an in-process frame goes (cProfile of a 60 s flight, its own time
+  per function summed by part of the code, microseconds per 250 Hz frame; the profiler's own cost
+  inflates every part alike).
+- ``big``: a campaign of ``--flights`` flights of ``--duration-s`` (default 1,000 of 60 s) with its
+  report, printing the resident memory of the scheduler and of each worker ten times along the way.
+
+Run it with ``nice``: it keeps both cores busy.
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import os
+import pstats
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from gcs_tools.campaign import campaign, expand, load  # noqa: E402
+
+SCENARIO = "paper-appendix-robust"
+FRAME_HZ = 250.0
+
+
+def spec_text(flights: int, duration_s: float, name: str) -> str:
+    return f"""[campaign]
+name = "{name}"
+scenarios = ["{SCENARIO}"]
+controllers = ["full"]
+seeds = [0]
+duration_s = {duration_s!r}
+set = ["plant_change=[]"]
+[monte_carlo]
+draws = {flights}
+seed = 1
+[monte_carlo.vary]
+"wind.intensity" = {{uniform = [0.0, 1.5]}}
+"plant.m_p_kg" = {{uniform = [0.0, 2.0]}}
+"""
+
+
+def _campaign(tmp: Path, flights: int, duration_s: float, workers: int, in_process: bool, name: str,
+              memory_samples: int = 0):
+    spec = tmp / f"{name}.toml"
+    spec.write_text(spec_text(flights, duration_s, name))
+    with open(os.devnull, "w") as quiet:
+        t0 = time.perf_counter()
+        outcome, files, runs, d = campaign(str(spec), str(tmp / name), workers, None, False, in_process,
+                                           stream=quiet if not memory_samples else None,
+                                           memory_samples=memory_samples)
+        wall = time.perf_counter() - t0
+    bad = [r for r in outcome.rows if r["status"] in ("failed", "timeout")]
+    if bad:
+        print(f"  {len(bad)} runs failed, e.g.: {bad[0]['reason']}")
+    return outcome, files, wall
+
+
+def throughput(tmp: Path, a) -> None:
+    n, dur = a.throughput_flights, a.throughput_duration_s
+    rates = {}
+    for workers in (1, 2):
+        outcome, _, wall = _campaign(tmp, n, dur, workers, not a.sitl, f"throughput-{workers}")
+        rates[workers] = n / wall * 3600.0
+        runs_wall = sum(r["wall_time_s"] for r in outcome.rows)
+        print(f"  {workers} worker(s): {n} flights of {dur:g} s in {wall:.1f} s (cluster start-up included): "
+              f"{rates[workers]:.0f} flights/hour; the runs themselves {runs_wall / n:.2f} s each")
+    print(f"throughput: 2 workers / 1 worker = {rates[2] / rates[1]:.2f}x (target >= 1.7x); "
+          f"load average {os.getloadavg()[0]:.1f}")
+
+
+def overhead(tmp: Path, a) -> None:
+    from distributed import Client, LocalCluster
+    import logging
+    n, dur = a.throughput_flights, a.throughput_duration_s
+    outcome, _, wall = _campaign(tmp, n, dur, 1, not a.sitl, "overhead")
+    runs_wall = sum(r["wall_time_s"] for r in outcome.rows)
+    per_run = (wall - runs_wall) / n
+    t_run = [r["wall_time_s"] / r["sim_time_s"] for r in outcome.rows if r["sim_time_s"]]
+    flight300 = 300.0 * sum(t_run) / len(t_run)
+    print(f"overhead: 1 worker, {n} runs: campaign {wall:.1f} s, the runs {runs_wall:.1f} s: {per_run:.2f} s a run "
+          f"with the cluster's start-up and the report, {100 * per_run / flight300:.1f} % of a 300 s flight's run time "
+          f"({flight300:.1f} s here) (target < 5 %)")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster, Client(cluster) as c:
+        c.submit(int, 0).result()
+        t0 = time.perf_counter()
+        futs = c.map(int, range(500), pure=False)
+        c.gather(futs)
+        rt = (time.perf_counter() - t0) / 500
+    print(f"overhead: an empty Dask task {rt * 1e3:.2f} ms (500 in a row), {100 * rt / flight300:.4f} % of that flight")
+
+
+def rtf(tmp: Path, a) -> None:
+    from gcs_tools.lockstep import fly_summary
+    t0, c0 = time.perf_counter(), time.process_time()
+    s = fly_summary(SCENARIO, 0)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    print(f"rtf: {SCENARIO} {s['sim_time_s']:.0f} s in-process: flight {s['wall_time_s']:.1f} s wall = "
+          f"{s['real_time_factor']:.1f}x real time; with the summary {wall:.1f} s wall, {cpu:.1f} s CPU "
+          f"({s['sim_time_s'] / cpu:.1f}x per CPU second) (target >= 60x); load average {os.getloadavg()[0]:.1f}")
+
+
+PARTS = (   # the first match of the function's file names its part
+    ("planner", ("autopilot/planning/",)),
+    ("autopilot EKF", ("autopilot/estimation/", "filterpy")),
+    ("autopilot control law", ("autopilot/control/",)),
+    ("HIL codecs and MAVLink (both sides)", ("autopilot/link/", "simulator/link", "pymavlink", "tandem_common/mavlink")),
+    ("logs (MCAP writing, summary)", ("autopilot/log/", "simulator/log", "mcap", "gcs_tools/analysis",
+                                      "gcs_tools/logs")),
+    ("simulator physics (plant, wind, actuators)", ("simulator/plant", "simulator/wind", "simulator/actuators")),
+    ("simulator sensors", ("simulator/sensors",)),
+    ("autopilot (rest: core, commander, params)", ("autopilot/",)),
+    ("simulator (rest: session, scenario)", ("simulator/",)),
+    ("lockstep loop", ("gcs_tools/lockstep",)),
+    ("numpy and scipy", ("numpy", "scipy")),
+)
+
+
+def profile(tmp: Path, a) -> None:
+    from gcs_tools.lockstep import fly_summary
+    prof = cProfile.Profile()
+    prof.enable()
+    s = fly_summary(SCENARIO, 0, sets=("scenario.duration_s=60.0",))
+    prof.disable()
+    frames = s["sim_time_s"] * FRAME_HZ
+    st = pstats.Stats(prof)
+    parts: dict[str, float] = {}
+    for (file, _, func), (_, _, tottime, _, _) in st.stats.items():
+        name = "other (Python built-ins and the rest)"
+        for part, keys in PARTS:
+            if any(k in file for k in keys):
+                name = part
+                break
+        parts[name] = parts.get(name, 0.0) + tottime
+    total = sum(parts.values())
+    print(f"profile: {SCENARIO} 60 s in-process under cProfile, {total / frames * 1e6:.0f} us a frame in all:")
+    for name, t in sorted(parts.items(), key=lambda kv: -kv[1]):
+        print(f"  {name:<50} {t / frames * 1e6:7.1f} us a frame  {100 * t / total:5.1f} %")
+
+
+def big(tmp: Path, a) -> None:
+    outcome, files, wall = _campaign(tmp, a.flights, a.duration_s, 2, not a.sitl, "big", memory_samples=10)
+    print(f"big: {len(outcome.rows)} flights of {a.duration_s:g} s on 2 workers in {wall:.0f} s "
+          f"({len(outcome.rows) / wall * 3600:.0f} flights/hour); report {files.get('report')}")
+    for m in outcome.memory:
+        print(f"  after {m['done']:5d} runs: scheduler {m['scheduler_mb']:.0f} MB, workers "
+              + ", ".join(f"{w:.0f}" for w in m["workers_mb"]) + " MB")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", default="throughput,overhead,rtf,profile,big")
+    ap.add_argument("--flights", type=int, default=1000)
+    ap.add_argument("--duration-s", type=float, default=60.0)
+    ap.add_argument("--throughput-flights", type=int, default=8)
+    ap.add_argument("--throughput-duration-s", type=float, default=60.0)
+    ap.add_argument("--sitl", action="store_true", help="two-process SITL runs instead of in-process")
+    ap.add_argument("--keep", default=None, metavar="DIR", help="keep the campaigns' folders here")
+    a = ap.parse_args(argv)
+    steps = {"throughput": throughput, "overhead": overhead, "rtf": rtf, "profile": profile, "big": big}
+    only = [s for s in a.only.split(",") if s]
+    bad = [s for s in only if s not in steps]
+    if bad:
+        ap.error(f"--only {a.only!r}: known parts are {', '.join(steps)}")
+    expand(load_spec_check())
+    with tempfile.TemporaryDirectory(prefix="campaign-bench-") as t:
+        tmp = Path(a.keep or t)
+        tmp.mkdir(parents=True, exist_ok=True)
+        for s in only:
+            steps[s](tmp, a)
+            sys.stdout.flush()
+    return 0
+
+
+def load_spec_check():
+    """The benchmark's spec is a valid spec (checked before anything flies)."""
+    with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
+        fh.write(spec_text(2, 1.0, "check"))
+    try:
+        return load(fh.name)
+    finally:
+        os.unlink(fh.name)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
