@@ -158,3 +158,38 @@ def test_a_run_that_overruns_its_time_is_a_row_with_its_reason(tmp_path):
     assert Path(row["log_dir"], "FAILED").read_text().startswith("the flight did not end")
     bad = execute(Run("hover", "hover", "full", 0, ("plant.c_t=99.0",)), 0, str(tmp_path), in_process=True)
     assert bad["status"] == "failed" and "key 'plant.c_t' = 99.0: out of range" in bad["reason"]
+
+
+def test_ctrl_c_keeps_the_rows_done_leaves_no_process_and_resume_goes_on(tmp_path):
+    spec = tmp_path / "long.toml"
+    spec.write_text(SPEC.replace("seeds = [0]", 'seeds = "0-29"').replace('logs = "all"', 'logs = "failed"')
+                    .replace("[0.5, 10.0]", "[0.5]"))
+    out = tmp_path / "out"
+    p = subprocess.Popen([str(Path(sys.executable).parent / "tandem"), "campaign", str(spec), "--workers", "1",
+                          "--in-process", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))   # as a terminal's Ctrl-C
+    try:
+        end = time.monotonic() + 120
+        while not (out / "rows.jsonl").exists() or not (out / "rows.jsonl").read_text():
+            assert time.monotonic() < end and p.poll() is None, p.stderr.read() if p.poll() is not None else "no run ended"
+            time.sleep(0.2)
+        os.killpg(p.pid, signal.SIGINT)                  # the whole process group, as a terminal does
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 130 and "--resume` flies the rest" in err and "Traceback" not in err
+    end = time.monotonic() + 15        # multiprocessing's resource tracker leaves once it sees the end
+    while (left := subprocess.run(["pgrep", "-a", "-g", str(p.pid)], capture_output=True, text=True).stdout) \
+            and time.monotonic() < end:
+        time.sleep(0.3)
+    assert left == "", f"processes left behind: {left}"
+    done = [json.loads(line) for line in (out / "rows.jsonl").read_text().splitlines()]
+    assert 1 <= len(done) < 30 and {r["status"] for r in done} == {"ok"}
+    spec.write_text(spec.read_text().replace('seeds = "0-29"', f'seeds = "0-{len(done)}"'))
+    assert cli.main(["campaign", str(spec), "--workers", "1", "--in-process", "--out", str(out), "--resume"]) == 0
+    rows = pq.read_table(out / "results.parquet").to_pylist()
+    assert [r["seed"] for r in rows] == list(range(len(done) + 1))
+    assert [r["wall_time_s"] for r in rows[:len(done)]] == [r["wall_time_s"] for r in done]    # not flown again
