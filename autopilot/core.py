@@ -79,6 +79,8 @@ class Autopilot:
         self.last: TickOutput | None = None
         self._waiting: list = []              # accepted commands not carried out yet (no state to act on)
         self._gps = None                      # the last GPS fix received
+        self._imu_rejecting = False           # the last IMU sample was rejected
+        self._ekf_reset_t_s: float | None = None   # an estimator reset this tick: land (the failsafe)
         self._status: VehicleStatus | None = None     # built when first read after a tick
 
     def _event(self, t_s: float, kind: EventKind, text: str, **fields) -> None:
@@ -124,12 +126,24 @@ class Autopilot:
             if self.initial_state is not None:   # the scenario starts the flight in the air
                 x0 = list(self.initial_state) + [0.0, 0.0, 0.0]
                 ekf.initialise(t_s, x0, ekf.initial_covariance())
+        c = ekf.counters
+        bad = c.imu_out_of_range + c.imu_nonfinite
+        resets = c.nonfinite_resets + c.envelope_resets
         ekf.predict_imu(t_s, f.gyro_y_radps, f.accel_x_mps2, f.accel_z_mps2)
+        if c.imu_out_of_range + c.imu_nonfinite != bad:
+            if not self._imu_rejecting:     # one report per run of rejected samples
+                self._imu_rejecting = True
+                self._event(t_s, EventKind.FAULT, f"IMU fault: sample rejected (gyro {f.gyro_y_radps:.3g} rad/s, "
+                            f"accel {f.accel_x_mps2:.3g}, {f.accel_z_mps2:.3g} m/s^2)", source="imu")
+        else:
+            self._imu_rejecting = False
         if f.baro_alt_m is not None:
             ekf.update_baro(t_s, f.baro_alt_m)
         for g in f.gps:
             if g.fix_type >= 3:
                 ekf.update_gps(g.t_us / 1e6, g.x_m, g.z_m, g.xd_mps, g.zd_mps)
+        if c.nonfinite_resets + c.envelope_resets != resets:
+            self._estimator_reset(t_s)
         if not ekf.initialised:
             return None
         x = ekf.x
@@ -157,6 +171,9 @@ class Autopilot:
             for c in self._waiting:
                 cmd.carry_out(c, t_s, vs, prev)
             self._waiting.clear()
+        if self._ekf_reset_t_s is not None and vs is not None:
+            self._ekf_reset_t_s = None
+            self._failsafe_land(t_s, vs, f"estimator reset ({self.ekf.last_reset_reason})", "estimator_reset")
         ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps) if vs is not None else (
             cmd.step(t_s, 0.0, 0.0, 0.0) if self.initial_state is None else None)
         out = None
@@ -191,6 +208,24 @@ class Autopilot:
         else:
             events = ()
         return TickResult(self.last, events, self._status_getter)
+
+    def _estimator_reset(self, t_s: float) -> None:
+        self._ekf_reset_t_s = t_s
+        if self.feedback == "truth":      # the controller does not fly on the estimate: say so only
+            self._ekf_reset_t_s = None
+            self._event(t_s, EventKind.FAILSAFE, f"estimator reset ({self.ekf.last_reset_reason})",
+                        trigger="estimator_reset", action="nothing")
+
+    def _failsafe_land(self, t_s: float, vs: VehicleState, why: str, trigger: str) -> None:
+        """A failsafe that lands: LAND where the vehicle is if it flies (and is not landing already)."""
+        cmd = self.commander
+        if cmd.armed and cmd.mode not in (LAND, LANDED, STANDBY):
+            from . import messages as C
+            v = cmd.react(C.Land(), t_s, vs, self.status)
+            self._event(t_s, EventKind.FAILSAFE, f"{why}: land" + ("" if v.accepted else f" refused ({v.text})"),
+                        trigger=trigger, action="land", accepted=v.accepted)
+        else:
+            self._event(t_s, EventKind.FAILSAFE, why, trigger=trigger, action="nothing")
 
     def _status_getter(self) -> VehicleStatus:
         return self.status

@@ -117,11 +117,13 @@ def _ground_station_setup(vehicle, plan) -> dict:
 def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tuple = (), params: tuple = (),
         controller: str | None = None, feedback: str = "estimate", record_every: int = 25, script=None,
         truth_log: str | None = None, truth_log_rate_hz: float = 50.0, autopilot_log: str | None = None,
-        autopilot_log_rate_hz: float = 50.0, ground_station: bool = False) -> Flight:
+        autopilot_log_rate_hz: float = 50.0, ground_station: bool = False, tamper=None) -> Flight:
     """Fly ``scenario`` (a name or a file) in lockstep until its duration (or ``duration_s``).
     ``sets``: ``SECTION.KEY=VALUE`` for both sides (as ``tandem fly --set``); ``params``:
     ``NAME=VALUE`` autopilot parameters; ``truth_log`` / ``autopilot_log``: write the simulator's /
-    the autopilot's log (MCAP); ``ground_station``: fly as ``tandem fly`` does (module docstring).
+    the autopilot's log (MCAP); ``ground_station``: fly as ``tandem fly`` does (module docstring);
+    ``tamper(frame)``: a faulty sensor or link, the simulator's ``Frame`` as the autopilot is sent it
+    (the simulator's own state is untouched).
     Raises ``LockstepError`` (a ``ValueError``) on a bad scenario, override or parameter."""
     overrides = list(sets) + ([f"scenario.duration_s={duration_s}"] if duration_s is not None else [])
     try:
@@ -183,7 +185,7 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
     if log is not None:
         log.frame(frame, cmd, counters)
     while True:
-        got = ap_codec.decode_datagram(link_frame(sim_codec, sim, frame))
+        got = ap_codec.decode_datagram(link_frame(sim_codec, sim, frame if tamper is None else tamper(frame)))
         f = got.frame if not got.gps else replace(got.frame, gps=tuple(got.gps))
         if script is not None:
             script(f.t_us / 1e6, vehicle)

@@ -47,10 +47,15 @@ Delayed GPS ("innovation at the sample time, correction at the current time")
 
 Robustness
     Non-finite inputs are skipped and counted (the IMU time is not advanced, so the next
-    sample integrates over the gap).  If the state or ``P`` ever becomes non-finite the filter
-    resets to the newest finite buffered state (or level at rest at the origin) with the
-    initial covariance, and counts/reports it (``counters.nonfinite_resets``,
-    ``last_reset_reason``).
+    sample integrates over the gap), and so are values no real sensor can give: an IMU sample
+    past the full scale of a MEMS IMU (``accel_range_mps2``, 16 g; ``gyro_range_radps``,
+    2000 deg/s), a GPS fix further than ``gps_range_m`` from home or faster than
+    ``gps_speed_range_mps``, a barometric altitude beyond ``baro_range_m`` (``counters.*_out_of_range``).
+    The state has an envelope (``envelope``: position, pitch, velocity, biases).  If the state
+    or ``P`` ever becomes non-finite, or the state leaves its envelope, the filter resets to the
+    newest buffered state inside the envelope (or level at rest at the origin) with the initial
+    covariance, and counts/reports it (``counters.nonfinite_resets`` / ``envelope_resets``,
+    ``last_reset_reason``); the autopilot lands on a reset (``core.py``).
 
 Pure core: parameters in, no I/O, no MAVLink, no wall clock.  All times are float seconds on
 the caller's clock (IMU, GPS sample time and baro time on the same time base).
@@ -147,6 +152,15 @@ class EkfParams:
     converged_vel_sigma_mps: float = 0.5
     converged_pitch_sigma_rad: float = 0.035
     sensor_timeout_s: float = 0.5
+    # Physical ranges of the sensors: a value outside is not a measurement (skipped, counted).
+    accel_range_mps2: float = 16.0 * 9.80665    # a MEMS accelerometer's widest full scale, 16 g
+    gyro_range_radps: float = math.radians(2000.0)   # a MEMS gyro's widest full scale
+    gps_range_m: float = 100_000.0              # from home, in the plane
+    gps_speed_range_mps: float = 515.0          # a civil receiver's speed limit
+    baro_range_m: float = 20_000.0              # above or below home
+    # The state's envelope (absolute bound per state, in STATE_NAMES order): outside, the filter
+    # has diverged and resets.
+    envelope: tuple = (100_000.0, 100_000.0, 2.0 * math.pi, 300.0, 300.0, 1.0, 20.0, 20.0)
 
     def __post_init__(self) -> None:
         positive = (
@@ -164,6 +178,11 @@ class EkfParams:
             "init_average_tau_s",
             "init_pitch_sigma_rad",
             "init_rest_gyro_bias_sigma_radps",
+            "accel_range_mps2",
+            "gyro_range_radps",
+            "gps_range_m",
+            "gps_speed_range_mps",
+            "baro_range_m",
         )
         for name in positive:
             v = getattr(self, name)
@@ -175,6 +194,8 @@ class EkfParams:
                 raise ValueError(f"EkfParams.{name} must be finite and >= 0, got {v!r}")
         if not 0.0 < self.gate_probability < 1.0:
             raise ValueError("EkfParams.gate_probability must be in (0, 1)")
+        if len(self.envelope) != NX or not all(math.isfinite(v) and v > 0.0 for v in self.envelope):
+            raise ValueError(f"EkfParams.envelope must be {NX} finite bounds > 0, got {self.envelope!r}")
         if self.gps_max_consecutive_rejects < 1 or self.baro_max_consecutive_rejects < 1:
             raise ValueError("EkfParams.*_max_consecutive_rejects must be >= 1")
 
@@ -185,18 +206,22 @@ class EkfCounters:
 
     imu_steps: int = 0
     imu_nonfinite: int = 0
+    imu_out_of_range: int = 0  # past the IMU's full scale (skipped)
     imu_bad_dt: int = 0  # dt <= 0 (skipped) or dt > max_imu_dt_s (clamped)
     gps_accepted: int = 0
     gps_rejected: int = 0
     gps_nonfinite: int = 0
+    gps_out_of_range: int = 0
     gps_too_old: int = 0  # sample time older than the history buffer
     gps_resets: int = 0
     baro_accepted: int = 0
     baro_rejected: int = 0
     baro_nonfinite: int = 0
+    baro_out_of_range: int = 0
     baro_too_old: int = 0
     baro_resets: int = 0
     nonfinite_resets: int = 0
+    envelope_resets: int = 0  # the state left its envelope: reset
 
 
 @dataclass(frozen=True, slots=True)
@@ -405,6 +430,7 @@ class PlanarEkf:
         self._H_baro = eye[[IZ]].copy()
         self._R_baro = np.array([[p.baro_sigma_m ** 2]])
         self._reject_streak = {"gps": 0, "baro": 0}
+        self._envelope = np.array(p.envelope, dtype=float)
         self._last_meas_t = {"gps": -math.inf, "baro": -math.inf}
         # Process noise cache (Q depends only on dt).
         self._q_dt = p.nominal_imu_dt_s
@@ -556,6 +582,11 @@ class PlanarEkf:
                 and math.isfinite(accel_x_mps2) and math.isfinite(accel_z_mps2)):
             self.counters.imu_nonfinite += 1
             return False
+        p = self.params
+        if (abs(gyro_y_radps) > p.gyro_range_radps or abs(accel_x_mps2) > p.accel_range_mps2
+                or abs(accel_z_mps2) > p.accel_range_mps2):
+            self.counters.imu_out_of_range += 1
+            return False
         if not self._initialised:
             self._accumulate_rest(t_s, gyro_y_radps, accel_x_mps2, accel_z_mps2)
             return False
@@ -567,7 +598,6 @@ class PlanarEkf:
         if dt <= 0.0:
             self.counters.imu_bad_dt += 1
             return False
-        p = self.params
         if dt > p.max_imu_dt_s:
             self.counters.imu_bad_dt += 1
             dt = p.max_imu_dt_s
@@ -581,6 +611,9 @@ class PlanarEkf:
         # Non-finite guard: P.sum() is NaN/inf if any entry is (x checked the same way).
         if not math.isfinite(float(kf.P.sum()) + float(kf.x.sum())):
             self._recover("non-finite state after predict")
+            return False
+        if not self._inside(kf.x):
+            self._recover("state outside its envelope after predict", envelope=True)
             return False
         self._gyro_corr = gyro_y_radps - float(kf.x[IBG])
         self._hist_push()
@@ -605,6 +638,11 @@ class PlanarEkf:
         if not (math.isfinite(t_sample_s) and np.all(np.isfinite(zg))):
             self.counters.gps_nonfinite += 1
             return False
+        p = self.params
+        if (abs(x_m) > p.gps_range_m or abs(z_m) > p.gps_range_m or abs(xd_mps) > p.gps_speed_range_mps
+                or abs(zd_mps) > p.gps_speed_range_mps):
+            self.counters.gps_out_of_range += 1
+            return False
         if not self._initialised:
             self._init_from_gps(t_sample_s, zg)
             self._last_meas_t["gps"] = t_sample_s
@@ -615,6 +653,9 @@ class PlanarEkf:
         """Fuse one barometric altitude (m, up) sampled at ``t_s``. Returns True if fused."""
         if not (math.isfinite(t_s) and math.isfinite(alt_m)):
             self.counters.baro_nonfinite += 1
+            return False
+        if abs(alt_m) > self.params.baro_range_m:
+            self.counters.baro_out_of_range += 1
             return False
         if not self._initialised:
             self._last_baro = (t_s, float(alt_m))
@@ -664,6 +705,9 @@ class PlanarEkf:
         if not math.isfinite(float(kf.P.sum()) + float(kf.x.sum())):
             self._recover(f"non-finite state after {sensor} update")
             return False
+        if not self._inside(kf.x):
+            self._recover(f"state outside its envelope after {sensor} update", envelope=True)
+            return False
         # Shift the buffered trajectory by the same correction.
         self._hist_x += kf.x - x_before
         self._last_meas_t[sensor] = t_s
@@ -686,19 +730,26 @@ class PlanarEkf:
         self._reject_streak[sensor] = 0
         setattr(self.counters, sensor + "_resets", getattr(self.counters, sensor + "_resets") + 1)
 
-    def _recover(self, reason: str) -> None:
-        # Reset to the newest finite buffered state (else level at rest at the origin).
+    def _inside(self, x: np.ndarray) -> bool:
+        """The state is finite and inside its envelope."""
+        return bool((np.abs(x) <= self._envelope).all())   # False for NaN
+
+    def _recover(self, reason: str, envelope: bool = False) -> None:
+        # Reset to the newest buffered state inside the envelope (else level at rest at the origin).
         n = self._hist_t.shape[0]
         x_safe = np.zeros(NX)
         for k in range(1, n + 1):
             j = (self._hist_i - k) % n
-            if math.isfinite(self._hist_t[j]) and np.all(np.isfinite(self._hist_x[j])):
+            if math.isfinite(self._hist_t[j]) and self._inside(self._hist_x[j]):
                 x_safe = self._hist_x[j].copy()
                 break
         self._kf.x = x_safe
         self._kf.P = self.initial_covariance()
         self._kf.F = np.eye(NX)
-        self.counters.nonfinite_resets += 1
+        if envelope:
+            self.counters.envelope_resets += 1
+        else:
+            self.counters.nonfinite_resets += 1
         self.last_reset_reason = reason
         self.last_reset_t_s = self._t
         self._hist_reset()

@@ -5,6 +5,11 @@ Streamed: ``HEARTBEAT``, ``SYS_STATUS``, ``EXTENDED_SYS_STATE``, ``ATTITUDE``,
 ``GPS_RAW_INT``, ``VFR_HUD``, ``CURRENT_MODE`` (also at each mode change), at PX4's normal rates
 (``DEFAULT_INTERVALS``, seconds). ``AVAILABLE_MODES`` on request. The HEARTBEAT says
 ``MAV_AUTOPILOT_PX4``: why, in ``tandem_common/modes.py``.
+
+No value can make an encoder raise: ``message`` rounds with ``_round`` (NaN to 0, infinities
+to the largest integer) and clamps every field to its wire type with ``fit`` (an integer to its
+range, a float to float32's), so a state of 1e30 m goes out as the nearest value the field can
+carry instead of stopping the process in ``struct.pack``.
 """
 from __future__ import annotations
 
@@ -27,6 +32,44 @@ _LANDED = {LandedState.ON_GROUND: m.MAV_LANDED_STATE_ON_GROUND, LandedState.TAKE
            LandedState.LANDING: m.MAV_LANDED_STATE_LANDING, LandedState.IN_AIR: m.MAV_LANDED_STATE_IN_AIR}
 _MISSION_STATE = {"none": m.MISSION_STATE_NO_MISSION, "ready": m.MISSION_STATE_NOT_STARTED,
                   "active": m.MISSION_STATE_ACTIVE, "complete": m.MISSION_STATE_COMPLETE}
+
+
+_INT_RANGES = {"int8_t": (-2 ** 7, 2 ** 7 - 1), "uint8_t": (0, 2 ** 8 - 1), "int16_t": (-2 ** 15, 2 ** 15 - 1),
+               "uint16_t": (0, 2 ** 16 - 1), "int32_t": (-2 ** 31, 2 ** 31 - 1), "uint32_t": (0, 2 ** 32 - 1),
+               "int64_t": (-2 ** 63, 2 ** 63 - 1), "uint64_t": (0, 2 ** 64 - 1)}
+_FLT_MAX = 3.4028234663852886e38
+
+
+def _round(v: float) -> int:
+    """``int(round(v))`` for any float: NaN gives 0, the infinities the largest 64-bit integers
+    (``fit`` then clamps to the field)."""
+    if v != v:
+        return 0
+    return int(round(min(max(v, -9.2e18), 9.2e18)))
+
+
+def _fit_value(v, t: str):
+    r = _INT_RANGES.get(t)
+    if r is not None:
+        if isinstance(v, int):
+            return v if r[0] <= v <= r[1] else min(max(v, r[0]), r[1])
+        return v
+    if t == "float" and isinstance(v, float) and not -_FLT_MAX <= v <= _FLT_MAX and v == v:
+        return math.copysign(_FLT_MAX, v)
+    return v
+
+
+def fit(msg):
+    """``msg`` with every field clamped to what its wire type can carry (in place; returned)."""
+    for name, t, n in zip(msg.fieldnames, msg.fieldtypes, msg.array_lengths):
+        v = getattr(msg, name)
+        if n and isinstance(v, list):
+            setattr(msg, name, [_fit_value(e, t) for e in v])
+        else:
+            nv = _fit_value(v, t)
+            if nv is not v:
+                setattr(msg, name, nv)
+    return msg
 
 
 def time_boot_ms(st: VehicleStatus) -> int:
@@ -81,7 +124,12 @@ def mission_current(st: VehicleStatus):
 
 
 def message(mid: int, st: VehicleStatus, home):
-    """The message ``mid`` now, or None when there is nothing to say yet."""
+    """The message ``mid`` now, or None when there is nothing to say yet; every field fits its type."""
+    msg = _message(mid, st, home)
+    return fit(msg) if msg is not None else None
+
+
+def _message(mid: int, st: VehicleStatus, home):
     vs = st.state
     tb = time_boot_ms(st)
     if mid == m.MAVLINK_MSG_ID_HEARTBEAT:
@@ -118,7 +166,7 @@ def message(mid: int, st: VehicleStatus, home):
     if mid == m.MAVLINK_MSG_ID_VFR_HUD:      # no airspeed sensor: ground speed in both fields
         gs = abs(vs.xd_mps)
         hdg = int(round(home.heading_deg + (180.0 if vs.xd_mps < -0.1 else 0.0))) % 360
-        throttle = int(round(50.0 * (st.left + st.right))) if st.armed else 0
+        throttle = _round(50.0 * (st.left + st.right)) if st.armed else 0
         return m.MAVLink_vfr_hud_message(gs, gs, hdg, throttle, home.alt_m + vs.z_m, vs.zd_mps)
     if mid == m.MAVLINK_MSG_ID_ATTITUDE:
         return m.MAVLink_attitude_message(tb, 0.0, vs.th_rad, math.radians(home.heading_deg), 0.0, vs.thd_radps, 0.0)
@@ -129,8 +177,8 @@ def message(mid: int, st: VehicleStatus, home):
     if mid == m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
         lat, lon, alt = home.to_global(vs.x_m, vs.z_m)
         hdg = int(round(home.heading_deg % 360.0 * 100)) % 36000
-        return m.MAVLink_global_position_int_message(tb, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                                     int(round(alt * 1000)), int(round(vs.z_m * 1000)),
-                                                     int(round(vn * 100)), int(round(ve * 100)),
-                                                     int(round(vd * 100)), hdg)
+        return m.MAVLink_global_position_int_message(tb, _round(lat * 1e7), _round(lon * 1e7),
+                                                     _round(alt * 1000), _round(vs.z_m * 1000),
+                                                     _round(vn * 100), _round(ve * 100),
+                                                     _round(vd * 100), hdg)
     return None

@@ -428,9 +428,13 @@ def test_nan_inputs_skipped_and_counted():
 @pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning",
                             "ignore:invalid value encountered:RuntimeWarning")
 def test_nonfinite_state_is_reset_and_reported():
-    # A finite but absurd IMU sample overflows the state: the filter must recover.
+    # A finite but absurd IMU sample is past the accelerometer's range: skipped. With the range
+    # opened up, it overflows the state: the filter must recover.
     st = make_stream()
     ekf = run_filter_until(st, PlanarEkf(), 20.0)
+    assert not ekf.predict_imu(20.004, 0.0, 1e300, -1e300)
+    assert ekf.counters.imu_out_of_range == 1 and ekf.counters.nonfinite_resets == 0
+    ekf = run_filter_until(st, PlanarEkf(EkfParams(accel_range_mps2=1e308)), 20.0)
     x_before = ekf.x
     assert not ekf.predict_imu(20.004, 0.0, 1e300, -1e300)
     assert ekf.counters.nonfinite_resets == 1
