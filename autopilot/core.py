@@ -11,8 +11,9 @@ Truth (``HIL_STATE_QUATERNION``) reaches the controller only with ``feedback="tr
 paper's own setting; by default the controller flies on the EKF's estimate.
 
 The loop is never poisoned: a non-finite estimate or controller output is caught here, counted,
-reported as an event, and answered with a safe command (level, the hover thrust of the nominal
-model while airborne; zero thrust on the ground), and the controller state is kept.
+reported as an event, and answered with the fallback (``control/fallback.py``: hold the pitch
+level from the gyro and the estimate, descend at the landing speed; zero thrust on the ground),
+and the controller state is kept. A controller fault in flight is a failsafe: LAND.
 
 On the ground (estimate below ``GROUND_Z_M`` in take-off or landing) the pitch law does not
 adapt: the skids hold the pitch, and an inner loop adapting to that learns nonsense. In take-off
@@ -28,6 +29,7 @@ from dataclasses import dataclass, field, replace
 from . import params as P
 from .commander.commander import LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
 from tandem_common.modes import MISSION
+from .control.fallback import fallback_thrusts
 from .control.interface import VehicleState
 from .control import registry
 from .estimation.ekf import EkfParams, PlanarEkf
@@ -80,6 +82,7 @@ class Autopilot:
         self._waiting: list = []              # accepted commands not carried out yet (no state to act on)
         self._gps = None                      # the last GPS fix received
         self._imu_rejecting = False           # the last IMU sample was rejected
+        self._faulting = False                # the last tick faulted (estimate or controller)
         self._ekf_reset_t_s: float | None = None   # an estimator reset this tick: land (the failsafe)
         self._status: VehicleStatus | None = None     # built when first read after a tick
 
@@ -164,8 +167,12 @@ class Autopilot:
         vs = f.truth if self.feedback == "truth" else est
         if vs is not None and not all(map(math.isfinite, (vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps))):
             self.faults += 1
-            self._event(t_s, EventKind.FAULT, "non-finite state estimate: safe command", source="estimate")
+            faulted = True
+            if not self._faulting:          # one report per run of faulting ticks (all counted)
+                self._event(t_s, EventKind.FAULT, "non-finite state estimate: fallback", source="estimate")
             vs = None
+        else:
+            faulted = False
         cmd = self.commander
         if prev is not None and vs is not None:
             for c in self._waiting:
@@ -180,7 +187,7 @@ class Autopilot:
         left = right = 0.0
         if cmd.armed and cmd.mode != LANDED:
             if vs is None or ref is None:
-                left = right = self._safe_fraction(vs)
+                left, right = self._fallback(vs)
             else:
                 # (a mission's take-off flies in MISSION: on the ground there, it waits for its leg)
                 on_ground = vs.z_m < GROUND_Z_M and cmd.mode in (TAKEOFF, LAND, MISSION)
@@ -194,12 +201,17 @@ class Autopilot:
                 if out.fault is not None or not (math.isfinite(out.T_L_d_N) and math.isfinite(out.T_R_d_N)):
                     self.faults += 1
                     why = out.fault or "non-finite output"
-                    self._event(t_s, EventKind.FAULT, f"controller fault ({why}): safe command", source="controller",
-                                reason=why)
-                    left = right = self._safe_fraction(vs)
+                    if not self._faulting:
+                        self._event(t_s, EventKind.FAULT, f"controller fault ({why}): fallback", source="controller",
+                                    reason=why)
+                    faulted = True
+                    left, right = self._fallback(vs)
+                    if cmd.mode != LAND:
+                        self._failsafe_land(t_s, vs, f"controller fault ({why})", "controller_fault")
                 else:
                     self.ctl_state = st
                     left, right = out.T_L_d_N / self._tmax, out.T_R_d_N / self._tmax
+        self._faulting = faulted
         self.last = TickOutput(min(max(left, 0.0), 1.0), min(max(right, 0.0), 1.0), cmd.armed, ref, vs, out, cmd.mode)
         self._status = None
         if self._events:
@@ -285,12 +297,17 @@ class Autopilot:
     def handle(self) -> "VehicleHandle":
         return VehicleHandle(self)
 
-    def _safe_fraction(self, vs: VehicleState | None) -> float:
-        """Level, nominal hover thrust in the air; nothing on (or near) the ground."""
-        if vs is not None and vs.z_m < 0.3:
-            return 0.0
-        m = registry.plant_model(self.store)
-        return min((m.m_kg + m.m_p_kg) * m.g_mps2 / (2.0 * m.c_t) / self._tmax, 1.0)
+    def _fallback(self, vs: VehicleState | None) -> tuple[float, float]:
+        """The rotor fractions after a fault: level and descending at the landing speed
+        (``fallback.py``; without a state, the gyro's rate damped). Its thrust is below hover's
+        unless the vehicle is falling, so it never lifts a vehicle off the ground."""
+        if vs is None:
+            th, thd, xd, zd = 0.0, self.ekf.pitch_rate_radps, 0.0, 0.0
+        else:
+            th, thd, xd, zd = vs.th_rad, vs.thd_radps, vs.xd_mps, vs.zd_mps
+        tl, tr = fallback_thrusts(th, thd, xd, zd, registry.plant_model(self.store), self.store["NAV_LAND_SPEED"],
+                                  self._tmax)
+        return tl / self._tmax, tr / self._tmax
 
 
 class VehicleHandle:

@@ -14,6 +14,12 @@ vertices) is given by centre or vertices in any of the frames above, the positio
 coordinate being ``x`` and its altitude ``z`` (in ``LOCAL_NED``: ``z`` down), so a circle of radius
 ``param1`` is a disc in the x-z plane. Inclusion shapes (5001, 5003) bound where the vehicle may be.
 
+Every position is checked in every frame and list before the list replaces the old one: a
+coordinate that is NaN or infinite (other than the "here" below), a latitude beyond 90 deg or a
+longitude beyond 180 deg, or a point more than ``MAX_DISTANCE_M`` from home along the plane or
+in height, is refused with ``INVALID_PARAM5_X`` (x, latitude), ``INVALID_PARAM6_Y`` (y,
+longitude, cross-track) or ``INVALID_PARAM7`` (altitude).
+
 "Here": in a global frame, latitude and longitude both 0 (how ArduPilot and MAVProxy write it) or
 either NaN (PX4's way) in a take-off, land or loiter item mean where the vehicle is when the item
 starts (``x_m`` None), the altitude still counting. In a waypoint they are refused: ArduPilot
@@ -48,6 +54,7 @@ ACCEPTED, ERROR, UNSUPPORTED_FRAME, UNSUPPORTED, NO_SPACE, INVALID = 0, 1, 2, 3,
 INVALID_PARAM1, INVALID_PARAM2, INVALID_PARAM3, INVALID_PARAM4 = 6, 7, 8, 9
 INVALID_PARAM5_X, INVALID_PARAM6_Y, INVALID_PARAM7, INVALID_SEQUENCE, DENIED = 10, 11, 12, 13, 14
 MAX_ITEMS = 500
+MAX_DISTANCE_M = 10_000.0     # how far from home (along the plane, or in height) an item may be
 
 
 class ItemError(ValueError):
@@ -78,23 +85,58 @@ class Item:
     z_m: float | None      # height above home
 
 
-def to_plane(raw: RawItem, frame_ref) -> tuple[float | None, float | None, float]:
-    """(x along-track, z above home, cross-track) of an item's position, or ItemError."""
+def to_plane(raw: RawItem, frame_ref, what: str = "item") -> tuple[float | None, float | None, float]:
+    """(x along-track, z above home, cross-track) of an item's position, or ItemError (``what``
+    names the item in it: "item", "fence item", "rally item")."""
     if raw.frame in GLOBAL_FRAMES:
         if not (math.isfinite(raw.x) and math.isfinite(raw.y)):
             return None, None, 0.0
         if abs(raw.x) > 90.0:
-            raise ItemError(INVALID_PARAM5_X, f"item {raw.seq}: latitude {raw.x:.7f} is not a latitude")
+            raise ItemError(INVALID_PARAM5_X, f"{what} {raw.seq}: latitude {raw.x:.7f} is not a latitude")
+        if abs(raw.y) > 180.0:
+            raise ItemError(INVALID_PARAM6_Y, f"{what} {raw.seq}: longitude {raw.y:.7f} is not a longitude")
         x, y, _ = frame_ref.to_plane(raw.x, raw.y, frame_ref.alt_m)
-        return x, _height(raw, frame_ref), y
+        return _bounded(raw, what, x, _height(raw, frame_ref), y)
     if raw.frame == F_LOCAL_NED:
+        for v, axis, result in ((raw.x, "x", INVALID_PARAM5_X), (raw.y, "y", INVALID_PARAM6_Y),
+                                (raw.z, "z", INVALID_PARAM7)):
+            if not math.isfinite(v):
+                raise ItemError(result, f"{what} {raw.seq}: local {axis} = {v!r} m is not a position")
         psi = math.radians(frame_ref.heading_deg)
         c, s = math.cos(psi), math.sin(psi)
-        return raw.x * c + raw.y * s, -raw.z, -raw.x * s + raw.y * c
+        return _bounded(raw, what, raw.x * c + raw.y * s, -raw.z, -raw.x * s + raw.y * c)
     if raw.frame == F_MISSION:
         return None, None, 0.0
     raise ItemError(UNSUPPORTED_FRAME, f"item {raw.seq}: frame {raw.frame} is not supported "
                                        "(global, global relative-altitude, local NED, mission)")
+
+
+def _bounded(raw: RawItem, what: str, x: float, z: float, cross: float) -> tuple[float, float, float]:
+    """The plane position if it is finite, else ItemError. A NaN altitude passes here (a land item
+    may leave it out); the per-list checks decide. How far: ``_within``, after the cross-track check."""
+    if not math.isfinite(x):
+        raise ItemError(INVALID_PARAM5_X, f"{what} {raw.seq}: along-track {x!r} m is not a position")
+    if not math.isfinite(cross):
+        raise ItemError(INVALID_PARAM6_Y, f"{what} {raw.seq}: cross-track {cross!r} m is not a position")
+    if math.isinf(z):
+        raise ItemError(INVALID_PARAM7, f"{what} {raw.seq}: altitude {z!r} m is not a height")
+    return x, z, cross
+
+
+def _within(raw: RawItem, what: str, x: float | None, z: float | None) -> None:
+    """ItemError if the position is more than MAX_DISTANCE_M from home along the plane or in height."""
+    if x is not None and abs(x) > MAX_DISTANCE_M:
+        raise ItemError(INVALID_PARAM5_X, f"{what} {raw.seq}: {x:g} m along the plane from home, "
+                                          f"more than {MAX_DISTANCE_M:g} m")
+    if z is not None and abs(z) > MAX_DISTANCE_M:
+        raise ItemError(INVALID_PARAM7, f"{what} {raw.seq}: altitude {z:g} m from home's, more than "
+                                        f"{MAX_DISTANCE_M:g} m")
+
+
+def _needs_height(raw: RawItem, what: str, z: float | None) -> float:
+    if z is None or not math.isfinite(z):
+        raise ItemError(INVALID_PARAM7, f"{what} {raw.seq}: altitude {z!r} is not a height")
+    return z
 
 
 def _height(raw: RawItem, frame_ref) -> float:
@@ -137,6 +179,7 @@ def validate_mission(raw: RawItem, frame_ref, xtrack_tol_m: float) -> Item:
     if abs(cross) > xtrack_tol_m:
         raise ItemError(INVALID_PARAM6_Y, f"item {raw.seq}: {abs(cross):.1f} m off the flight plane "
                                           f"(tolerance {xtrack_tol_m:g} m along heading {frame_ref.heading_deg:g} deg)")
+    _within(raw, "item", x, z)
     if cmd in (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_TAKEOFF) and (z is None or not math.isfinite(z)):
         raise ItemError(INVALID_PARAM7, f"item {raw.seq}: no altitude")
     if z is not None and math.isfinite(z) and not (-1.0 <= z <= 1000.0) and cmd != NAV_LAND:
@@ -160,14 +203,16 @@ def validate_fence(items: list[RawItem], frame_ref, xtrack_tol_m: float) -> list
         if raw.command not in FENCE_CMDS:
             raise ItemError(UNSUPPORTED, f"fence item {raw.seq}: command {raw.command} is not a fence shape "
                                          "(5001/5002 polygon vertices, 5003/5004 circles)")
-        x, z, cross = to_plane(raw, frame_ref)
+        x, z, cross = to_plane(raw, frame_ref, "fence item")
         if x is None:
             raise ItemError(INVALID_PARAM5_X, f"fence item {raw.seq}: no position")
         if abs(cross) > xtrack_tol_m:
             raise ItemError(INVALID_PARAM6_Y, f"fence item {raw.seq}: {abs(cross):.1f} m off the flight plane")
+        _within(raw, "fence item", x, _needs_height(raw, "fence item", z))
         if raw.command in (FENCE_CIRCLE_IN, FENCE_CIRCLE_EX):
-            if not (math.isfinite(raw.params[0]) and raw.params[0] > 0.0):
-                raise ItemError(INVALID_PARAM1, f"fence item {raw.seq}: radius {raw.params[0]} m must be > 0")
+            if not (math.isfinite(raw.params[0]) and 0.0 < raw.params[0] <= MAX_DISTANCE_M):
+                raise ItemError(INVALID_PARAM1, f"fence item {raw.seq}: radius {raw.params[0]} m must be in "
+                                                f"(0, {MAX_DISTANCE_M:g}]")
             out.append(Item(raw, x, z))
             i += 1
             continue
@@ -180,9 +225,12 @@ def validate_fence(items: list[RawItem], frame_ref, xtrack_tol_m: float) -> list
             if r.command != raw.command or r.params[0] != n:
                 raise ItemError(INVALID_SEQUENCE, f"fence item {r.seq}: polygon vertex {j - i + 1} of {int(n)} "
                                                   f"must repeat command {raw.command} and count {int(n)}")
-            xv, zv, cv = to_plane(r, frame_ref)
+            xv, zv, cv = to_plane(r, frame_ref, "fence item")
+            if xv is None:
+                raise ItemError(INVALID_PARAM5_X, f"fence item {r.seq}: no position")
             if abs(cv) > xtrack_tol_m:
                 raise ItemError(INVALID_PARAM6_Y, f"fence item {r.seq}: {abs(cv):.1f} m off the flight plane")
+            _within(r, "fence item", xv, _needs_height(r, "fence item", zv))
             out.append(Item(r, xv, zv))
         i += int(n)
     return out
@@ -191,11 +239,12 @@ def validate_fence(items: list[RawItem], frame_ref, xtrack_tol_m: float) -> list
 def validate_rally(raw: RawItem, frame_ref, xtrack_tol_m: float) -> Item:
     if raw.command != RALLY_POINT:
         raise ItemError(UNSUPPORTED, f"rally item {raw.seq}: command {raw.command} is not a rally point (5100)")
-    x, z, cross = to_plane(raw, frame_ref)
+    x, z, cross = to_plane(raw, frame_ref, "rally item")
     if x is None:
         raise ItemError(INVALID_PARAM5_X, f"rally item {raw.seq}: no position")
     if abs(cross) > xtrack_tol_m:
         raise ItemError(INVALID_PARAM6_Y, f"rally item {raw.seq}: {abs(cross):.1f} m off the flight plane")
+    _within(raw, "rally item", x, _needs_height(raw, "rally item", z))
     return Item(raw, x, z)
 
 

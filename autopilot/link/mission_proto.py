@@ -27,6 +27,7 @@ import time
 from .. import messages as C
 from ..commander import mission as MI
 from .mav import mavlink as m
+from .telemetry import fit, to_int
 
 RETRIES = 20
 OPERATION_CANCELLED = 15
@@ -152,8 +153,9 @@ class MissionProto:
                   *r.params)
         if is_int:
             scale = 1.0 if r.frame == MI.F_MISSION else 1e7
-            self._send(m.MAVLink_mission_item_int_message(*common, int(round(r.x * scale)), int(round(r.y * scale)),
-                                                          r.z, mtype), addr)
+            # a NaN ("here", from a legacy MISSION_ITEM) goes out as 0, the INT form's "here"
+            self._send(fit(m.MAVLink_mission_item_int_message(*common, to_int(r.x * scale), to_int(r.y * scale),
+                                                              r.z, mtype)), addr)
         else:
             self._send(m.MAVLink_mission_item_message(*common, r.x, r.y, r.z, mtype), addr)
 

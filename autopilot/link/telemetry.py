@@ -6,7 +6,7 @@ Streamed: ``HEARTBEAT``, ``SYS_STATUS``, ``EXTENDED_SYS_STATE``, ``ATTITUDE``,
 (``DEFAULT_INTERVALS``, seconds). ``AVAILABLE_MODES`` on request. The HEARTBEAT says
 ``MAV_AUTOPILOT_PX4``: why, in ``tandem_common/modes.py``.
 
-No value can make an encoder raise: ``message`` rounds with ``_round`` (NaN to 0, infinities
+No value can make an encoder raise: ``message`` rounds with ``to_int`` (NaN to 0, infinities
 to the largest integer) and clamps every field to its wire type with ``fit`` (an integer to its
 range, a float to float32's), so a state of 1e30 m goes out as the nearest value the field can
 carry instead of stopping the process in ``struct.pack``.
@@ -40,7 +40,7 @@ _INT_RANGES = {"int8_t": (-2 ** 7, 2 ** 7 - 1), "uint8_t": (0, 2 ** 8 - 1), "int
 _FLT_MAX = 3.4028234663852886e38
 
 
-def _round(v: float) -> int:
+def to_int(v: float) -> int:
     """``int(round(v))`` for any float: NaN gives 0, the infinities the largest 64-bit integers
     (``fit`` then clamps to the field)."""
     if v != v:
@@ -166,7 +166,7 @@ def _message(mid: int, st: VehicleStatus, home):
     if mid == m.MAVLINK_MSG_ID_VFR_HUD:      # no airspeed sensor: ground speed in both fields
         gs = abs(vs.xd_mps)
         hdg = int(round(home.heading_deg + (180.0 if vs.xd_mps < -0.1 else 0.0))) % 360
-        throttle = _round(50.0 * (st.left + st.right)) if st.armed else 0
+        throttle = to_int(50.0 * (st.left + st.right)) if st.armed else 0
         return m.MAVLink_vfr_hud_message(gs, gs, hdg, throttle, home.alt_m + vs.z_m, vs.zd_mps)
     if mid == m.MAVLINK_MSG_ID_ATTITUDE:
         return m.MAVLink_attitude_message(tb, 0.0, vs.th_rad, math.radians(home.heading_deg), 0.0, vs.thd_radps, 0.0)
@@ -177,8 +177,8 @@ def _message(mid: int, st: VehicleStatus, home):
     if mid == m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
         lat, lon, alt = home.to_global(vs.x_m, vs.z_m)
         hdg = int(round(home.heading_deg % 360.0 * 100)) % 36000
-        return m.MAVLink_global_position_int_message(tb, _round(lat * 1e7), _round(lon * 1e7),
-                                                     _round(alt * 1000), _round(vs.z_m * 1000),
-                                                     _round(vn * 100), _round(ve * 100),
-                                                     _round(vd * 100), hdg)
+        return m.MAVLink_global_position_int_message(tb, to_int(lat * 1e7), to_int(lon * 1e7),
+                                                     to_int(alt * 1000), to_int(vs.z_m * 1000),
+                                                     to_int(vn * 100), to_int(ve * 100),
+                                                     to_int(vd * 100), hdg)
     return None

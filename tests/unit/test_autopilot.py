@@ -162,7 +162,8 @@ def test_a_non_finite_state_never_reaches_the_rotors():
     res = ap.tick(SensorFrame(4000, 0.0, 0.0, -9.81, None, (), bad))
     out = res.output
     hover = 5.0 * 9.81 / 2 / 80.0
-    assert out.left == pytest.approx(hover) and out.right == pytest.approx(hover)
+    # the fallback: level (no rate measured), descending: a little less than hover thrust
+    assert out.left == pytest.approx(out.right) and 0.8 * hover < out.left < hover
     assert res.status.faults == 1 and [e.kind for e in res.events] == [EventKind.FAULT]
     assert "non-finite" in res.events[0].text
     out = ap.tick(SensorFrame(8000, 0.0, 0.0, -9.81, None, (), good)).output   # and recovers

@@ -113,3 +113,141 @@ def test_fit_leaves_values_in_range_untouched():
     assert T.fit(msg).to_dict() == before
     big = T.fit(mavlink.MAVLink_attitude_message(1, math.inf, -1e300, math.nan, 0.0, 0.0, 0.0))
     assert big.roll == 3.4028234663852886e38 and big.pitch == -3.4028234663852886e38 and math.isnan(big.yaw)
+
+
+# -- mission, fence and rally items: every coordinate in every frame ---------------------------
+from autopilot import messages as C                       # noqa: E402
+from autopilot.commander import mission as MI              # noqa: E402
+
+_BAD = [math.nan, math.inf, -math.inf, 1e30, -1e30]
+
+
+def _raw(seq, frame, command, x, y, z, p1=0.0):
+    return MI.RawItem(seq, frame, command, 0, 1, (p1, 0.0, 0.0, 0.0), x, y, z)
+
+
+def _lists(frame, x, y, z, home=HOME):
+    """A mission, fence and rally list each with one item at (x, y, z) in ``frame``."""
+    psi = math.radians(home.heading_deg)
+    lat, lon, alt = (home.to_global(20.0, 5.0) if frame in MI.GLOBAL_FRAMES
+                     else (10.0 * math.cos(psi), 10.0 * math.sin(psi), -5.0))
+    alt_rel = 5.0 if frame in MI.GLOBAL_FRAMES else -5.0
+    if frame in (MI.F_GLOBAL, MI.F_GLOBAL_INT):
+        alt_rel = alt
+    good = (lat, lon, alt_rel)
+    pos = tuple(g if v is None else v for g, v in zip(good, (x, y, z)))
+    return {MI.MISSION: [_raw(0, MI.F_GLOBAL_REL_INT, MI.NAV_TAKEOFF, 0.0, 0.0, 5.0),
+                         _raw(1, frame, MI.NAV_WAYPOINT, *pos)],
+            MI.FENCE: [_raw(0, frame, MI.FENCE_CIRCLE_EX, *pos, p1=2.0)],
+            MI.RALLY: [_raw(0, frame, MI.RALLY_POINT, *pos)]}
+
+
+@pytest.mark.parametrize("heading", [0.0, 30.0])
+@pytest.mark.parametrize("frame", [MI.F_LOCAL_NED, MI.F_GLOBAL, MI.F_GLOBAL_REL_INT])
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("bad", _BAD)
+def test_items_with_nan_inf_or_huge_coordinates_are_refused_with_a_result_code(frame, axis, bad, heading):
+    """LOCAL_NED waypoints, fence and rally points with NaN, inf or 1e30 were accepted (one flown
+    gave 2,750 controller faults and a crash); every coordinate in every frame is checked now."""
+    for mtype in (MI.MISSION, MI.FENCE, MI.RALLY):
+        if frame in MI.GLOBAL_FRAMES and axis < 2 and not math.isfinite(bad) and mtype == MI.MISSION:
+            continue           # a NaN latitude or longitude in a global frame means "here" (refused below)
+        xyz = [None, None, None]
+        xyz[axis] = bad
+        home = PlaneFrame(HOME.lat_deg, HOME.lon_deg, HOME.alt_m, heading)
+        raws = _lists(frame, *xyz, home=home)[mtype]
+        with pytest.raises(MI.ItemError) as e:
+            MI.validate_list(mtype, raws, home, 5.0)
+        assert e.value.result in (MI.INVALID_PARAM5_X, MI.INVALID_PARAM6_Y, MI.INVALID_PARAM7), str(e.value)
+        assert f"item {raws[-1].seq}" in str(e.value)
+
+
+def test_the_good_lists_are_accepted():
+    for frame in (MI.F_LOCAL_NED, MI.F_GLOBAL, MI.F_GLOBAL_REL_INT):
+        for mtype, raws in _lists(frame, None, None, None).items():
+            MI.validate_list(mtype, raws, HOME, 5.0)
+
+
+def test_a_refused_list_leaves_the_old_one_in_place():
+    ap = Autopilot(P.ParamStore(), StartPlan(arm_at_s=0.0), None, "truth", (0.0, 10.0, 0.0, 0.0, 0.0), HOME)
+    vehicle = ap.handle()
+    ap.tick(SensorFrame(0, 0.0, 0.0, -9.81, None, (), VehicleState(0.0, 10.0, 0.0, 0.0, 0.0, 0.0)))
+    for mtype, raws in _lists(MI.F_LOCAL_NED, None, None, None).items():
+        assert vehicle.submit(C.SetList(mtype, tuple(raws))).accepted
+    c = ap.commander
+    before = (list(c.mission), list(c.fence), list(c.rally))
+    for mtype, raws in _lists(MI.F_LOCAL_NED, math.nan, None, None).items():
+        v = vehicle.submit(C.SetList(mtype, tuple(raws)))
+        assert not v.accepted and v.result == MI.INVALID_PARAM5_X, v.text
+    assert (c.mission, c.fence, c.rally) == before
+
+
+def test_a_here_item_uploaded_as_legacy_nan_downloads_as_int_zero():
+    """A take-off "here" sent as legacy MISSION_ITEM with NaN latitude/longitude (PX4's way) made
+    the MISSION_ITEM_INT download raise (int(round(nan))); it goes out as 0/0, the INT "here"."""
+    from autopilot.link.mission_proto import MissionProto
+
+    class Recorder:                       # the protocol's side of the ground-station link
+        def __init__(self):
+            self.sent = []
+
+        def _send(self, msg, to=None):
+            self.sent.append(msg)
+
+        def statustext(self, text, severity="info"):
+            self.sent.append(text)
+
+    ap = Autopilot(P.ParamStore(), StartPlan(), None, "truth", None, HOME)
+    gcs = Recorder()
+    proto = MissionProto(gcs, ap.handle())
+    mav = new_parser(255, 190)
+    count = mavlink.MAVLink_mission_count_message(1, 1, 1, 0)
+    count.pack(mav)
+    proto.on_count(count, None)
+    item = mavlink.MAVLink_mission_item_message(1, 1, 0, MI.F_GLOBAL_REL, MI.NAV_TAKEOFF, 0, 1, 0, 0, 0, math.nan,
+                                                math.nan, math.nan, 5.0, 0)
+    item.pack(mav)
+    proto.on_item(item, None, is_int=False)
+    assert gcs.sent[-1].get_type() == "MISSION_ACK" and gcs.sent[-1].type == MI.ACCEPTED
+    req = mavlink.MAVLink_mission_request_int_message(1, 1, 0, 0)
+    req.pack(mav)
+    proto.on_request(req, None, is_int=True)
+    got = gcs.sent[-1]
+    assert got.get_type() == "MISSION_ITEM_INT" and (got.x, got.y, got.z) == (0, 0, 5.0)
+    pack(new_parser(1, 1), got)
+
+
+# -- the fallback after a fault ---------------------------------------------------------------
+from autopilot.control.fallback import fallback_thrusts   # noqa: E402
+from autopilot.control.interface import PlantModel        # noqa: E402
+
+
+@pytest.mark.parametrize("th0, thd0, xd0", [(0.3, 0.0, 0.0), (-0.4, 1.0, 2.0), (0.0, -2.0, -3.0)])
+def test_the_fallback_levels_the_pitch_and_descends_on_the_nominal_plant(th0, thd0, xd0):
+    """Eq. 2 with the nominal model (payload: pitch open-loop unstable) and first-order rotors,
+    flown by the fallback alone for 8 s from a tilted, spinning, moving start: it ends level,
+    slow sideways, descending at the landing speed."""
+    m = PlantModel()
+    M = m.m_kg + m.m_p_kg
+    x = [0.0, 20.0, th0, xd0, 0.0, thd0]
+    TL = TR = M * m.g_mps2 / 2
+    dt, tau = 0.004, 0.05
+    for _ in range(2000):
+        cl, cr = fallback_thrusts(x[2], x[5], x[3], x[4], m, 0.5, 80.0)
+        TL += (m.c_t * cl - TL) * dt / tau
+        TR += (m.c_t * cr - TR) * dt / tau
+        F, Mt = TL + TR, (TL - TR) * m.l_m / 2
+        xdd = (-F * math.sin(x[2]) - m.c_d_kgpm * abs(x[3]) * x[3]) / M
+        zdd = (F * math.cos(x[2]) - m.c_d_kgpm * abs(x[4]) * x[4]) / M - m.g_mps2
+        thdd = (m.m_p_kg * m.l_p_m * m.g_mps2 * math.sin(x[2]) + Mt) / m.I_yy_kgm2
+        x = [x[0] + x[3] * dt, x[1] + x[4] * dt, x[2] + x[5] * dt, x[3] + xdd * dt, x[4] + zdd * dt, x[5] + thdd * dt]
+        assert abs(x[2]) < 1.0
+    assert abs(x[2]) < 0.02 and abs(x[5]) < 0.02 and abs(x[3]) < 0.3
+    assert x[4] == pytest.approx(-0.5, abs=0.05)
+
+
+def test_the_fallback_never_lifts_a_vehicle_at_rest():
+    m = PlantModel()
+    tl, tr = fallback_thrusts(0.0, 0.0, 0.0, 0.0, m, 0.5, 80.0)
+    assert tl == tr and (tl + tr) * m.c_t < (m.m_kg + m.m_p_kg) * m.g_mps2
+    assert all(math.isfinite(v) for v in fallback_thrusts(math.nan, math.inf, math.nan, -math.inf, m, 0.5, 80.0))

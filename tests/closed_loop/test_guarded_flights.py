@@ -34,3 +34,24 @@ def test_imu_values_out_of_the_sensors_range_are_rejected_and_the_hover_holds(va
     assert max(abs(z - 5.0) for z in hold) < 0.3
     faults = [e for e in f.events if e.kind == EventKind.FAULT]
     assert len(faults) == 1 and "IMU" in faults[0].text, [e.text for e in faults]
+
+
+def test_after_controller_faults_the_fallback_levels_the_vehicle_and_lands_it():
+    """The safe command after controller faults (level, hover thrust split evenly) tumbled the
+    vehicle in 2.5 s: the payload makes pitch open-loop unstable. The fallback now holds the
+    attitude from the gyro and the estimate and lets the vehicle down; the fault starts a landing.
+    Here the controller's adaptive state turns NaN at 12 s in the hover at 5 m, and every later
+    step faults (the core keeps the state it had before a fault)."""
+    def script(t_s, vehicle):
+        ap = vehicle._ap
+        if t_s >= 12.0 and ap.ctl_state.a_out1 == ap.ctl_state.a_out1:
+            ap.ctl_state = ap.ctl_state._replace(a_out1=math.nan, a_in1=math.nan)
+
+    f = harness.fly("hover", 0, 30.0, script=script, record_every=5)
+    assert f.autopilot.faults > 0
+    assert not f.sim.crashed
+    after = [r for r in f.records if r["t_s"] >= 12.0]
+    assert max(abs(r["truth"][2]) for r in after) < 0.2                # level: pitch within 0.2 rad
+    fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
+    assert fs and fs[0].fields["trigger"] == "controller_fault" and fs[0].fields["action"] == "land"
+    assert f.records[-1]["truth"][1] < 0.05 and not f.records[-1]["armed"]   # landed and disarmed
