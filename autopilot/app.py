@@ -7,7 +7,13 @@ It connects to the simulator (default ``127.0.0.1:4560``), opens the session wit
 ``HEARTBEAT`` (repeated until the first frame arrives, for ``--wait-s``; the ground-station
 link is served meanwhile, so parameters and missions can be set before the clock starts), and
 runs one tick per ``HIL_SENSOR`` on the simulator's clock. A frame the simulator sends again (same ``time_usec``) is answered with
-the same reply, not run twice. The session ends when the simulator says so (``HEARTBEAT`` in
+the same reply, not run twice; an older one is ignored (``stale_frames``), and one stamped more
+than ``MAX_FRAME_STEP_US`` (1 s) ahead of the last one is rejected (``jump_frames``, a ``fault``
+event), not adopted: adopting it made every later frame stale. Once the session has started,
+``SIM_QUIET_S`` (1 s) of wall time without a frame to run is reported at once (``SensorWatch``):
+a ``failsafe`` event "sensor fault: no frame for 1 s: not controlling" (``STATUSTEXT``), and
+the status says so (``HEARTBEAT`` ``MAV_STATE_CRITICAL``, no sensor healthy in ``SYS_STATUS``)
+until frames come back. The session ends when the simulator says so (``HEARTBEAT`` in
 ``MAV_STATE_POWEROFF``), or after ``COM_LINK_TO`` seconds of wall-clock silence.
 
 Exit codes: 0 the session ended normally, 2 bad arguments or scenario, 3 the simulator never
@@ -32,7 +38,8 @@ from .commander.commander import PlanError, parse_reference, parse_start
 from .core import Autopilot, VehicleHandle
 from tandem_common import sections
 from tandem_common.geo import PlaneFrame
-from .link.hil import HilClient
+from .link.hil import MAX_FRAME_STEP_US, HilClient
+from .messages import Event, EventKind
 
 EXIT_OK, EXIT_USAGE, EXIT_SILENT = 0, 2, 3
 
@@ -132,6 +139,38 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
     return ap, home, meta
 
 
+SIM_QUIET_S = 1.0     # wall time without a sensor frame to run after which the vehicle says it is not controlling
+
+
+class SensorWatch:
+    """Times the frames the vehicle runs (wall clock) and tells the core, and the ground station
+    through ``post``, when they stop and when they are back."""
+
+    def __init__(self, ap: Autopilot, post, quiet_s: float = SIM_QUIET_S):
+        self.ap, self.post, self.quiet_s = ap, post, quiet_s
+        self.last_wall: float | None = None     # None: no frame run yet (nothing to miss)
+        self.t_s = 0.0                          # the simulated time of the last frame run
+
+    def ran(self, now: float, t_s: float) -> None:
+        if self.ap.sensor_loss is not None:
+            self.ap.set_sensor_loss(None)
+            self.post(Event(t_s, EventKind.FAILSAFE, f"sensor frames back after {now - self.last_wall:.1f} s: "
+                            "controlling", {"trigger": "sensor_regained", "action": "nothing"}))
+        self.last_wall, self.t_s = now, t_s
+
+    def waited(self, now: float) -> None:
+        """The clock was held on purpose (COM_RDY_HOLD_S): no frame was due."""
+        self.last_wall = now
+
+    def check(self, now: float) -> None:
+        if self.last_wall is None or self.ap.sensor_loss is not None or now - self.last_wall <= self.quiet_s:
+            return
+        why = f"no frame for {self.quiet_s:g} s"
+        self.ap.set_sensor_loss(why)
+        self.post(Event(self.t_s, EventKind.FAILSAFE, f"sensor fault: {why}: not controlling",
+                        {"trigger": "sensor_loss", "action": "nothing"}))
+
+
 def _hold_for_ground_station(vehicle: VehicleHandle, gcs, hold_s: float) -> float:
     """COM_RDY_HOLD_S: the vehicle has just become ready to arm. Before the reply to this frame
     goes out (so, in lockstep, with the simulator's clock stopped), serve the ground station until
@@ -190,7 +229,21 @@ def _run(args) -> int:
             return EXIT_USAGE
         print(f"tandem-autopilot: ground-station link on udp {gcs.address[0]}:{gcs.address[1]}, "
               f"sending to {args.gcs}", file=sys.stderr, flush=True)
-    idle = gcs.service if gcs is not None else None
+    events: list = []
+
+    def post(ev: Event) -> None:        # an event of the composition root's own: summary, log, STATUSTEXT
+        events.append(ev)
+        if logger is not None:
+            logger.event(ev)
+        if gcs is not None:
+            gcs.post([ev])
+
+    watch = SensorWatch(ap, post)
+
+    def serve() -> None:
+        watch.check(time.perf_counter())
+        gcs.service()
+    idle = serve if gcs is not None else None
     announced_ready = False
     next_service = 0.0
     logger = None
@@ -209,16 +262,17 @@ def _run(args) -> int:
     last_t = -1
     reply = b""
     pending_gps: list = []
-    events: list = []
     wall0 = time.perf_counter()
     held_s = 0.0
     was_armed = False
+    jumped = False
     try:
         link.hello()
         started = False
         while True:
             got = link.recv(0.2 if not started else timeout, idle)
             now = time.perf_counter()
+            watch.check(now)
             if not started:
                 if args.wait_s > 0 and now - wall0 > args.wait_s:
                     outcome, code = f"no simulator within {args.wait_s:g} s", EXIT_SILENT
@@ -244,10 +298,21 @@ def _run(args) -> int:
             if frame.t_us < last_t:
                 link.stats.stale_frames += 1
                 continue
+            if last_t >= 0 and frame.t_us - last_t > MAX_FRAME_STEP_US:
+                link.stats.jump_frames += 1
+                if not jumped:               # one report per run of such frames
+                    post(Event(last_t / 1e6, EventKind.FAULT,
+                               f"simulator fault: frame at t = {frame.t_us / 1e6:.3f} s is "
+                               f"{(frame.t_us - last_t) / 1e6:.3f} s ahead of the last one: rejected",
+                               {"source": "simulator", "t_frame_s": frame.t_us / 1e6}))
+                jumped = True
+                continue
+            jumped = False
             if pending_gps:                     # fixes since the last frame (normally one)
                 frame = replace(frame, gps=tuple(pending_gps))
                 pending_gps = []
             result = ap.tick(frame, vehicle.take())
+            watch.ran(now, frame.t_us / 1e6)
             out = result.output
             if result.events:
                 events.extend(result.events)
@@ -258,6 +323,7 @@ def _run(args) -> int:
                 _say(f"ready to arm at t = {frame.t_us / 1e6:.1f} s")
                 if gcs is not None:           # in lockstep the simulator waits for this reply
                     held_s += _hold_for_ground_station(vehicle, gcs, ap.store["COM_RDY_HOLD_S"])
+                    watch.waited(time.perf_counter())
             reply = link.actuators(frame.t_us, out.left, out.right, out.armed)
             link.send(reply)
             was_armed |= out.armed

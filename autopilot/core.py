@@ -83,6 +83,7 @@ class Autopilot:
         self._gps = None                      # the last GPS fix received
         self._imu_rejecting = False           # the last IMU sample was rejected
         self._faulting = False                # the last tick faulted (estimate or controller)
+        self.sensor_loss: str | None = None   # why the vehicle is not controlling (set by the app), or None
         self._ekf_reset_t_s: float | None = None   # an estimator reset this tick: land (the failsafe)
         self._status: VehicleStatus | None = None     # built when first read after a tick
 
@@ -221,6 +222,13 @@ class Autopilot:
             events = ()
         return TickResult(self.last, events, self._status_getter)
 
+    def set_sensor_loss(self, why: str | None) -> None:
+        """The composition root's word that no sensor frame is coming (``why``), or that frames
+        are back (None): the status says whether the vehicle is controlling."""
+        if why != self.sensor_loss:
+            self.sensor_loss = why
+            self._status = None
+
     def _estimator_reset(self, t_s: float) -> None:
         self._ekf_reset_t_s = t_s
         if self.feedback == "truth":      # the controller does not fly on the estimate: say so only
@@ -257,7 +265,8 @@ class Autopilot:
             last.reference if last is not None else None,
             last.left if last is not None else 0.0, last.right if last is not None else 0.0,
             c.mission_index, len(c.mission), c.mission_state, len(c.reached), health,
-            self._pre_arm_failure(health), self._gps, self.faults, self.controller_name, tasked)
+            self._pre_arm_failure(health), self._gps, self.faults, self.controller_name, tasked,
+            self.sensor_loss is None)
 
     # -- ground-station requests ----------------------------------------------------------------
     def pre_arm_failure(self) -> str | None:

@@ -99,6 +99,7 @@ class VehicleStatus:
     faults: int
     controller: str
     tasked: bool                      # armed and given something to do (a flying mode)
+    controlling: bool = True          # False: no sensor frames (the simulator silent): the rotors hold the last command
 
 
 @dataclass(frozen=True, slots=True)

@@ -84,8 +84,8 @@ def heartbeat(st: VehicleStatus):
     state = m.MAV_STATE_ACTIVE if st.armed else m.MAV_STATE_STANDBY
     if not st.booted:
         state = m.MAV_STATE_BOOT          # no frame from the simulator yet
-    if st.faults and st.armed:
-        state = m.MAV_STATE_CRITICAL
+    if st.faults and st.armed or st.booted and not st.controlling:
+        state = m.MAV_STATE_CRITICAL      # faults in flight, or no sensor frames: not controlling
     return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, base,
                                        M.REPORTED.get(st.mode, 0), state, 3)
 
@@ -143,8 +143,10 @@ def _message(mid: int, st: VehicleStatus, home):
         healthy = m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
         healthy |= m.MAV_SYS_STATUS_SENSOR_GPS if h.gps_fresh else 0
         healthy |= m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE if h.baro_fresh else 0
+        if not st.controlling:                            # no sensor frames: none of them is healthy
+            healthy = 0
         present |= m.MAV_SYS_STATUS_PREARM_CHECK          # QGroundControl's "ready to fly"
-        healthy |= m.MAV_SYS_STATUS_PREARM_CHECK if st.booted and st.pre_arm_failure is None else 0
+        healthy |= m.MAV_SYS_STATUS_PREARM_CHECK if st.booted and st.pre_arm_failure is None and st.controlling else 0
         # no geofence is enforced (fence items are obstacles), so none can fail: healthy, as ArduPilot
         # reports an absent fence; a 0 here is read by MAVProxy as "fence breach"
         healthy |= m.MAV_SYS_STATUS_GEOFENCE

@@ -106,6 +106,20 @@ class FlightLog:
     def _put(self, topic: str, t_ns: int, rec: dict) -> None:
         self._w.add_message(self._ch[topic], t_ns, json.dumps(rec, separators=(",", ":")).encode(), t_ns)
 
+    def event(self, ev) -> None:
+        """One event, on ``/autopilot/log`` and ``/autopilot/events`` (a tick's, or the composition
+        root's own: the simulator's frames stopping or jumping)."""
+        ens = int(round(ev.t_s * 1e9))
+        self._put("/autopilot/log", ens, {"timestamp": {"sec": ens // 10**9, "nsec": ens % 10**9},
+                                          "level": 2, "message": ev.text, "name": "autopilot", "file": "", "line": 0})
+        self._put("/autopilot/events", ens, ev.as_dict())
+        if ev.kind == "plan" and ev.fields.get("path_xz"):
+            zero = {"sec": 0, "nsec": 0}
+            self._put("/autopilot/plan", ens, {"deletions": [], "entities": [{
+                "timestamp": {"sec": ens // 10**9, "nsec": ens % 10**9}, "frame_id": "world",
+                "id": f"plan-leg-{ev.fields.get('leg')}", "lifetime": zero, "frame_locked": True,
+                "cylinders": [], "lines": [line_strip(ev.fields["path_xz"], _PLAN_COLOR)]}]})
+
     def tick(self, frame, result) -> None:
         out, store = result.output, self._store
         t_us = frame.t_us
@@ -115,16 +129,7 @@ class FlightLog:
             self._params_version = store.version
             self._put("/autopilot/params", t_ns, {"t_s": t_s, "params": store.as_dict()})
         for ev in result.events:     # this tick's events (rare)
-            ens = int(round(ev.t_s * 1e9))
-            self._put("/autopilot/log", ens, {"timestamp": {"sec": ens // 10**9, "nsec": ens % 10**9},
-                                              "level": 2, "message": ev.text, "name": "autopilot", "file": "", "line": 0})
-            self._put("/autopilot/events", ens, ev.as_dict())
-            if ev.kind == "plan" and ev.fields.get("path_xz"):
-                zero = {"sec": 0, "nsec": 0}
-                self._put("/autopilot/plan", ens, {"deletions": [], "entities": [{
-                    "timestamp": {"sec": ens // 10**9, "nsec": ens % 10**9}, "frame_id": "world",
-                    "id": f"plan-leg-{ev.fields.get('leg')}", "lifetime": zero, "frame_locked": True,
-                    "cylinders": [], "lines": [line_strip(ev.fields["path_xz"], _PLAN_COLOR)]}]})
+            self.event(ev)
         ekf = self._ekf
         for sensor, inn in ekf.last_innovation.items():
             if self._innov_seen.get(sensor) is not inn:
