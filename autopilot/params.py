@@ -166,6 +166,7 @@ PARAMS: tuple[Param, ...] = (
     _P("NAV_TKO_ALT", 2.5, 0.5, 500.0, "m", "take-off altitude when a command gives none (PX4 MIS_TAKEOFF_ALT)"),
     _P("NAV_RTL_ALT", 5.0, 0.5, 500.0, "m", "return-to-launch altitude (no lower than the current one; PX4 RTL_RETURN_ALT)"),
     _P("NAV_RTL_SPEED", 2.0, 0.1, 10.0, "m/s", "return-to-launch speed"),
+    _P("NAV_MAX_DIST", 1000.0, 10.0, 10000.0, "m", "farthest from home along the plane an offboard setpoint or a reposition may go (PX4 GF_MAX_HOR_DIST)"),
     _P("COM_DISARM_LAND", 1.0, -1.0, 60.0, "s", "disarm this long after landing is detected (-1: never)"),
     _P("COM_DISARM_PRFLT", 10.0, -1.0, 600.0, "s", "disarm this long after arming if no take-off follows (-1: never)"),
     _P("COM_ARM_EKF", 1, 0, 1, "", "1: arming needs a converged estimator and fresh GPS and baro", "bool"),

@@ -125,6 +125,7 @@ class Commander(MissionExecutor):
     rally: list = field(default_factory=list)
     offboard_sp: object | None = None                # the latest OffboardSetpoint (messages.py)
     gcs_lost: bool = False
+    _fence_world_cache: tuple | None = None          # (fence list, World) for the setpoint checks
 
     def _event(self, t_s: float, kind: K, text: str, **fields) -> None:
         self.events.append(Event(t_s, kind, text, fields))
@@ -307,9 +308,57 @@ def _check_goto(c, cmd, st, pending):
         return Verdict(False, "reposition refused: not flying (take off first)")
     if cmd.z_m is not None and not 0.5 <= cmd.z_m <= 1000.0:
         return Verdict(False, f"reposition refused: altitude {cmd.z_m:.1f} m above home outside [0.5, 1000]")
+    why = _where_not(c, cmd.x_m, cmd.z_m)
+    if why:
+        return Verdict(False, f"reposition refused: {why}")
     sp = cmd.speed_mps
     if sp is not None and not 0.1 <= sp <= 10.0:
         return Verdict(False, f"reposition refused: speed {sp:g} m/s outside [0.1, 10]")
+    return _OK
+
+
+SETPOINT_SPEED_MPS, SETPOINT_ACCEL_MPS2 = 10.0, 10.0   # the largest offboard velocity and acceleration
+
+
+def _where_not(c, x_m, z_m) -> str | None:
+    """Why the point (a coordinate None: where the vehicle is) may not be flown to, or None:
+    further than NAV_MAX_DIST from home, outside the fence's inclusion shape or inside one of
+    its exclusion shapes."""
+    lim = c.params["NAV_MAX_DIST"]
+    if x_m is not None and abs(x_m) > lim:
+        return f"{abs(x_m):.1f} m from home along the plane, more than NAV_MAX_DIST {lim:g} m"
+    if x_m is None or z_m is None or not c.fence:
+        return None
+    world = _fence_world(c)
+    if not world.point_free(x_m, z_m):
+        return f"({x_m:.1f}, {z_m:.1f}) m is outside the fence's inclusion shape or inside an exclusion shape"
+    return None
+
+
+def _fence_world(c):
+    """The fence as a planner's world with no margin and no ground (kept until the fence changes)."""
+    cached = getattr(c, "_fence_world_cache", None)
+    if cached is None or cached[0] is not c.fence:
+        from ..planning.mission_plan import fence_shapes
+        from ..planning.world import World
+        s = fence_shapes(c.fence)
+        cached = (c.fence, World(s.circles, s.polygons, s.boundary, None, 0.0, 0.0))
+        c._fence_world_cache = cached
+    return cached[1]
+
+
+def _check_setpoint(c, cmd, st, pending):
+    """An offboard setpoint is bounded as a reposition is: altitude, distance, fence, speed."""
+    if cmd.z_m is not None and not 0.5 <= cmd.z_m <= 1000.0:
+        return Verdict(False, f"setpoint refused: altitude {cmd.z_m:.1f} m above home outside [0.5, 1000]")
+    why = _where_not(c, cmd.x_m, cmd.z_m)
+    if why:
+        return Verdict(False, f"setpoint refused: {why}")
+    for v, what, lim in ((cmd.xd_mps, "speed", SETPOINT_SPEED_MPS), (cmd.zd_mps, "speed", SETPOINT_SPEED_MPS),
+                         (cmd.xdd_mps2, "acceleration", SETPOINT_ACCEL_MPS2),
+                         (cmd.zdd_mps2, "acceleration", SETPOINT_ACCEL_MPS2)):
+        if v is not None and not abs(v) <= lim:
+            return Verdict(False, f"setpoint refused: {what} {v:g} outside [-{lim:g}, {lim:g}]")
     return _OK
 
 
@@ -449,7 +498,7 @@ REQUESTS = {
     C.MissionStart: (_check_mission_start, lambda c, cmd, t, vs, st: c.start_mission(t, vs.x_m, vs.z_m)),
     C.Offboard: (_check_offboard, lambda c, cmd, t, vs, st: c.offboard(t, c.offboard_sp)),
     C.SetCurrent: (_check_set_current, _do_set_current),
-    C.OffboardSetpoint: (_always, _do_setpoint),
+    C.OffboardSetpoint: (_check_setpoint, _do_setpoint),
     C.SetList: (_check_set_list, _do_set_list),
     C.Terminate: (_always, _do_terminate),
     C.GcsLost: (_always, _do_gcs_lost),

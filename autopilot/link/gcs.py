@@ -182,7 +182,13 @@ class GcsLink:
         xd, zd = along(msg.vx, msg.vy, msg.vz, m.POSITION_TARGET_TYPEMASK_VX_IGNORE)
         xdd, zdd = along(msg.afx, msg.afy, msg.afz, m.POSITION_TARGET_TYPEMASK_AX_IGNORE)
         here = (vs.x_m, vs.z_m) if vs is not None else (0.0, 0.0)
-        self.vehicle.submit(C.OffboardSetpoint(x, z, xd, zd, xdd, zdd, here))
+        v = self.vehicle.submit(C.OffboardSetpoint(x, z, xd, zd, xdd, zdd, here))
+        if not v.accepted:                 # bounded as a reposition is: the last good one stays
+            if v.text != getattr(self, "_setpoint_refused", None):   # said once per reason
+                self._setpoint_refused = v.text
+                self.statustext(v.text, "warning")
+            return
+        self._setpoint_refused = None
         self.setpoint_wall_s = time.monotonic()
 
     def _check_offboard_loss(self, now: float) -> None:

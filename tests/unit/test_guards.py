@@ -251,3 +251,43 @@ def test_the_fallback_never_lifts_a_vehicle_at_rest():
     tl, tr = fallback_thrusts(0.0, 0.0, 0.0, 0.0, m, 0.5, 80.0)
     assert tl == tr and (tl + tr) * m.c_t < (m.m_kg + m.m_p_kg) * m.g_mps2
     assert all(math.isfinite(v) for v in fallback_thrusts(math.nan, math.inf, math.nan, -math.inf, m, 0.5, 80.0))
+
+
+# -- offboard setpoints and repositions: bounded ----------------------------------------------
+def _offboard_vehicle(fence=()):
+    ap = Autopilot(P.ParamStore(), StartPlan(arm_at_s=0.0), None, "truth", (0.0, 10.0, 0.0, 0.0, 0.0), HOME)
+    vehicle = ap.handle()
+    st = VehicleState(0.0, 10.0, 0.0, 0.0, 0.0, 0.0)
+    for k in range(2):
+        ap.tick(SensorFrame(4000 * k, 0.0, 0.0, -9.81, None, (), st), vehicle.take())
+    if fence:
+        assert vehicle.submit(C.SetList(MI.FENCE, tuple(fence))).accepted
+    assert vehicle.submit(C.OffboardSetpoint(x_m=2.0, z_m=12.0, here=(0.0, 10.0))).accepted
+    return ap, vehicle
+
+
+@pytest.mark.parametrize("sp, why", [
+    (dict(x_m=0.0, z_m=-20.0), "altitude -20.0 m above home outside [0.5, 1000]"),
+    (dict(x_m=10_000.0, z_m=10.0), "10000.0 m from home along the plane, more than NAV_MAX_DIST 1000 m"),
+    (dict(xd_mps=50.0), "speed 50 outside [-10, 10]"),
+    (dict(zdd_mps2=-1e30), "acceleration -1e+30 outside [-10, 10]"),
+])
+def test_offboard_setpoints_below_ground_far_away_or_too_fast_are_refused(sp, why):
+    """Offboard setpoints 20 m below ground or 10 km away were flown: they are bounded as
+    DO_REPOSITION is, and the last good setpoint stays."""
+    ap, vehicle = _offboard_vehicle()
+    v = vehicle.submit(C.OffboardSetpoint(here=(0.0, 10.0), **sp))
+    assert not v.accepted and v.text == f"setpoint refused: {why}"
+    assert (ap.commander.offboard_sp.x_m, ap.commander.offboard_sp.z_m) == (2.0, 12.0)
+
+
+def test_offboard_setpoints_and_repositions_respect_the_fence():
+    fence = [_raw(0, MI.F_LOCAL_NED, MI.FENCE_CIRCLE_EX, 20.0 * math.cos(math.radians(30)),
+                  20.0 * math.sin(math.radians(30)), -10.0, p1=3.0)]       # a disc of 3 m at x 20, z 10
+    ap, vehicle = _offboard_vehicle(fence)
+    v = vehicle.submit(C.OffboardSetpoint(x_m=20.0, z_m=11.0, here=(0.0, 10.0)))
+    assert not v.accepted and "inside an exclusion shape" in v.text
+    assert vehicle.submit(C.OffboardSetpoint(x_m=20.0, z_m=14.0, here=(0.0, 10.0))).accepted
+    v = vehicle.submit(C.Goto(x_m=21.0, z_m=9.0))
+    assert not v.accepted and v.text.startswith("reposition refused: (21.0, 9.0) m")
+    assert not vehicle.submit(C.Goto(x_m=-2000.0, z_m=9.0)).accepted
