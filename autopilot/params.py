@@ -196,6 +196,17 @@ PARAMS: tuple[Param, ...] = (
 )
 
 BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}
+# read-only while armed: the controller's type and the vehicle's constants (the nominal model the
+# flying loop was built on; VEH_TMAX = 1000 in flight scaled every rotor command and crashed it)
+ARMED_READ_ONLY: tuple[str, ...] = ("CTL_TYPE",) + tuple(p.name for p in PARAMS if p.name.startswith("VEH_"))
+
+
+def armed_refusal(name: str) -> str | None:
+    """Why ``name`` may not be set while the vehicle is armed, or None."""
+    if name not in ARMED_READ_ONLY:
+        return None
+    what = "the controller" if name == "CTL_TYPE" else "a vehicle constant"
+    return f"{name} cannot change while armed ({what}; set it on the ground)"
 assert all(len(p.name) <= 16 and p.name.isupper() for p in PARAMS)
 assert len(BY_NAME) == len(PARAMS)
 

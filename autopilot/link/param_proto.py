@@ -96,9 +96,10 @@ class ParamProto:
                                 "warning")
             self.send(idx, None, as_name)
             return
-        if name == "CTL_TYPE" and self.vehicle.status.armed:
+        why = P.armed_refusal(name) if self.vehicle.status.armed else None
+        if why:
             stats.params_refused += 1
-            self.gcs.statustext("PARAM_SET refused: CTL_TYPE cannot change while armed", "warning")
+            self.gcs.statustext(f"PARAM_SET refused: {why}", "warning")
             self.send(idx, None, as_name)
             return
         try:

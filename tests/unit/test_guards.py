@@ -291,3 +291,48 @@ def test_offboard_setpoints_and_repositions_respect_the_fence():
     v = vehicle.submit(C.Goto(x_m=21.0, z_m=9.0))
     assert not v.accepted and v.text.startswith("reposition refused: (21.0, 9.0) m")
     assert not vehicle.submit(C.Goto(x_m=-2000.0, z_m=9.0)).accepted
+
+
+# -- parameters while armed --------------------------------------------------------------------
+class _GcsRecorder:
+    """What the parameter protocol needs of the ground-station link: send, STATUSTEXT, counters."""
+
+    def __init__(self):
+        from autopilot.link.gcs import GcsStats
+        self.sent, self.texts, self.stats = [], [], GcsStats()
+
+    def _send(self, msg, to=None):
+        self.sent.append(msg)
+
+    def statustext(self, text, severity="info"):
+        self.texts.append(text)
+
+
+@pytest.mark.parametrize("name, value", [("VEH_TMAX", 1000.0), ("VEH_MASS", 50.0), ("VEH_ARM_L", 0.05),
+                                         ("CTL_TYPE", 1.0)])
+def test_vehicle_constants_are_read_only_while_armed(name, value):
+    """VEH_TMAX = 1000 set in flight scaled every rotor command and crashed the vehicle: the
+    vehicle's constants (and the controller's type) cannot change while armed; on the ground they can."""
+    from autopilot.link.param_proto import ParamProto
+    ap, vehicle = _offboard_vehicle()
+    assert vehicle.status.armed
+    gcs = _GcsRecorder()
+    proto = ParamProto(gcs, vehicle)
+    mav = new_parser(255, 190)
+
+    def param_set(v):
+        msg = mavlink.MAVLink_param_set_message(1, 1, name.encode(), v, mavlink.MAV_PARAM_TYPE_REAL32)
+        msg.pack(mav)
+        proto.on_set(msg, None)
+
+    before = vehicle.params[name]
+    param_set(value)
+    assert vehicle.params[name] == before and gcs.stats.params_refused == 1
+    assert gcs.texts[-1].startswith(f"PARAM_SET refused: {name} cannot change while armed")
+    assert gcs.sent[-1].param_value == before                 # the value in force, as the protocol says
+    ground = Autopilot(P.ParamStore(), StartPlan(), None, "truth", None, HOME)
+    proto = ParamProto(gcs, ground.handle())
+    msg = mavlink.MAVLink_param_set_message(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+    msg.pack(mav)
+    proto.on_set(msg, None)
+    assert ground.store[name] == value
