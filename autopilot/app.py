@@ -369,6 +369,8 @@ def _run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from tandem_common.children import die_with_parent
+    die_with_parent()                 # started by tandem sitl / tandem fly: exit with it
     return run(build_parser().parse_args(argv))
 
 

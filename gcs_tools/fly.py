@@ -38,6 +38,7 @@ import threading
 import time
 from pathlib import Path
 
+from tandem_common.children import child_env
 from tandem_common.controllers import CONTROLLERS
 from tandem_common.events import EventKind
 
@@ -263,7 +264,7 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
         plan.params.setdefault("COM_RDY_HOLD_S", 60.0)
     d = run_dir(out, scenario, controller, seed)
     sim_log, ap_log = d / "sim.mcap", d / "autopilot.mcap"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = child_env(dict(os.environ, PYTHONUNBUFFERED="1"))    # the children exit with this process
     set_args = [a for s in sets for a in ("--set", s)]
     try:
         gcs_conn = open_connection("udpin:127.0.0.1:0")

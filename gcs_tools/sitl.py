@@ -32,6 +32,8 @@ import threading
 import time
 from pathlib import Path
 
+from tandem_common.children import child_env
+
 from .fly import mark_failed, run_dir, stop_processes
 
 GCS_PORT, VEHICLE_PORT, SIM_PORT = 14550, 18570, 4560
@@ -123,7 +125,7 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
                   f"(--instance {instance + 1}: every port + 1), or give {option} 0 for any free port", file=sys.stderr)
             return EXIT_USAGE
     d = run_dir(out, scenario, "sitl", seed)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = child_env(dict(os.environ, PYTHONUNBUFFERED="1"))    # the children exit with this process
     mode = ["--lockstep"] if speed is None else ["--realtime", "--speed", str(speed)]
     sim = subprocess.Popen([sys.executable, "-m", "simulator.app", "--scenario", scenario, "--seed", str(seed),
                             "--port", str(sim_port), "--duration-s", "0", "--log", str(d / "sim.mcap"),

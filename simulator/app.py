@@ -241,6 +241,8 @@ def link_frame(link: HilServer, sim: Simulation, frame) -> bytes:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from tandem_common.children import die_with_parent
+    die_with_parent()                 # started by tandem sitl / tandem fly: exit with it
     args = build_parser().parse_args(argv)
     if args.list_scenarios:
         for n in scn.builtin_names():
