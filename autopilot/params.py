@@ -30,6 +30,10 @@ from tandem_common.controllers import CONTROLLERS  # noqa: E402  (CTL_TYPE numbe
 # cannot change them in flight; give them with --param or in the scenario
 from tandem_common.sections import BOOT_ONLY  # noqa: E402,F401
 
+# The gains' ranges are ones the loop flies a hover over: tests/closed_loop/test_gain_ranges.py
+# sets each gain to its minimum and to its maximum in a hover and holds it within 1 m (narrowed
+# where the old range lost or crashed it: CTL_LAM_X 50, CTL_LAM_TH 0.01 and 100, CTL_K_X 100, CTL_CMD_WN 1 and 30-200,
+# CTL_U1_MIN 1000, CTL_KD_X 100, CTL_LAMI_* 1000 and 10000).
 # The defaults are the paper's Table IV gains with the documented fixes that keep the full
 # controller stable in unit-intensity wind (CTL_PHI_TH 0.5, CTL_KTH_BAL 1, CTL_CMD_WN 8,
 # CTL_PROJ 1 with CTL_AOUT1_MIN 1.5, CTL_U1_MIN 20); the paper-appendix scenario sets the
@@ -42,17 +46,17 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_PHI_X", 0.4, 1e-3, 10.0, "m/s", "boundary layer Phi_x of s_x"),
     _P("CTL_PHI_Z", 0.4, 1e-3, 10.0, "m/s", "boundary layer Phi_z of s_z"),
     _P("CTL_PHI_TH", 0.5, 1e-3, 10.0, "rad/s", "boundary layer Phi_th of s_th (Table IV: 0.1; 0.5 holds the wind moment)"),
-    _P("CTL_LAM_X", 2.0, 0.01, 50.0, "1/s", "sliding-surface slope lambda_x (eq. 20)"),
+    _P("CTL_LAM_X", 2.0, 0.01, 10.0, "1/s", "sliding-surface slope lambda_x (eq. 20)"),
     _P("CTL_LAM_Z", 2.0, 0.01, 50.0, "1/s", "sliding-surface slope lambda_z (eq. 19)"),
-    _P("CTL_LAM_TH", 6.0, 0.01, 100.0, "1/s", "sliding-surface slope lambda_th (eq. 29)"),
-    _P("CTL_K_X", 6.0, 0.0, 100.0, "N", "robustness gain k_x (eq. 21)"),
+    _P("CTL_LAM_TH", 6.0, 2.0, 20.0, "1/s", "sliding-surface slope lambda_th (eq. 29)"),
+    _P("CTL_K_X", 6.0, 0.0, 20.0, "N", "robustness gain k_x (eq. 21)"),
     _P("CTL_K_Z", 6.0, 0.0, 100.0, "N", "robustness gain k_z (eq. 21)"),
     _P("CTL_K_TH", 0.05, 0.0, 50.0, "N m", "robustness gain k_th (eq. 30)"),
     _P("CTL_GAM_X", 0.2, 0.0, 100.0, "", "adaptation gain gamma_x (eq. 23)"),
     _P("CTL_GAM_Z", 0.2, 0.0, 100.0, "", "adaptation gain gamma_z (eq. 23)"),
     _P("CTL_GAM_TH", 2.0, 0.0, 100.0, "", "adaptation gain Gamma (eq. 32)"),
     _P("CTL_INIT_SCALE", 0.5, 0.0, 10.0, "", "initial estimates a_hat(0) = this x nominal values (paper: 0.5)"),
-    _P("CTL_CMD_WN", 8.0, 1.0, 200.0, "rad/s", "natural frequency of the th_d command filter giving thd_d, thdd_d (between lam_th and 1/tau)"),
+    _P("CTL_CMD_WN", 8.0, 4.0, 20.0, "rad/s", "natural frequency of the th_d command filter giving thd_d, thdd_d (between lam_th and 1/tau)"),
     _P("CTL_PROJ", 1, 0, 1, "", "1: keep a_hat inside the bounds CTL_A*_MIN/MAX (projection); 0: the paper's literal law", "bool"),
     # projection bounds: the envelope payload 0-3 kg at 0-0.6 m, c_t 0.8-1.2, c_d 1-2.5 kg/m
     _P("CTL_AOUT1_MIN", 1.5, 0.01, 1000.0, "kg", "projection: lower bound of a_hat_out1 = (m+m_p)/c_t (1.5: 3 kg at c_t 1.2 less a 2-sigma wind lift of 12 N)"),
@@ -65,16 +69,16 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_AIN2_MAX", 22.0, -1000.0, 1000.0, "N m", "projection: upper bound of a_hat_in2"),
     _P("CTL_KTH_BAL", 1, 0, 1, "", "1: k_th = lam_th Phi_th a_hat_in1 (Slotine's balance); 0: CTL_K_TH, the paper's literal law", "bool"),
     _P("CTL_AIRMODE", 0, 0, 1, "", "1: the mixer keeps the moment and shifts the collective (PX4 airmode); 0: eqs. 34-35 clipped per rotor", "bool"),
-    _P("CTL_U1_MIN", 20.0, 0.0, 1000.0, "N", "th_d = -atan2(u2, max(u1, this)): bounds the tilt-command gain 1/u1 at low collective (0: eq. 26)"),
-    _P("CTL_KD_X", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
+    _P("CTL_U1_MIN", 20.0, 0.0, 100.0, "N", "th_d = -atan2(u2, max(u1, this)): bounds the tilt-command gain 1/u1 at low collective (0: eq. 26)"),
+    _P("CTL_KD_X", 0.0, 0.0, 30.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
     _P("CTL_KD_Z", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_z term (0: the paper's law)"),
     _P("CTL_KD_TH", 0.0, 0.0, 100.0, "N m s", "extra -k_D s_th term (0: the paper's law)"),
     # -- integral action and wind estimate of the sliding law (control/sliding.py; docs/paper.md,
     # "Reproducing the paper"): both 0 is the paper's law
     _P("CTL_INT", 1, 0, 1, "", "1: integral sliding surfaces s = e_dot + lam e + lam_I int e (Slotine and Li 7.1.3); 0: eqs. 19-20, 29", "bool"),
-    _P("CTL_LAMI_X", 2.0, 0.0, 1000.0, "1/s^2", "integral slope lam_I of s_x (2 with lam_x 2: roots of s_x = 0 at -1 +- i)"),
-    _P("CTL_LAMI_Z", 2.0, 0.0, 1000.0, "1/s^2", "integral slope lam_I of s_z"),
-    _P("CTL_LAMI_TH", 9.0, 0.0, 10000.0, "1/s^2", "integral slope lam_I of s_th (lam_th^2/4: both roots of s_th = 0 at -lam_th/2)"),
+    _P("CTL_LAMI_X", 2.0, 0.0, 10.0, "1/s^2", "integral slope lam_I of s_x (2 with lam_x 2: roots of s_x = 0 at -1 +- i)"),
+    _P("CTL_LAMI_Z", 2.0, 0.0, 10.0, "1/s^2", "integral slope lam_I of s_z"),
+    _P("CTL_LAMI_TH", 9.0, 0.0, 50.0, "1/s^2", "integral slope lam_I of s_th (lam_th^2/4: both roots of s_th = 0 at -lam_th/2)"),
     _P("CTL_EI_MAX_X", 2.0, 0.0, 1000.0, "m s", "anti-windup: bound of int x_tilde"),
     _P("CTL_EI_MAX_Z", 2.0, 0.0, 1000.0, "m s", "anti-windup: bound of int z_tilde"),
     _P("CTL_EI_MAX_TH", 0.1, 0.0, 100.0, "rad s", "anti-windup: bound of int th_tilde"),

@@ -104,7 +104,7 @@ def test_fly_parameter_out_of_range_is_refused_by_the_vehicle_naming_file_key_an
     with pytest.raises(FlyError) as e:
         fly(path, out=str(tmp_path / "run"), plots=False, timeout_s=60)
     msg = str(e.value)
-    assert path in msg and "autopilot.params.CTL_LAM_TH' = -1.0: out of range [0.01, 100] 1/s" in msg
+    assert path in msg and "autopilot.params.CTL_LAM_TH' = -1.0: out of range [2, 20] 1/s" in msg
 
 
 def test_fly_refused_mission_names_the_vehicle_s_reason(tmp_path):
