@@ -15,6 +15,11 @@ reported as an event, and answered with the fallback (``control/fallback.py``: h
 level from the gyro and the estimate, descend at the landing speed; zero thrust on the ground),
 and the controller state is kept. A controller fault in flight is a failsafe: LAND.
 
+GPS lost in flight (no 3D fix for ``GPS_LOSS_S``): a failsafe that holds where the estimate is
+(the EKF dead-reckons on the IMU and the barometer) and lands after ``COM_GPSL_LAND_T``. When
+fixes come back the hold (or the landing) is anchored again where the corrected estimate puts the
+vehicle, so the correction does not make it jump back.
+
 On the ground (estimate below ``GROUND_Z_M`` in take-off or landing) the pitch law does not
 adapt: the skids hold the pitch, and an inner loop adapting to that learns nonsense. In take-off
 the outer law keeps adapting: that is how the paper's controller, started at half its
@@ -27,7 +32,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from . import params as P
-from .commander.commander import LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
+from .commander.commander import HOLD, LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
 from tandem_common.modes import MISSION
 from .control.fallback import fallback_thrusts
 from .control.interface import VehicleState
@@ -38,6 +43,7 @@ from .messages import (Arm, Command, Event, EventKind, LandedState, SensorFrame,
 
 
 GROUND_Z_M = 0.15   # below this, in take-off, mission or landing, the vehicle counts as on the ground
+GPS_LOSS_S = 1.0    # no 3D fix for this long (simulated time): GPS lost
 
 
 def ekf_params(store: P.ParamStore) -> EkfParams:
@@ -83,6 +89,9 @@ class Autopilot:
         self._gps = None                      # the last GPS fix received
         self._imu_rejecting = False           # the last IMU sample was rejected
         self._faulting = False                # the last tick faulted (estimate or controller)
+        self._fix_t_s: float | None = None    # time of the last 3D fix received
+        self._gps_lost_t_s: float | None = None   # when GPS was found lost in flight (the failsafe's start)
+        self._gps_landing = False             # the GPS-loss failsafe has started its landing
         self.sensor_loss: str | None = None   # why the vehicle is not controlling (set by the app), or None
         self._ekf_reset_t_s: float | None = None   # an estimator reset this tick: land (the failsafe)
         self._status: VehicleStatus | None = None     # built when first read after a tick
@@ -164,6 +173,8 @@ class Autopilot:
         self._t_prev_us = f.t_us
         if f.gps:
             self._gps = f.gps[-1]
+            if any(g.fix_type >= 3 for g in f.gps):
+                self._fix_t_s = t_s
         est = self._estimate(f, t_s)
         vs = f.truth if self.feedback == "truth" else est
         if vs is not None and not all(map(math.isfinite, (vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps))):
@@ -182,6 +193,8 @@ class Autopilot:
         if self._ekf_reset_t_s is not None and vs is not None:
             self._ekf_reset_t_s = None
             self._failsafe_land(t_s, vs, f"estimator reset ({self.ekf.last_reset_reason})", "estimator_reset")
+        if vs is not None and self._fix_t_s is not None:
+            self._gps_watch(t_s, vs)
         ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps) if vs is not None else (
             cmd.step(t_s, 0.0, 0.0, 0.0) if self.initial_state is None else None)
         out = None
@@ -228,6 +241,33 @@ class Autopilot:
         if why != self.sensor_loss:
             self.sensor_loss = why
             self._status = None
+
+    def _gps_watch(self, t_s: float, vs: VehicleState) -> None:
+        """The GPS-loss failsafe (module docstring)."""
+        cmd = self.commander
+        lost = t_s - self._fix_t_s > GPS_LOSS_S
+        if self._gps_lost_t_s is None:
+            if lost and cmd.armed and cmd.mode not in (LAND, LANDED, STANDBY) and vs.z_m > 0.3:
+                self._gps_lost_t_s = t_s
+                self._gps_landing = False
+                land_t = self.store["COM_GPSL_LAND_T"]
+                from . import messages as C
+                v = cmd.react(C.Hold(), t_s, vs, self.status)
+                self._event(t_s, EventKind.FAILSAFE, f"GPS lost: hold on IMU and baro, land in {land_t:g} s"
+                            + ("" if v.accepted else f" (hold refused: {v.text})"),
+                            trigger="gps_lost", action="hold", accepted=v.accepted)
+            return
+        if not lost:
+            self._gps_lost_t_s = None
+            self._event(t_s, EventKind.FAILSAFE, "GPS regained", trigger="gps_regained", action="nothing")
+            if cmd.armed and cmd.mode == HOLD:        # anchored again where the vehicle now is
+                cmd.hold(t_s, vs.x_m, vs.z_m)
+            elif cmd.armed and cmd.mode == LAND:
+                cmd.land(t_s, vs.x_m, vs.z_m)
+            return
+        if not self._gps_landing and t_s - self._gps_lost_t_s >= self.store["COM_GPSL_LAND_T"]:
+            self._gps_landing = True
+            self._failsafe_land(t_s, vs, f"GPS lost for {self.store['COM_GPSL_LAND_T']:g} s", "gps_lost")
 
     def _estimator_reset(self, t_s: float) -> None:
         self._ekf_reset_t_s = t_s

@@ -55,3 +55,32 @@ def test_after_controller_faults_the_fallback_levels_the_vehicle_and_lands_it():
     fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
     assert fs and fs[0].fields["trigger"] == "controller_fault" and fs[0].fields["action"] == "land"
     assert f.records[-1]["truth"][1] < 0.05 and not f.records[-1]["armed"]   # landed and disarmed
+
+
+def _no_gps(t0_s, t1_s):
+    def tamper(frame):
+        return replace(frame, gps=None) if t0_s <= frame.t_us / 1e6 < t1_s else frame
+    return tamper
+
+
+def test_gps_lost_for_a_while_holds_on_the_imu_and_comes_back_without_a_jump():
+    """GPS lost in a 5 m hover for 4 s: a failsafe that holds on the IMU and the barometer, then
+    "GPS regained"; the vehicle stays within 1 m and does not jump when the fixes correct the
+    estimate (the hold is anchored again where the vehicle is)."""
+    f = harness.fly("hover", 0, 19.0, tamper=_no_gps(12.0, 16.0), record_every=5)
+    fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
+    assert [e.fields["trigger"] for e in fs] == ["gps_lost", "gps_regained"], [e.text for e in fs]
+    assert 12.9 < fs[0].t_s < 13.2 and 16.0 <= fs[1].t_s < 16.3
+    assert not f.sim.crashed and f.autopilot.status.mode == Mode.HOLD
+    hold = [r for r in f.records if 12.0 <= r["t_s"]]
+    assert max(math.hypot(r["truth"][0], r["truth"][1] - 5.0) for r in hold) < 1.0
+    back = [r["truth"][0] for r in f.records if 16.0 <= r["t_s"] <= 17.0]
+    assert max(back) - min(back) < 0.15                        # no jump after the return
+
+
+def test_gps_lost_for_good_lands_after_com_gpsl_land_t():
+    f = harness.fly("hover", 0, 40.0, tamper=_no_gps(12.0, 1e9), params=("COM_GPSL_LAND_T=3",), record_every=5)
+    fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
+    assert [(e.fields["trigger"], e.fields["action"]) for e in fs] == [("gps_lost", "hold"), ("gps_lost", "land")]
+    assert fs[1].t_s - fs[0].t_s == pytest.approx(3.0, abs=0.01) and fs[1].text == "GPS lost for 3 s: land"
+    assert not f.sim.crashed and f.records[-1]["truth"][1] < 0.05 and not f.records[-1]["armed"]
