@@ -20,6 +20,10 @@ GPS lost in flight (no 3D fix for ``GPS_LOSS_S``): a failsafe that holds where t
 fixes come back the hold (or the landing) is anchored again where the corrected estimate puts the
 vehicle, so the correction does not make it jump back.
 
+A geofence breach in flight (the estimate outside the fence's inclusion shape or inside one of its
+exclusion shapes, checked every ``FENCE_CHECK_S``) is announced once per breach and answered as
+``COM_FENCE_ACT`` says (announce only, hold, return, land).
+
 On the ground (estimate below ``GROUND_Z_M`` in take-off or landing) the pitch law does not
 adapt: the skids hold the pitch, and an inner loop adapting to that learns nonsense. In take-off
 the outer law keeps adapting: that is how the paper's controller, started at half its
@@ -44,6 +48,7 @@ from .messages import (Arm, Command, Event, EventKind, LandedState, SensorFrame,
 
 GROUND_Z_M = 0.15   # below this, in take-off, mission or landing, the vehicle counts as on the ground
 GPS_LOSS_S = 1.0    # no 3D fix for this long (simulated time): GPS lost
+FENCE_CHECK_S = 0.1  # how often the geofence breach is checked (simulated time)
 
 
 def ekf_params(store: P.ParamStore) -> EkfParams:
@@ -92,6 +97,8 @@ class Autopilot:
         self._fix_t_s: float | None = None    # time of the last 3D fix received
         self._gps_lost_t_s: float | None = None   # when GPS was found lost in flight (the failsafe's start)
         self._gps_landing = False             # the GPS-loss failsafe has started its landing
+        self._fence_breached = False
+        self._fence_next_t_s = 0.0
         self.sensor_loss: str | None = None   # why the vehicle is not controlling (set by the app), or None
         self._ekf_reset_t_s: float | None = None   # an estimator reset this tick: land (the failsafe)
         self._status: VehicleStatus | None = None     # built when first read after a tick
@@ -195,6 +202,9 @@ class Autopilot:
             self._failsafe_land(t_s, vs, f"estimator reset ({self.ekf.last_reset_reason})", "estimator_reset")
         if vs is not None and self._fix_t_s is not None:
             self._gps_watch(t_s, vs)
+        if vs is not None and (cmd.fence or self._fence_breached) and t_s >= self._fence_next_t_s:
+            self._fence_next_t_s = t_s + FENCE_CHECK_S
+            self._fence_watch(t_s, vs)
         ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps) if vs is not None else (
             cmd.step(t_s, 0.0, 0.0, 0.0) if self.initial_state is None else None)
         out = None
@@ -269,6 +279,31 @@ class Autopilot:
             self._gps_landing = True
             self._failsafe_land(t_s, vs, f"GPS lost for {self.store['COM_GPSL_LAND_T']:g} s", "gps_lost")
 
+    def _fence_watch(self, t_s: float, vs: VehicleState) -> None:
+        """The geofence-breach failsafe (module docstring)."""
+        from .commander.commander import fence_breach
+        cmd = self.commander
+        why = fence_breach(cmd, vs.x_m, vs.z_m) if cmd.armed and vs.z_m > 0.3 else None
+        if why is None:
+            if self._fence_breached:
+                self._fence_breached = False
+                self._status = None
+                self._event(t_s, EventKind.FAILSAFE, "back inside the geofence", trigger="fence_cleared",
+                            action="nothing")
+            return
+        if self._fence_breached:
+            return
+        self._fence_breached = True
+        self._status = None
+        act = int(self.store["COM_FENCE_ACT"])
+        what = ("nothing", "hold", "rtl", "land")[act]
+        text = f"geofence breach: {why}"
+        if act:
+            from . import messages as C
+            v = cmd.react((None, C.Hold, C.Rtl, C.Land)[act](), t_s, vs, self.status)
+            text += f": {what}" + ("" if v.accepted else f" refused ({v.text})")
+        self._event(t_s, EventKind.FAILSAFE, text, trigger="fence_breach", action=what)
+
     def _estimator_reset(self, t_s: float) -> None:
         self._ekf_reset_t_s = t_s
         if self.feedback == "truth":      # the controller does not fly on the estimate: say so only
@@ -306,7 +341,7 @@ class Autopilot:
             last.left if last is not None else 0.0, last.right if last is not None else 0.0,
             c.mission_index, len(c.mission), c.mission_state, len(c.reached), health,
             self._pre_arm_failure(health), self._gps, self.faults, self.controller_name, tasked,
-            self.sensor_loss is None)
+            self.sensor_loss is None, self._fence_breached)
 
     # -- ground-station requests ----------------------------------------------------------------
     def pre_arm_failure(self) -> str | None:

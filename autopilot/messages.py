@@ -100,6 +100,7 @@ class VehicleStatus:
     controller: str
     tasked: bool                      # armed and given something to do (a flying mode)
     controlling: bool = True          # False: no sensor frames (the simulator silent): the rotors hold the last command
+    fence_breached: bool = False      # the estimate is outside the fence's inclusion shape or inside an exclusion shape
 
 
 @dataclass(frozen=True, slots=True)

@@ -176,6 +176,7 @@ PARAMS: tuple[Param, ...] = (
     _P("COM_ARM_EKF", 1, 0, 1, "", "1: arming needs a converged estimator and fresh GPS and baro", "bool"),
     _P("COM_GCS_TO", 3.0, 0.5, 600.0, "s", "ground station lost after this long without its HEARTBEAT (wall time; MAVSDK uses 3 s)"),
     _P("COM_GCSL_ACT", 0, 0, 3, "", "on ground-station loss while flying: 0 nothing (the default, as PX4 and ArduPilot ship), 1 hold, 2 return to launch, 3 land", "int"),
+    _P("COM_FENCE_ACT", 0, 0, 3, "", "on a geofence breach in flight (outside the inclusion shape, inside an exclusion shape): 0 announce only, 1 hold, 2 return to launch, 3 land (PX4 GF_ACTION)", "int"),
     _P("COM_GPSL_LAND_T", 10.0, 0.0, 600.0, "s", "GPS lost in flight (no 3D fix for 1 s): hold on the IMU and barometer, and land after this long"),
     _P("COM_OF_LOSS_T", 0.5, 0.05, 60.0, "s", "offboard: hold when no setpoint has come for this long (wall time, PX4 COM_OF_LOSS_T)"),
     _P("MIS_RETRY_S", 0.02, 0.005, 10.0, "s", "mission upload: ask again for an item after this much silence (wall time; SITL loopback answers in 0.1 ms: raise it on a radio link)"),

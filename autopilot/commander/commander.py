@@ -125,7 +125,7 @@ class Commander(MissionExecutor):
     rally: list = field(default_factory=list)
     offboard_sp: object | None = None                # the latest OffboardSetpoint (messages.py)
     gcs_lost: bool = False
-    _fence_world_cache: tuple | None = None          # (fence list, World) for the setpoint checks
+    _fence_world_cache: tuple | None = None          # (fence list, World, boundary World) for the fence checks
 
     def _event(self, t_s: float, kind: K, text: str, **fields) -> None:
         self.events.append(Event(t_s, kind, text, fields))
@@ -329,22 +329,35 @@ def _where_not(c, x_m, z_m) -> str | None:
         return f"{abs(x_m):.1f} m from home along the plane, more than NAV_MAX_DIST {lim:g} m"
     if x_m is None or z_m is None or not c.fence:
         return None
-    world = _fence_world(c)
-    if not world.point_free(x_m, z_m):
+    if not _fence_worlds(c)[0].point_free(x_m, z_m):
         return f"({x_m:.1f}, {z_m:.1f}) m is outside the fence's inclusion shape or inside an exclusion shape"
     return None
 
 
-def _fence_world(c):
-    """The fence as a planner's world with no margin and no ground (kept until the fence changes)."""
-    cached = getattr(c, "_fence_world_cache", None)
+def fence_breach(c, x_m: float, z_m: float) -> str | None:
+    """Where the point breaches the fence (outside its inclusion shape, inside an exclusion
+    shape), or None; no fence: None."""
+    if not c.fence:
+        return None
+    world, boundary = _fence_worlds(c)
+    if world.point_free(x_m, z_m):
+        return None
+    out = boundary is not None and not boundary.point_free(x_m, z_m)
+    return f"({x_m:.1f}, {z_m:.1f}) m is {'outside the inclusion shape' if out else 'inside an exclusion shape'}"
+
+
+def _fence_worlds(c):
+    """The fence as a planner's world with no margin and no ground, and its inclusion shape alone
+    (None without one); kept until the fence changes."""
+    cached = c._fence_world_cache
     if cached is None or cached[0] is not c.fence:
         from ..planning.mission_plan import fence_shapes
         from ..planning.world import World
         s = fence_shapes(c.fence)
-        cached = (c.fence, World(s.circles, s.polygons, s.boundary, None, 0.0, 0.0))
+        boundary = None if s.boundary is None else World((), (), s.boundary, None, 0.0, 0.0)
+        cached = (c.fence, World(s.circles, s.polygons, s.boundary, None, 0.0, 0.0), boundary)
         c._fence_world_cache = cached
-    return cached[1]
+    return cached[1], cached[2]
 
 
 def _check_setpoint(c, cmd, st, pending):

@@ -147,9 +147,9 @@ def _message(mid: int, st: VehicleStatus, home):
             healthy = 0
         present |= m.MAV_SYS_STATUS_PREARM_CHECK          # QGroundControl's "ready to fly"
         healthy |= m.MAV_SYS_STATUS_PREARM_CHECK if st.booted and st.pre_arm_failure is None and st.controlling else 0
-        # no geofence is enforced (fence items are obstacles), so none can fail: healthy, as ArduPilot
-        # reports an absent fence; a 0 here is read by MAVProxy as "fence breach"
-        healthy |= m.MAV_SYS_STATUS_GEOFENCE
+        # the fence is healthy unless breached (as ArduPilot reports an absent fence: healthy; a 0
+        # here is read by MAVProxy as "fence breach")
+        healthy |= 0 if st.fence_breached else m.MAV_SYS_STATUS_GEOFENCE
         return m.MAVLink_sys_status_message(present, present, healthy, 0, 16000, -1, -1, 0, 0, 0, 0, 0, 0)
     if mid == m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         return m.MAVLink_extended_sys_state_message(m.MAV_VTOL_STATE_MC, _LANDED[st.landed_state])

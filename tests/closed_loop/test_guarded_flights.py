@@ -84,3 +84,36 @@ def test_gps_lost_for_good_lands_after_com_gpsl_land_t():
     assert [(e.fields["trigger"], e.fields["action"]) for e in fs] == [("gps_lost", "hold"), ("gps_lost", "land")]
     assert fs[1].t_s - fs[0].t_s == pytest.approx(3.0, abs=0.01) and fs[1].text == "GPS lost for 3 s: land"
     assert not f.sim.crashed and f.records[-1]["truth"][1] < 0.05 and not f.records[-1]["armed"]
+
+
+def _fence(command, x_m, z_m, r_m):
+    from autopilot.commander import mission as MI
+    return MI.RawItem(0, MI.F_LOCAL_NED, command, 0, 1, (r_m, 0.0, 0.0, 0.0), x_m, 0.0, -z_m)   # heading 0: x north
+
+
+@pytest.mark.parametrize("shape, act, mode", [("exclusion", 2, Mode.RTL), ("inclusion", 1, Mode.HOLD)])
+def test_a_geofence_breach_is_announced_and_answered_as_com_fence_act_says(shape, act, mode):
+    """The step flight (3 m, then 2 m along x at 8 s) into an exclusion circle at x = 2 m, or out
+    of an inclusion circle of 2.2 m round (0, 1.5) m (it holds the take-off): a failsafe, SYS_STATUS's geofence bit down,
+    and the action COM_FENCE_ACT names (2 return, 1 hold)."""
+    from autopilot import messages as C
+    from autopilot.commander import mission as MI
+    item = (_fence(MI.FENCE_CIRCLE_EX, 2.0, 3.0, 0.6) if shape == "exclusion"
+            else _fence(MI.FENCE_CIRCLE_IN, 0.0, 1.5, 2.2))
+    said, breached = [], []
+
+    def script(t_s, vehicle):
+        if not said:
+            said.append(vehicle.submit(C.SetList(MI.FENCE, (item,))))
+        if vehicle.status.fence_breached and not breached:
+            breached.append(t_s)
+
+    f = harness.fly("tests/data/step.toml", 0, 12.0, script=script, params=(f"COM_FENCE_ACT={act}",),
+                    record_every=5)
+    assert said[0].accepted, said[0].text
+    fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
+    assert fs and fs[0].fields["trigger"] == "fence_breach" and 8.0 < fs[0].t_s < 10.0, [e.text for e in fs]
+    where = "inside an exclusion shape" if shape == "exclusion" else "outside the inclusion shape"
+    assert where in fs[0].text and fs[0].text.endswith(("rtl", "hold")[act == 1])
+    modes = [e.fields["to"] for e in f.events if e.kind == EventKind.MODE_CHANGE and e.t_s >= fs[0].t_s]
+    assert breached and modes[0] == mode and not f.sim.crashed
