@@ -37,6 +37,7 @@ from . import params as P
 from .commander.commander import PlanError, parse_reference, parse_start
 from .core import Autopilot, VehicleHandle
 from tandem_common import sections
+from tandem_common.validate import SYSTEM_ID, OneLineParser, arg_number
 from tandem_common.geo import PlaneFrame
 from .link.hil import MAX_FRAME_STEP_US, HilClient
 from .messages import Event, EventKind
@@ -60,7 +61,7 @@ def _on_signal(signum, frame):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="tandem-autopilot", description="Adaptive sliding-mode autopilot for a planar quadrotor, over MAVLink HIL.")
+    ap = OneLineParser(prog="tandem-autopilot", description="Adaptive sliding-mode autopilot for a planar quadrotor, over MAVLink HIL.")
     ap.add_argument("--sim", default="127.0.0.1:4560", help="simulator address HOST:PORT (default 127.0.0.1:4560)")
     ap.add_argument("--scenario", default=None,
                     help="scenario NAME|FILE: its [home], [initial], [start], [reference] and [autopilot] sections")
@@ -70,22 +71,22 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--feedback", default="estimate", choices=("estimate", "truth"),
                     help="what the controller flies on: the EKF's estimate (default) or ground truth (the paper's setting)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
-    ap.add_argument("--system-id", type=int, default=None, help="MAVLink system id (default: parameter MAV_SYS_ID, 1)")
+    ap.add_argument("--system-id", type=SYSTEM_ID, default=None, help="MAVLink system id (default: parameter MAV_SYS_ID, 1)")
     ap.add_argument("--seed", default=None, help="the run's seed, recorded in the log (the autopilot has no random source)")
     ap.add_argument("--gcs", default="127.0.0.1:14550",
                     help="ground station to send to, HOST:PORT (default 127.0.0.1:14550; 'none': no ground-station link); "
                          "whoever else talks to the vehicle is answered too")
     ap.add_argument("--gcs-bind", default="0.0.0.0:0",
                     help="local address of the ground-station link, HOST:PORT (default 0.0.0.0:0, a free port)")
-    ap.add_argument("--wait-s", type=float, default=60.0,
+    ap.add_argument("--wait-s", type=arg_number(0.0), default=60.0,
                     help="wait this long (wall time) for the simulator's first frame, serving the ground station "
                          "meanwhile (default 60; 0: for ever)")
     ap.add_argument("--gcs-setup", action="store_true",
                     help="leave the scenario's [autopilot] parameters to the ground station (tandem fly sets them "
                          "over MAVLink before the simulator starts); they are still checked")
     ap.add_argument("--log", default=None, help="write the flight log (MCAP) to this file")
-    ap.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of the per-tick log records (default 50)")
-    ap.add_argument("--spin-us", type=float, default=2000.0,
+    ap.add_argument("--log-rate-hz", type=arg_number(0.0, lo_open=True), default=50.0, help="rate of the per-tick log records (default 50)")
+    ap.add_argument("--spin-us", type=arg_number(0.0, 1e6), default=2000.0,
                     help="poll for the next frame this long before blocking (default 2000; 0: always block)")
     ap.add_argument("--json", action="store_true", help="print the end-of-session summary as one JSON line")
     return ap
@@ -211,7 +212,7 @@ def _run(args) -> int:
     host, _, port = args.sim.rpartition(":")
     try:
         link = HilClient(host or "127.0.0.1", int(port), home, args.system_id or 1, max(args.spin_us, 0.0) * 1e-6)
-    except (ValueError, OSError) as e:
+    except (ValueError, OverflowError, OSError) as e:
         _say(f"--sim {args.sim!r}: {e}")
         return EXIT_USAGE
     vehicle = ap.handle()
@@ -223,7 +224,7 @@ def _run(args) -> int:
             from .link.gcs import GcsLink
             gcs = GcsLink(vehicle, home, int(ap.store["MAV_SYS_ID"]) if args.system_id is None else args.system_id,
                           (bh or "0.0.0.0", int(bp)), (gh or "127.0.0.1", int(gp)))
-        except (ValueError, OSError) as e:
+        except (ValueError, OverflowError, OSError) as e:
             _say(f"--gcs {args.gcs!r} / --gcs-bind {args.gcs_bind!r}: {e}")
             link.close()
             return EXIT_USAGE

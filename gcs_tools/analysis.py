@@ -362,7 +362,8 @@ def analyze(run: Run, skip_s: float = 0.0) -> dict:
     out.update({
         "scenario": sim.metadata.get("run", {}).get("scenario"), "controller": flown_controller(ap),
         "seed": _int(sim.metadata.get("run", {}).get("seed")), "feedback": ap_meta.get("feedback"),
-        "sim_time_s": sim_sum.get("sim_time_s"), "wall_time_s": sim_sum.get("wall_time_s"),
+        # a killed simulator wrote no summary: the span its records cover
+        "sim_time_s": sim_sum.get("sim_time_s", sim.last_time_s), "wall_time_s": sim_sum.get("wall_time_s"),
         "real_time_factor": sim_sum.get("real_time_factor"),
         "legs": [_ground_leg(leg) for leg in mode_segments(ap, s)], "mission_items": mission_timings(ap, s),
         "reconvergence": reconvergence(s, changes),

@@ -5,6 +5,7 @@
                         [--allow-crash]
     tandem analyze RUN_DIR|LOG... [--plots DIR] [--json] [--skip-s S]
     tandem compare RUN_DIR... [--plots DIR] [--json]
+    tandem logs recover RUN_DIR|LOG...
     tandem sitl [SCENARIO] [--speed X | --lockstep-max] [--instance N] [--gcs HOST:PORT] [--no-upload]
     tandem arm|disarm|land|rtl [--force] | start [--arm]      [--connect CONN | --instance N] [--sysid ID]
     tandem takeoff ALT | mode NAME | param list|get|set|load|save ... | watch
@@ -21,6 +22,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+
+from tandem_common.validate import PORT, SEED, SYSTEM_ID, OneLineParser, arg_number
 
 CONTROLLERS = ("full", "nonadaptive", "linear", "pid", "lqr")
 
@@ -135,6 +138,35 @@ def _open(paths):
     except RunError as e:
         print(f"tandem: {e}", file=sys.stderr)
         return None
+
+
+def cmd_logs_recover(a) -> int:
+    """Rewrite killed logs as valid, indexed MCAP files (every whole record kept)."""
+    from pathlib import Path
+    from .logs import recover
+    files = []
+    for p in a.paths:
+        path = Path(p)
+        if path.is_dir():
+            files += sorted(path.glob("*.mcap"))
+        elif path.is_file():
+            files.append(path)
+        else:
+            print(f"tandem logs recover: {p}: no such run folder or log", file=sys.stderr)
+            return 2
+    if not files:
+        print(f"tandem logs recover: no MCAP log in {' '.join(a.paths)}", file=sys.stderr)
+        return 2
+    for f in files:
+        try:
+            got = recover(str(f))
+        except (OSError, ValueError) as e:
+            print(f"tandem logs recover: {f}: {e}", file=sys.stderr)
+            return 1
+        span = "no message" if got["last_time_s"] is None else f"to t = {got['last_time_s']:.3f} s"
+        print(f"{f}: {'whole already' if got['was_whole'] else 'recovered'}: {got['messages']} messages "
+              f"on {got['channels']} channels, {span}; rewritten indexed")
+    return 0
 
 
 def cmd_analyze(a) -> int:
@@ -433,19 +465,19 @@ def _watch(v, a) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="tandem", description="Ground-station tools for the tandem SITL.")
+    ap = OneLineParser(prog="tandem", description="Ground-station tools for the tandem SITL.")
     sub = ap.add_subparsers(dest="command", required=True)
     f = sub.add_parser("fly", help="start simulator and autopilot, fly a scenario, print a summary",
                        epilog=FLY_EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
     f.add_argument("scenario", help="built-in scenario name or a TOML file")
     f.add_argument("--controller", choices=CONTROLLERS, default=None, help="override the scenario's controller")
-    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--seed", type=SEED, default=0)
     f.add_argument("--feedback", choices=("estimate", "truth"), default="estimate")
     f.add_argument("--json", action="store_true", help="print the summary as one JSON object on the last line")
     f.add_argument("--out", default=None, help="folder for the run's logs (default: a new folder under ./runs/)")
     f.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="scenario override")
     f.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="autopilot parameter")
-    f.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of the per-tick log records")
+    f.add_argument("--log-rate-hz", type=arg_number(0.0, 1e6, lo_open=True), default=50.0, help="rate of the per-tick log records")
     f.add_argument("--no-plots", action="store_true", help="do not draw the run's figures")
     f.add_argument("--allow-crash", action="store_true", help="exit 0 when the vehicle crashes (studies)")
     f.set_defaults(func=cmd_fly)
@@ -454,8 +486,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "cost, duration, time to the first solution, nodes, and the plan at 50 Hz. "
                                     "Exit code 2: a bad scenario, or a leg with no plan.")
     pn.add_argument("scenario", help="built-in scenario name or a TOML file")
-    pn.add_argument("--budget", type=int, default=None, metavar="N", help="iterations a leg (PLN_ITER)")
-    pn.add_argument("--seed", type=int, default=None, help="planner seed (PLN_SEED)")
+    pn.add_argument("--budget", type=arg_number(1, 1_000_000, whole=True), default=None, metavar="N", help="iterations a leg (PLN_ITER)")
+    pn.add_argument("--seed", type=SEED, default=None, help="planner seed (PLN_SEED)")
     pn.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="scenario override")
     pn.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="autopilot parameter")
     pn.add_argument("--json", action="store_true", help="one JSON object")
@@ -464,8 +496,13 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("paths", nargs="+", metavar="RUN_DIR|LOG", help="a run folder, or its two MCAP files")
     an.add_argument("--plots", default=None, metavar="DIR", help="draw the figures into DIR")
     an.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    an.add_argument("--skip-s", type=float, default=0.0, help="leave out the first seconds of each phase")
+    an.add_argument("--skip-s", type=arg_number(0.0, 1e9), default=0.0, help="leave out the first seconds of each phase")
     an.set_defaults(func=cmd_analyze)
+    lg = sub.add_parser("logs", help="log maintenance: recover a killed run's logs")
+    lgs = lg.add_subparsers(dest="logs_command", required=True)
+    rc = lgs.add_parser("recover", help="rewrite killed MCAP logs as valid, indexed ones (every whole record kept)")
+    rc.add_argument("paths", nargs="+", metavar="RUN_DIR|LOG", help="a run folder (its *.mcap), or MCAP files")
+    rc.set_defaults(func=cmd_logs_recover)
     co = sub.add_parser("compare", help="a table of several runs' metrics, and an overlay of their paths")
     co.add_argument("runs", nargs="+", metavar="RUN_DIR")
     co.add_argument("--plots", default=None, metavar="DIR", help="draw the overlay into DIR")
@@ -475,16 +512,16 @@ def build_parser() -> argparse.ArgumentParser:
                         description=SITL_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     si.add_argument("scenario", nargs="?", default="ground")
     sp = si.add_mutually_exclusive_group()
-    sp.add_argument("--speed", type=float, default=1.0, help="real time times X (default 1)")
+    sp.add_argument("--speed", type=arg_number(0.0, 1e6, lo_open=True), default=1.0, help="real time times X (default 1)")
     sp.add_argument("--lockstep-max", action="store_true", help="lockstep, as fast as the two processes go")
-    si.add_argument("--instance", type=int, default=0, metavar="N",
+    si.add_argument("--instance", type=arg_number(0, 254, whole=True), default=0, metavar="N",
                     help="vehicle N of several side by side: every port + N, MAV_SYS_ID 1 + N (see the table above)")
     si.add_argument("--gcs", default=None, help="where the vehicle sends its MAVLink (default 127.0.0.1:14550 + N)")
-    si.add_argument("--vehicle-port", type=int, default=None, metavar="PORT",
+    si.add_argument("--vehicle-port", type=PORT, default=None, metavar="PORT",
                     help="UDP port the vehicle listens on for ground stations (default 18570 + N; 0: any free one)")
-    si.add_argument("--sim-port", type=int, default=None, metavar="PORT",
+    si.add_argument("--sim-port", type=PORT, default=None, metavar="PORT",
                     help="UDP port between simulator and autopilot (default 4560 + N; 0: any free one)")
-    si.add_argument("--seed", type=int, default=0)
+    si.add_argument("--seed", type=SEED, default=0)
     si.add_argument("--out", default=None, help="folder for the logs (default: a new folder under ./runs/)")
     si.add_argument("--no-upload", action="store_true",
                     help="do not upload the scenario's [fence], [rally] and [mission] once the vehicle is ready")
@@ -493,11 +530,11 @@ def build_parser() -> argparse.ArgumentParser:
     def connection_args(c, defaults=True):
         c.add_argument("--connect", default=None if defaults else argparse.SUPPRESS,
                        help="pymavlink connection (default udpin:0.0.0.0:14550 + the --instance)")
-        c.add_argument("--instance", type=int, default=0 if defaults else argparse.SUPPRESS, metavar="N",
+        c.add_argument("--instance", type=arg_number(0, 254, whole=True), default=0 if defaults else argparse.SUPPRESS, metavar="N",
                        help="the vehicle of `tandem sitl --instance N` (listen on its GCS port 14550 + N)")
-        c.add_argument("--timeout", type=float, default=10.0 if defaults else argparse.SUPPRESS,
+        c.add_argument("--timeout", type=arg_number(0.0, 1e6, lo_open=True), default=10.0 if defaults else argparse.SUPPRESS,
                        help="seconds to wait for the vehicle (default 10)")
-        c.add_argument("--sysid", type=int, default=None if defaults else argparse.SUPPRESS,
+        c.add_argument("--sysid", type=SYSTEM_ID, default=None if defaults else argparse.SUPPRESS,
                        help="talk to the vehicle with this MAVLink system id (needed when several answer)")
 
     def vehicle_cmd(name, help_text, **extra):
@@ -507,7 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
         return c
     for name, text in (("arm", "arm (pre-arm checks apply; --force skips them)"), ("disarm", "disarm (--force in flight)")):
         vehicle_cmd(name, text).add_argument("--force", action="store_true")
-    vehicle_cmd("takeoff", "take off to ALT metres above home").add_argument("alt", type=float)
+    vehicle_cmd("takeoff", "take off to ALT metres above home").add_argument("alt", type=arg_number())
     vehicle_cmd("land", "land where the vehicle is")
     vehicle_cmd("rtl", "return to launch and land")
     vehicle_cmd("start", "start the mission (--arm: arm first, in one step)").add_argument(
@@ -521,7 +558,7 @@ def build_parser() -> argparse.ArgumentParser:
     pg.add_argument("name")
     ps = psub.add_parser("set")
     ps.add_argument("name")
-    ps.add_argument("value", type=float)
+    ps.add_argument("value", type=arg_number())
     pl = psub.add_parser("load")
     pl.add_argument("file")
     pv = psub.add_parser("save")
@@ -538,7 +575,7 @@ def build_parser() -> argparse.ArgumentParser:
         cl = msub.add_parser("clear")
         for c in (up, down, cl):
             connection_args(c, False)
-    vehicle_cmd("watch", "a live status line").add_argument("--seconds", type=float, default=0.0,
+    vehicle_cmd("watch", "a live status line").add_argument("--seconds", type=arg_number(0.0, 1e9), default=0.0,
                                                             help="stop after this long (default: until Ctrl-C)")
     return ap
 

@@ -44,7 +44,7 @@ from tandem_common.events import EventKind
 
 from . import analysis
 from .client import ClientError, Vehicle, local_port, mission_upload, mode_name, open_connection
-from .logs import Log
+from .logs import Log, recover
 from .missionfile import FENCE, MISSION, RALLY, save_wpl
 from .progress import Progress
 from .scenario_plan import GroundPlan, ScenarioPlanError, from_scenario
@@ -363,6 +363,11 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
     sim_sum = _last_json("".join(sim_out_lines))
     ap_sum = _last_json("".join(ap_out_lines))
     sim_err, ap_err = "".join(sim_err_lines), "".join(ap_err_lines)
+    for proc, log, who in ((sim, sim_log, "tandem-sim"), (ap, ap_log, "tandem-autopilot")):
+        if proc.returncode is not None and proc.returncode < 0 and log.exists():    # killed: no index
+            got = recover(str(log))
+            problems.append(f"{who} was killed (signal {-proc.returncode}): its log recovered up to "
+                            f"t = {got['last_time_s'] or 0.0:.1f} s")
     if sim.returncode != 0:
         problems.append(f"tandem-sim exited {sim.returncode}: {_last_line(sim_err)}")
     if ap.returncode != 0:
@@ -374,6 +379,8 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
     summary["plots"] = []
     if sim_log.exists() and ap_log.exists():
         run = analysis.Run(Log(str(ap_log)), Log(str(sim_log)), str(d))
+        if summary["sim_time_s"] is None:       # no summary from the simulator: the span of its log
+            summary["sim_time_s"] = run.sim.last_time_s
         summary.update(analysis.summarize(run.ap, run.sim))
         if plots and run.ap.get("/autopilot/truth"):
             from .plots import plot_run

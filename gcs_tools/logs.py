@@ -2,10 +2,13 @@
 
 A linear scan reads every complete chunk, so a log whose writer was killed (no summary, a
 truncated last chunk) is read up to its last complete chunk; a cleanly closed log reads whole.
+Other tools read MCAP through its index, which a killed log lacks: ``recover`` rewrites one as a
+valid, indexed MCAP (``tandem logs recover``), as the mcap CLI's ``recover`` does.
 """
 from __future__ import annotations
 
 import json
+import struct
 from collections import defaultdict
 
 from mcap.exceptions import McapError
@@ -35,8 +38,81 @@ class Log:
                         self.schemas[rec.id] = rec
                     elif isinstance(rec, Metadata):
                         self.metadata[rec.name] = dict(rec.metadata)
-            except (McapError, EOFError, ValueError, KeyError, json.JSONDecodeError, OSError):
+            except (McapError, EOFError, ValueError, KeyError, json.JSONDecodeError, OSError, struct.error):
                 self.complete = False
 
     def get(self, topic: str) -> list[dict]:
         return self.topics.get(topic, [])
+
+    @property
+    def last_time_s(self) -> float | None:
+        """The latest record's log time (s): how far a log whose summary is missing got."""
+        last = [t[-1] for t in self.times_ns.values() if t]
+        return max(last) / 1e9 if last else None
+
+
+# -- recovering a killed log ---------------------------------------------------------------------
+def recover(path: str, out: str | None = None) -> dict:
+    """Rewrite the MCAP log at ``path`` (one whose writer was killed: no summary, a truncated last
+    chunk) as a valid, indexed MCAP with every whole record up to the first broken one, as the mcap
+    CLI's ``recover`` does: its schemas, channels, messages, metadata and attachments. Written to
+    ``out`` (default: in place, through a temporary file). Returns counts and whether the input was
+    already whole."""
+    import os
+    from mcap.records import Attachment, Header
+    from mcap.writer import CompressionType, Writer
+
+    dest = out or path
+    tmp = dest + ".recovering"
+    counts = {"messages": 0, "channels": 0, "schemas": 0, "metadata": 0, "attachments": 0}
+    whole = True
+    profile, library = "", "tandem logs recover"
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    pending: dict[int, Channel] = {}
+    last_ns = None
+    with open(path, "rb") as fh, open(tmp, "wb") as oh:
+        w = None
+
+        def writer():
+            nonlocal w
+            if w is None:
+                w = Writer(oh, compression=CompressionType.ZSTD)
+                w.start(profile=profile, library=library)
+            return w
+        try:
+            for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
+                if isinstance(rec, Header):
+                    profile, library = rec.profile, rec.library or library
+                elif isinstance(rec, Schema):
+                    if rec.id not in schema_ids:
+                        schema_ids[rec.id] = writer().register_schema(rec.name, rec.encoding, rec.data)
+                        counts["schemas"] += 1
+                elif isinstance(rec, Channel):
+                    pending[rec.id] = rec
+                elif isinstance(rec, Message):
+                    if rec.channel_id not in channel_ids:
+                        ch = pending[rec.channel_id]
+                        channel_ids[rec.channel_id] = writer().register_channel(
+                            ch.topic, ch.message_encoding, schema_ids.get(ch.schema_id, 0), dict(ch.metadata))
+                        counts["channels"] += 1
+                    writer().add_message(channel_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time,
+                                         rec.sequence)
+                    counts["messages"] += 1
+                    last_ns = rec.log_time if last_ns is None else max(last_ns, rec.log_time)
+                elif isinstance(rec, Metadata):
+                    writer().add_metadata(rec.name, dict(rec.metadata))
+                    counts["metadata"] += 1
+                elif isinstance(rec, Attachment):
+                    writer().add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
+                    counts["attachments"] += 1
+        except (McapError, EOFError, ValueError, KeyError, OSError, struct.error):   # a record cut short
+            whole = False
+        for cid, ch in pending.items():          # channels that carried no message yet
+            if cid not in channel_ids:
+                channel_ids[cid] = writer().register_channel(ch.topic, ch.message_encoding,
+                                                             schema_ids.get(ch.schema_id, 0), dict(ch.metadata))
+                counts["channels"] += 1
+        writer().finish()
+    os.replace(tmp, dest)
+    return {"path": dest, "was_whole": whole, "last_time_s": None if last_ns is None else last_ns / 1e9, **counts}

@@ -68,9 +68,14 @@ class GroundPlan:
         return self.lists[MISSION]
 
 
+MAX_DISTANCE_M = 10_000.0   # the vehicle refuses items further from home (autopilot/commander/mission.py)
+
+
 def _number(where: str, key: str, v, lo: float | None = None, hi: float | None = None) -> float:
+    if lo is None and hi is None and key.endswith(("x_m", "z_m", "][0]", "][1]")):   # a position
+        lo, hi = -MAX_DISTANCE_M, MAX_DISTANCE_M
     try:
-        return number(v, f"key '{key}'", lo, hi)
+        return number(v, f"key '{key}'", lo, hi, unit="m" if lo == -MAX_DISTANCE_M else "")
     except ValueError as e:
         raise ScenarioPlanError(f"{where}: {e}") from None
 

@@ -35,6 +35,7 @@ from pathlib import Path
 from tandem_common.children import child_env
 
 from .fly import mark_failed, run_dir, stop_processes
+from .logs import recover
 
 GCS_PORT, VEHICLE_PORT, SIM_PORT = 14550, 18570, 4560
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -208,6 +209,12 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
         stop_processes(ap, sim)
         for s, h in old.items():
             signal.signal(s, h)
+        for proc, name in ((sim, "sim.mcap"), (ap, "autopilot.mcap")):   # killed: its log has no index
+            log = Path(d) / name
+            if proc.returncode is not None and proc.returncode < 0 and log.exists():
+                got = recover(str(log))
+                print(f"tandem sitl: {name} recovered (the process was killed): up to t = "
+                      f"{got['last_time_s'] or 0.0:.1f} s", file=sys.stderr, flush=True)
     if code != EXIT_OK:
         mark_failed(d, "; ".join(failures) or "tandem sitl failed")
     print(f"tandem sitl: stopped; logs in {Path(d)}", flush=True)

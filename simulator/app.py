@@ -21,6 +21,8 @@ import signal
 import sys
 import time
 
+from tandem_common.validate import PORT, SEED, OneLineParser, arg_number
+
 from . import scenario as scn
 from .actuators import RotorCommand
 from .link import HilServer
@@ -38,26 +40,26 @@ def _on_signal(signum, frame):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="tandem-sim", description="Planar-quadrotor simulator speaking MAVLink HIL over UDP.")
+    ap = OneLineParser(prog="tandem-sim", description="Planar-quadrotor simulator speaking MAVLink HIL over UDP.")
     ap.add_argument("--scenario", default="hover", help="built-in scenario name or a TOML file (default: hover)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of every random source (default 0)")
+    ap.add_argument("--seed", type=SEED, default=0, help="seed of every random source (default 0)")
     ap.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    ap.add_argument("--port", type=int, default=4560, help="UDP port to bind; 0 takes a free one and prints it (default 4560)")
+    ap.add_argument("--port", type=PORT, default=4560, help="UDP port to bind; 0 takes a free one and prints it (default 4560)")
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--lockstep", action="store_true", help="step only on the autopilot's reply (default)")
     mode.add_argument("--realtime", action="store_true", help="pace frames to the wall clock")
-    ap.add_argument("--speed", type=float, default=1.0, help="wall-clock speed factor for --realtime (default 1)")
+    ap.add_argument("--speed", type=arg_number(0.0, 1e6, lo_open=True), default=1.0, help="wall-clock speed factor for --realtime (default 1)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override a scenario setting (repeatable), e.g. --set wind.intensity=1")
-    ap.add_argument("--duration-s", type=float, default=None, help="override scenario.duration_s (0: run until stopped)")
-    ap.add_argument("--resend-s", type=float, default=0.05, help="lockstep: resend the frame after this much silence (default 0.05)")
-    ap.add_argument("--timeout-s", type=float, default=10.0,
+    ap.add_argument("--duration-s", type=arg_number(0.0, 1e9), default=None, help="override scenario.duration_s (0: run until stopped)")
+    ap.add_argument("--resend-s", type=arg_number(0.0, 3600.0, lo_open=True), default=0.05, help="lockstep: resend the frame after this much silence (default 0.05)")
+    ap.add_argument("--timeout-s", type=arg_number(0.0, 1e6, lo_open=True), default=10.0,
                     help="end with exit code 3 after this much silence from the autopilot in a session (default 10)")
-    ap.add_argument("--wait-s", type=float, default=60.0,
+    ap.add_argument("--wait-s", type=arg_number(0.0, 1e6, lo_open=True), default=60.0,
                     help="end with exit code 3 if no autopilot has come after this long (default 60)")
     ap.add_argument("--log", default=None, metavar="FILE", help="write the truth log (MCAP) to FILE")
-    ap.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of /sim/truth records (default 50; 0: events only)")
-    ap.add_argument("--spin-us", type=float, default=2000.0,
+    ap.add_argument("--log-rate-hz", type=arg_number(0.0, 1e6), default=50.0, help="rate of /sim/truth records (default 50; 0: events only)")
+    ap.add_argument("--spin-us", type=arg_number(0.0, 1e6), default=2000.0,
                     help="lockstep: poll for the reply this long before blocking (default 2000; 0: always block)")
     ap.add_argument("--progress", action="store_true",
                     help="print 'progress T_S DURATION_S' to stderr about twice a second of wall time")

@@ -15,6 +15,7 @@ everywhere.
 """
 from __future__ import annotations
 
+import os
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -181,6 +182,9 @@ def _merge(base: dict, top: dict) -> dict:
     return out
 
 
+MAX_EXTENDS = 32      # scenarios an extends chain may go through
+
+
 def _read(path: str, chain: tuple[str, ...] = ()) -> dict:
     """The TOML document at path with its ``scenario.extends`` chain resolved."""
     try:
@@ -188,8 +192,10 @@ def _read(path: str, chain: tuple[str, ...] = ()) -> dict:
             raw = tomllib.load(fh)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {e.start}: {e.object[e.start:e.start + 1]!r})") from None
     except OSError as e:
-        raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
+        raise ScenarioError(f"{path}: cannot read: {e.strerror or e}") from None
     parent = raw.get("scenario", {}).get("extends") if isinstance(raw.get("scenario"), dict) else None
     if not parent:
         return raw
@@ -200,8 +206,11 @@ def _read(path: str, chain: tuple[str, ...] = ()) -> dict:
         base_path = str(local) if local.is_file() else resolve(parent)
     except ScenarioError as e:
         raise ScenarioError(f"{path}: key 'scenario.extends' = {parent!r}: {e}") from None
-    if base_path in chain or base_path == path:
+    seen = {os.path.realpath(p) for p in chain + (path,)}     # the same file however it is spelt
+    if os.path.realpath(base_path) in seen:
         raise ScenarioError(f"{path}: key 'scenario.extends' = {parent!r}: extends itself (cycle)")
+    if len(chain) >= MAX_EXTENDS:
+        raise ScenarioError(f"{path}: key 'scenario.extends' = {parent!r}: more than {MAX_EXTENDS} scenarios deep")
     base = _read(base_path, chain + (path,))
     base.get("scenario", {}).pop("name", None)
     merged = _merge(base, raw)

@@ -15,6 +15,7 @@ parameters. Callers that know the file prefix it (``path: key '...' = ...``); th
 """
 from __future__ import annotations
 
+import argparse
 import math
 
 
@@ -41,3 +42,33 @@ def number(value, name: str, lo: float | None = None, hi: float | None = None, *
         e.why = why           # the reason alone, for a caller that names the key its own way
         raise e
     return float(value)
+
+
+# -- command lines ------------------------------------------------------------------------------
+def arg_number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False, whole: bool = False,
+               unit: str = ""):
+    """An argparse ``type``: a finite number in [lo, hi] (a whole one if ``whole``), else argparse's
+    error naming the flag and the value (``argument --port: '70000': out of range [0, 65535]``)."""
+    def number_arg(text: str):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be a {'whole ' if whole else ''}number") from None
+        try:
+            v = number(v, "", lo, hi, lo_open=lo_open, unit=unit, whole=whole)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(f"{text!r}: {e.why}") from None
+        return int(v) if whole else v
+    return number_arg
+
+
+PORT = arg_number(0, 65535, whole=True)          # a UDP port (0: any free one)
+SYSTEM_ID = arg_number(1, 255, whole=True)       # a MAVLink system id
+SEED = arg_number(0, 2 ** 32 - 1, whole=True)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line: ``PROG: error: WHAT`` (exit code 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
