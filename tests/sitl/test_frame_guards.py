@@ -173,5 +173,5 @@ def test_a_paused_simulator_is_reported_at_once_and_its_return_too():
     sys_status = [m for _, m in during if m.get_type() == "SYS_STATUS"]
     assert sys_status and not sys_status[-1].onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
     assert any("sensor frames back" in m.text for _, m in after if m.get_type() == "STATUSTEXT")
-    hb = [m for _, m in after if m.get_type() == "HEARTBEAT"]
-    assert hb and hb[-1].system_status in states
+    hb = [m for _, m in after if m.get_type() == "HEARTBEAT"]      # (the flight may have landed meanwhile)
+    assert hb and hb[-1].system_status in (mavlink.MAV_STATE_STANDBY, mavlink.MAV_STATE_ACTIVE)
