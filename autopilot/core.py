@@ -11,8 +11,18 @@ Truth (``HIL_STATE_QUATERNION``) reaches the controller only with ``feedback="tr
 paper's own setting; by default the controller flies on the EKF's estimate.
 
 The loop is never poisoned: a non-finite estimate or controller output is caught here, counted,
-reported as an event, and answered with a safe command (level, the hover thrust of the nominal
-model while airborne; zero thrust on the ground), and the controller state is kept.
+reported as an event, and answered with the fallback (``control/fallback.py``: hold the pitch
+level from the gyro and the estimate, descend at the landing speed; zero thrust on the ground),
+and the controller state is kept. A controller fault in flight is a failsafe: LAND.
+
+GPS lost in flight (no 3D fix for ``GPS_LOSS_S``): a failsafe that holds where the estimate is
+(the EKF dead-reckons on the IMU and the barometer) and lands after ``COM_GPSL_LAND_T``. When
+fixes come back the hold (or the landing) is anchored again where the corrected estimate puts the
+vehicle, so the correction does not make it jump back.
+
+A geofence breach in flight (the estimate outside the fence's inclusion shape or inside one of its
+exclusion shapes, checked every ``FENCE_CHECK_S``) is announced once per breach and answered as
+``COM_FENCE_ACT`` says (announce only, hold, return, land).
 
 On the ground (estimate below ``GROUND_Z_M`` in take-off or landing) the pitch law does not
 adapt: the skids hold the pitch, and an inner loop adapting to that learns nonsense. In take-off
@@ -26,8 +36,9 @@ import math
 from dataclasses import dataclass, field, replace
 
 from . import params as P
-from .commander.commander import LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
+from .commander.commander import HOLD, LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
 from tandem_common.modes import MISSION
+from .control.fallback import fallback_thrusts
 from .control.interface import VehicleState
 from .control import registry
 from .estimation.ekf import EkfParams, PlanarEkf
@@ -36,6 +47,8 @@ from .messages import (Arm, Command, Event, EventKind, LandedState, SensorFrame,
 
 
 GROUND_Z_M = 0.15   # below this, in take-off, mission or landing, the vehicle counts as on the ground
+GPS_LOSS_S = 1.0    # no 3D fix for this long (simulated time): GPS lost
+FENCE_CHECK_S = 0.1  # how often the geofence breach is checked (simulated time)
 
 
 def ekf_params(store: P.ParamStore) -> EkfParams:
@@ -79,6 +92,15 @@ class Autopilot:
         self.last: TickOutput | None = None
         self._waiting: list = []              # accepted commands not carried out yet (no state to act on)
         self._gps = None                      # the last GPS fix received
+        self._imu_rejecting = False           # the last IMU sample was rejected
+        self._faulting = False                # the last tick faulted (estimate or controller)
+        self._fix_t_s: float | None = None    # time of the last 3D fix received
+        self._gps_lost_t_s: float | None = None   # when GPS was found lost in flight (the failsafe's start)
+        self._gps_landing = False             # the GPS-loss failsafe has started its landing
+        self._fence_breached = False
+        self._fence_next_t_s = 0.0
+        self.sensor_loss: str | None = None   # why the vehicle is not controlling (set by the app), or None
+        self._ekf_reset_t_s: float | None = None   # an estimator reset this tick: land (the failsafe)
         self._status: VehicleStatus | None = None     # built when first read after a tick
 
     def _event(self, t_s: float, kind: EventKind, text: str, **fields) -> None:
@@ -124,12 +146,24 @@ class Autopilot:
             if self.initial_state is not None:   # the scenario starts the flight in the air
                 x0 = list(self.initial_state) + [0.0, 0.0, 0.0]
                 ekf.initialise(t_s, x0, ekf.initial_covariance())
+        c = ekf.counters
+        bad = c.imu_out_of_range + c.imu_nonfinite
+        resets = c.nonfinite_resets + c.envelope_resets
         ekf.predict_imu(t_s, f.gyro_y_radps, f.accel_x_mps2, f.accel_z_mps2)
+        if c.imu_out_of_range + c.imu_nonfinite != bad:
+            if not self._imu_rejecting:     # one report per run of rejected samples
+                self._imu_rejecting = True
+                self._event(t_s, EventKind.FAULT, f"IMU fault: sample rejected (gyro {f.gyro_y_radps:.3g} rad/s, "
+                            f"accel {f.accel_x_mps2:.3g}, {f.accel_z_mps2:.3g} m/s^2)", source="imu")
+        else:
+            self._imu_rejecting = False
         if f.baro_alt_m is not None:
             ekf.update_baro(t_s, f.baro_alt_m)
         for g in f.gps:
             if g.fix_type >= 3:
                 ekf.update_gps(g.t_us / 1e6, g.x_m, g.z_m, g.xd_mps, g.zd_mps)
+        if c.nonfinite_resets + c.envelope_resets != resets:
+            self._estimator_reset(t_s)
         if not ekf.initialised:
             return None
         x = ekf.x
@@ -146,24 +180,38 @@ class Autopilot:
         self._t_prev_us = f.t_us
         if f.gps:
             self._gps = f.gps[-1]
+            if any(g.fix_type >= 3 for g in f.gps):
+                self._fix_t_s = t_s
         est = self._estimate(f, t_s)
         vs = f.truth if self.feedback == "truth" else est
         if vs is not None and not all(map(math.isfinite, (vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps))):
             self.faults += 1
-            self._event(t_s, EventKind.FAULT, "non-finite state estimate: safe command", source="estimate")
+            faulted = True
+            if not self._faulting:          # one report per run of faulting ticks (all counted)
+                self._event(t_s, EventKind.FAULT, "non-finite state estimate: fallback", source="estimate")
             vs = None
+        else:
+            faulted = False
         cmd = self.commander
         if prev is not None and vs is not None:
             for c in self._waiting:
                 cmd.carry_out(c, t_s, vs, prev)
             self._waiting.clear()
+        if self._ekf_reset_t_s is not None and vs is not None:
+            self._ekf_reset_t_s = None
+            self._failsafe_land(t_s, vs, f"estimator reset ({self.ekf.last_reset_reason})", "estimator_reset")
+        if vs is not None and self._fix_t_s is not None:
+            self._gps_watch(t_s, vs)
+        if vs is not None and (cmd.fence or self._fence_breached) and t_s >= self._fence_next_t_s:
+            self._fence_next_t_s = t_s + FENCE_CHECK_S
+            self._fence_watch(t_s, vs)
         ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps) if vs is not None else (
             cmd.step(t_s, 0.0, 0.0, 0.0) if self.initial_state is None else None)
         out = None
         left = right = 0.0
         if cmd.armed and cmd.mode != LANDED:
             if vs is None or ref is None:
-                left = right = self._safe_fraction(vs)
+                left, right = self._fallback(vs)
             else:
                 # (a mission's take-off flies in MISSION: on the ground there, it waits for its leg)
                 on_ground = vs.z_m < GROUND_Z_M and cmd.mode in (TAKEOFF, LAND, MISSION)
@@ -177,12 +225,17 @@ class Autopilot:
                 if out.fault is not None or not (math.isfinite(out.T_L_d_N) and math.isfinite(out.T_R_d_N)):
                     self.faults += 1
                     why = out.fault or "non-finite output"
-                    self._event(t_s, EventKind.FAULT, f"controller fault ({why}): safe command", source="controller",
-                                reason=why)
-                    left = right = self._safe_fraction(vs)
+                    if not self._faulting:
+                        self._event(t_s, EventKind.FAULT, f"controller fault ({why}): fallback", source="controller",
+                                    reason=why)
+                    faulted = True
+                    left, right = self._fallback(vs)
+                    if cmd.mode != LAND:
+                        self._failsafe_land(t_s, vs, f"controller fault ({why})", "controller_fault")
                 else:
                     self.ctl_state = st
                     left, right = out.T_L_d_N / self._tmax, out.T_R_d_N / self._tmax
+        self._faulting = faulted
         self.last = TickOutput(min(max(left, 0.0), 1.0), min(max(right, 0.0), 1.0), cmd.armed, ref, vs, out, cmd.mode)
         self._status = None
         if self._events:
@@ -191,6 +244,83 @@ class Autopilot:
         else:
             events = ()
         return TickResult(self.last, events, self._status_getter)
+
+    def set_sensor_loss(self, why: str | None) -> None:
+        """The composition root's word that no sensor frame is coming (``why``), or that frames
+        are back (None): the status says whether the vehicle is controlling."""
+        if why != self.sensor_loss:
+            self.sensor_loss = why
+            self._status = None
+
+    def _gps_watch(self, t_s: float, vs: VehicleState) -> None:
+        """The GPS-loss failsafe (module docstring)."""
+        cmd = self.commander
+        lost = t_s - self._fix_t_s > GPS_LOSS_S
+        if self._gps_lost_t_s is None:
+            if lost and cmd.armed and cmd.mode not in (LAND, LANDED, STANDBY) and vs.z_m > 0.3:
+                self._gps_lost_t_s = t_s
+                self._gps_landing = False
+                land_t = self.store["COM_GPSL_LAND_T"]
+                from . import messages as C
+                v = cmd.react(C.Hold(), t_s, vs, self.status)
+                self._event(t_s, EventKind.FAILSAFE, f"GPS lost: hold on IMU and baro, land in {land_t:g} s"
+                            + ("" if v.accepted else f" (hold refused: {v.text})"),
+                            trigger="gps_lost", action="hold", accepted=v.accepted)
+            return
+        if not lost:
+            self._gps_lost_t_s = None
+            self._event(t_s, EventKind.FAILSAFE, "GPS regained", trigger="gps_regained", action="nothing")
+            if cmd.armed and cmd.mode == HOLD:        # anchored again where the vehicle now is
+                cmd.hold(t_s, vs.x_m, vs.z_m)
+            elif cmd.armed and cmd.mode == LAND:
+                cmd.land(t_s, vs.x_m, vs.z_m)
+            return
+        if not self._gps_landing and t_s - self._gps_lost_t_s >= self.store["COM_GPSL_LAND_T"]:
+            self._gps_landing = True
+            self._failsafe_land(t_s, vs, f"GPS lost for {self.store['COM_GPSL_LAND_T']:g} s", "gps_lost")
+
+    def _fence_watch(self, t_s: float, vs: VehicleState) -> None:
+        """The geofence-breach failsafe (module docstring)."""
+        from .commander.commander import fence_breach
+        cmd = self.commander
+        why = fence_breach(cmd, vs.x_m, vs.z_m) if cmd.armed and vs.z_m > 0.3 else None
+        if why is None:
+            if self._fence_breached:
+                self._fence_breached = False
+                self._status = None
+                self._event(t_s, EventKind.FAILSAFE, "back inside the geofence", trigger="fence_cleared",
+                            action="nothing")
+            return
+        if self._fence_breached:
+            return
+        self._fence_breached = True
+        self._status = None
+        act = int(self.store["COM_FENCE_ACT"])
+        what = ("nothing", "hold", "rtl", "land")[act]
+        text = f"geofence breach: {why}"
+        if act:
+            from . import messages as C
+            v = cmd.react((None, C.Hold, C.Rtl, C.Land)[act](), t_s, vs, self.status)
+            text += f": {what}" + ("" if v.accepted else f" refused ({v.text})")
+        self._event(t_s, EventKind.FAILSAFE, text, trigger="fence_breach", action=what)
+
+    def _estimator_reset(self, t_s: float) -> None:
+        self._ekf_reset_t_s = t_s
+        if self.feedback == "truth":      # the controller does not fly on the estimate: say so only
+            self._ekf_reset_t_s = None
+            self._event(t_s, EventKind.FAILSAFE, f"estimator reset ({self.ekf.last_reset_reason})",
+                        trigger="estimator_reset", action="nothing")
+
+    def _failsafe_land(self, t_s: float, vs: VehicleState, why: str, trigger: str) -> None:
+        """A failsafe that lands: LAND where the vehicle is if it flies (and is not landing already)."""
+        cmd = self.commander
+        if cmd.armed and cmd.mode not in (LAND, LANDED, STANDBY):
+            from . import messages as C
+            v = cmd.react(C.Land(), t_s, vs, self.status)
+            self._event(t_s, EventKind.FAILSAFE, f"{why}: land" + ("" if v.accepted else f" refused ({v.text})"),
+                        trigger=trigger, action="land", accepted=v.accepted)
+        else:
+            self._event(t_s, EventKind.FAILSAFE, why, trigger=trigger, action="nothing")
 
     def _status_getter(self) -> VehicleStatus:
         return self.status
@@ -210,7 +340,8 @@ class Autopilot:
             last.reference if last is not None else None,
             last.left if last is not None else 0.0, last.right if last is not None else 0.0,
             c.mission_index, len(c.mission), c.mission_state, len(c.reached), health,
-            self._pre_arm_failure(health), self._gps, self.faults, self.controller_name, tasked)
+            self._pre_arm_failure(health), self._gps, self.faults, self.controller_name, tasked,
+            self.sensor_loss is None, self._fence_breached)
 
     # -- ground-station requests ----------------------------------------------------------------
     def pre_arm_failure(self) -> str | None:
@@ -250,12 +381,17 @@ class Autopilot:
     def handle(self) -> "VehicleHandle":
         return VehicleHandle(self)
 
-    def _safe_fraction(self, vs: VehicleState | None) -> float:
-        """Level, nominal hover thrust in the air; nothing on (or near) the ground."""
-        if vs is not None and vs.z_m < 0.3:
-            return 0.0
-        m = registry.plant_model(self.store)
-        return min((m.m_kg + m.m_p_kg) * m.g_mps2 / (2.0 * m.c_t) / self._tmax, 1.0)
+    def _fallback(self, vs: VehicleState | None) -> tuple[float, float]:
+        """The rotor fractions after a fault: level and descending at the landing speed
+        (``fallback.py``; without a state, the gyro's rate damped). Its thrust is below hover's
+        unless the vehicle is falling, so it never lifts a vehicle off the ground."""
+        if vs is None:
+            th, thd, xd, zd = 0.0, self.ekf.pitch_rate_radps, 0.0, 0.0
+        else:
+            th, thd, xd, zd = vs.th_rad, vs.thd_radps, vs.xd_mps, vs.zd_mps
+        tl, tr = fallback_thrusts(th, thd, xd, zd, registry.plant_model(self.store), self.store["NAV_LAND_SPEED"],
+                                  self._tmax)
+        return tl / self._tmax, tr / self._tmax
 
 
 class VehicleHandle:

@@ -32,7 +32,10 @@ import threading
 import time
 from pathlib import Path
 
+from tandem_common.children import child_env
+
 from .fly import mark_failed, run_dir, stop_processes
+from .logs import recover
 
 GCS_PORT, VEHICLE_PORT, SIM_PORT = 14550, 18570, 4560
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -123,7 +126,7 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
                   f"(--instance {instance + 1}: every port + 1), or give {option} 0 for any free port", file=sys.stderr)
             return EXIT_USAGE
     d = run_dir(out, scenario, "sitl", seed)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = child_env(dict(os.environ, PYTHONUNBUFFERED="1"))    # the children exit with this process
     mode = ["--lockstep"] if speed is None else ["--realtime", "--speed", str(speed)]
     sim = subprocess.Popen([sys.executable, "-m", "simulator.app", "--scenario", scenario, "--seed", str(seed),
                             "--port", str(sim_port), "--duration-s", "0", "--log", str(d / "sim.mcap"),
@@ -206,6 +209,12 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
         stop_processes(ap, sim)
         for s, h in old.items():
             signal.signal(s, h)
+        for proc, name in ((sim, "sim.mcap"), (ap, "autopilot.mcap")):   # killed: its log has no index
+            log = Path(d) / name
+            if proc.returncode is not None and proc.returncode < 0 and log.exists():
+                got = recover(str(log))
+                print(f"tandem sitl: {name} recovered (the process was killed): up to t = "
+                      f"{got['last_time_s'] or 0.0:.1f} s", file=sys.stderr, flush=True)
     if code != EXIT_OK:
         mark_failed(d, "; ".join(failures) or "tandem sitl failed")
     print(f"tandem sitl: stopped; logs in {Path(d)}", flush=True)

@@ -5,6 +5,11 @@ Streamed: ``HEARTBEAT``, ``SYS_STATUS``, ``EXTENDED_SYS_STATE``, ``ATTITUDE``,
 ``GPS_RAW_INT``, ``VFR_HUD``, ``CURRENT_MODE`` (also at each mode change), at PX4's normal rates
 (``DEFAULT_INTERVALS``, seconds). ``AVAILABLE_MODES`` on request. The HEARTBEAT says
 ``MAV_AUTOPILOT_PX4``: why, in ``tandem_common/modes.py``.
+
+No value can make an encoder raise: ``message`` rounds with ``to_int`` (NaN to 0, infinities
+to the largest integer) and clamps every field to its wire type with ``fit`` (an integer to its
+range, a float to float32's), so a state of 1e30 m goes out as the nearest value the field can
+carry instead of stopping the process in ``struct.pack``.
 """
 from __future__ import annotations
 
@@ -29,6 +34,44 @@ _MISSION_STATE = {"none": m.MISSION_STATE_NO_MISSION, "ready": m.MISSION_STATE_N
                   "active": m.MISSION_STATE_ACTIVE, "complete": m.MISSION_STATE_COMPLETE}
 
 
+_INT_RANGES = {"int8_t": (-2 ** 7, 2 ** 7 - 1), "uint8_t": (0, 2 ** 8 - 1), "int16_t": (-2 ** 15, 2 ** 15 - 1),
+               "uint16_t": (0, 2 ** 16 - 1), "int32_t": (-2 ** 31, 2 ** 31 - 1), "uint32_t": (0, 2 ** 32 - 1),
+               "int64_t": (-2 ** 63, 2 ** 63 - 1), "uint64_t": (0, 2 ** 64 - 1)}
+_FLT_MAX = 3.4028234663852886e38
+
+
+def to_int(v: float) -> int:
+    """``int(round(v))`` for any float: NaN gives 0, the infinities the largest 64-bit integers
+    (``fit`` then clamps to the field)."""
+    if v != v:
+        return 0
+    return int(round(min(max(v, -9.2e18), 9.2e18)))
+
+
+def _fit_value(v, t: str):
+    r = _INT_RANGES.get(t)
+    if r is not None:
+        if isinstance(v, int):
+            return v if r[0] <= v <= r[1] else min(max(v, r[0]), r[1])
+        return v
+    if t == "float" and isinstance(v, float) and not -_FLT_MAX <= v <= _FLT_MAX and v == v:
+        return math.copysign(_FLT_MAX, v)
+    return v
+
+
+def fit(msg):
+    """``msg`` with every field clamped to what its wire type can carry (in place; returned)."""
+    for name, t, n in zip(msg.fieldnames, msg.fieldtypes, msg.array_lengths):
+        v = getattr(msg, name)
+        if n and isinstance(v, list):
+            setattr(msg, name, [_fit_value(e, t) for e in v])
+        else:
+            nv = _fit_value(v, t)
+            if nv is not v:
+                setattr(msg, name, nv)
+    return msg
+
+
 def time_boot_ms(st: VehicleStatus) -> int:
     """Simulated time since the start (the autopilot boots with the simulation)."""
     return int(st.t_us // 1000) & 0xFFFFFFFF
@@ -41,8 +84,8 @@ def heartbeat(st: VehicleStatus):
     state = m.MAV_STATE_ACTIVE if st.armed else m.MAV_STATE_STANDBY
     if not st.booted:
         state = m.MAV_STATE_BOOT          # no frame from the simulator yet
-    if st.faults and st.armed:
-        state = m.MAV_STATE_CRITICAL
+    if st.faults and st.armed or st.booted and not st.controlling:
+        state = m.MAV_STATE_CRITICAL      # faults in flight, or no sensor frames: not controlling
     return m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, base,
                                        M.REPORTED.get(st.mode, 0), state, 3)
 
@@ -81,7 +124,12 @@ def mission_current(st: VehicleStatus):
 
 
 def message(mid: int, st: VehicleStatus, home):
-    """The message ``mid`` now, or None when there is nothing to say yet."""
+    """The message ``mid`` now, or None when there is nothing to say yet; every field fits its type."""
+    msg = _message(mid, st, home)
+    return fit(msg) if msg is not None else None
+
+
+def _message(mid: int, st: VehicleStatus, home):
     vs = st.state
     tb = time_boot_ms(st)
     if mid == m.MAVLINK_MSG_ID_HEARTBEAT:
@@ -95,11 +143,13 @@ def message(mid: int, st: VehicleStatus, home):
         healthy = m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL
         healthy |= m.MAV_SYS_STATUS_SENSOR_GPS if h.gps_fresh else 0
         healthy |= m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE if h.baro_fresh else 0
+        if not st.controlling:                            # no sensor frames: none of them is healthy
+            healthy = 0
         present |= m.MAV_SYS_STATUS_PREARM_CHECK          # QGroundControl's "ready to fly"
-        healthy |= m.MAV_SYS_STATUS_PREARM_CHECK if st.booted and st.pre_arm_failure is None else 0
-        # no geofence is enforced (fence items are obstacles), so none can fail: healthy, as ArduPilot
-        # reports an absent fence; a 0 here is read by MAVProxy as "fence breach"
-        healthy |= m.MAV_SYS_STATUS_GEOFENCE
+        healthy |= m.MAV_SYS_STATUS_PREARM_CHECK if st.booted and st.pre_arm_failure is None and st.controlling else 0
+        # the fence is healthy unless breached (as ArduPilot reports an absent fence: healthy; a 0
+        # here is read by MAVProxy as "fence breach")
+        healthy |= 0 if st.fence_breached else m.MAV_SYS_STATUS_GEOFENCE
         return m.MAVLink_sys_status_message(present, present, healthy, 0, 16000, -1, -1, 0, 0, 0, 0, 0, 0)
     if mid == m.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         return m.MAVLink_extended_sys_state_message(m.MAV_VTOL_STATE_MC, _LANDED[st.landed_state])
@@ -118,7 +168,7 @@ def message(mid: int, st: VehicleStatus, home):
     if mid == m.MAVLINK_MSG_ID_VFR_HUD:      # no airspeed sensor: ground speed in both fields
         gs = abs(vs.xd_mps)
         hdg = int(round(home.heading_deg + (180.0 if vs.xd_mps < -0.1 else 0.0))) % 360
-        throttle = int(round(50.0 * (st.left + st.right))) if st.armed else 0
+        throttle = to_int(50.0 * (st.left + st.right)) if st.armed else 0
         return m.MAVLink_vfr_hud_message(gs, gs, hdg, throttle, home.alt_m + vs.z_m, vs.zd_mps)
     if mid == m.MAVLINK_MSG_ID_ATTITUDE:
         return m.MAVLink_attitude_message(tb, 0.0, vs.th_rad, math.radians(home.heading_deg), 0.0, vs.thd_radps, 0.0)
@@ -129,8 +179,8 @@ def message(mid: int, st: VehicleStatus, home):
     if mid == m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
         lat, lon, alt = home.to_global(vs.x_m, vs.z_m)
         hdg = int(round(home.heading_deg % 360.0 * 100)) % 36000
-        return m.MAVLink_global_position_int_message(tb, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                                     int(round(alt * 1000)), int(round(vs.z_m * 1000)),
-                                                     int(round(vn * 100)), int(round(ve * 100)),
-                                                     int(round(vd * 100)), hdg)
+        return m.MAVLink_global_position_int_message(tb, to_int(lat * 1e7), to_int(lon * 1e7),
+                                                     to_int(alt * 1000), to_int(vs.z_m * 1000),
+                                                     to_int(vn * 100), to_int(ve * 100),
+                                                     to_int(vd * 100), hdg)
     return None

@@ -1,0 +1,119 @@
+"""Guards on the values that reach the controller, flown in lockstep (harness.py): a sensor that
+sends values no real sensor can measure is rejected and counted, and the hover holds."""
+import math
+from dataclasses import replace
+
+import pytest
+
+from tandem_common.events import EventKind
+from tandem_common.modes import Mode
+
+import harness
+
+
+def _imu_fault(t0_s, t1_s, **values):
+    """The simulator's IMU sample replaced by ``values`` from ``t0_s`` to ``t1_s``."""
+    def tamper(frame):
+        if t0_s <= frame.t_us / 1e6 < t1_s:
+            return replace(frame, imu=replace(frame.imu, **values))
+        return frame
+    return tamper
+
+
+@pytest.mark.parametrize("values", [{"fx_mps2": 1e30}, {"fz_mps2": -1e30}, {"gyro_y_radps": 35.0},
+                                    {"fx_mps2": math.nan, "gyro_y_radps": math.inf}])
+def test_imu_values_out_of_the_sensors_range_are_rejected_and_the_hover_holds(values):
+    """0.1 s of an accelerometer at 1e30 m/s^2 blew the estimate to 1e27 m and killed the process;
+    a gyro at 35 rad/s (past a 2000 deg/s gyro's full scale) crashed the vehicle. Now each such
+    sample is skipped, counted, reported once, and the hover at 5 m holds within 0.3 m."""
+    f = harness.fly("hover", 0, 16.0, tamper=_imu_fault(12.0, 12.1, **values), record_every=5)
+    ekf = f.autopilot.ekf.counters
+    assert ekf.imu_out_of_range + ekf.imu_nonfinite == 25          # 0.1 s at 250 Hz
+    assert not f.sim.crashed and f.autopilot.status.mode == Mode.HOLD
+    hold = [r["truth"][1] for r in f.records if r["t_s"] >= 10.0]
+    assert max(abs(z - 5.0) for z in hold) < 0.3
+    faults = [e for e in f.events if e.kind == EventKind.FAULT]
+    assert len(faults) == 1 and "IMU" in faults[0].text, [e.text for e in faults]
+
+
+def test_after_controller_faults_the_fallback_levels_the_vehicle_and_lands_it():
+    """The safe command after controller faults (level, hover thrust split evenly) tumbled the
+    vehicle in 2.5 s: the payload makes pitch open-loop unstable. The fallback now holds the
+    attitude from the gyro and the estimate and lets the vehicle down; the fault starts a landing.
+    Here the controller's adaptive state turns NaN at 12 s in the hover at 5 m, and every later
+    step faults (the core keeps the state it had before a fault)."""
+    def script(t_s, vehicle):
+        ap = vehicle._ap
+        if t_s >= 12.0 and ap.ctl_state.a_out1 == ap.ctl_state.a_out1:
+            ap.ctl_state = ap.ctl_state._replace(a_out1=math.nan, a_in1=math.nan)
+
+    f = harness.fly("hover", 0, 30.0, script=script, record_every=5)
+    assert f.autopilot.faults > 0
+    assert not f.sim.crashed
+    after = [r for r in f.records if r["t_s"] >= 12.0]
+    assert max(abs(r["truth"][2]) for r in after) < 0.2                # level: pitch within 0.2 rad
+    fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
+    assert fs and fs[0].fields["trigger"] == "controller_fault" and fs[0].fields["action"] == "land"
+    assert f.records[-1]["truth"][1] < 0.05 and not f.records[-1]["armed"]   # landed and disarmed
+
+
+def _no_gps(t0_s, t1_s):
+    def tamper(frame):
+        return replace(frame, gps=None) if t0_s <= frame.t_us / 1e6 < t1_s else frame
+    return tamper
+
+
+def test_gps_lost_for_a_while_holds_on_the_imu_and_comes_back_without_a_jump():
+    """GPS lost in a 5 m hover for 4 s: a failsafe that holds on the IMU and the barometer, then
+    "GPS regained"; the vehicle stays within 1 m and does not jump when the fixes correct the
+    estimate (the hold is anchored again where the vehicle is)."""
+    f = harness.fly("hover", 0, 19.0, tamper=_no_gps(12.0, 16.0), record_every=5)
+    fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
+    assert [e.fields["trigger"] for e in fs] == ["gps_lost", "gps_regained"], [e.text for e in fs]
+    assert 12.9 < fs[0].t_s < 13.2 and 16.0 <= fs[1].t_s < 16.3
+    assert not f.sim.crashed and f.autopilot.status.mode == Mode.HOLD
+    hold = [r for r in f.records if 12.0 <= r["t_s"]]
+    assert max(math.hypot(r["truth"][0], r["truth"][1] - 5.0) for r in hold) < 1.0
+    back = [r["truth"][0] for r in f.records if 16.0 <= r["t_s"] <= 17.0]
+    assert max(back) - min(back) < 0.15                        # no jump after the return
+
+
+def test_gps_lost_for_good_lands_after_com_gpsl_land_t():
+    f = harness.fly("hover", 0, 40.0, tamper=_no_gps(12.0, 1e9), params=("COM_GPSL_LAND_T=3",), record_every=5)
+    fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
+    assert [(e.fields["trigger"], e.fields["action"]) for e in fs] == [("gps_lost", "hold"), ("gps_lost", "land")]
+    assert fs[1].t_s - fs[0].t_s == pytest.approx(3.0, abs=0.01) and fs[1].text == "GPS lost for 3 s: land"
+    assert not f.sim.crashed and f.records[-1]["truth"][1] < 0.05 and not f.records[-1]["armed"]
+
+
+def _fence(command, x_m, z_m, r_m):
+    from autopilot.commander import mission as MI
+    return MI.RawItem(0, MI.F_LOCAL_NED, command, 0, 1, (r_m, 0.0, 0.0, 0.0), x_m, 0.0, -z_m)   # heading 0: x north
+
+
+@pytest.mark.parametrize("shape, act, mode", [("exclusion", 2, Mode.RTL), ("inclusion", 1, Mode.HOLD)])
+def test_a_geofence_breach_is_announced_and_answered_as_com_fence_act_says(shape, act, mode):
+    """The step flight (3 m, then 2 m along x at 8 s) into an exclusion circle at x = 2 m, or out
+    of an inclusion circle of 2.2 m round (0, 1.5) m (it holds the take-off): a failsafe, SYS_STATUS's geofence bit down,
+    and the action COM_FENCE_ACT names (2 return, 1 hold)."""
+    from autopilot import messages as C
+    from autopilot.commander import mission as MI
+    item = (_fence(MI.FENCE_CIRCLE_EX, 2.0, 3.0, 0.6) if shape == "exclusion"
+            else _fence(MI.FENCE_CIRCLE_IN, 0.0, 1.5, 2.2))
+    said, breached = [], []
+
+    def script(t_s, vehicle):
+        if not said:
+            said.append(vehicle.submit(C.SetList(MI.FENCE, (item,))))
+        if vehicle.status.fence_breached and not breached:
+            breached.append(t_s)
+
+    f = harness.fly("tests/data/step.toml", 0, 12.0, script=script, params=(f"COM_FENCE_ACT={act}",),
+                    record_every=5)
+    assert said[0].accepted, said[0].text
+    fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
+    assert fs and fs[0].fields["trigger"] == "fence_breach" and 8.0 < fs[0].t_s < 10.0, [e.text for e in fs]
+    where = "inside an exclusion shape" if shape == "exclusion" else "outside the inclusion shape"
+    assert where in fs[0].text and fs[0].text.endswith(("rtl", "hold")[act == 1])
+    modes = [e.fields["to"] for e in f.events if e.kind == EventKind.MODE_CHANGE and e.t_s >= fs[0].t_s]
+    assert breached and modes[0] == mode and not f.sim.crashed
