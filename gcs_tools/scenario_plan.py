@@ -38,6 +38,8 @@ from dataclasses import dataclass, field
 
 from tandem_common import sections
 from tandem_common.geo import PlaneFrame
+from tandem_common.obstacles import Circle, fence_entries
+from tandem_common.scenario import ScenarioError
 from tandem_common.validate import number
 
 from .missionfile import FENCE, MISSION, RALLY, Item
@@ -158,39 +160,20 @@ def mission_of(sc, frame: PlaneFrame) -> list[Item]:
 
 
 def fence_of(sc, frame: PlaneFrame) -> list[Item]:
-    where = sc.path
-    sec = _table(where, "fence", sc.foreign.get("fence", {}))
-    _only(where, "fence", sec, {"circles", "polygons"})
+    """The fence items of ``[fence]``, validated as the simulator reads its obstacles
+    (``tandem_common.obstacles.fence_entries``): circles, then polygons, in the file's order."""
+    try:
+        entries = fence_entries(sc.foreign.get("fence", {}), sc.path)
+    except ScenarioError as e:
+        raise ScenarioPlanError(str(e)) from None
     items: list[Item] = []
-    for i, c in enumerate(_list(where, "fence.circles", sec.get("circles", []))):
-        key = f"fence.circles[{i}]"
-        c = _table(where, key, c)
-        _only(where, key, c, {"x_m", "z_m", "radius_m", "inclusion"})
-        for k in ("x_m", "z_m", "radius_m"):
-            if k not in c:
-                raise ScenarioPlanError(f"{where}: key '{key}.{k}' is missing")
-        r = _number(where, f"{key}.radius_m", c["radius_m"], 1e-3)
-        inc = c.get("inclusion", False)
-        if not isinstance(inc, bool):
-            raise ScenarioPlanError(f"{where}: key '{key}.inclusion' = {inc!r}: must be true or false")
-        items.append(_item(frame, 5003 if inc else 5004, (r, 0, 0, 0), _number(where, f"{key}.x_m", c["x_m"]),
-                           _number(where, f"{key}.z_m", c["z_m"])))
-    for i, poly in enumerate(_list(where, "fence.polygons", sec.get("polygons", []))):
-        key = f"fence.polygons[{i}]"
-        poly = _table(where, key, poly)
-        _only(where, key, poly, {"vertices", "inclusion"})
-        verts = _list(where, f"{key}.vertices", poly.get("vertices"))
-        if len(verts) < 3:
-            raise ScenarioPlanError(f"{where}: key '{key}.vertices' = {verts!r}: a polygon needs 3 or more vertices")
-        inc = poly.get("inclusion", False)
-        if not isinstance(inc, bool):
-            raise ScenarioPlanError(f"{where}: key '{key}.inclusion' = {inc!r}: must be true or false")
-        for k, v in enumerate(verts):
-            if not isinstance(v, list) or len(v) != 2:
-                raise ScenarioPlanError(f"{where}: key '{key}.vertices[{k}]' = {v!r}: expected [x_m, z_m]")
-            items.append(_item(frame, 5001 if inc else 5002, (len(verts), 0, 0, 0),
-                               _number(where, f"{key}.vertices[{k}][0]", v[0]),
-                               _number(where, f"{key}.vertices[{k}][1]", v[1])))
+    for e in entries:
+        sh = e.shape
+        if isinstance(sh, Circle):
+            items.append(_item(frame, 5003 if e.inclusion else 5004, (sh.radius_m, 0, 0, 0), sh.x_m, sh.z_m))
+        else:
+            for vx, vz in sh.vertices:
+                items.append(_item(frame, 5001 if e.inclusion else 5002, (len(sh.vertices), 0, 0, 0), vx, vz))
     return items
 
 

@@ -16,8 +16,9 @@ exceed the arithmetic):
 - ``arm_segment``: the rotor arm of length l centred on (x, z) along the pitch angle
   (rotor L at (x, z) + (l/2)(cos th, sin th), rotor R at minus that: docs/conventions.md).
 
-``read_fence`` turns a scenario's ``[fence]`` table into an ``Obstacles`` (a ``ScenarioError``
-naming the file, key and value on a bad one), worded as the ground station's reader words it.
+``fence_entries`` validates a scenario's ``[fence]`` table once (a ``ScenarioError`` naming the
+file, key and value on a bad one); ``read_fence`` turns it into ``Obstacles``, and the ground
+station builds its fence items from the same entries.
 """
 from __future__ import annotations
 
@@ -232,9 +233,20 @@ class Obstacles:
         return best
 
 
-def read_fence(fence, path: str) -> tuple[Obstacles, Obstacles]:
-    """(exclusion shapes, inclusion shapes) of a scenario's ``[fence]`` table (``{}``: none);
-    ``ScenarioError`` naming the file, the key and the value on a bad one."""
+@dataclass(frozen=True)
+class FenceEntry:
+    """One shape of a scenario's ``[fence]``, as the file gives it: its key (``fence.circles[0]``),
+    whether it is an inclusion (a bound) or an exclusion (an obstacle), and the shape."""
+    key: str
+    inclusion: bool
+    shape: Shape
+
+
+def fence_entries(fence, path: str) -> list[FenceEntry]:
+    """The shapes of a scenario's ``[fence]`` table (``{}``: none) in the file's order, circles
+    first; ``ScenarioError`` naming the file, the key and the value on a bad one. The one
+    validation of the section: the simulator's obstacles (``read_fence``) and the ground
+    station's fence items (``gcs_tools.scenario_plan.fence_of``) both come from it."""
     def fail(key: str, why: str):
         raise ScenarioError(f"{path}: key '{key}' {why}")
 
@@ -267,7 +279,7 @@ def read_fence(fence, path: str) -> tuple[Obstacles, Obstacles]:
 
     sec = table("fence", fence)
     only("fence", sec, {"circles", "polygons"})
-    out = {False: ([], []), True: ([], [])}
+    out: list[FenceEntry] = []
     for i, c in enumerate(listed("fence.circles", sec.get("circles", []))):
         key = f"fence.circles[{i}]"
         c = table(key, c)
@@ -276,9 +288,7 @@ def read_fence(fence, path: str) -> tuple[Obstacles, Obstacles]:
             if k not in c:
                 fail(f"{key}.{k}", "is missing")
         shape = Circle(num(f"{key}.x_m", c["x_m"]), num(f"{key}.z_m", c["z_m"]), num(f"{key}.radius_m", c["radius_m"], 1e-3))
-        shapes, names = out[inclusion(key, c)]
-        shapes.append(shape)
-        names.append(key)
+        out.append(FenceEntry(key, inclusion(key, c), shape))
     for i, poly in enumerate(listed("fence.polygons", sec.get("polygons", []))):
         key = f"fence.polygons[{i}]"
         poly = table(key, poly)
@@ -292,8 +302,13 @@ def read_fence(fence, path: str) -> tuple[Obstacles, Obstacles]:
             if not isinstance(v, list) or len(v) != 2:
                 fail(f"{key}.vertices[{k}]", f"= {v!r}: expected [x_m, z_m]")
             vs.append((num(f"{key}.vertices[{k}][0]", v[0]), num(f"{key}.vertices[{k}][1]", v[1])))
-        shapes, names = out[inc]
-        shapes.append(Polygon(tuple(vs)))
-        names.append(key)
-    return (Obstacles(tuple(out[False][0]), tuple(out[False][1])),
-            Obstacles(tuple(out[True][0]), tuple(out[True][1])))
+        out.append(FenceEntry(key, inc, Polygon(tuple(vs))))
+    return out
+
+
+def read_fence(fence, path: str) -> tuple[Obstacles, Obstacles]:
+    """(exclusion shapes, inclusion shapes) of a scenario's ``[fence]`` table (``{}``: none);
+    ``ScenarioError`` naming the file, the key and the value on a bad one (``fence_entries``)."""
+    entries = fence_entries(fence, path)
+    return tuple(Obstacles(tuple(e.shape for e in entries if e.inclusion is inc),
+                           tuple(e.key for e in entries if e.inclusion is inc)) for inc in (False, True))

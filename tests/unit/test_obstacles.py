@@ -119,6 +119,8 @@ def test_the_fence_reader_splits_exclusion_from_inclusion():
     (("z_m = 5.0, radius_m = 0.5", 'z_m = "high", radius_m = 0.5'), "key 'fence.circles[1].z_m' = 'high': must be a finite number"),
 ])
 def test_a_bad_fence_is_a_scenario_error_for_the_simulator(tmp_path, capsys, edit, words):
+    from gcs_tools.scenario_plan import ScenarioPlanError, fence_of
+    from tandem_common import sections
     text = open(f"{DATA}/obstacle-drift.toml").read()
     assert edit[0] in text
     bad = tmp_path / "bad.toml"
@@ -126,6 +128,10 @@ def test_a_bad_fence_is_a_scenario_error_for_the_simulator(tmp_path, capsys, edi
     with pytest.raises(scn.ScenarioError) as e:
         scn.load(str(bad))
     assert str(bad) in str(e.value) and words in str(e.value)
+    gsc = sections.load(str(bad))             # the ground station's fence items: the same validation
+    with pytest.raises(ScenarioPlanError) as g:
+        fence_of(gsc, sections.home_frame(gsc))
+    assert str(g.value) == str(e.value)
     assert sim_main(["--scenario", str(bad), "--port", "0"]) == 2
     err = capsys.readouterr().err
     assert "scenario error" in err and words in err and "Traceback" not in err
