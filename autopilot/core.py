@@ -31,8 +31,8 @@ from tandem_common.modes import MISSION
 from .control.interface import VehicleState
 from .control import registry
 from .estimation.ekf import EkfParams, PlanarEkf
-from .messages import (Arm, Command, Event, EventKind, LandedState, SensorFrame, TickOutput, TickResult, Verdict,
-                       VehicleStatus)
+from .messages import (Arm, Command, Event, EventKind, LandedState, PlantEstimate, SensorFrame, TickOutput, TickResult,
+                       Verdict, VehicleStatus)
 
 
 GROUND_Z_M = 0.15   # below this, in take-off, mission or landing, the vehicle counts as on the ground
@@ -80,6 +80,7 @@ class Autopilot:
         self._waiting: list = []              # accepted commands not carried out yet (no state to act on)
         self._gps = None                      # the last GPS fix received
         self._status: VehicleStatus | None = None     # built when first read after a tick
+        self._plant_est: PlantEstimate | None = None  # the adaptive loops' estimates of the last tick (for the planner)
 
     def _event(self, t_s: float, kind: EventKind, text: str, **fields) -> None:
         self._events.append(Event(t_s, kind, text, fields))
@@ -157,7 +158,7 @@ class Autopilot:
             for c in self._waiting:
                 cmd.carry_out(c, t_s, vs, prev)
             self._waiting.clear()
-        ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps) if vs is not None else (
+        ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps, self._plant_est) if vs is not None else (
             cmd.step(t_s, 0.0, 0.0, 0.0) if self.initial_state is None else None)
         out = None
         left = right = 0.0
@@ -183,6 +184,8 @@ class Autopilot:
                 else:
                     self.ctl_state = st
                     left, right = out.T_L_d_N / self._tmax, out.T_R_d_N / self._tmax
+                    if out.a_hat_out is not None and out.a_hat_in is not None:   # an adaptive law
+                        self._plant_est = PlantEstimate(out.a_hat_out, out.a_hat_in)
         self.last = TickOutput(min(max(left, 0.0), 1.0), min(max(right, 0.0), 1.0), cmd.armed, ref, vs, out, cmd.mode)
         self._status = None
         if self._events:

@@ -6,6 +6,8 @@
   vehicle. The commander checks one against the latest status at once (``Verdict``: a
   ``COMMAND_ACK`` must go out now); an accepted one is handed to the next tick and carried out
   there. ``SetList`` and ``OffboardSetpoint`` are data, not actions: they take effect at once.
+- ``PlantEstimate`` goes from the core to the commander each tick: the adaptive loops' estimates
+  (the planner replans with them, ``PLN_REPLAN_EST``), never the controller's own objects.
 - ``TickResult`` comes out of every tick: the rotor command (``TickOutput``), the
   ``VehicleStatus`` the links and the log read, and the ``Event`` s of that tick only.
 
@@ -99,6 +101,20 @@ class VehicleStatus:
     faults: int
     controller: str
     tasked: bool                      # armed and given something to do (a flying mode)
+
+
+@dataclass(frozen=True, slots=True)
+class PlantEstimate:
+    """The adaptive loops' parameter estimates, as the controller used them in its latest tick
+    (``ControlOutput.a_hat_out`` / ``a_hat_in``): what the core hands the commander, so that the
+    mission planner may plan with the vehicle the loops have learned (``PLN_REPLAN_EST``)."""
+    a_out: tuple                      # ((m + m_p)/c_t, c_d/c_t), kg and kg/m
+    a_in: tuple                       # (I_yy/c_t, -m_p l_p g/c_t), kg m^2 and N m
+
+    @property
+    def mass_per_ct_kg(self) -> float:
+        """``a_hat_out[0] = (m + m_p)/c_t``: with ``VEH_CT`` it sets the planner's thrust limits."""
+        return self.a_out[0]
 
 
 @dataclass(frozen=True, slots=True)

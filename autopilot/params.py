@@ -192,6 +192,8 @@ PARAMS: tuple[Param, ...] = (
     _P("PLN_THR_MARGIN", 0.15, 0.0, 0.45, "", "planner: collective kept for the controller at both ends, fraction of 2 c_t VEH_TMAX"),
     _P("PLN_MODEL", 0, 0, 1, "", "planner: 0 double integrator (closed form), 1 hover linearisation eq. 3 (numerical)", "int"),
     _P("PLN_SEED", 0, 0, 2147483647, "", "planner: seed of its random samples", "int"),
+    _P("PLN_REPLAN_EST", 0, 0, 1, "", "1: replan the mission's legs not yet flown with the adaptive loops' estimate (m+m_p)/c_t when it moves by more than PLN_REPLAN_TOL from the value the plan used (docs/planner.md)", "bool"),
+    _P("PLN_REPLAN_TOL", 0.1, 0.01, 10.0, "", "planner: relative change of the estimate that starts a replan (PLN_REPLAN_EST)"),
 )
 
 BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}

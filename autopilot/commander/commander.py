@@ -186,8 +186,11 @@ class Commander(MissionExecutor):
         self._set_mode(t_s, LAND, Descent(x, z, t_s, self.params["NAV_LAND_SPEED"]))
 
     # -- the tick -----------------------------------------------------------------------------
-    def step(self, t_s: float, x: float, z: float, zd: float) -> Reference | None:
-        """Advance the plan and the mode machine; the reference to fly, or None when disarmed."""
+    def step(self, t_s: float, x: float, z: float, zd: float, estimate: C.PlantEstimate | None = None) -> Reference | None:
+        """Advance the plan and the mode machine; the reference to fly, or None when disarmed.
+        ``estimate``: the adaptive loops' latest estimates (the mission planner may replan with
+        them, ``PLN_REPLAN_EST``)."""
+        self.plant_estimate = estimate
         plan = self.plan
         if plan.arm_at_s is not None and "arm" not in self._done and t_s >= plan.arm_at_s:
             self._done.add("arm")

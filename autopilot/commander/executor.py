@@ -11,15 +11,24 @@ ten seconds after; then it holds for the item's hold time. ``DO_CHANGE_SPEED`` s
 speed, payload and heading commands are passed over (and reported), ``NAV_DELAY`` holds,
 ``NAV_RTL`` returns, ``NAV_LAND`` lands (reached on the ground). Past the last item: mission
 complete, hold.
+
+Replanning with the estimates (``PLN_REPLAN_EST`` 1, docs/planner.md): in a mission, airborne and
+past its take-off, with no planning under way, when the adaptive loops' estimate
+(``plant_estimate``, a ``messages.PlantEstimate`` the core hands over each tick) differs from
+what the current plan assumed by more than ``PLN_REPLAN_TOL``, the legs not yet flown are planned
+again with it (``MissionPlan.replan``); the leg being flown keeps its plan, and a leg reached
+before its new plan is ready flies its old one.
 """
 from __future__ import annotations
 
 import math
 
 from ..messages import EventKind as K
-from ..planning.mission_plan import MissionPlan, PlannedLeg, describe
+from ..planning.mission_plan import MissionPlan, PlannedLeg, PlanVehicle, describe, replan_change
 from ..planning.reference import Hold, MinJerk
 from tandem_common.modes import MISSION
+
+AIRBORNE_Z_M = 0.3       # above this the estimate may start a replan (the status's "airborne")
 
 
 class MissionExecutor:
@@ -27,6 +36,7 @@ class MissionExecutor:
     _mplan_from: tuple | None = None      # (index, x, z) it was planned from
     _plan_failure: str | None = None      # why a leg of the planned mission has no plan
     _last_xz: tuple = (0.0, 0.0)          # the vehicle's position at the last tick (home before any)
+    plant_estimate = None                 # the adaptive loops' estimates (messages.PlantEstimate), or None
 
     def set_mission(self, items: list) -> None:
         self.mission = list(items)
@@ -111,29 +121,69 @@ class MissionExecutor:
         self._fly_planned(t_s, x, z)
 
     def _fly_planned(self, t_s: float, x: float, z: float) -> None:
-        lp = self._mplan.leg_for(self.mission_index)
-        if lp.plan is not None:
+        plan = self._mplan.fly(self.mission_index)
+        self._report_planning(t_s, x, z)          # (a replan dropped for the old plan)
+        if plan is not None:
             self._phase = "fly"
-            self.source = PlannedLeg(lp.plan, t_s)
+            self.source = PlannedLeg(plan, t_s)
+
+    def _replan_check(self, t_s: float, z: float) -> None:
+        """PLN_REPLAN_EST: replan the legs not yet flown when the estimate has moved by more than
+        PLN_REPLAN_TOL from what the plan assumed (module docstring: when it is looked at)."""
+        p, mp, est = self.params, self._mplan, self.plant_estimate
+        if (not p["PLN_REPLAN_EST"] or mp is None or est is None or not mp.finished or z <= AIRBORNE_Z_M
+                or self.mission_state != "active" or self.mission_index >= len(self.mission)):
+            return
+        from . import mission as MI
+        if self._phase in ("fly", "plan") and self.mission[self.mission_index].raw.command == MI.NAV_TAKEOFF:
+            return                      # the lift-off's adaptation transient (from CTL_INIT_SCALE)
+        model = int(p["PLN_MODEL"])
+        new = PlanVehicle.from_estimate(est.a_out, est.a_in)
+        used = mp.vehicle
+        change = replan_change(used, new, p["PLN_REPLAN_TOL"], model)
+        if change is None:
+            return
+        legs = mp.replan(new)
+        if not legs:
+            return
+        which = f"leg {legs[0]}" if len(legs) == 1 else f"legs {legs[0]}-{legs[-1]}"
+        reason = (f"estimate {new.describe()} against {used.a_out1:.2f} kg planned "
+                  f"({100.0 * change:+.0f} %, PLN_REPLAN_TOL {p['PLN_REPLAN_TOL']:g})")
+        self._event(t_s, K.PLAN, f"replanning {which}: {reason}", state="replan", reason="estimate", legs=legs,
+                    change=change, a_out_used=used.a_out1, a_out_hat=list(est.a_out), a_in_hat=list(est.a_in))
 
     def _planning_step(self, t_s: float, x: float, z: float) -> bool:
         """Spend this tick's planning budget; report finished legs. False: a leg has no plan
         (the mission is stopped and the vehicle holds)."""
         mp = self._mplan
-        if mp is None or mp.finished:
+        if mp is None:
             return True
-        mp.step(int(self.params["PLN_ITER_TICK"]))
+        if not mp.finished:
+            mp.step(int(self.params["PLN_ITER_TICK"]))
+        return self._report_planning(t_s, x, z)
+
+    def _report_planning(self, t_s: float, x: float, z: float) -> bool:
+        """Report what the mission's planning did since the last call (False: a leg has no plan)."""
+        mp = self._mplan
         ok = True
         for kind, n, lp in mp.events():
             leg = lp.leg
             where = describe(leg, n)
-            if kind == "planned":
+            if kind in ("planned", "replanned"):
                 pl, pr = lp.plan, lp.planner
-                self._event(t_s, K.PLAN, f"{where} planned: cost {pl.cost:.2f}, {pl.duration_s:.1f} s, "
-                            f"{pr.nodes} nodes", state="planned", leg=n, seq=leg.seq, cost=pl.cost,
+                extra = {} if kind == "planned" else {"reason": "estimate", "a_out_used": lp.vehicle.a_out1}
+                self._event(t_s, K.PLAN, f"{where} {kind}: cost {pl.cost:.2f}, {pl.duration_s:.1f} s, "
+                            f"{pr.nodes} nodes" + (f", {lp.vehicle.describe()}" if extra else ""),
+                            state=kind, leg=n, seq=leg.seq, cost=pl.cost,
                             duration_s=pl.duration_s, iterations=pr.iterations, nodes=pr.nodes,
                             first_solution_iteration=pr.first_solution_iteration,
-                            path_xz=[[round(a, 3), round(b, 3)] for a, b in mp.samples_of(lp)])
+                            path_xz=[[round(a, 3), round(b, 3)] for a, b in mp.samples_of(lp)], **extra)
+            elif kind == "replan_failed":
+                self._event(t_s, K.PLAN, f"{where}: replan failed ({lp.error}): keeping the old plan",
+                            state=kind, leg=n, seq=leg.seq, why=lp.error, reason="estimate")
+            elif kind == "replan_dropped":
+                self._event(t_s, K.PLAN, f"{where}: flying the old plan (the replan was not ready)",
+                            state=kind, leg=n, seq=leg.seq, reason="estimate")
             else:
                 self._event(t_s, K.PLAN, f"mission {where}: {lp.error}" + (": holding" if self.mode == MISSION else ""),
                             state="failed", leg=n, seq=leg.seq, why=lp.error)
@@ -203,6 +253,7 @@ class MissionExecutor:
 
     def _mission_step(self, t_s: float, x: float, z: float) -> None:
         from . import mission as MI
+        self._replan_check(t_s, z)
         if not self._planning_step(t_s, x, z):
             return
         if self._phase == "plan":

@@ -151,10 +151,21 @@ class LinearModel:
         I = m_kg * l_m ** 2 / 8.0 + m_p_kg * l_p_m ** 2
         if not (mt > 0 and I > 0):
             raise ValueError(f"hover linearisation: mass {mt!r} kg and inertia {I!r} kg m^2 must be > 0")
+        return LinearModel.hover(mt, I, m_p_kg * l_p_m * g / I, g, R)
+
+    @staticmethod
+    def hover(mass_kg: float, I_yy: float, k_pitch_ps2: float, g: float, R) -> "LinearModel":
+        """Eq. 3 from its three terms: the mass ``m+m_p``, the inertia ``I_yy`` and the payload's
+        pitch term ``k = m_p l_p g/I_yy`` (``thdd = k th + M/I_yy``). The mission planner builds
+        it so from the adaptive loops' estimates (``mission_plan.PlanVehicle``)."""
+        mt, I = mass_kg, I_yy
+        if not (mt > 0 and I > 0 and math.isfinite(k_pitch_ps2)):
+            raise ValueError(f"hover linearisation: mass {mt!r} kg and inertia {I!r} kg m^2 must be > 0, "
+                             f"the pitch term {k_pitch_ps2!r} finite")
         A = np.zeros((6, 6))
         A[0, 3] = A[1, 4] = A[2, 5] = 1.0
         A[3, 2] = -g
-        A[5, 2] = m_p_kg * l_p_m * g / I
+        A[5, 2] = k_pitch_ps2
         B = np.zeros((6, 2))
         B[4, 0] = 1.0 / mt
         B[5, 1] = 1.0 / I

@@ -18,6 +18,12 @@ Decisions (docs/planner.md, "In the autopilot"):
   leg's vertical limit is the lesser of ``PLN_VZ_MAX_MPS`` and ``NAV_TKO_SPEED``.
 - A leg that starts on the ground (a take-off) lowers the ground of its world to just below its
   start, so the climb may begin there; the obstacles stay as they are.
+- Replanning with the estimates (``PLN_REPLAN_EST``): ``MissionPlan.replan`` plans the legs not
+  yet flown again with a ``PlanVehicle`` from the adaptive loops' estimates, within the same
+  per-tick budget; each such leg keeps its old plan as its fallback, flown if the vehicle gets
+  there before the new plan is ready (the replan of that leg is then dropped) or if the replan
+  fails. Legs run from rest to rest, so a leg swapped before it starts never makes the reference
+  jump; the leg being flown is not replanned. ``replan_change`` says when it is due.
 """
 from __future__ import annotations
 
@@ -65,10 +71,68 @@ def fence_shapes(items) -> FenceShapes:
     return FenceShapes(tuple(circles), tuple(polygons), inclusions[0] if inclusions else None)
 
 
-def model_from_params(p) -> LinearModel:
+# -- the vehicle a plan assumes -------------------------------------------------------------------
+@dataclass(frozen=True)
+class PlanVehicle:
+    """What a plan assumes of the vehicle, in the adaptive loops' terms: ``a_out1 = (m+m_p)/c_t``
+    and ``a_in = (I_yy/c_t, -m_p l_p g/c_t)``. ``estimated`` False: the nominal ``VEH_*``, which
+    the planner reads as it always has (the same floats).
+
+    The double integrator's plans depend on the vehicle only through the thrust limits
+    ``F_min <= (m+m_p) |(xdd, zdd + g)| <= F_max`` with ``F = 2 c_t T_max (...)``: through the
+    ratio ``(m+m_p)/c_t`` alone, which is ``a_out1``. So an estimated vehicle keeps ``VEH_CT`` and
+    ``VEH_TMAX`` and takes the mass ``a_out1 VEH_CT``. The hover model (``PLN_MODEL`` 1) also
+    takes ``I_yy = a_in1 VEH_CT`` and the payload's pitch term ``m_p l_p g/I_yy = -a_in2/a_in1``."""
+    a_out1: float
+    a_in: tuple = (math.nan, math.nan)
+    estimated: bool = False
+
+    @staticmethod
+    def nominal(p) -> "PlanVehicle":
+        m, mp, ct = p["VEH_MASS"], p["VEH_PAY_MASS"], p["VEH_CT"]
+        I = m * p["VEH_ARM_L"] ** 2 / 8.0 + mp * p["VEH_PAY_ARM"] ** 2
+        return PlanVehicle((m + mp) / ct, (I / ct, -mp * p["VEH_PAY_ARM"] * p["VEH_GRAVITY"] / ct))
+
+    @staticmethod
+    def from_estimate(a_out, a_in) -> "PlanVehicle":
+        return PlanVehicle(float(a_out[0]), (float(a_in[0]), float(a_in[1])), True)
+
+    def terms(self, model: int) -> tuple:
+        """The numbers a plan of this model depends on."""
+        return (self.a_out1,) if model == 0 else (self.a_out1, self.a_in[0], self.a_in[1])
+
+    def usable(self, model: int) -> bool:
+        """Finite, a positive mass (and inertia for the hover model)."""
+        t = self.terms(model)
+        return all(map(math.isfinite, t)) and t[0] > 0.0 and (model == 0 or t[1] > 0.0)
+
+    def describe(self) -> str:
+        return f"(m+m_p)/c_t = {self.a_out1:.2f} kg" + (" (estimated)" if self.estimated else " (nominal)")
+
+
+def replan_change(used: PlanVehicle, est: PlanVehicle, tol: float, model: int) -> float | None:
+    """The relative change of the estimate from the vehicle the plan used, when it is more than
+    ``tol`` (``PLN_REPLAN_TOL``) in any number the model's plans depend on (``terms``); None when
+    the estimate is within it or not usable."""
+    if not est.usable(model):
+        return None
+    worst = 0.0
+    for u, e in zip(used.terms(model), est.terms(model)):
+        if abs(u) > 0.0:
+            d = (e - u) / abs(u)
+            if abs(d) > abs(worst):
+                worst = d
+    return worst if abs(worst) > tol else None
+
+
+def model_from_params(p, vehicle: PlanVehicle | None = None) -> LinearModel:
     """``PLN_MODEL``: 0 the double integrator per axis (closed form), 1 the hover linearisation
-    of eq. 3 with the nominal vehicle (numerical ``tau*``)."""
+    of eq. 3 with the nominal vehicle, or the estimated one (numerical ``tau*``)."""
     if int(p["PLN_MODEL"]) == 1:
+        if vehicle is not None and vehicle.estimated:
+            ct = p["VEH_CT"]
+            return LinearModel.hover(vehicle.a_out1 * ct, vehicle.a_in[0] * ct, -vehicle.a_in[1] / vehicle.a_in[0],
+                                     p["VEH_GRAVITY"], p["PLN_R"])
         return LinearModel.hover_linearisation(p["VEH_MASS"], p["VEH_PAY_MASS"], p["VEH_ARM_L"],
                                                p["VEH_PAY_ARM"], p["VEH_GRAVITY"], p["PLN_R"])
     return LinearModel.double_integrator_2d(p["PLN_R"])
@@ -126,8 +190,14 @@ def mission_legs(items, index: int, x_m: float, z_m: float, p, speed_mps: float 
     return legs
 
 
-def leg_world(shapes: FenceShapes, leg: Leg, p) -> World:
-    lim = Limits.from_vehicle(p["VEH_MASS"], p["VEH_PAY_MASS"], p["VEH_CT"], p["VEH_TMAX"], p["PLN_THR_MARGIN"],
+def leg_world(shapes: FenceShapes, leg: Leg, p, vehicle: PlanVehicle | None = None) -> World:
+    """The leg's world: the fence, the ground, and the limits of the nominal vehicle, or of an
+    estimated one (mass ``a_out1 VEH_CT``: the same thrust limits per ``(m+m_p)/c_t``)."""
+    if vehicle is not None and vehicle.estimated:
+        m, mp = vehicle.a_out1 * p["VEH_CT"], 0.0
+    else:
+        m, mp = p["VEH_MASS"], p["VEH_PAY_MASS"]
+    lim = Limits.from_vehicle(m, mp, p["VEH_CT"], p["VEH_TMAX"], p["PLN_THR_MARGIN"],
                               leg.v_max_mps, leg.vz_max_mps, p["PLN_PITCHMAX_RAD"], p["VEH_GRAVITY"])
     margin = p["PLN_MARGIN_M"]
     ground = 0.0
@@ -218,6 +288,9 @@ class LegPlan:
     planner: Planner | None = None
     plan: Plan | None = None
     error: str | None = None           # why it failed (no plan within the budget, a bad start)
+    vehicle: PlanVehicle | None = None  # what it is planned with (None: the nominal vehicle)
+    fallback: Plan | None = None       # a replan's old plan: flown until the new one is ready
+    flown: bool = False                # the vehicle has started it: no more planning
 
     @property
     def done(self) -> bool:
@@ -228,13 +301,16 @@ class LegPlan:
 class MissionPlan:
     """The legs of a mission and their planning, ``step(iterations)`` at a time. ``events()``
     hands out what happened since the last call: ``(kind, leg number, LegPlan)`` with kind
-    ``"planned"`` or ``"failed"``."""
+    ``"planned"`` or ``"failed"``, and for a replan (``replan``) ``"replanned"``,
+    ``"replan_failed"`` (the old plan stays) or ``"replan_dropped"`` (the vehicle reached the leg
+    first and flies its old plan). ``vehicle``: what the latest (re)plan assumed."""
     legs: list[LegPlan]
     shapes: FenceShapes
     model: LinearModel
     params: object
     budget: int
     seed: int
+    vehicle: PlanVehicle | None = None
     _current: int = 0
     _events: list = field(default_factory=list)
 
@@ -242,7 +318,7 @@ class MissionPlan:
     def for_mission(items, index, x_m, z_m, fence_items, p, speed_mps=None) -> "MissionPlan":
         legs = [LegPlan(leg) for leg in mission_legs(items, index, x_m, z_m, p, speed_mps)]
         return MissionPlan(legs, fence_shapes(fence_items), model_from_params(p), p,
-                           max(1, int(p["PLN_ITER"])), int(p["PLN_SEED"]))
+                           max(1, int(p["PLN_ITER"])), int(p["PLN_SEED"]), PlanVehicle.nominal(p))
 
     def leg_for(self, index: int) -> LegPlan | None:
         """The planned leg of mission item ``index`` (None: the item flies no planned leg)."""
@@ -255,18 +331,57 @@ class MissionPlan:
     def finished(self) -> bool:
         return self._current >= len(self.legs)
 
+    def replan(self, vehicle: PlanVehicle) -> list[int]:
+        """Plan every leg not yet flown again with ``vehicle`` (the numbers of those legs; none:
+        nothing to replan). A leg with a plan keeps it as its fallback; the planning starts over
+        from the first of them, with the same seeds (so a leg whose limits do not bind comes out
+        the same)."""
+        todo = [n for n, lp in enumerate(self.legs) if not lp.flown]
+        if not todo:
+            return []
+        for n in todo:
+            lp = self.legs[n]
+            if lp.plan is not None:
+                lp.fallback = lp.plan
+            lp.planner, lp.plan, lp.error, lp.vehicle = None, None, None, vehicle
+        self._current = todo[0]
+        self.vehicle = vehicle
+        return [n + 1 for n in todo]
+
+    def fly(self, index: int) -> Plan | None:
+        """The plan to fly for mission item ``index`` now (None: none yet; hold): its plan, or
+        the old one while its replan is not ready (that replan is then dropped). The leg counts
+        as flown from here on."""
+        lp = self.leg_for(index)
+        if lp is None:
+            return None
+        if lp.plan is None and lp.fallback is not None:
+            lp.plan, lp.planner = lp.fallback, None
+            n = self.legs.index(lp)
+            self._events.append(("replan_dropped", n + 1, lp))
+            if self._current == n:
+                self._current += 1
+        if lp.plan is not None:
+            lp.flown = True
+        return lp.plan
+
     def step(self, iterations: int) -> None:
         """Spend up to ``iterations`` planner iterations on the legs still to plan, in order."""
         left = int(iterations)
         while left > 0 and not self.finished:
             lp = self.legs[self._current]
             n = self._current + 1
+            if lp.done or lp.flown:
+                self._current += 1
+                continue
             if lp.planner is None:
                 leg = lp.leg
                 try:
-                    w = leg_world(self.shapes, leg, self.params)
-                    lp.planner = Planner(self.model, w, self.model.state_from(leg.x0_m, leg.z0_m),
-                                         self.model.state_from(leg.x1_m, leg.z1_m), self.seed + n,
+                    model = self.model if lp.vehicle is None or int(self.params["PLN_MODEL"]) == 0 else \
+                        model_from_params(self.params, lp.vehicle)
+                    w = leg_world(self.shapes, leg, self.params, lp.vehicle)
+                    lp.planner = Planner(model, w, model.state_from(leg.x0_m, leg.z0_m),
+                                         model.state_from(leg.x1_m, leg.z1_m), self.seed + n,
                                          leg_bounds(self.shapes, leg, w))
                 except (PlanningError, ValueError) as e:
                     lp.error = str(e)
@@ -283,7 +398,13 @@ class MissionPlan:
                 self._finish(n, lp)
 
     def _finish(self, n: int, lp: LegPlan) -> None:
-        self._events.append(("planned" if lp.plan is not None else "failed", n, lp))
+        if lp.fallback is None:
+            kind = "planned" if lp.plan is not None else "failed"
+        elif lp.plan is not None:
+            kind, lp.fallback = "replanned", None
+        else:                            # the replan failed: the old plan stays
+            kind, lp.plan, lp.fallback = "replan_failed", lp.fallback, None
+        self._events.append((kind, n, lp))
         self._current += 1
 
     def events(self) -> list:
