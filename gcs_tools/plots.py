@@ -35,9 +35,19 @@ def _shade(ax, legs, changes):
 
 
 def planned_legs(ap) -> list[list]:
-    """The mission planner's legs as ``[[x, z], ...]`` point lists (its ``plan`` events)."""
-    return [e["fields"]["path_xz"] for e in ap.get("/autopilot/events")
-            if e.get("kind") == "plan" and e.get("fields", {}).get("path_xz")]
+    """The mission planner's legs as ``[[x, z], ...]`` point lists (its ``plan`` events); a leg
+    replanned with the estimates (``PLN_REPLAN_EST``, state ``replanned``) shows its new plan only."""
+    legs: list[tuple] = []
+    for e in ap.get("/autopilot/events"):
+        f = e.get("fields", {})
+        if e.get("kind") != "plan" or not f.get("path_xz"):
+            continue
+        old = [i for i, (n, _) in enumerate(legs) if n == f.get("leg")] if f.get("state") == "replanned" else []
+        if old:
+            legs[old[-1]] = (f.get("leg"), f["path_xz"])
+        else:
+            legs.append((f.get("leg"), f["path_xz"]))
+    return [p for _, p in legs]
 
 
 def _col(rows, key):

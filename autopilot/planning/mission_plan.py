@@ -380,6 +380,10 @@ class MissionPlan:
                     model = self.model if lp.vehicle is None or int(self.params["PLN_MODEL"]) == 0 else \
                         model_from_params(self.params, lp.vehicle)
                     w = leg_world(self.shapes, leg, self.params, lp.vehicle)
+                    if lp.vehicle is not None and lp.vehicle.estimated and not bool(w.limits.accel_ok(0.0, 0.0)):
+                        lim = w.limits
+                        raise PlanningError(f"hovering takes {lim.mass_kg * lim.g:.0f} N, more than the thrust limit "
+                                            f"{lim.f_max_n:.0f} N (2 VEH_CT VEH_TMAX (1 - PLN_THR_MARGIN))")
                     lp.planner = Planner(model, w, model.state_from(leg.x0_m, leg.z0_m),
                                          model.state_from(leg.x1_m, leg.z1_m), self.seed + n,
                                          leg_bounds(self.shapes, leg, w))

@@ -136,7 +136,8 @@ def test_a_replan_that_fails_keeps_the_old_plan_and_says_so():
     ticks(c, 5, estimate(3.0))                         # 15 kg per c_t: more than the rotors lift with the margin
     failed = plan_events(c, "replan_failed")
     assert [e.fields["leg"] for e in failed] == [2, 3]
-    assert "replan failed" in failed[0].text and "keeping the old plan" in failed[0].text
+    assert "replan failed (hovering takes 147 N, more than the thrust limit 136 N" in failed[0].text
+    assert failed[0].text.endswith("keeping the old plan")
     assert c._mplan.legs[1].plan is old and c.mode == MISSION and c.mission_state == "active"
 
 
