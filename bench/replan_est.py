@@ -1,6 +1,6 @@
 """Replanning with the adaptive loops' estimates (PLN_REPLAN_EST 0 against 1) on paper-main.
 
-    python bench/replan_est.py [--seeds 0-4] [--variants main,heavy] [--json]
+    python bench/replan_est.py [--seeds 0-4] [--variants main,heavy,limit] [--json] [--from-rows FILE]
 
 Each flight is the in-process lockstep flight as ``tandem fly`` flies it
 (``gcs_tools.lockstep.fly_summary``, the ``full`` controller). Variants:
@@ -15,10 +15,11 @@ Each flight is the in-process lockstep flight as ``tandem fly`` flies it
 
 Per flight: RMS position error after the plant change (the second phase), whether the mission
 completed (last item reached, landed, disarmed), the time from the mission's start to its last
-item, the closest approach to an obstacle, the largest rotor command (fraction of T_max) and
-the share of armed time a rotor sat at a limit, the replans and how they ended. The table gives
-each variant and setting over the seeds: mean (and worst) of each figure, completions, crashes.
-``--json`` prints one object per flight.
+item, the closest approach to an obstacle, the largest rotor command (fraction of T_max) and the
+share of the time in the air (above 0.3 m) a rotor sat at a limit (0 or 1), the replans and how
+they ended. The table gives each variant and setting over the seeds: mean (and worst) of each
+figure, completions, crashes. ``--json`` prints one object per flight instead;
+``--from-rows FILE`` prints the table of such a file without flying.
 """
 from __future__ import annotations
 
@@ -48,7 +49,7 @@ def fly_one(variant: str, seed: int, replan: int) -> dict:
         s = fly_summary("paper-main", seed, "full", sets=sets, params=params + (f"PLN_REPLAN_EST={replan}",),
                         keep_logs=d)
         ap, sim = Log(f"{d}/autopilot.mcap"), Log(f"{d}/sim.mcap")
-        armed = [r for r in sim.get("/sim/truth") if r["armed"]]
+        armed = [r for r in sim.get("/sim/truth") if r["armed"] and r["z_m"] > 0.3]     # in the air
         events = ap.get("/autopilot/events")
     u = [max(r["u_L"], r["u_R"]) for r in armed]
     lo = [min(r["u_L"], r["u_R"]) for r in armed]
@@ -117,7 +118,15 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="0-4", help="seeds: 0-4 or 0,2,3")
     ap.add_argument("--variants", default="main,heavy,limit", help=f"of {', '.join(VARIANTS)}")
     ap.add_argument("--json", action="store_true", help="one JSON object per flight instead of the table")
+    ap.add_argument("--from-rows", metavar="FILE", help="print the table of a --json output without flying")
     a = ap.parse_args(argv)
+    if a.from_rows:
+        try:
+            rows = [json.loads(line) for line in Path(a.from_rows).read_text().splitlines() if line.strip()]
+        except (OSError, json.JSONDecodeError) as e:
+            ap.error(f"--from-rows {a.from_rows}: {e}")
+        print(table(rows))
+        return 0
     variants = [v for v in a.variants.split(",") if v]
     bad = [v for v in variants if v not in VARIANTS]
     if bad:
