@@ -7,6 +7,9 @@ tick. Its clock is the frame's ``time_usec``; nothing here reads the wall clock.
 ``messages.py``; the links and the log get a ``VehicleHandle`` (check and submit commands, the
 latest status, the parameter store), never the core.
 
+The adaptive loops' estimates of a tick reach the commander at the next one, as a
+``messages.PlantEstimate`` (the mission planner replans with them, ``PLN_REPLAN_EST``).
+
 Truth (``HIL_STATE_QUATERNION``) reaches the controller only with ``feedback="truth"``, the
 paper's own setting; by default the controller flies on the EKF's estimate.
 

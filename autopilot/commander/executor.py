@@ -147,7 +147,7 @@ class MissionExecutor:
         if not legs:
             return
         which = f"leg {legs[0]}" if len(legs) == 1 else f"legs {legs[0]}-{legs[-1]}"
-        reason = (f"estimate {new.describe()} against {used.a_out1:.2f} kg planned "
+        reason = (f"the estimate (m+m_p)/c_t = {new.a_out1:.2f} kg against {used.a_out1:.2f} kg planned "
                   f"({100.0 * change:+.0f} %, PLN_REPLAN_TOL {p['PLN_REPLAN_TOL']:g})")
         self._event(t_s, K.PLAN, f"replanning {which}: {reason}", state="replan", reason="estimate", legs=legs,
                     change=change, a_out_used=used.a_out1, a_out_hat=list(est.a_out), a_in_hat=list(est.a_in))

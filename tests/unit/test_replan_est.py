@@ -100,7 +100,8 @@ def test_an_estimate_beyond_the_tolerance_replans_the_legs_not_yet_flown_and_bel
     ev = plan_events(c, "replan")
     assert len(ev) == 1 and ev[0].fields["legs"] == [2, 3] and ev[0].fields["reason"] == "estimate"
     assert ev[0].fields["change"] == pytest.approx(0.3) and ev[0].fields["a_out_used"] == 5.0
-    assert ev[0].text.startswith("replanning legs 2-3: estimate (m+m_p)/c_t = 6.50 kg")
+    assert ev[0].text == ("replanning legs 2-3: the estimate (m+m_p)/c_t = 6.50 kg against 5.00 kg planned "
+                          "(+30 %, PLN_REPLAN_TOL 0.1)")
     assert c._mplan.legs[0].plan is old[0]             # the leg being flown keeps its plan
     ticks(c, 10, estimate(1.3))                        # 40 iterations a leg, 20 a tick: both in 4 ticks
     done = plan_events(c, "replanned")
