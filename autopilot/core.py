@@ -7,6 +7,9 @@ tick. Its clock is the frame's ``time_usec``; nothing here reads the wall clock.
 ``messages.py``; the links and the log get a ``VehicleHandle`` (check and submit commands, the
 latest status, the parameter store), never the core.
 
+The adaptive loops' estimates of a tick reach the commander at the next one, as a
+``messages.PlantEstimate`` (the mission planner replans with them, ``PLN_REPLAN_EST``).
+
 Truth (``HIL_STATE_QUATERNION``) reaches the controller only with ``feedback="truth"``, the
 paper's own setting; by default the controller flies on the EKF's estimate.
 
@@ -42,8 +45,8 @@ from .control.fallback import fallback_thrusts
 from .control.interface import VehicleState
 from .control import registry
 from .estimation.ekf import EkfParams, PlanarEkf
-from .messages import (Arm, Command, Event, EventKind, LandedState, SensorFrame, TickOutput, TickResult, Verdict,
-                       VehicleStatus)
+from .messages import (Arm, Command, Event, EventKind, LandedState, PlantEstimate, SensorFrame, TickOutput, TickResult,
+                       Verdict, VehicleStatus)
 
 
 GROUND_Z_M = 0.15   # below this, in take-off, mission or landing, the vehicle counts as on the ground
@@ -102,6 +105,7 @@ class Autopilot:
         self.sensor_loss: str | None = None   # why the vehicle is not controlling (set by the app), or None
         self._ekf_reset_t_s: float | None = None   # an estimator reset this tick: land (the failsafe)
         self._status: VehicleStatus | None = None     # built when first read after a tick
+        self._plant_est: PlantEstimate | None = None  # the adaptive loops' estimates of the last tick (for the planner)
 
     def _event(self, t_s: float, kind: EventKind, text: str, **fields) -> None:
         self._events.append(Event(t_s, kind, text, fields))
@@ -205,7 +209,7 @@ class Autopilot:
         if vs is not None and (cmd.fence or self._fence_breached) and t_s >= self._fence_next_t_s:
             self._fence_next_t_s = t_s + FENCE_CHECK_S
             self._fence_watch(t_s, vs)
-        ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps) if vs is not None else (
+        ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps, self._plant_est) if vs is not None else (
             cmd.step(t_s, 0.0, 0.0, 0.0) if self.initial_state is None else None)
         out = None
         left = right = 0.0
@@ -235,6 +239,8 @@ class Autopilot:
                 else:
                     self.ctl_state = st
                     left, right = out.T_L_d_N / self._tmax, out.T_R_d_N / self._tmax
+                    if out.a_hat_out is not None and out.a_hat_in is not None:   # an adaptive law
+                        self._plant_est = PlantEstimate(out.a_hat_out, out.a_hat_in)
         self._faulting = faulted
         self.last = TickOutput(min(max(left, 0.0), 1.0), min(max(right, 0.0), 1.0), cmd.armed, ref, vs, out, cmd.mode)
         self._status = None
