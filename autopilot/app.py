@@ -2,6 +2,7 @@
 
     tandem-autopilot [--sim HOST:PORT] [--scenario NAME|FILE] [--controller NAME]
                      [--feedback estimate|truth] [--param NAME=VALUE ...] [--log FILE]
+                     [--gcs HOST:PORT] [--gcs-bind HOST:PORT] [--signing-key FILE]
 
 It connects to the simulator (default ``127.0.0.1:4560``), opens the session with a
 ``HEARTBEAT`` (repeated until the first frame arrives, for ``--wait-s``; the ground-station
@@ -68,8 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gcs", default="127.0.0.1:14550",
                     help="ground station to send to, HOST:PORT (default 127.0.0.1:14550; 'none': no ground-station link); "
                          "whoever else talks to the vehicle is answered too")
-    ap.add_argument("--gcs-bind", default="0.0.0.0:0",
-                    help="local address of the ground-station link, HOST:PORT (default 0.0.0.0:0, a free port)")
+    ap.add_argument("--gcs-bind", default="127.0.0.1:0",
+                    help="local address of the ground-station link, HOST:PORT (default 127.0.0.1:0: this machine "
+                         "only, a free port; 0.0.0.0:PORT opens it to the network)")
+    ap.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="MAVLink 2 message signing with this key (32 bytes, `tandem keygen FILE`): what the vehicle "
+                         "sends is signed, and unsigned messages that change anything are refused")
     ap.add_argument("--wait-s", type=float, default=60.0,
                     help="wait this long (wall time) for the simulator's first frame, serving the ground station "
                          "meanwhile (default 60; 0: for ever)")
@@ -178,18 +183,31 @@ def _run(args) -> int:
     vehicle = ap.handle()
     gcs = None
     if args.gcs != "none":
+        key = None
+        if args.signing_key:
+            from tandem_common.signing import SigningKeyError, load_key
+            try:
+                key = load_key(args.signing_key)
+            except SigningKeyError as e:
+                _say(f"error: --signing-key: {e}")
+                link.close()
+                return EXIT_USAGE
         try:
             gh, _, gp = args.gcs.rpartition(":")
             bh, _, bp = args.gcs_bind.rpartition(":")
+            gh, bh = gh or "127.0.0.1", bh or "127.0.0.1"
+            if bh.startswith("127.") and not (gh.startswith("127.") or gh == "localhost"):
+                raise ValueError(f"the ground station {gh} is not on this machine, and the link binds {bh} (this "
+                                 f"machine only): open it with --gcs-bind 0.0.0.0:{bp or 0} (or this host's address)")
             from .link.gcs import GcsLink
             gcs = GcsLink(vehicle, home, int(ap.store["MAV_SYS_ID"]) if args.system_id is None else args.system_id,
-                          (bh or "0.0.0.0", int(bp)), (gh or "127.0.0.1", int(gp)))
+                          (bh, int(bp)), (gh, int(gp)), key)
         except (ValueError, OSError) as e:
-            _say(f"--gcs {args.gcs!r} / --gcs-bind {args.gcs_bind!r}: {e}")
+            _say(f"error: --gcs {args.gcs!r} / --gcs-bind {args.gcs_bind!r}: {e}")
             link.close()
             return EXIT_USAGE
         print(f"tandem-autopilot: ground-station link on udp {gcs.address[0]}:{gcs.address[1]}, "
-              f"sending to {args.gcs}", file=sys.stderr, flush=True)
+              f"sending to {args.gcs}{', signed' if key else ''}", file=sys.stderr, flush=True)
     idle = gcs.service if gcs is not None else None
     announced_ready = False
     next_service = 0.0

@@ -174,6 +174,9 @@ PARAMS: tuple[Param, ...] = (
     _P("COM_OF_LOSS_T", 0.5, 0.05, 60.0, "s", "offboard: hold when no setpoint has come for this long (wall time, PX4 COM_OF_LOSS_T)"),
     _P("MIS_RETRY_S", 0.02, 0.005, 10.0, "s", "mission upload: ask again for an item after this much silence (wall time; SITL loopback answers in 0.1 ms: raise it on a radio link)"),
     _P("MAV_SYS_ID", 1, 1, 250, "", "MAVLink system id towards the ground station", "int"),
+    _P("MAV_GCS_SYSID", 255, 1, 255, "", "the ground station's system id: only its HEARTBEATs feed the ground-station-loss failsafe (ArduPilot SYSID_MYGCS; QGroundControl and MAVProxy 255, MAVSDK 245)", "int"),
+    _P("MAV_GCS_ENFORCE", 0, 0, 1, "", "1: messages that change anything (commands, modes, parameters, missions, fence, rally, offboard, signing) are refused from every system id but MAV_GCS_SYSID (ArduPilot SYSID_ENFORCE)", "bool"),
+    _P("MAV_SIGN_READS", 1, 0, 1, "", "with a signing key: 1 unsigned reads are answered (heartbeats, parameter and mission downloads, REQUEST_MESSAGE); 0 every unsigned message is dropped. What changes anything must be signed either way", "bool"),
     _P("COM_LINK_TO", 10.0, 0.5, 600.0, "s", "end the session when the simulator link is silent this long (wall time)"),
     _P("COM_RDY_HOLD_S", 0.0, 0.0, 600.0, "s", "lockstep: when first ready to arm, stop the clock until a ground station "
        "has armed the vehicle and given it something to do (or a command of it was refused), at most this long "

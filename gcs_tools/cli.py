@@ -6,6 +6,8 @@
     tandem analyze RUN_DIR|LOG... [--plots DIR] [--json] [--skip-s S]
     tandem compare RUN_DIR... [--plots DIR] [--json]
     tandem sitl [SCENARIO] [--speed X | --lockstep-max] [--instance N] [--gcs HOST:PORT] [--no-upload]
+                [--gcs-bind ADDR] [--signing-key FILE]
+    tandem keygen FILE
     tandem arm|disarm|land|rtl [--force] | start [--arm]      [--connect CONN | --instance N] [--sysid ID]
     tandem takeoff ALT | mode NAME | param list|get|set|load|save ... | watch
 
@@ -82,7 +84,7 @@ def cmd_fly(a) -> int:
     from .fly import EXIT_FAILED, EXIT_USAGE, FlyError, exit_code, fly
     try:
         s = fly(a.scenario, a.controller, a.seed, a.feedback, a.out, a.set, a.param, a.log_rate_hz,
-                plots=not a.no_plots)
+                plots=not a.no_plots, signing_key=a.signing_key)
     except FlyError as e:
         print(f"tandem fly: {e}", file=sys.stderr)
         return EXIT_USAGE if e.usage else EXIT_FAILED
@@ -223,13 +225,28 @@ def cmd_compare(a) -> int:
 def cmd_sitl(a) -> int:
     from .sitl import sitl
     return sitl(a.scenario, None if a.lockstep_max else a.speed, a.gcs, a.seed, a.out, upload=not a.no_upload,
-                instance=a.instance, sim_port=a.sim_port, vehicle_port=a.vehicle_port)
+                instance=a.instance, sim_port=a.sim_port, vehicle_port=a.vehicle_port, gcs_bind=a.gcs_bind,
+                signing_key=a.signing_key)
+
+
+def cmd_keygen(a) -> int:
+    from tandem_common.signing import SigningKeyError, write_key
+    try:
+        write_key(a.file)
+    except SigningKeyError as e:
+        print(f"tandem keygen: {e}", file=sys.stderr)
+        return 2
+    print(f"tandem keygen: wrote a 32-byte MAVLink signing key to {a.file} (mode 0600); give it to the vehicle and "
+          f"the ground station with --signing-key {a.file}")
+    return 0
 
 
 def _vehicle(a):
-    from .client import ClientError, Vehicle
+    from .client import ClientError, Vehicle, load_signing_key
     try:
-        v = Vehicle(a.connect or f"udpin:0.0.0.0:{14550 + a.instance}", a.timeout, sysid=a.sysid, gcs_heartbeat=a.command == "watch", others_s=0.3)
+        key = load_signing_key(getattr(a, "signing_key", None))
+        v = Vehicle(a.connect or f"udpin:0.0.0.0:{14550 + a.instance}", a.timeout, sysid=a.sysid,
+                    gcs_heartbeat=a.command == "watch", others_s=0.3, signing_key=key)
     except ClientError as e:
         print(f"tandem: {e}", file=sys.stderr)
         return None
@@ -448,6 +465,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--log-rate-hz", type=float, default=50.0, help="rate of the per-tick log records")
     f.add_argument("--no-plots", action="store_true", help="do not draw the run's figures")
     f.add_argument("--allow-crash", action="store_true", help="exit 0 when the vehicle crashes (studies)")
+    f.add_argument("--signing-key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing between the vehicle and this ground station with this key (tandem keygen)")
     f.set_defaults(func=cmd_fly)
     pn = sub.add_parser("plan", help="plan a scenario's mission among its fence without flying",
                         description="The vehicle's own planner (PLN_* parameters) from home on the ground: "
@@ -484,11 +503,23 @@ def build_parser() -> argparse.ArgumentParser:
                     help="UDP port the vehicle listens on for ground stations (default 18570 + N; 0: any free one)")
     si.add_argument("--sim-port", type=int, default=None, metavar="PORT",
                     help="UDP port between simulator and autopilot (default 4560 + N; 0: any free one)")
+    si.add_argument("--gcs-bind", default="127.0.0.1", metavar="ADDR",
+                    help="address the vehicle's MAVLink port binds (default 127.0.0.1: this machine only; "
+                         "0.0.0.0 opens it to the network, see docs/security.md)")
+    si.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="MAVLink 2 signing with this key (tandem keygen): the vehicle signs and refuses unsigned "
+                         "commands; give ground stations the same key")
     si.add_argument("--seed", type=int, default=0)
     si.add_argument("--out", default=None, help="folder for the logs (default: a new folder under ./runs/)")
     si.add_argument("--no-upload", action="store_true",
                     help="do not upload the scenario's [fence], [rally] and [mission] once the vehicle is ready")
     si.set_defaults(func=cmd_sitl)
+    kg = sub.add_parser("keygen", help="write a new MAVLink 2 signing key (32 random bytes, mode 0600) to FILE",
+                        description="A new random key for MAVLink 2 message signing, written to FILE (never over an "
+                                    "existing file). Give it to the vehicle and the ground station with "
+                                    "--signing-key FILE (docs/security.md).")
+    kg.add_argument("file", metavar="FILE")
+    kg.set_defaults(func=cmd_keygen)
 
     def connection_args(c, defaults=True):
         c.add_argument("--connect", default=None if defaults else argparse.SUPPRESS,
@@ -499,6 +530,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seconds to wait for the vehicle (default 10)")
         c.add_argument("--sysid", type=int, default=None if defaults else argparse.SUPPRESS,
                        help="talk to the vehicle with this MAVLink system id (needed when several answer)")
+        c.add_argument("--signing-key", default=None if defaults else argparse.SUPPRESS, metavar="FILE",
+                       help="sign with this key (tandem keygen), for a vehicle that has it")
 
     def vehicle_cmd(name, help_text, **extra):
         c = sub.add_parser(name, help=help_text)

@@ -7,13 +7,17 @@ Ground-station heartbeats: a vehicle that has heard a ground station's ``HEARTBE
 A one-shot command (``tandem arm``, ``start``, ``param set``, ``mission upload`` ...) is not a
 ground station that stays: it sends no GCS heartbeat, so its exit is no ground-station loss. To be
 heard over a ``udpout:`` connection before the vehicle's first heartbeat it sends ``PING``
-instead, which the vehicle does not count. ``Vehicle(..., gcs_heartbeat=True)`` (``tandem watch``)
+instead, which the vehicle does not count (and again every 3 s while it listens: the vehicle streams
+only to senders heard in the last 10 s). ``Vehicle(..., gcs_heartbeat=True)`` (``tandem watch``)
 is a ground station for as long as it runs: it sends a GCS heartbeat once a second, and the
 vehicle's ground-station failsafe applies when it stops.
 
 Which vehicle: the first autopilot heartbeat names it (system id, address), unless ``sysid`` asks
 for one; when two vehicles answer on the same connection and no ``sysid`` was given, the client
 refuses to guess (``ClientError`` naming both).
+
+Signing: ``signing_key`` (``--signing-key FILE``) signs everything sent and takes only what is
+signed with that key (pymavlink's MAVLink 2 signing); the vehicle must have the same key.
 
 Parameter names are upper-cased (as MAVProxy does): ``param get mav_sys_id`` asks for
 ``MAV_SYS_ID``. Mode names are ``tandem_common.modes.Mode``'s, the vehicle's own vocabulary.
@@ -61,11 +65,27 @@ def mode_name(custom_mode: int, armed: bool | None = None) -> str:
     return str(mode) if mode is not None else f"custom {custom_mode}"
 
 
-def open_connection(connect: str, source_system: int = 255):
+def load_signing_key(path: str | None) -> bytes | None:
+    """The key of ``--signing-key FILE`` (None for none); ClientError naming the file."""
+    if not path:
+        return None
+    from tandem_common.signing import SigningKeyError, load_key
     try:
-        return mavutil.mavlink_connection(connect, source_system=source_system, source_component=190, dialect="common")
+        return load_key(path)
+    except SigningKeyError as e:
+        raise ClientError(f"--signing-key: {e}") from None
+
+
+def open_connection(connect: str, source_system: int = 255, signing_key: bytes | None = None):
+    """A pymavlink connection; with ``signing_key`` every message it sends is signed and only
+    messages signed with that key are taken (pymavlink's MAVLink 2 signing)."""
+    try:
+        conn = mavutil.mavlink_connection(connect, source_system=source_system, source_component=190, dialect="common")
     except Exception as e:  # pymavlink raises bare exceptions on bad connection strings
         raise ClientError(f"--connect {connect!r}: {e}") from None
+    if signing_key is not None:
+        conn.setup_signing(signing_key, sign_outgoing=True)
+    return conn
 
 
 def local_port(conn) -> int:
@@ -76,7 +96,7 @@ def local_port(conn) -> int:
 class Vehicle:
     def __init__(self, connect: str = "udpin:0.0.0.0:14550", timeout_s: float = 10.0, source_system: int = 255,
                  conn=None, alive=None, sysid: int | None = None, gcs_heartbeat: bool = False,
-                 others_s: float = 0.0):
+                 others_s: float = 0.0, signing_key: bytes | None = None):
         """``conn``: an open connection (from ``open_connection``) instead of ``connect``; ``alive()``:
         while waiting for the heartbeat, False gives up early (the vehicle's process ended).
         ``sysid``: talk to this system id only. ``gcs_heartbeat``: be a ground station (see the
@@ -85,12 +105,19 @@ class Vehicle:
         self.timeout_s = timeout_s
         self.gcs_heartbeat = gcs_heartbeat
         self._last_hb_s = 0.0
-        self.conn = conn if conn is not None else open_connection(connect, source_system)
+        self._last_ping_s = 0.0
+        self.conn = conn if conn is not None else open_connection(connect, source_system, signing_key)
         hb = self._wait_heartbeat(timeout_s, alive, sysid)
         if hb is None:
+            sig = self.conn.mav.signing
+            hint = ""
+            if sig.secret_key is not None and sig.reject_count + sig.badsig_count:
+                hint = (f" ({sig.reject_count + sig.badsig_count} messages not signed with this key were dropped: "
+                        "does the vehicle have the key?)")
             self.conn.close()
             raise ClientError(f"no vehicle heartbeat on {connect}"
-                              + (f" from system id {sysid}" if sysid is not None else "") + f" within {timeout_s:g} s")
+                              + (f" from system id {sysid}" if sysid is not None else "") + f" within {timeout_s:g} s"
+                              + hint)
         self.target_system, self.target_component = hb.get_srcSystem(), hb.get_srcComponent()
         self.address = self._source_address()
         self.texts: list[str] = []
@@ -154,9 +181,15 @@ class Vehicle:
         self.conn.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
 
     def keep_alive(self) -> None:
-        """A ground station's heartbeat, once a second (nothing when ``gcs_heartbeat`` is off)."""
-        if self.gcs_heartbeat and time.monotonic() - self._last_hb_s >= 1.0:
-            self._heartbeat()
+        """A ground station's heartbeat, once a second; otherwise a PING every 3 s, so that the
+        vehicle, which streams only to senders heard in the last 10 s, keeps streaming to it."""
+        now = time.monotonic()
+        if self.gcs_heartbeat:
+            if now - self._last_hb_s >= 1.0:
+                self._heartbeat()
+        elif now - self._last_ping_s >= 3.0:
+            self._last_ping_s = now
+            self.conn.mav.ping_send(int(time.time() * 1e6), 0, 0, 0)
 
     def recv(self, types, timeout_s: float):
         """The next message of the given types, keeping any STATUSTEXT seen on the way."""

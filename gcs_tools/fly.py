@@ -42,7 +42,7 @@ from tandem_common.controllers import CONTROLLERS
 from tandem_common.events import EventKind
 
 from . import analysis
-from .client import ClientError, Vehicle, local_port, mission_upload, mode_name, open_connection
+from .client import ClientError, Vehicle, load_signing_key, local_port, mission_upload, mode_name, open_connection
 from .logs import Log
 from .missionfile import FENCE, MISSION, RALLY, save_wpl
 from .progress import Progress
@@ -242,9 +242,10 @@ def _arm_and_start(v, f: _Follow, has_mission: bool, wait_s: float = 30.0) -> st
 
 def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: str = "estimate",
         out: str | None = None, sets: list[str] = (), params: list[str] = (), log_rate_hz: float = 50.0,
-        timeout_s: float = 3600.0, plots: bool = True) -> dict:
+        timeout_s: float = 3600.0, plots: bool = True, signing_key: str | None = None) -> dict:
     """Fly once as a ground station; returns the summary (raises FlyError when the flight could not
-    be set up: a bad scenario, a process that did not start, a refusal by the vehicle)."""
+    be set up: a bad scenario, a process that did not start, a refusal by the vehicle).
+    ``signing_key``: a key file; the vehicle and this ground station sign with it (MAVLink 2)."""
     from simulator import scenario as scn
     try:
         sc = scn.load(scenario, list(sets))
@@ -254,6 +255,10 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
     try:
         plan = from_scenario(sc, extra)
     except ScenarioPlanError as e:
+        raise FlyError(str(e), usage=True) from None
+    try:
+        key = load_signing_key(signing_key)
+    except ClientError as e:
         raise FlyError(str(e), usage=True) from None
     unattended = "start" in sc.foreign          # the scenario arms and starts itself (deterministic)
     # the session ends at the frame the vehicle disarms; when this ground station arms and starts,
@@ -266,13 +271,14 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     set_args = [a for s in sets for a in ("--set", s)]
     try:
-        gcs_conn = open_connection("udpin:127.0.0.1:0")
+        gcs_conn = open_connection("udpin:127.0.0.1:0", signing_key=key)
     except ClientError as e:
         raise FlyError(str(e)) from None
     sim_port = _free_udp_port()
     cmd = [sys.executable, "-m", "autopilot.app", "--sim", f"127.0.0.1:{sim_port}", "--scenario", scenario,
            "--seed", str(seed), "--gcs", f"127.0.0.1:{local_port(gcs_conn)}", "--gcs-setup", "--wait-s", "60",
-           "--feedback", feedback, "--json", "--log", str(ap_log), "--log-rate-hz", str(log_rate_hz), *set_args]
+           "--feedback", feedback, "--json", "--log", str(ap_log), "--log-rate-hz", str(log_rate_hz), *set_args,
+           *(["--signing-key", signing_key] if signing_key else [])]
     for k, val in plan.boot_params.items():
         cmd += ["--param", f"{k}={val!r}"]
     wall0 = time.perf_counter()

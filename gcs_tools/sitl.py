@@ -17,6 +17,10 @@ instances do:
     MAV_SYS_ID                            1 + N        1
     ====================================  ===========  ==============================
 
+The vehicle's MAVLink port binds 127.0.0.1 (this machine only) unless ``--gcs-bind ADDR`` opens
+it up (``0.0.0.0``: every interface); ``--signing-key FILE`` turns MAVLink 2 signing on
+(docs/security.md).
+
 ``--gcs``, ``--vehicle-port`` and ``--sim-port`` override one port each (0: any free port). A port
 the vehicle or simulator would bind that another process holds is found before anything starts:
 the error names it and the way out, and the exit code is 2 (a usage error).
@@ -64,11 +68,12 @@ def status_line(t_s: float | None, mode: str, armed: bool, alt_m: float | None) 
     return f"tandem sitl: {t}  {mode:<8} {'armed' if armed else 'disarmed':<8} {alt}"
 
 
-def _connect(vehicle_addr: str, sysid: int):
+def _connect(vehicle_addr: str, sysid: int, key: bytes | None = None):
     """A connection to the vehicle's MAVLink port (not a ground station: it sends no GCS heartbeat)."""
     from .client import Vehicle
     host, _, port = vehicle_addr.rpartition(":")
-    return Vehicle(f"udpout:{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{port}", timeout_s=10.0, sysid=sysid)
+    return Vehicle(f"udpout:{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{port}", timeout_s=10.0, sysid=sysid,
+                   signing_key=key)
 
 
 def _upload_scenario_lists(scenario: str, v) -> str:
@@ -103,20 +108,32 @@ def _upload_scenario_lists(scenario: str, v) -> str:
 def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = None, seed: int = 0,
          out: str | None = None, log_rate_hz: float = 50.0, ready_timeout_s: float = 60.0,
          upload: bool = True, instance: int = 0, sim_port: int | None = None, vehicle_port: int | None = None,
-         status_every_s: float = STATUS_EVERY_S) -> int:
+         status_every_s: float = STATUS_EVERY_S, gcs_bind: str = "127.0.0.1",
+         signing_key: str | None = None) -> int:
     """``upload``: once ready, upload the scenario's [fence], [rally] and [mission] (its obstacles
     and plan; the mission waits for a ground station to start it). ``instance``: the ports and
     system id of the module's table; ``gcs``, ``sim_port``, ``vehicle_port`` override them
-    (a port 0: any free one). Returns 0, 1 (a process failed) or 2 (a usage error: a held port)."""
+    (a port 0: any free one). ``gcs_bind``: the address the vehicle's MAVLink port binds (loopback
+    unless opened up, e.g. 0.0.0.0). ``signing_key``: a key file; the vehicle signs and checks with it,
+    and so does this program's own connection. Returns 0, 1 (a process failed) or 2 (a usage error:
+    a held port, a bad key file)."""
     ports = instance_ports(instance)
     if not 1 <= ports["sysid"] <= 250:
         print(f"tandem sitl: --instance {instance}: must be 0 to 249 (MAV_SYS_ID 1 + N, at most 250)", file=sys.stderr)
         return EXIT_USAGE
     gcs = gcs or f"127.0.0.1:{ports['gcs_port']}"
+    key = None
+    if signing_key:
+        from .client import ClientError, load_signing_key
+        try:
+            key = load_signing_key(signing_key)
+        except ClientError as e:
+            print(f"tandem sitl: {e}", file=sys.stderr)
+            return EXIT_USAGE
     sim_port = ports["sim_port"] if sim_port is None else sim_port
     vehicle_port = ports["vehicle_port"] if vehicle_port is None else vehicle_port
     for what, host, port, option in (("simulator", "127.0.0.1", sim_port, "--sim-port"),
-                                     ("vehicle's MAVLink", "0.0.0.0", vehicle_port, "--vehicle-port")):
+                                     ("vehicle's MAVLink", gcs_bind, vehicle_port, "--vehicle-port")):
         if port_in_use(host, port):
             print(f"tandem sitl: UDP port {port} ({what} port of instance {instance}) is in use by another process: "
                   f"stop that process (another tandem sitl?), or run this one as another instance "
@@ -138,9 +155,10 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
         return EXIT_USAGE if sim.returncode == EXIT_USAGE else EXIT_FAILED     # 2: a bad scenario
     port = int(line.split()[4].rsplit(":", 1)[1])
     ap = subprocess.Popen([sys.executable, "-m", "autopilot.app", "--sim", f"127.0.0.1:{port}", "--scenario", scenario,
-                           "--seed", str(seed), "--gcs", gcs, "--gcs-bind", f"0.0.0.0:{vehicle_port}",
+                           "--seed", str(seed), "--gcs", gcs, "--gcs-bind", f"{gcs_bind}:{vehicle_port}",
                            "--param", f"MAV_SYS_ID={ports['sysid']}", "--log", str(d / "autopilot.mcap"),
-                           "--log-rate-hz", str(log_rate_hz)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           "--log-rate-hz", str(log_rate_hz),
+                           *(["--signing-key", signing_key] if signing_key else [])], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                           text=True, env=env)
     ready = threading.Event()
     link_line: list[str] = []
@@ -178,7 +196,7 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
                 from .client import ClientError
                 from .fly import FlyError
                 try:
-                    v = _connect(vehicle, ports["sysid"])
+                    v = _connect(vehicle, ports["sysid"], key)
                     if upload:
                         uploaded = _upload_scenario_lists(scenario, v)
                 except (FlyError, ClientError) as e:
@@ -189,7 +207,8 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
             if not stop.is_set():
                 print(f"tandem sitl: ready: vehicle system id {ports['sysid']} (instance {instance}) sends to udp {gcs} "
                       f"(connect with udpin:0.0.0.0:{gcs.rsplit(':', 1)[1]}) "
-                      f"and answers on udp {vehicle}; {f'uploaded the scenario {uploaded}; ' if uploaded else ''}"
+                      f"and answers on udp {vehicle}{' (signed)' if key else ''}; "
+                      f"{f'uploaded the scenario {uploaded}; ' if uploaded else ''}"
                       f"logs in {d}", flush=True)
             _serve(v, stop, sim, ap, status_every_s)
         elif not stop.is_set():

@@ -70,8 +70,12 @@ def mode_command(custom_mode: int, setpoint_age_s: float):
 
 
 def _arm(p, msg, is_int, home, ctx):
-    force = _int(p[1]) == FORCE_MAGIC
-    return C.Arm(force) if _int(p[0]) == 1 else C.Disarm(force)
+    """param1 exactly 1 (arm) or 0 (disarm): NaN, inf or anything else is refused, never read as a
+    disarm; force only with param2 exactly 21196 (as PX4 and ArduPilot compare it)."""
+    if p[0] not in (0.0, 1.0):           # NaN compares unequal to both
+        return Reply(m.MAV_RESULT_DENIED, f"arm/disarm refused: param1 = {p[0]} (1 arm, 0 disarm)")
+    force = p[1] == FORCE_MAGIC
+    return C.Arm(force) if p[0] == 1.0 else C.Disarm(force)
 
 
 def _takeoff(p, msg, is_int, home, ctx):

@@ -32,13 +32,16 @@ import math
 import socket
 import struct
 import time
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+from tandem_common.signing import Verifier, is_signed, now_timestamp
 
 from .. import messages as C
 from . import commands as CMD
 from . import telemetry as T
 from .mav import (MAVLINK_MSG_ID_AVAILABLE_MODES, MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message,
-                  mavlink, new_parser, pack, parse_datagram)
+                  decode_frames, mavlink, new_parser, pack)
 from .mission_proto import MissionProto
 from .param_proto import ParamProto
 from .telemetry import DEFAULT_INTERVALS
@@ -54,6 +57,20 @@ FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS, FTP_ACK, FTP_NAK = 1, 2, 128, 129
 FTP_OPENS_AND_LISTS = (3, 4, 11, 16)          # ListDirectory, OpenFileRO, OpenFileWO, ListDirectoryWithTime
 FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 
+# The link's budget: what one poll may spend, so that the control tick never waits on the link
+# (a flood is read and dropped, counted, past it; the kernel drops what is not read).
+POLL_BUDGET_S = 0.001          # handling time per poll (wall); polls come every tick or 5 ms
+POLL_MESSAGES = 32             # messages handled per poll
+POLL_PER_SENDER = 8            # of which from one address (a flooding sender cannot take the others' share)
+DRAIN_DATAGRAMS = 512          # datagrams read and dropped per poll past the budget
+DRAIN_S = 0.0005               # and the time that may take
+PEERS_MAX = 16                 # ground stations streamed to (the --gcs target and live senders)
+PEER_EXPIRY_S = 10.0           # a sender silent this long is no longer streamed to
+CACHE_MAX = 64                 # command results kept for resends (oldest dropped first)
+CACHE_S = 5.0                  # and for how long
+TEXT_RATE = 5.0                # refusal STATUSTEXTs a second to one sender (and to all unlisted senders together)
+TEXT_BURST = 20.0
+
 
 class GcsStats:
     datagrams_in: int = 0
@@ -65,9 +82,27 @@ class GcsStats:
     params_refused: int = 0
     ftp_refused: int = 0          # MAVLink FTP requests answered with a NAK (not served)
     handler_errors: int = 0
+    # the link's budget (a datagram or message not read, so that the control tick never waits)
+    dropped_datagrams: int = 0    # read and dropped past a poll's budget (time, messages, per sender)
+    dropped_messages: int = 0     # messages past the per-datagram limit, not decoded
+    # who may command the vehicle
+    bad_signatures: int = 0       # signed frames whose signature is wrong (dropped, not answered)
+    replays: int = 0              # signed frames not newer than their stream's last, or a stale new stream
+    signed_without_key: int = 0   # signed frames while the vehicle has no key: cannot be checked, dropped
+    unsigned_refused: int = 0     # unsigned messages refused while signing is on
+    sysid_refused: int = 0        # refused: not from MAV_GCS_SYSID while MAV_GCS_ENFORCE is 1
+    peers_refused: int = 0        # senders not taken into the peer table (full): answered, no telemetry
+    peers_expired: int = 0
+    texts_suppressed: int = 0     # refusal STATUSTEXTs over a sender's rate
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
+
+    def refused(self) -> int:
+        return self.bad_signatures + self.replays + self.signed_without_key + self.unsigned_refused + self.sysid_refused
+
+    def dropped(self) -> int:
+        return self.dropped_datagrams + self.dropped_messages
 
 
 @dataclass
@@ -78,9 +113,40 @@ class _Cached:
     wall_s: float
 
 
+@dataclass
+class Peer:
+    """A ground station the vehicle streams to: the --gcs target (permanent) or a sender heard in
+    the last PEER_EXPIRY_S. Message intervals are its own (SET_MESSAGE_INTERVAL changes the
+    sender's), and so is its allowance of refusal STATUSTEXTs."""
+    addr: tuple
+    heard_s: float
+    permanent: bool = False
+    intervals: dict = field(default_factory=lambda: dict(DEFAULT_INTERVALS))
+    next: dict = field(default_factory=dict)
+    tokens: float = TEXT_BURST
+    tokens_s: float = 0.0
+
+
+# messages that change nothing (reads): answered unsigned while signing is on when MAV_SIGN_READS is 1
+READ_MESSAGES = frozenset(("HEARTBEAT", "PING", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "MISSION_REQUEST_LIST",
+                           "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "FILE_TRANSFER_PROTOCOL"))
+READ_COMMANDS = frozenset((m.MAV_CMD_REQUEST_MESSAGE, m.MAV_CMD_REQUEST_PROTOCOL_VERSION,
+                           m.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES))
+
+
+def changes_something(msg) -> bool:
+    """True for a message that changes the vehicle or its link: every command but the three
+    requests for a message, modes, parameters, missions, fence, rally, offboard setpoints,
+    SETUP_SIGNING, and anything not known to be a read."""
+    t = msg.get_type()
+    if t in ("COMMAND_LONG", "COMMAND_INT"):
+        return msg.command not in READ_COMMANDS
+    return t not in READ_MESSAGES
+
+
 class GcsLink:
-    def __init__(self, vehicle, home, system_id: int = 1, bind: tuple[str, int] = ("0.0.0.0", 0),
-                 target: tuple[str, int] | None = ("127.0.0.1", 14550)):
+    def __init__(self, vehicle, home, system_id: int = 1, bind: tuple[str, int] = ("127.0.0.1", 0),
+                 target: tuple[str, int] | None = ("127.0.0.1", 14550), signing_key: bytes | None = None):
         self.vehicle = vehicle          # a core.VehicleHandle
         self.home = home
         self.sysid = system_id
@@ -88,16 +154,21 @@ class GcsLink:
         self.sock.setblocking(False)
         self.sock.bind(bind)
         self.address = self.sock.getsockname()
-        self.peers: list[tuple] = [target] if target else []
-        self.mav = new_parser(system_id, m.MAV_COMP_ID_AUTOPILOT1)
+        self.target = target
+        self.peers: dict[tuple, Peer] = {}
+        if target:
+            self.peers[target] = Peer(target, 0.0, permanent=True)
+        self.mav = new_parser(system_id, m.MAV_COMP_ID_AUTOPILOT1)      # packs (and signs) what goes out
+        self.rx = new_parser(system_id, m.MAV_COMP_ID_AUTOPILOT1)       # decodes; signatures: self.verifier
+        self.verifier: Verifier | None = None
         self.stats = GcsStats()
-        self.intervals = dict(DEFAULT_INTERVALS)
         self.last_rx_s = -1e9          # wall time (perf_counter) of the last datagram from a ground station
-        self._next: dict[int, float] = {}
-        self._cache: dict[tuple, _Cached] = {}
+        self._cache: OrderedDict[tuple, _Cached] = OrderedDict()
         self._events: list = []        # events of ticks, to go out as STATUSTEXT (and MISSION_ITEM_REACHED)
         self._text_id = 0
         self._after_ack: list = []
+        self._sender: tuple | None = None   # the address of the message being handled (refusals go there only)
+        self._others_text = Peer(("", 0), 0.0)   # the text allowance of senders not in the peer table
         self.missions = MissionProto(self, vehicle)
         self.params = ParamProto(self, vehicle)
         self.last_gcs_heartbeat_s: float | None = None
@@ -105,6 +176,30 @@ class GcsLink:
         self.setpoint_wall_s = -1e9    # when the last offboard setpoint came (monotonic)
         self._boot = time.monotonic()
         self._mode_sent = None         # the mode the last CURRENT_MODE said (one more at each change)
+        if signing_key is not None:
+            self.set_key(signing_key)
+
+    @property
+    def intervals(self) -> dict:
+        """The message intervals of the --gcs target (the default stream)."""
+        p = self.peers.get(self.target) if self.target else None
+        return p.intervals if p is not None else dict(DEFAULT_INTERVALS)
+
+    @property
+    def signing(self) -> bool:
+        return self.verifier is not None
+
+    def set_key(self, key: bytes | None, initial_timestamp: int = 0) -> None:
+        """Sign what goes out and check what comes in with ``key`` (None: signing off)."""
+        s = self.mav.signing
+        if key is None:
+            self.verifier = None
+            s.secret_key, s.sign_outgoing, s.timestamp = None, False, 0
+            return
+        self.verifier = Verifier(key)
+        self.verifier.timestamp = max(self.verifier.timestamp, initial_timestamp)
+        s.secret_key, s.sign_outgoing, s.link_id = bytes(key), True, 0
+        s.timestamp = max(now_timestamp(), initial_timestamp)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -113,46 +208,84 @@ class GcsLink:
         self.sock.close()
 
     # -- sending --------------------------------------------------------------------------------
+    def _pack(self, msg) -> bytes:
+        if self.verifier is not None:      # signing timestamps follow the wall clock (the spec's rule)
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, now_timestamp())
+        return pack(self.mav, msg)
+
     def _send(self, msg, to: tuple | None = None) -> None:
-        data = pack(self.mav, msg)
-        for peer in ([to] if to else self.peers):
+        """To ``to``, or to every peer streamed to."""
+        self._sendto(self._pack(msg), [to] if to else list(self.peers))
+
+    def _sendto(self, data: bytes, addrs) -> None:
+        for addr in addrs:
             try:
-                self.sock.sendto(data, peer)
+                self.sock.sendto(data, addr)
             except OSError:
                 pass
 
-    def statustext(self, text: str, severity: str = "info") -> None:
-        """One STATUSTEXT, or MAVLink 2 chunks (same ``id``, ``chunk_seq`` 0, 1, ...) past 50 characters."""
+    def _text_allowed(self, addr, now: float) -> bool:
+        """A refusal STATUSTEXT to ``addr`` within its rate (TEXT_RATE a second, TEXT_BURST at once)."""
+        p = self.peers.get(addr, self._others_text)
+        p.tokens = min(TEXT_BURST, p.tokens + (now - p.tokens_s) * TEXT_RATE)
+        p.tokens_s = now
+        if p.tokens < 1.0:
+            self.stats.texts_suppressed += 1
+            return False
+        p.tokens -= 1.0
+        return True
+
+    def statustext(self, text: str, severity: str = "info", to: tuple | None = None) -> None:
+        """One STATUSTEXT, or MAVLink 2 chunks (same ``id``, ``chunk_seq`` 0, 1, ...) past 50 characters.
+        A warning or error said while a message is handled (a refusal's reason) goes to its sender
+        only, within the sender's rate; the rest to every peer."""
+        refusal = severity in ("warning", "error")
+        if to is None and self._sender is not None and refusal:
+            to = self._sender
+        if to is not None and refusal and not self._text_allowed(to, time.monotonic()):
+            return
         data = text.encode(errors="replace")
         if len(data) <= 50:
-            self._send(m.MAVLink_statustext_message(_SEVERITY[severity], data, 0, 0))
+            self._send(m.MAVLink_statustext_message(_SEVERITY[severity], data, 0, 0), to)
             return
         self._text_id = self._text_id % 65535 + 1
         for seq, i in enumerate(range(0, len(data), 50)):
-            self._send(m.MAVLink_statustext_message(_SEVERITY[severity], data[i:i + 50], self._text_id, seq))
+            self._send(m.MAVLink_statustext_message(_SEVERITY[severity], data[i:i + 50], self._text_id, seq), to)
         if len(data) % 50 == 0:       # a chunk shorter than 50 ends the text
-            self._send(m.MAVLink_statustext_message(_SEVERITY[severity], b"", self._text_id, seq + 1))
+            self._send(m.MAVLink_statustext_message(_SEVERITY[severity], b"", self._text_id, seq + 1), to)
 
     def post(self, events) -> None:
         """A tick's events: sent at the next service call."""
         self._events.extend(events)
 
+    def _telemetry(self, mid: int, st):
+        msg = T.message(mid, st, self.home)
+        if mid == m.MAVLINK_MSG_ID_SYS_STATUS and msg is not None:
+            # the link's own counts: dropped past its budget (errors_comm), refused for who sent
+            # it (errors_count1: bad signatures, replays, unsigned, another system id)
+            msg.errors_comm = min(self.stats.dropped(), 65535)
+            msg.errors_count1 = min(self.stats.refused(), 65535)
+        return msg
+
     def service(self, now_s: float | None = None) -> None:
         """Answer what came in, send what is due: call often (every tick, and while waiting)."""
         now = time.monotonic() if now_s is None else now_s
         self.poll()
+        self._expire(now)
         st = self.vehicle.status
         if st.mode != self._mode_sent:
             self._mode_sent = st.mode
             self._send(T.current_mode(st.mode))
-        for mid, period in self.intervals.items():
-            if period <= 0.0:
-                continue
-            if now >= self._next.get(mid, 0.0):
-                self._next[mid] = now + period
-                msg = T.message(mid, st, self.home)
-                if msg is not None:
-                    self._send(msg)
+        due: dict[int, list] = {}
+        for peer in self.peers.values():
+            for mid, period in peer.intervals.items():
+                if period > 0.0 and now >= peer.next.get(mid, 0.0):
+                    peer.next[mid] = now + period
+                    due.setdefault(mid, []).append(peer.addr)
+        for mid, addrs in due.items():
+            msg = self._telemetry(mid, st)
+            if msg is not None:
+                self._sendto(self._pack(msg), addrs)
         events, self._events = self._events, []
         for ev in events:
             self.statustext(ev.text, "warning" if "fault" in ev.text or "refused" in ev.text else "info")
@@ -163,6 +296,26 @@ class GcsLink:
         for ev in events:
             if ev.kind == C.EventKind.ITEM_REACHED:
                 self._send(m.MAVLink_mission_item_reached_message(ev.fields["seq"]))
+
+    def _expire(self, now: float) -> None:
+        """Senders silent for PEER_EXPIRY_S are no longer streamed to (the --gcs target always is)."""
+        old = [a for a, p in self.peers.items() if not p.permanent and now - p.heard_s > PEER_EXPIRY_S]
+        for a in old:
+            del self.peers[a]
+        self.stats.peers_expired += len(old)
+
+    def _admit(self, addr, now: float) -> Peer | None:
+        """The sender's peer entry (taken in if there is room), or None: the table is full."""
+        p = self.peers.get(addr)
+        if p is None:
+            if len(self.peers) >= PEERS_MAX:
+                self._expire(now)
+                if len(self.peers) >= PEERS_MAX:
+                    self.stats.peers_refused += 1
+                    return None
+            p = self.peers[addr] = Peer(addr, now)
+        p.heard_s = now
+        return p
 
     def _setpoint(self, msg) -> None:
         """Offboard: a LOCAL_NED position, velocity and acceleration target, projected onto the plane."""
@@ -202,25 +355,102 @@ class GcsLink:
 
     # -- receiving ------------------------------------------------------------------------------
     def poll(self) -> None:
+        """Read and handle what came in, within the poll's budget (POLL_BUDGET_S of handling,
+        POLL_MESSAGES messages, POLL_PER_SENDER of them from one address). Past a sender's share its
+        datagrams are read and dropped (counted); once the budget is spent, the datagrams of
+        senders over their share are still dropped (up to DRAIN_DATAGRAMS, DRAIN_S) and the first
+        from anyone else is left queued for the next poll: a flooding sender cannot push the
+        others' messages out, and the control tick never waits on the link."""
+        t0 = time.perf_counter()
+        end = t0 + POLL_BUDGET_S
+        handled = drained = 0
+        per_sender: dict = {}
+        sock = self.sock
         while True:
+            spent = handled >= POLL_MESSAGES or time.perf_counter() >= end
             try:
-                data, addr = self.sock.recvfrom(65535)
+                if spent:
+                    _, addr = sock.recvfrom(1, socket.MSG_PEEK)
+                    if per_sender.get(addr, 0) < POLL_PER_SENDER:
+                        return                       # its turn comes at the next poll
+                data, addr = sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
                 return
             self.stats.datagrams_in += 1
+            mine = per_sender.get(addr, 0)
+            if spent or mine >= POLL_PER_SENDER:
+                self.stats.dropped_datagrams += 1
+                drained += 1
+                if drained >= DRAIN_DATAGRAMS or time.perf_counter() >= end + DRAIN_S:
+                    return
+                continue
             self.last_rx_s = time.perf_counter()
-            if addr not in self.peers:
-                self.peers.append(addr)
-            msgs, bad = parse_datagram(self.mav, data)
-            self.stats.bad_packets += bad
-            for msg in msgs:
-                try:
-                    self._handle(msg, addr)
-                except Exception as e:   # a message the link cannot handle must never stop the autopilot
-                    self.stats.handler_errors += 1
-                    self.statustext(f"{msg.get_type()} not handled: {type(e).__name__}: {e}", "error")
+            n = self._datagram(data, addr, min(POLL_MESSAGES - handled, POLL_PER_SENDER - mine))
+            handled += n
+            per_sender[addr] = mine + n
+
+    def _datagram(self, data: bytes, addr, limit: int) -> int:
+        """Check and handle the messages of one datagram (at most ``limit``); how many were read."""
+        items, bad, left = decode_frames(self.rx, data, max(limit, 1))
+        self.stats.bad_packets += bad
+        self.stats.dropped_messages += left
+        now = time.monotonic()
+        for msg, frame in items:
+            signed = is_signed(frame)
+            if signed:
+                if self.verifier is None:        # a signature that cannot be checked is no signature
+                    self.stats.signed_without_key += 1
+                    continue
+                why = self.verifier.check(frame)
+                if why is not None:              # dropped unanswered: nothing is reflected to a forger
+                    if why == "bad signature":
+                        self.stats.bad_signatures += 1
+                    else:
+                        self.stats.replays += 1
+                    continue
+            if not self._for_us(msg):
+                continue
+            self._sender = addr
+            try:
+                if not self._allowed(msg, signed, addr, now):
+                    continue
+                self._admit(addr, now)
+                self._handle(msg, addr, signed)
+            except Exception as e:   # a message the link cannot handle must never stop the autopilot
+                self.stats.handler_errors += 1
+                self.statustext(f"{msg.get_type()} not handled: {type(e).__name__}: {e}", "error")
+            finally:
+                self._sender = None
+        return len(items) + left
+
+    def _allowed(self, msg, signed: bool, addr, now: float) -> bool:
+        """Who may send this: with a key, a message that changes anything must be signed (a read
+        too when MAV_SIGN_READS is 0); with MAV_GCS_ENFORCE 1, a message that changes anything
+        must come from MAV_GCS_SYSID. A refused command is answered DENIED (to its sender), with
+        a STATUSTEXT within the sender's rate."""
+        changing = changes_something(msg)
+        params = self.vehicle.params
+        why = None
+        if self.verifier is not None and not signed and (changing or not params["MAV_SIGN_READS"]):
+            self.stats.unsigned_refused += 1
+            why = f"{msg.get_type()} refused: not signed (message signing is on)"
+        elif changing and params["MAV_GCS_ENFORCE"] and msg.get_srcSystem() != int(params["MAV_GCS_SYSID"]):
+            self.stats.sysid_refused += 1
+            why = (f"{msg.get_type()} refused: system id {msg.get_srcSystem()} is not the ground station's "
+                   f"(MAV_GCS_SYSID {int(params['MAV_GCS_SYSID'])}, MAV_GCS_ENFORCE 1)")
+        if why is None:
+            return True
+        if changing:             # a read refused (MAV_SIGN_READS 0) is dropped unanswered
+            t = msg.get_type()
+            if t in ("COMMAND_LONG", "COMMAND_INT"):
+                self._ack(msg, msg.command, m.MAV_RESULT_DENIED, addr)
+            elif t in ("MISSION_COUNT", "MISSION_CLEAR_ALL", "MISSION_ITEM_INT", "MISSION_ITEM"):
+                self._send(m.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                         m.MAV_MISSION_DENIED, getattr(msg, "mission_type", 0)), addr)
+            self.statustext(why, "warning", addr)
+        return False
 
     def _for_us(self, msg) -> bool:
         ts = getattr(msg, "target_system", 0)
@@ -229,17 +459,41 @@ class GcsLink:
             return False
         return True
 
-    def _handle(self, msg, addr) -> None:
+    def _heartbeat(self, msg, signed: bool) -> None:
+        """A ground station's HEARTBEAT feeds the ground-station-loss failsafe only if it comes
+        from MAV_GCS_SYSID (as ArduPilot's SYSID_MYGCS), and, with a key, only if it is signed: a
+        stranger's heartbeats cannot keep the failsafe from firing."""
+        if msg.type != m.MAV_TYPE_GCS or msg.get_srcSystem() != int(self.vehicle.params["MAV_GCS_SYSID"]):
+            return
+        if self.verifier is not None and not signed:
+            return
+        self.last_gcs_heartbeat_s = time.monotonic()
+        if self.gcs_lost:
+            self.gcs_lost = False
+            self.vehicle.submit(C.GcsRegained())
+            self.statustext("ground station regained")
+
+    def _setup_signing(self, msg, signed: bool) -> None:
+        """SETUP_SIGNING: the key is taken unsigned only while the vehicle has none (the trust
+        rule: give the first key over a trusted link; the link binds loopback by default); with a
+        key set it must come signed with it (the policy has checked), and an all-zero key with a
+        zero timestamp turns signing off."""
+        key = bytes(msg.secret_key)
+        if not any(key):
+            if msg.initial_timestamp == 0 and self.verifier is not None:
+                self.set_key(None)
+                self.statustext(f"message signing off (SETUP_SIGNING from system {msg.get_srcSystem()})", "notice")
+            return
+        self.set_key(key, msg.initial_timestamp)
+        self.statustext(f"message signing on: key set by system {msg.get_srcSystem()} (SETUP_SIGNING)", "notice")
+
+    def _handle(self, msg, addr, signed: bool = False) -> None:
         t = msg.get_type()
         if t == "HEARTBEAT":
-            if msg.type == m.MAV_TYPE_GCS:
-                self.last_gcs_heartbeat_s = time.monotonic()
-                if self.gcs_lost:
-                    self.gcs_lost = False
-                    self.vehicle.submit(C.GcsRegained())
-                    self.statustext("ground station regained")
+            self._heartbeat(msg, signed)
             return
-        if not self._for_us(msg):
+        if t == "SETUP_SIGNING":
+            self._setup_signing(msg, signed)
             return
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg, addr, t == "COMMAND_INT")
@@ -315,7 +569,7 @@ class GcsLink:
         conf = 0 if is_int else msg.confirmation
         now = time.monotonic()
         c = self._cache.get(key)
-        if c is not None and c.key == params and conf > c.confirmation and now - c.wall_s < 5.0:
+        if c is not None and c.key == params and conf > c.confirmation and now - c.wall_s < CACHE_S:
             self.stats.command_resends += 1       # a retransmission of a command already done
             c.confirmation = conf
             self._ack(msg, cmd, c.result, addr)
@@ -323,9 +577,12 @@ class GcsLink:
         self._after_ack = []
         result = self._run_command(msg, (*params[:4], *params[4]), is_int)
         self._cache[key] = _Cached(params, result, conf, now)
+        self._cache.move_to_end(key)
+        while len(self._cache) > CACHE_MAX:       # bounded: the oldest results go first
+            self._cache.popitem(last=False)
         self._ack(msg, cmd, result, addr)
-        for out in self._after_ack:     # REQUEST_MESSAGE: the ACK first, then the message
-            self._send(out)
+        for out in self._after_ack:     # REQUEST_MESSAGE: the ACK first, then the message (to the asker)
+            self._send(out, addr)
 
     def _refuse(self, why: str) -> int:
         self.statustext(why, "warning")
@@ -346,12 +603,15 @@ class GcsLink:
         if req.kind == "capabilities":
             self._after_ack.append(self._autopilot_version())
             return m.MAV_RESULT_ACCEPTED
-        if req.kind == "interval":
+        if req.kind == "interval":       # the sender's own stream: no one else's rates change
             mid, us = req.message_id, req.interval_us
             if mid not in DEFAULT_INTERVALS:
                 return self._refuse(f"message interval: message {mid} is not streamed")
-            self.intervals[mid] = DEFAULT_INTERVALS[mid] if us == 0 else (0.0 if us < 0 else us / 1e6)
-            self._next[mid] = 0.0        # the new rate from now, not after the old period
+            peer = self.peers.get(self._sender) if self._sender is not None else None
+            if peer is None:
+                return self._refuse(f"message interval: no room for another ground station ({PEERS_MAX} streamed to)")
+            peer.intervals[mid] = DEFAULT_INTERVALS[mid] if us == 0 else (0.0 if us < 0 else us / 1e6)
+            peer.next[mid] = 0.0         # the new rate from now, not after the old period
             return m.MAV_RESULT_ACCEPTED
         return self._request_message(req.message_id, req.index)
 

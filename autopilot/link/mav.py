@@ -191,3 +191,55 @@ class FastDecoder:
             out.append(kind(*vals))
             i = end
         return out
+
+
+def _next_magic(data: bytes, start: int) -> int:
+    """The index of the next MAVLink start byte (0xFD or 0xFE) from ``start``, or len(data)."""
+    a, b = data.find(b"\xfd", start), data.find(b"\xfe", start)
+    if a < 0:
+        return b if b >= 0 else len(data)
+    return a if b < 0 else min(a, b)
+
+
+def decode_frames(mav, data: bytes, limit: int) -> tuple[list, int, int]:
+    """At most ``limit`` messages of one UDP datagram, each with its frame's bytes (the signing
+    check needs them): ``([(msg, frame), ...], bad packets, messages left out past the limit)``.
+    Never raises. Frames are cut by their header's length (a signed MAVLink 2 frame is 13 bytes
+    longer); one that does not decode (bad CRC, unknown message, truncated) counts as bad and the
+    search goes on from the byte after its start, as pymavlink's robust parsing does. A datagram
+    with more than ``limit`` messages (a 64 KB datagram holds about 1,400) is not read further:
+    the rest count as one left out, so a datagram's cost is bounded."""
+    out: list = []
+    bad = left = 0
+    i, n = 0, len(data)
+    unknown = mavlink.MAVLink_unknown
+    while i < n:
+        b = data[i]
+        if b == 0xFD and i + 10 <= n:
+            size = 12 + data[i + 1] + (13 if data[i + 2] & 0x01 else 0)
+        elif b == 0xFE and i + 6 <= n:
+            size = 8 + data[i + 1]
+        elif b in (0xFD, 0xFE):          # a header cut short: the end of the datagram
+            bad += 1
+            break
+        else:                            # garbage up to the next start byte: one bad packet
+            bad += 1
+            i = _next_magic(data, i + 1)
+            continue
+        if len(out) >= limit:
+            left += 1
+            break
+        frame = data[i:i + size]
+        msg = None
+        if i + size <= n:
+            try:
+                msg = mav.decode(bytearray(frame))
+            except Exception:            # pymavlink's MAVError, and anything a malformed frame raises
+                msg = None
+        if msg is None or isinstance(msg, unknown):
+            bad += 1
+            i = _next_magic(data, i + 1)
+            continue
+        out.append((msg, frame))
+        i += size
+    return out, bad, left

@@ -7,7 +7,9 @@ again after ``MIS_RETRY_S`` of silence, up to ``RETRIES`` times; then it gives u
 ``MAV_MISSION_OPERATION_CANCELLED``. The list is validated whole when the last item arrives and
 replaces the old one only if every item is valid (atomic): an error ACK names the result
 (``UNSUPPORTED_FRAME``, ``INVALID_PARAM*``, ...) and a ``STATUSTEXT`` says what was wrong. A second
-``MISSION_COUNT`` during an upload starts that upload again. Download, clear, set current are
+``MISSION_COUNT`` from the same sender (system, component and address) during an upload starts
+that upload again; one from anyone else is refused (``MAV_MISSION_DENIED``) until the upload ends:
+an upload belongs to its sender, and its items are taken from that sender only. Download, clear, set current are
 answered as the protocol says.
 
 The retry is faster than the spec's guideline (1.5 s, then 0.25 s per item, 5 retries): 0.02 s and
@@ -70,6 +72,14 @@ class MissionProto:
             self._ack(*src, m.MAV_MISSION_NO_SPACE, mtype, addr)
             self.gcs.statustext(f"{_TYPES[mtype]} upload refused: {msg.count} items, at most {MI.MAX_ITEMS}", "warning")
             return
+        u = self.up
+        if u is not None and (u["src"], u["peer"]) != (src, addr):
+            # an upload in progress belongs to its sender: another system (or address) cannot
+            # replace it; it is free again once that upload ends or is abandoned (MIS_RETRY_S x RETRIES)
+            self._ack(*src, m.MAV_MISSION_DENIED, mtype, addr)
+            self.gcs.statustext(f"{_TYPES[mtype]} upload refused: an upload from system {u['src'][0]} is in progress",
+                                "warning")
+            return
         if msg.count == 0:
             self._commit(mtype, [], src, addr)
             return
@@ -88,7 +98,7 @@ class MissionProto:
         u = self.up
         mtype = getattr(msg, "mission_type", 0)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if u is None or mtype != u["type"] or src != u["src"]:
+        if u is None or mtype != u["type"] or src != u["src"] or addr != u["peer"]:
             d = self.done                   # the last item again: our ACK was lost, send it again
             if u is None and d is not None and d[:2] == (src, mtype) and msg.seq == d[2] - 1:
                 self._ack(*src, d[3], mtype, addr)

@@ -49,6 +49,21 @@ def _reply_name(msg, name: str) -> str | None:
 _UPPER = {name.upper(): name for name in P.BY_NAME}
 
 
+def _lockout(params, name: str, value: float, sender: int) -> str | None:
+    """Why a set would shut its own sender out (MAV_GCS_ENFORCE 1 with another MAV_GCS_SYSID), or None."""
+    enforce, gcs = params["MAV_GCS_ENFORCE"], int(params["MAV_GCS_SYSID"])
+    if name == "MAV_GCS_ENFORCE":
+        enforce = value
+    elif name == "MAV_GCS_SYSID":
+        gcs = value
+    else:
+        return None
+    if enforce == 1 and gcs != sender:
+        return (f"{name} = {value:g} would refuse this ground station's own commands (system id {sender}, "
+                f"MAV_GCS_SYSID {gcs:g}): set MAV_GCS_SYSID to {sender} first")
+    return None
+
+
 class ParamProto:
     def __init__(self, gcs, vehicle):
         self.gcs = gcs
@@ -99,6 +114,12 @@ class ParamProto:
         if name == "CTL_TYPE" and self.vehicle.status.armed:
             stats.params_refused += 1
             self.gcs.statustext("PARAM_SET refused: CTL_TYPE cannot change while armed", "warning")
+            self.send(idx, None, as_name)
+            return
+        lockout = _lockout(self.vehicle.params, name, msg.param_value, msg.get_srcSystem())
+        if lockout:
+            stats.params_refused += 1
+            self.gcs.statustext(f"PARAM_SET refused: {lockout}", "warning")
             self.send(idx, None, as_name)
             return
         try:
