@@ -308,7 +308,8 @@ def _run(args) -> int:
                "sim_time_s": last_t / 1e6 if last_t >= 0 else 0.0, "wall_time_s": wall,
                "mode": ap.status.mode, "armed": ap.status.armed, "faults": ap.status.faults, "clock_held_s": held_s,
                "ekf": asdict(ap.ekf.counters),
-               **link.stats.as_dict(), "events": [e.as_dict() for e in events]}
+               **link.stats.as_dict(), "gcs_link": gcs.stats.as_dict() if gcs is not None else None,
+               "events": [e.as_dict() for e in events]}
     if logger is not None:
         logger.close(summary)
     if args.json:

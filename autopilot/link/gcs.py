@@ -59,6 +59,8 @@ FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 
 # The link's budget: what one poll may spend, so that the control tick never waits on the link
 # (a flood is read and dropped, counted, past it; the kernel drops what is not read).
+LINK_SHARE = 0.15              # of the wall time, at most, for the link's incoming work (over any stretch)
+LINK_BURST_S = 0.002           # and at most this much at once
 POLL_BUDGET_S = 0.001          # handling time per poll (wall); polls come every tick or 5 ms
 POLL_MESSAGES = 32             # messages handled per poll
 POLL_PER_SENDER = 8            # of which from one address (a flooding sender cannot take the others' share)
@@ -70,6 +72,7 @@ CACHE_MAX = 64                 # command results kept for resends (oldest droppe
 CACHE_S = 5.0                  # and for how long
 TEXT_RATE = 5.0                # refusal STATUSTEXTs a second to one sender (and to all unlisted senders together)
 TEXT_BURST = 20.0
+SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)     # Linux: the datagrams the kernel's queue dropped
 
 
 class GcsStats:
@@ -85,6 +88,7 @@ class GcsStats:
     # the link's budget (a datagram or message not read, so that the control tick never waits)
     dropped_datagrams: int = 0    # read and dropped past a poll's budget (time, messages, per sender)
     dropped_messages: int = 0     # messages past the per-datagram limit, not decoded
+    kernel_dropped: int = 0       # datagrams the socket's queue had no room for (SO_RXQ_OVFL)
     # who may command the vehicle
     bad_signatures: int = 0       # signed frames whose signature is wrong (dropped, not answered)
     replays: int = 0              # signed frames not newer than their stream's last, or a stale new stream
@@ -102,7 +106,7 @@ class GcsStats:
         return self.bad_signatures + self.replays + self.signed_without_key + self.unsigned_refused + self.sysid_refused
 
     def dropped(self) -> int:
-        return self.dropped_datagrams + self.dropped_messages
+        return self.dropped_datagrams + self.dropped_messages + self.kernel_dropped
 
 
 @dataclass
@@ -154,6 +158,12 @@ class GcsLink:
         self.sock.setblocking(False)
         self.sock.bind(bind)
         self.address = self.sock.getsockname()
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+            self._anc_size = socket.CMSG_SPACE(4)
+        except OSError:                 # not Linux: no count of the kernel's drops
+            self._anc_size = 0
+        self._tokens_s, self._tokens_t = LINK_BURST_S, time.perf_counter()
         self.target = target
         self.peers: dict[tuple, Peer] = {}
         if target:
@@ -355,41 +365,55 @@ class GcsLink:
 
     # -- receiving ------------------------------------------------------------------------------
     def poll(self) -> None:
-        """Read and handle what came in, within the poll's budget (POLL_BUDGET_S of handling,
-        POLL_MESSAGES messages, POLL_PER_SENDER of them from one address). Past a sender's share its
-        datagrams are read and dropped (counted); once the budget is spent, the datagrams of
-        senders over their share are still dropped (up to DRAIN_DATAGRAMS, DRAIN_S) and the first
-        from anyone else is left queued for the next poll: a flooding sender cannot push the
-        others' messages out, and the control tick never waits on the link."""
+        """Read and handle what came in, within the link's budget: at most LINK_SHARE of the wall
+        time over any stretch (a bucket of at most LINK_BURST_S), at most POLL_BUDGET_S and
+        POLL_MESSAGES a poll, at most POLL_PER_SENDER of them from one address. Past a sender's
+        share its datagrams are read and dropped (counted, up to DRAIN_DATAGRAMS and DRAIN_S a
+        poll); once the poll's budget is spent, the first datagram from anyone else is left queued
+        for the next poll (what the kernel's queue cannot hold it drops: counted too, from the
+        socket's SO_RXQ_OVFL). A flood cannot push the others' share out, and the control tick
+        never waits on the link for more than its share."""
         t0 = time.perf_counter()
-        end = t0 + POLL_BUDGET_S
+        self._tokens_s = min(LINK_BURST_S, self._tokens_s + (t0 - self._tokens_t) * LINK_SHARE)
+        self._tokens_t = t0
+        end = t0 + min(POLL_BUDGET_S, self._tokens_s)
         handled = drained = 0
         per_sender: dict = {}
         sock = self.sock
-        while True:
-            spent = handled >= POLL_MESSAGES or time.perf_counter() >= end
-            try:
-                if spent:
-                    _, addr = sock.recvfrom(1, socket.MSG_PEEK)
-                    if per_sender.get(addr, 0) < POLL_PER_SENDER:
-                        return                       # its turn comes at the next poll
-                data, addr = sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                return
-            self.stats.datagrams_in += 1
-            mine = per_sender.get(addr, 0)
-            if spent or mine >= POLL_PER_SENDER:
-                self.stats.dropped_datagrams += 1
-                drained += 1
-                if drained >= DRAIN_DATAGRAMS or time.perf_counter() >= end + DRAIN_S:
+        try:
+            while True:
+                spent = handled >= POLL_MESSAGES or time.perf_counter() >= end
+                try:
+                    if spent:
+                        _, addr = sock.recvfrom(1, socket.MSG_PEEK)
+                        if per_sender.get(addr, 0) < POLL_PER_SENDER:
+                            return                       # its turn comes at the next poll
+                    data, anc, _, addr = sock.recvmsg(65535, self._anc_size)
+                except (BlockingIOError, InterruptedError):
                     return
-                continue
-            self.last_rx_s = time.perf_counter()
-            n = self._datagram(data, addr, min(POLL_MESSAGES - handled, POLL_PER_SENDER - mine))
-            handled += n
-            per_sender[addr] = mine + n
+                except OSError:
+                    return
+                if anc:
+                    self._kernel_drops(anc)
+                self.stats.datagrams_in += 1
+                mine = per_sender.get(addr, 0)
+                if spent or mine >= POLL_PER_SENDER:
+                    self.stats.dropped_datagrams += 1
+                    drained += 1
+                    if drained >= DRAIN_DATAGRAMS or time.perf_counter() >= end + DRAIN_S:
+                        return
+                    continue
+                self.last_rx_s = time.perf_counter()
+                n = self._datagram(data, addr, min(POLL_MESSAGES - handled, POLL_PER_SENDER - mine))
+                handled += n
+                per_sender[addr] = mine + n
+        finally:
+            self._tokens_s -= time.perf_counter() - t0
+
+    def _kernel_drops(self, anc) -> None:
+        for level, kind, value in anc:
+            if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(value) >= 4:
+                self.stats.kernel_dropped = struct.unpack("I", value[:4])[0]
 
     def _datagram(self, data: bytes, addr, limit: int) -> int:
         """Check and handle the messages of one datagram (at most ``limit``); how many were read."""

@@ -332,7 +332,14 @@ def test_an_upload_in_progress_cannot_be_replaced_by_another_system(link):
 
 
 # -- refusals to the sender only, rate limited ------------------------------------------------
-def test_refusals_go_to_their_sender_only_and_within_its_rate(link):
+@pytest.fixture
+def unbudgeted(monkeypatch):
+    """The link's time share lifted, for tests about what it answers rather than how much."""
+    monkeypatch.setattr(G, "LINK_SHARE", 1.0)
+    monkeypatch.setattr(G, "LINK_BURST_S", 1.0)
+
+
+def test_refusals_go_to_their_sender_only_and_within_its_rate(link, unbudgeted):
     watcher, noisy = link.station(), link.station(sysid=77)
     watcher.send(m.MAVLink_ping_message(0, 0, 0, 0))
     _serve(link, s=0.05)
@@ -369,6 +376,24 @@ def test_a_poll_is_bounded_and_a_flooding_sender_cannot_take_the_others_share(li
     assert time.perf_counter() - t0 < 0.05 and link.stats.dropped_messages >= 1
 
 
+def test_the_link_takes_at_most_its_share_of_the_time(link):
+    flood = link.station(sysid=77)
+    data = pack(flood.mav, m.MAVLink_command_long_message(1, 1, m.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                          m.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0))
+    busy = 0.0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < 0.5:        # a sender that never stops, polled as fast as possible
+        for _ in range(20):
+            flood.raw(data)
+        t = time.perf_counter()
+        link.poll()
+        busy += time.perf_counter() - t
+        flood.forget()
+    wall = time.perf_counter() - t0
+    assert link.stats.commands > 10
+    assert busy < G.LINK_SHARE * wall + G.LINK_BURST_S + 0.05, (busy, wall)    # the peeks' syscalls: the slack
+
+
 def test_the_peer_table_is_bounded_and_expires(link):
     stations = [link.station(sysid=10 + i) for i in range(G.PEERS_MAX + 8)]
     for st in stations:
@@ -385,7 +410,7 @@ def test_the_peer_table_is_bounded_and_expires(link):
     assert not any(st.got("HEARTBEAT") for st in stations)          # telemetry only to live peers
 
 
-def test_memory_stays_flat_over_many_commands(link):
+def test_memory_stays_flat_over_many_commands(link, unbudgeted):
     st = link.station()
 
     def drain():
@@ -408,11 +433,12 @@ def test_memory_stays_flat_over_many_commands(link):
                     drain()
                     if link.stats.datagrams_in == before:
                         break
-    burst(2000)
+    burst(1000)
+    handled = link.stats.commands
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
-    burst(10000)
+    burst(6000)                          # 250 system ids: more command-cache keys than it keeps
     grown = tracemalloc.get_traced_memory()[0] - base
     tracemalloc.stop()
-    assert len(link._cache) <= G.CACHE_MAX
+    assert link.stats.commands - handled >= 500 and len(link._cache) <= G.CACHE_MAX
     assert grown < 200_000, grown
