@@ -21,6 +21,7 @@ wires them through ``TickResult`` and the ``VehicleHandle``.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import signal
 import sys
@@ -223,6 +224,11 @@ def _run(args) -> int:
             link.close()
             return EXIT_USAGE
     timeout = ap.store["COM_LINK_TO"]
+    # what start-up built (parameters, planner tables, the dialect's classes) lives as long as the
+    # session: out of the collector's sight, a full collection no longer walks it (one took 0.2-0.3 s
+    # in flight under a flood of commands, a stall the control tick cannot afford)
+    gc.collect()
+    gc.freeze()
     outcome, code = "simulator ended the session", EXIT_OK
     last_t = -1
     reply = b""

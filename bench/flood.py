@@ -64,6 +64,15 @@ def _autopilot_pid(sitl_pid: int) -> int | None:
     return None
 
 
+def cpu_s(pid: int) -> float | None:
+    """User + system CPU time of a process so far."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def rss_mb(pid: int) -> float | None:
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
@@ -171,6 +180,7 @@ def run(rate: float = 50_000, seconds: float = 60.0, alt_m: float = 5.0, sockets
                 hover = (p.x, p.z)
         ap_pid = _autopilot_pid(sitl.pid)
         rss0 = rss_mb(ap_pid) if ap_pid else None
+        cpu0, wall0 = (cpu_s(ap_pid) if ap_pid else None), time.monotonic()
         say(f"flood: hovering at {-hover[1]:.2f} m; {rate:,.0f} commands/s for {seconds:g} s at udp 127.0.0.1:{vport} "
             f"from {sockets} ports; autopilot memory {rss0:.1f} MB" if rss0 else "flood: autopilot pid not found")
         sender = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--send", f"127.0.0.1:{vport}",
@@ -199,9 +209,12 @@ def run(rate: float = 50_000, seconds: float = 60.0, alt_m: float = 5.0, sockets
                 track.append((round(now - t_start, 2), round(msg.x, 2), round(-msg.z, 2)))
         sent = int(sender.stdout.read().strip() or 0)
         rss1 = rss_mb(ap_pid) if ap_pid else None
+        cpu1, wall1 = (cpu_s(ap_pid) if ap_pid else None), time.monotonic()
         _command(conn, m.MAV_CMD_NAV_LAND)
         result = {"sent": sent, "rate_reached": sent / seconds, "max_deviation_m": dev, "max_telemetry_gap_s": gap,
-                  "positions": n_pos, "track": track, "rss_start_mb": rss0, "rss_end_mb": rss1,
+                  "positions": n_pos, "track": track,
+                  "autopilot_cpu": (cpu1 - cpu0) / (wall1 - wall0) if cpu0 is not None and cpu1 is not None else None,
+                  "rss_start_mb": rss0, "rss_end_mb": rss1,
                   # the vehicle's own counts (SYS_STATUS, 16 bits): dropped past the link's budget, refused
                   "vehicle_dropped": sys_status.errors_comm if sys_status else None,
                   "vehicle_refused": sys_status.errors_count1 if sys_status else None}
@@ -237,7 +250,8 @@ def main(argv=None) -> int:
         return 0
     print(f"sent {r['sent']:,} commands ({r['rate_reached']:,.0f}/s); hover deviation up to {r['max_deviation_m']:.3f} m; "
           f"longest telemetry gap {r['max_telemetry_gap_s']:.3f} s ({r['positions']} positions); "
-          f"autopilot memory {r['rss_start_mb']:.1f} MB at the start, {r['rss_end_mb']:.1f} MB at the end; "
+          f"autopilot memory {r['rss_start_mb']:.1f} MB at the start, {r['rss_end_mb']:.1f} MB at the end, "
+          f"its CPU {100 * (r['autopilot_cpu'] or 0):.0f} % of a core meanwhile; "
           f"the vehicle's SYS_STATUS: errors_comm (dropped, 16 bits) {r['vehicle_dropped']}, "
           f"errors_count1 (refused) {r['vehicle_refused']}")
     ok = r["max_deviation_m"] < 0.5 and r["max_telemetry_gap_s"] < 0.5

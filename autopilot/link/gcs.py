@@ -467,13 +467,15 @@ class GcsLink:
         if why is None:
             return True
         if changing:             # a read refused (MAV_SIGN_READS 0) is dropped unanswered
-            t = msg.get_type()
+            t = msg.get_type()   # the reason first, then the answer the protocol expects
+            self.statustext(why, "warning", addr)
             if t in ("COMMAND_LONG", "COMMAND_INT"):
                 self._ack(msg, msg.command, m.MAV_RESULT_DENIED, addr)
             elif t in ("MISSION_COUNT", "MISSION_CLEAR_ALL", "MISSION_ITEM_INT", "MISSION_ITEM"):
                 self._send(m.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
                                                          m.MAV_MISSION_DENIED, getattr(msg, "mission_type", 0)), addr)
-            self.statustext(why, "warning", addr)
+            elif t == "PARAM_SET":
+                self.params.on_refused(msg, addr)
         return False
 
     def _for_us(self, msg) -> bool:

@@ -96,6 +96,12 @@ class ParamProto:
         if 0 <= idx < len(P.PARAMS):
             self.send(idx, addr)
 
+    def on_refused(self, msg, addr) -> None:
+        """A PARAM_SET the link refused for who sent it: the value in force, to the sender."""
+        name = _name(msg)
+        if name in P.BY_NAME:
+            self.send(_index(name), addr, _reply_name(msg, name))
+
     def on_set(self, msg, addr) -> None:
         stats = self.gcs.stats
         name = _name(msg)
