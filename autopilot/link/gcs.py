@@ -1,6 +1,6 @@
 """The ground-station link: MAVLink 2 over UDP towards QGroundControl, MAVProxy, MAVSDK, scripts.
 
-It sends to a default address (``127.0.0.1:14550``) and to whoever talks to it. Rates are in
+It sends to a default address (``127.0.0.1:14550``) and to whoever talked to it lately. Rates are in
 wall time whatever the simulation speed: that is what a ground station expects, and the one
 place where the autopilot reads the wall clock (link timing only, never control).
 
@@ -25,12 +25,27 @@ The standard-modes messages (not in pymavlink's common dialect either, declared 
 ``CURRENT_MODE`` (436) is streamed at 1 Hz and sent at once on each mode change;
 ``AVAILABLE_MODES`` (435) answers ``MAV_CMD_REQUEST_MESSAGE(435, index)``, every mode for index 0.
 Mode numbers and names: ``tandem_common/modes.py``.
+
+Who may command the vehicle (docs/security.md): the socket binds 127.0.0.1 unless opened up. With
+a signing key (``--signing-key``, or ``SETUP_SIGNING`` unsigned while there is none) what goes out
+is signed, and every unsigned message that changes anything (``changes_something``) is refused;
+frames with a wrong signature or an old timestamp are dropped unanswered (``Verifier``, in
+``tandem_common/signing.py``); without a key, signed frames are dropped. ``MAV_GCS_ENFORCE``
+refuses changes from every system id but ``MAV_GCS_SYSID``, whose heartbeats alone feed the
+ground-station-loss timer. Message intervals are each peer's own; refusals go to their sender,
+within its rate.
+
+A link no input can starve: ``poll`` spends at most ``LINK_SHARE`` of the wall time (and
+``POLL_BUDGET_S``, ``POLL_MESSAGES``, ``POLL_PER_SENDER`` a poll); past it datagrams wait in the
+socket's queue or are dropped, and counted. The peer table (streamed to) is bounded and expires,
+the command-resend cache is bounded.
 """
 from __future__ import annotations
 
 import math
 import socket
 import struct
+import sys
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -72,7 +87,8 @@ CACHE_MAX = 64                 # command results kept for resends (oldest droppe
 CACHE_S = 5.0                  # and for how long
 TEXT_RATE = 5.0                # refusal STATUSTEXTs a second to one sender (and to all unlisted senders together)
 TEXT_BURST = 20.0
-SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)     # Linux: the datagrams the kernel's queue dropped
+# Linux: the count of datagrams the kernel's queue dropped comes with each datagram (40 there)
+SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40) if sys.platform.startswith("linux") else None
 
 
 class GcsStats:
@@ -158,11 +174,13 @@ class GcsLink:
         self.sock.setblocking(False)
         self.sock.bind(bind)
         self.address = self.sock.getsockname()
-        try:
-            self.sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
-            self._anc_size = socket.CMSG_SPACE(4)
-        except OSError:                 # not Linux: no count of the kernel's drops
-            self._anc_size = 0
+        self._anc_size = 0              # not Linux: no count of the kernel's drops
+        if SO_RXQ_OVFL is not None:
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+                self._anc_size = socket.CMSG_SPACE(4)
+            except OSError:
+                pass
         self._tokens_s, self._tokens_t = LINK_BURST_S, time.perf_counter()
         self.target = target
         self.peers: dict[tuple, Peer] = {}
