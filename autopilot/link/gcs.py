@@ -74,13 +74,13 @@ FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 
 # The link's budget: what one poll may spend, so that the control tick never waits on the link
 # (a flood is read and dropped, counted, past it; the kernel drops what is not read).
-LINK_SHARE = 0.15              # of the wall time, at most, for the link's incoming work (over any stretch)
-LINK_BURST_S = 0.002           # and at most this much at once
-POLL_BUDGET_S = 0.001          # handling time per poll (wall); polls come every tick or 5 ms
+LINK_SHARE = 0.15              # CPU seconds a wall second, at most, for the link's incoming work
+LINK_BURST_S = 0.02            # and at most this much at once (a 100-item upload fits; a poll still takes at most POLL_BUDGET_S)
+POLL_BUDGET_S = 0.001          # handling time (CPU) per poll; polls come every tick or 5 ms
 POLL_MESSAGES = 32             # messages handled per poll
 POLL_PER_SENDER = 8            # of which from one address (a flooding sender cannot take the others' share)
 DRAIN_DATAGRAMS = 512          # datagrams read and dropped per poll past the budget
-DRAIN_S = 0.0005               # and the time that may take
+DRAIN_S = 0.0005               # and the CPU time that may take
 PEERS_MAX = 16                 # ground stations streamed to (the --gcs target and live senders)
 PEER_EXPIRY_S = 10.0           # a sender silent this long is no longer streamed to
 CACHE_MAX = 64                 # command results kept for resends (oldest dropped first)
@@ -383,24 +383,26 @@ class GcsLink:
 
     # -- receiving ------------------------------------------------------------------------------
     def poll(self) -> None:
-        """Read and handle what came in, within the link's budget: at most LINK_SHARE of the wall
-        time over any stretch (a bucket of at most LINK_BURST_S), at most POLL_BUDGET_S and
+        """Read and handle what came in, within the link's budget: at most LINK_SHARE of a CPU over
+        any stretch of wall time (a bucket of at most LINK_BURST_S), at most POLL_BUDGET_S and
         POLL_MESSAGES a poll, at most POLL_PER_SENDER of them from one address. Past a sender's
         share its datagrams are read and dropped (counted, up to DRAIN_DATAGRAMS and DRAIN_S a
         poll); once the poll's budget is spent, the first datagram from anyone else is left queued
         for the next poll (what the kernel's queue cannot hold it drops: counted too, from the
         socket's SO_RXQ_OVFL). A flood cannot push the others' share out, and the control tick
         never waits on the link for more than its share."""
-        t0 = time.perf_counter()
-        self._tokens_s = min(LINK_BURST_S, self._tokens_s + (t0 - self._tokens_t) * LINK_SHARE)
-        self._tokens_t = t0
-        end = t0 + min(POLL_BUDGET_S, self._tokens_s)
+        wall = time.perf_counter()
+        self._tokens_s = min(LINK_BURST_S, self._tokens_s + (wall - self._tokens_t) * LINK_SHARE)
+        self._tokens_t = wall
+        cpu = time.thread_time           # the work is counted in CPU time: on a loaded machine the
+        c0 = cpu()                       # wall clock also counts the time other processes ran
+        end = c0 + min(POLL_BUDGET_S, self._tokens_s)
         handled = drained = 0
         per_sender: dict = {}
         sock = self.sock
         try:
             while True:
-                spent = handled >= POLL_MESSAGES or time.perf_counter() >= end
+                spent = handled >= POLL_MESSAGES or cpu() >= end
                 try:
                     if spent:
                         _, addr = sock.recvfrom(1, socket.MSG_PEEK)
@@ -418,7 +420,7 @@ class GcsLink:
                 if spent or mine >= POLL_PER_SENDER:
                     self.stats.dropped_datagrams += 1
                     drained += 1
-                    if drained >= DRAIN_DATAGRAMS or time.perf_counter() >= end + DRAIN_S:
+                    if drained >= DRAIN_DATAGRAMS or cpu() >= end + DRAIN_S:
                         return
                     continue
                 self.last_rx_s = time.perf_counter()
@@ -426,7 +428,7 @@ class GcsLink:
                 handled += n
                 per_sender[addr] = mine + n
         finally:
-            self._tokens_s -= time.perf_counter() - t0
+            self._tokens_s -= cpu() - c0
 
     def _kernel_drops(self, anc) -> None:
         for level, kind, value in anc:

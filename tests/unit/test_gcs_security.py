@@ -385,9 +385,9 @@ def test_the_link_takes_at_most_its_share_of_the_time(link):
     while time.perf_counter() - t0 < 0.5:        # a sender that never stops, polled as fast as possible
         for _ in range(20):
             flood.raw(data)
-        t = time.perf_counter()
+        t = time.thread_time()              # the link counts its CPU time (wall time counts other processes too)
         link.poll()
-        busy += time.perf_counter() - t
+        busy += time.thread_time() - t
         flood.forget()
     wall = time.perf_counter() - t0
     assert link.stats.commands > 10
