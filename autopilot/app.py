@@ -2,6 +2,7 @@
 
     tandem-autopilot [--sim HOST:PORT] [--scenario NAME|FILE] [--controller NAME]
                      [--feedback estimate|truth] [--param NAME=VALUE ...] [--log FILE]
+                     [--gcs HOST:PORT] [--gcs-bind HOST:PORT] [--signing-key FILE]
 
 It connects to the simulator (default ``127.0.0.1:4560``), opens the session with a
 ``HEARTBEAT`` (repeated until the first frame arrives, for ``--wait-s``; the ground-station
@@ -26,6 +27,7 @@ wires them through ``TickResult`` and the ``VehicleHandle``.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import signal
 import sys
@@ -76,8 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gcs", default="127.0.0.1:14550",
                     help="ground station to send to, HOST:PORT (default 127.0.0.1:14550; 'none': no ground-station link); "
                          "whoever else talks to the vehicle is answered too")
-    ap.add_argument("--gcs-bind", default="0.0.0.0:0",
-                    help="local address of the ground-station link, HOST:PORT (default 0.0.0.0:0, a free port)")
+    ap.add_argument("--gcs-bind", default="127.0.0.1:0",
+                    help="local address of the ground-station link, HOST:PORT (default 127.0.0.1:0: this machine "
+                         "only, a free port; 0.0.0.0:PORT opens it to the network)")
+    ap.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="MAVLink 2 message signing with this key (32 bytes, `tandem keygen FILE`): what the vehicle "
+                         "sends is signed, and unsigned messages that change anything are refused")
     ap.add_argument("--wait-s", type=arg_number(0.0), default=60.0,
                     help="wait this long (wall time) for the simulator's first frame, serving the ground station "
                          "meanwhile (default 60; 0: for ever)")
@@ -218,33 +224,32 @@ def _run(args) -> int:
     vehicle = ap.handle()
     gcs = None
     if args.gcs != "none":
+        key = None
+        if args.signing_key:
+            from tandem_common.signing import SigningKeyError, load_key
+            try:
+                key = load_key(args.signing_key)
+            except SigningKeyError as e:
+                _say(f"error: --signing-key: {e}")
+                link.close()
+                return EXIT_USAGE
         try:
             gh, _, gp = args.gcs.rpartition(":")
             bh, _, bp = args.gcs_bind.rpartition(":")
+            gh, bh = gh or "127.0.0.1", bh or "127.0.0.1"
+            if bh.startswith("127.") and not (gh.startswith("127.") or gh == "localhost"):
+                raise ValueError(f"the ground station {gh} is not on this machine, and the link binds {bh} (this "
+                                 f"machine only): open it with --gcs-bind 0.0.0.0:{bp or 0} (or this host's address)")
             from .link.gcs import GcsLink
             gcs = GcsLink(vehicle, home, int(ap.store["MAV_SYS_ID"]) if args.system_id is None else args.system_id,
-                          (bh or "0.0.0.0", int(bp)), (gh or "127.0.0.1", int(gp)))
-        except (ValueError, OverflowError, OSError) as e:
-            _say(f"--gcs {args.gcs!r} / --gcs-bind {args.gcs_bind!r}: {e}")
+                          (bh, int(bp)), (gh, int(gp)), key)
+        except (ValueError, OSError) as e:
+            _say(f"error: --gcs {args.gcs!r} / --gcs-bind {args.gcs_bind!r}: {e}")
             link.close()
             return EXIT_USAGE
         print(f"tandem-autopilot: ground-station link on udp {gcs.address[0]}:{gcs.address[1]}, "
-              f"sending to {args.gcs}", file=sys.stderr, flush=True)
-    events: list = []
-
-    def post(ev: Event) -> None:        # an event of the composition root's own: summary, log, STATUSTEXT
-        events.append(ev)
-        if logger is not None:
-            logger.event(ev)
-        if gcs is not None:
-            gcs.post([ev])
-
-    watch = SensorWatch(ap, post)
-
-    def serve() -> None:
-        watch.check(time.perf_counter())
-        gcs.service()
-    idle = serve if gcs is not None else None
+              f"sending to {args.gcs}{', signed' if key else ''}", file=sys.stderr, flush=True)
+    idle = gcs.service if gcs is not None else None
     announced_ready = False
     next_service = 0.0
     logger = None
@@ -259,6 +264,11 @@ def _run(args) -> int:
             link.close()
             return EXIT_USAGE
     timeout = ap.store["COM_LINK_TO"]
+    # what start-up built (parameters, planner tables, the dialect's classes) lives as long as the
+    # session: out of the collector's sight, a full collection no longer walks it (one took 0.2-0.3 s
+    # in flight under a flood of commands, a stall the control tick cannot afford)
+    gc.collect()
+    gc.freeze()
     outcome, code = "simulator ended the session", EXIT_OK
     last_t = -1
     reply = b""
@@ -357,7 +367,8 @@ def _run(args) -> int:
                "sim_time_s": last_t / 1e6 if last_t >= 0 else 0.0, "wall_time_s": wall,
                "mode": ap.status.mode, "armed": ap.status.armed, "faults": ap.status.faults, "clock_held_s": held_s,
                "ekf": asdict(ap.ekf.counters),
-               **link.stats.as_dict(), "events": [e.as_dict() for e in events]}
+               **link.stats.as_dict(), "gcs_link": gcs.stats.as_dict() if gcs is not None else None,
+               "events": [e.as_dict() for e in events]}
     if logger is not None:
         logger.close(summary)
     if args.json:

@@ -49,6 +49,21 @@ def _reply_name(msg, name: str) -> str | None:
 _UPPER = {name.upper(): name for name in P.BY_NAME}
 
 
+def _lockout(params, name: str, value: float, sender: int) -> str | None:
+    """Why a set would shut its own sender out (MAV_GCS_ENFORCE 1 with another MAV_GCS_SYSID), or None."""
+    enforce, gcs = params["MAV_GCS_ENFORCE"], int(params["MAV_GCS_SYSID"])
+    if name == "MAV_GCS_ENFORCE":
+        enforce = value
+    elif name == "MAV_GCS_SYSID":
+        gcs = value
+    else:
+        return None
+    if enforce == 1 and gcs != sender:
+        return (f"{name} = {value:g} would refuse this ground station's own commands (system id {sender}, "
+                f"MAV_GCS_SYSID {gcs:g}): set MAV_GCS_SYSID to {sender} first")
+    return None
+
+
 class ParamProto:
     def __init__(self, gcs, vehicle):
         self.gcs = gcs
@@ -81,6 +96,12 @@ class ParamProto:
         if 0 <= idx < len(P.PARAMS):
             self.send(idx, addr)
 
+    def on_refused(self, msg, addr) -> None:
+        """A PARAM_SET the link refused for who sent it: the value in force, to the sender."""
+        name = _name(msg)
+        if name in P.BY_NAME:
+            self.send(_index(name), addr, _reply_name(msg, name))
+
     def on_set(self, msg, addr) -> None:
         stats = self.gcs.stats
         name = _name(msg)
@@ -100,6 +121,12 @@ class ParamProto:
         if why:
             stats.params_refused += 1
             self.gcs.statustext(f"PARAM_SET refused: {why}", "warning")
+            self.send(idx, None, as_name)
+            return
+        lockout = _lockout(self.vehicle.params, name, msg.param_value, msg.get_srcSystem())
+        if lockout:
+            stats.params_refused += 1
+            self.gcs.statustext(f"PARAM_SET refused: {lockout}", "warning")
             self.send(idx, None, as_name)
             return
         try:
