@@ -3,6 +3,14 @@
 Position error is ground truth against the reference the autopilot flew, both as the autopilot
 logged them at the same tick. Phases split the flight at each plant change the simulator
 logged; ``skip_s`` leaves out the first seconds of each phase (the adaptation transient).
+
+The tracking metric covers the flight only, as PX4's flight review computes tracking only while
+the land detector says "in air" (``in_flight``): a sample counts when the vehicle is armed and in
+a flying mode (not ``STANDBY`` or ``LANDED``), unless both the reference and the vehicle (truth)
+are on the ground (within ``ON_GROUND_Z_M`` of z = 0, in a scenario with a ground): a mission that
+waits on the skids for its first leg, or a landing between touch-down and detection, is no
+tracking. A vehicle on the ground while its reference is in the air (a slow lift-off, a fall) and
+a vehicle in the air while its reference is on the ground (a late landing) both count, in full.
 """
 from __future__ import annotations
 
@@ -42,6 +50,7 @@ class Run:
 
 FAILED_FILE = "FAILED"      # tandem fly / tandem sitl leave the reason a run failed in this file
 GROUND_MODES = ("STANDBY", "LANDED")     # legs on the ground: no flight to measure
+ON_GROUND_Z_M = 0.3      # below this height (the vehicle's "airborne" threshold) a sample is on the ground
 
 
 def failure(path: str) -> str | None:
@@ -83,7 +92,25 @@ class Series:
     err_m: list
 
 
-def position_errors(ap: Log) -> Series:
+def has_ground(sim: Log | None) -> bool:
+    """Whether the simulator's scenario has a ground at z = 0 (``simulation.ground``; default yes)."""
+    raw = (sim.metadata.get("scenario", {}) if sim is not None else {}).get("simulation.ground")
+    try:
+        return bool(json.loads(raw)) if raw is not None else True
+    except (TypeError, json.JSONDecodeError):
+        return True
+
+
+def in_flight(mode: str, armed: bool, z_m: float, z_d_m: float, ground: bool = True) -> bool:
+    """Whether a sample counts in the tracking metric (module docstring): armed, a flying mode, and
+    not both the vehicle and its reference on the ground."""
+    if not armed or mode in GROUND_MODES:
+        return False
+    return not (ground and z_m < ON_GROUND_Z_M and z_d_m < ON_GROUND_Z_M)
+
+
+def position_errors(ap: Log, ground: bool = True) -> Series:
+    """Position error (truth against the reference) of each sample in flight (``in_flight``)."""
     truth = {r["t_s"]: r for r in ap.get("/autopilot/truth")}
     t, e = [], []
     for r in ap.get("/autopilot/reference"):
@@ -91,6 +118,8 @@ def position_errors(ap: Log) -> Series:
             continue
         tr = truth.get(r["t_s"])
         if tr is None:
+            continue
+        if not in_flight(r["mode"], r["armed"], tr["z_m"], r["z_d_m"], ground):
             continue
         t.append(r["t_s"])
         e.append(math.hypot(tr["x_m"] - r["x_d_m"], tr["z_m"] - r["z_d_m"]))
@@ -339,8 +368,8 @@ def mission_completed(events: list[dict], n_items: int) -> bool:
 
 
 def summarize(ap: Log, sim: Log, skip_s: float = 0.0) -> dict:
-    """What ``tandem fly --json`` reports from the logs."""
-    s = position_errors(ap)
+    """What ``tandem fly --json`` reports from the logs (position error in flight: ``in_flight``)."""
+    s = position_errors(ap, has_ground(sim))
     end = s.t_s[-1] if s.t_s else 0.0
     rms, peak = _stats([e for t, e in zip(s.t_s, s.err_m) if t >= skip_s])
     return {"rms_position_error_m": rms, "max_position_error_m": peak,
@@ -355,7 +384,7 @@ def analyze(run: Run, skip_s: float = 0.0) -> dict:
     saturation, EKF, NIS."""
     ap, sim = run.ap, run.sim
     out = summarize(ap, sim, skip_s)
-    s = position_errors(ap)
+    s = position_errors(ap, has_ground(sim))
     changes = change_times(sim)
     end = s.t_s[-1] if s.t_s else 0.0
     sim_sum, ap_meta = _summary_meta(sim), ap.metadata.get("run", {})

@@ -17,9 +17,19 @@ times the silence.
 Events are ``messages.Event`` values, collected in ``events`` (the core drains them each tick).
 The mission stepper (items, acceptance, hold times) is in ``executor.py``.
 
-Landing is detected when the estimate is within ``0.5 m`` of the ground, its vertical speed
-below ``0.3 m/s``, and the reference already below the vehicle, for one second: the vehicle is
-pushing into the ground and not moving (PX4's land detector asks the same of thrust and speed).
+Landing (``Landing``): the reference descends at ``NAV_LAND_SPEED`` down to ``LAND_FLOOR_M``,
+0.3 m under the ground, and stays there: it never asks for a position deeper under the ground
+(the earlier endless descent went on a metre below it while the detector waited, and every
+controller pushed into the ground against a growing error), yet a little under it so that the
+controllers keep the skids loaded (thrust under hover) rather than hover on them: with a floor
+of 0.1 or 0.2 m, ``full`` and ``lqr`` lifted off again by a few centimetres on ``paper-main``
+after the touch-down (a held integral or an estimate a little over the weight).
+Landing is detected from ground contact, as PX4's land detector does (``hit_ground``: commanded
+down, no vertical movement): the reference at its floor, the estimate within ``0.5 m`` of the
+ground and its vertical speed below ``0.3 m/s``, for one second. A tick that breaks the condition
+resets that second only once the condition has stayed broken for ``LAND_RESET_S`` (a hysteresis
+as PX4's, so that estimator noise on the skids cannot hold the detection off for ever).
+A landing begun at or below the floor (a flight without ground) descends without end, as before.
 """
 from __future__ import annotations
 
@@ -86,6 +96,28 @@ def parse_reference(d: dict):
     raise PlanError(f"key 'reference.kind' = {kind!r}: must be \"paper-circle\" or \"setpoints\"")
 
 
+LAND_FLOOR_M = -0.3      # the landing reference's floor: a little under the ground (z = 0)
+LAND_DETECT_S = 1.0      # ground contact held this long: landed
+LAND_RESET_S = 0.2       # ... and a break in it shorter than this does not restart the count
+
+
+@dataclass(frozen=True)
+class Landing:
+    """LAND's reference: ``descent`` (``planning.reference.Descent``) until it reaches ``floor_m``,
+    then held at ``floor_m`` (velocity and acceleration zero). ``floor_m`` None: no floor."""
+    descent: Descent
+    floor_m: float | None = LAND_FLOOR_M
+
+    def at_floor(self, t_s: float) -> bool:
+        return self.floor_m is not None and self.descent.sample(t_s).z_d_m <= self.floor_m
+
+    def sample(self, t_s: float) -> Reference:
+        r = self.descent.sample(t_s)
+        if self.floor_m is None or r.z_d_m > self.floor_m:
+            return r
+        return Reference(r.x_d_m, 0.0, 0.0, self.floor_m, 0.0, 0.0)
+
+
 @dataclass(frozen=True)
 class Setpoints:
     """Hold (x, z) of the latest point whose time has come (a step reference)."""
@@ -109,6 +141,7 @@ class Commander(MissionExecutor):
     source: object = None
     events: list = field(default_factory=list)
     _landed_since: float | None = None
+    _contact_lost_at: float | None = None
     _disarm_at: float | None = None
     mission: list = field(default_factory=list)      # validated mission Items (commander/mission.py)
     mission_index: int = 0
@@ -182,8 +215,9 @@ class Commander(MissionExecutor):
         self._set_mode(t_s, RTL, MinJerk.for_speed(x, z, 0.0, alt, t_s, self.params["NAV_RTL_SPEED"]))
 
     def land(self, t_s: float, x: float, z: float) -> None:
-        self._landed_since = None
-        self._set_mode(t_s, LAND, Descent(x, z, t_s, self.params["NAV_LAND_SPEED"]))
+        self._landed_since = self._contact_lost_at = None
+        descent = Descent(x, z, t_s, self.params["NAV_LAND_SPEED"])
+        self._set_mode(t_s, LAND, Landing(descent, LAND_FLOOR_M if z > LAND_FLOOR_M else None))
 
     # -- the tick -----------------------------------------------------------------------------
     def step(self, t_s: float, x: float, z: float, zd: float) -> Reference | None:
@@ -211,11 +245,15 @@ class Commander(MissionExecutor):
         else:
             self.planning_tick(t_s, x, z)
         if self.mode == LAND:
-            ref_z = self.source.sample(t_s).z_d_m
-            if z < 0.5 and abs(zd) < 0.3 and ref_z < z - 0.3:
+            src = self.source
+            # ground contact (PX4 hit_ground): commanded onto the ground, low and not moving; without a
+            # floor (a landing begun below it) the reference must be under the vehicle, as before
+            down = src.at_floor(t_s) if src.floor_m is not None else src.sample(t_s).z_d_m < z - 0.3
+            if z < 0.5 and abs(zd) < 0.3 and down:
+                self._contact_lost_at = None
                 if self._landed_since is None:
                     self._landed_since = t_s
-                elif t_s - self._landed_since >= 1.0:
+                elif t_s - self._landed_since >= LAND_DETECT_S:
                     self._event(t_s, K.LANDED, "landed")
                     if self._land_seq is not None:        # a mission's land item is reached on the ground
                         self.reached.append((t_s, self._land_seq))
@@ -224,8 +262,11 @@ class Commander(MissionExecutor):
                         self.mission_index += 1
                         self.mission_state = "complete"
                     self.idle_on_ground(t_s, x, self.params["COM_DISARM_LAND"])
-            else:
-                self._landed_since = None
+            elif self._landed_since is not None:    # hysteresis: a short break does not restart the count
+                if self._contact_lost_at is None:
+                    self._contact_lost_at = t_s
+                elif t_s - self._contact_lost_at >= LAND_RESET_S:
+                    self._landed_since = self._contact_lost_at = None
         if self.mode == LANDED and self._disarm_at is not None and t_s >= self._disarm_at:
             self.disarm(t_s)
         if not self.armed or self.source is None:
