@@ -18,12 +18,14 @@ Events are ``messages.Event`` values, collected in ``events`` (the core drains t
 The mission stepper (items, acceptance, hold times) is in ``executor.py``.
 
 Landing (``Landing``): the reference descends at ``NAV_LAND_SPEED`` down to ``LAND_FLOOR_M``,
-0.3 m under the ground, and stays there: it never asks for a position deeper under the ground
-(the earlier endless descent went on a metre below it while the detector waited, and every
-controller pushed into the ground against a growing error), yet a little under it so that the
-controllers keep the skids loaded (thrust under hover) rather than hover on them: with a floor
-of 0.1 or 0.2 m, ``full`` and ``lqr`` lifted off again by a few centimetres on ``paper-main``
-after the touch-down (a held integral or an estimate a little over the weight).
+0.3 m under the ground, and its position stays there: it never asks for a position deeper under
+the ground (the earlier endless descent went on a metre below it while the detector waited, and
+every controller pushed into the ground against a growing error), yet a little under it, and its
+velocity stays at the landing speed as PX4's land setpoint does, so that the controllers keep the
+skids loaded (thrust under hover) rather than hover on them: with the velocity zeroed at the
+floor, ``full`` with the paper's surfaces (no integral) in a steady 1.5 m/s headwind lifted off
+again after the touch-down and hovered 0.33 m up (its estimate over the weight by more than the
+robustness gain), and with a floor of 0.1 or 0.2 m ``full`` and ``lqr`` hopped by a few cm.
 Landing is detected from ground contact, as PX4's land detector does (``hit_ground``: commanded
 down, no vertical movement): the reference at its floor, the estimate within ``0.5 m`` of the
 ground and its vertical speed below ``0.3 m/s``, for one second. A tick that breaks the condition
@@ -103,8 +105,10 @@ LAND_RESET_S = 0.2       # ... and a break in it shorter than this does not rest
 
 @dataclass(frozen=True)
 class Landing:
-    """LAND's reference: ``descent`` (``planning.reference.Descent``) until it reaches ``floor_m``,
-    then held at ``floor_m`` (velocity and acceleration zero). ``floor_m`` None: no floor."""
+    """LAND's reference: ``descent`` (``planning.reference.Descent``) until it reaches ``floor_m``;
+    then its position stays at ``floor_m`` while its velocity keeps the landing speed (PX4 keeps
+    its land-speed velocity setpoint until the land detector fires): the push into the ground is
+    the touch-down's and does not grow. ``floor_m`` None: no floor."""
     descent: Descent
     floor_m: float | None = LAND_FLOOR_M
 
@@ -115,7 +119,7 @@ class Landing:
         r = self.descent.sample(t_s)
         if self.floor_m is None or r.z_d_m > self.floor_m:
             return r
-        return Reference(r.x_d_m, 0.0, 0.0, self.floor_m, 0.0, 0.0)
+        return Reference(r.x_d_m, 0.0, 0.0, self.floor_m, r.zd_d_mps, 0.0)
 
 
 @dataclass(frozen=True)
