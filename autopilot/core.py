@@ -171,8 +171,11 @@ class Autopilot:
                 # touch-down must not let the laws adapt (or integrate) for a few ticks again
                 self._down_in_land = cmd.mode == LAND and (self._down_in_land or on_ground)
                 on_ground = on_ground or self._down_in_land
+                # on the ground with the reference under it (LAND, a mission waiting on the skids for
+                # its first leg) the ground carries the weight: the outer law must not learn that
+                # (the wait drove a_hat_out1 to its floor, and the take-off overshot relearning it)
                 params = (self.ctl_params if not on_ground else
-                          self.ctl_params_landed if cmd.mode == LAND else self.ctl_params_ground)
+                          self.ctl_params_landed if cmd.mode == LAND or ref.z_d_m < 0.0 else self.ctl_params_ground)
                 out, st = self.ctl.step(self.ctl_state, vs, ref, params, dt)
                 if out.fault is not None or not (math.isfinite(out.T_L_d_N) and math.isfinite(out.T_R_d_N)):
                     self.faults += 1
