@@ -97,7 +97,7 @@ def test_commander_takes_off_holds_lands_and_disarms():
     c.step(20.0, 0.0, 4.0, 0.0)
     assert c.mode == LAND
     t = 20.0
-    while c.mode == LAND and t < 40.0:     # the vehicle sits on the ground, the reference goes on down
+    while c.mode == LAND and t < 40.0:     # the vehicle sits on the ground, the reference floors under it
         t += 0.1
         c.step(t, 0.0, 0.0, 0.0)
     assert c.mode == LANDED
@@ -108,6 +108,61 @@ def test_commander_takes_off_holds_lands_and_disarms():
     kinds = [e.kind for e in c.events]
     assert EventKind.ARMED in kinds and EventKind.LANDED in kinds and EventKind.DISARMED in kinds
     assert [e.text for e in c.events if e.kind == EventKind.LANDED] == ["landed"]
+
+
+def _land_at(c: Commander, t: float, z: float) -> None:
+    c.step(t, 0.0, z, 0.0)
+    c.land(t, 0.0, z)
+
+
+def test_the_landing_reference_floors_under_the_ground_and_keeps_the_landing_speed():
+    from autopilot.commander.commander import LAND_FLOOR_M
+    c = Commander(P.ParamStore({"NAV_LAND_SPEED": 0.7}), StartPlan(arm_at_s=0.0))
+    _land_at(c, 0.0, 3.0)
+    zs = [c.source.sample(t).z_d_m for t in (2.0, 6.0, 10.0, 60.0)]
+    assert zs[0] > 0.0 and zs[1:] == [LAND_FLOOR_M] * 3     # never deeper than the floor, however long
+    r = c.source.sample(60.0)
+    assert (r.zd_d_mps, r.zdd_d_mps2) == (-0.7, 0.0)        # still asking for the landing speed (PX4)
+    assert not c.source.at_floor(5.0) and c.source.at_floor(6.0)
+    low = Commander(P.ParamStore(), StartPlan(arm_at_s=0.0))  # a landing begun under the floor: no floor
+    _land_at(low, 0.0, -2.0)
+    assert low.source.sample(10.0).z_d_m < -2.0 - 5.0
+
+
+def _land_and_sit(c: Commander, z_of_t, zd_of_t=lambda t: 0.0, t_end: float = 30.0) -> float | None:
+    """Land from 3 m at t = 0 and step at 100 Hz with the vehicle at z_of_t(t): the landed time."""
+    _land_at(c, 0.0, 3.0)
+    t = 0.0
+    while t < t_end:
+        t = round(t + 0.01, 6)
+        c.step(t, 0.0, z_of_t(t), zd_of_t(t))
+        if c.mode == LANDED:
+            return t
+    return None
+
+
+def test_landing_is_detected_one_second_after_ground_contact_with_the_reference_at_its_floor():
+    t_floor = 1.0 + (3.0 + 0.3 - 0.35) / 0.7          # the descent (eased in over 1 s) reaches -0.3 m
+    on_ground_early = _land_and_sit(Commander(P.ParamStore({"NAV_LAND_SPEED": 0.7}), StartPlan(arm_at_s=0.0)),
+                                    lambda t: 0.0)
+    assert on_ground_early == pytest.approx(t_floor + 1.0, abs=0.03)   # contact counts once the floor is reached
+    # hovering 1 m up with the reference on the floor is no ground contact
+    assert _land_and_sit(Commander(P.ParamStore(), StartPlan(arm_at_s=0.0)), lambda t: 1.0) is None
+    # nor is a vehicle still moving down at 0.5 m/s
+    assert _land_and_sit(Commander(P.ParamStore(), StartPlan(arm_at_s=0.0)), lambda t: 0.2, lambda t: -0.5) is None
+
+
+def test_a_short_break_in_ground_contact_does_not_restart_the_landed_count():
+    from autopilot.commander.commander import LAND_RESET_S
+    t_floor = 1.0 + (3.0 + 0.3 - 0.35) / 0.7
+    # estimator noise on the skids: a 0.1 m/s spike in |zd| above 0.3 for 0.05 s every 0.5 s
+    spikes = lambda t: 0.4 if (t - t_floor) % 0.5 < 0.05 else 0.0   # noqa: E731
+    t = _land_and_sit(Commander(P.ParamStore(), StartPlan(arm_at_s=0.0)), lambda t: 0.0, spikes)
+    assert t is not None and t == pytest.approx(t_floor + 1.0, abs=0.06)
+    # a break longer than LAND_RESET_S (a bounce) restarts it
+    bounce = lambda t: 0.5 if t_floor + 0.5 <= t < t_floor + 0.5 + LAND_RESET_S + 0.1 else 0.0   # noqa: E731
+    t = _land_and_sit(Commander(P.ParamStore(), StartPlan(arm_at_s=0.0)), bounce)
+    assert t == pytest.approx(t_floor + 0.5 + LAND_RESET_S + 0.1 + 1.0, abs=0.03)
 
 
 def test_commander_starts_the_reference_in_the_air():
