@@ -18,7 +18,9 @@ On the ground (estimate below ``GROUND_Z_M`` in take-off or landing) the pitch l
 adapt: the skids hold the pitch, and an inner loop adapting to that learns nonsense. In take-off
 the outer law keeps adapting: that is how the paper's controller, started at half its
 parameters, finds the thrust to lift off. After a touch-down in LAND it stops too: the ground
-carries the weight, and the estimates the flight learned are kept for the next take-off.
+carries the weight, and the estimates the flight learned are kept for the next take-off. The same
+holds on the ground whenever the reference is under it (a mission waiting on the skids for its
+first leg): learning the ground's reaction there drove ``a_hat_out1`` to its floor.
 """
 from __future__ import annotations
 

@@ -23,7 +23,9 @@ once at the grid's first ``l_p``, so the full grid is 30 plants, not 36.
 
 The figure per flight is its RMS position error after ``skip_s`` (the appendix: the first 20 s,
 the take-off transient of a vehicle started with the thrusts of Table III's plant, as the
-appendix targets; ``paper-main``: the whole flight, as ``tandem fly --json`` reports it). The
+appendix targets; ``paper-main``: the whole flight, as ``tandem fly --json`` reports it; both
+in flight only, ``gcs_tools.analysis.in_flight``: not the ground modes, nor samples with the
+vehicle and its reference both on the ground). The
 table gives, per scenario and controller, mean, median, p95 (numpy's linear interpolation) and worst of
 that RMS over all flights, crashes, and for each peer the share of plants where ``full`` beats it
 (its mean RMS over the seeds lower; a crash on any seed loses) and the plants where ``full``

@@ -234,7 +234,8 @@ def fly_summary(scenario: str, seed: int = 0, controller: str | None = None, fee
                 sets: tuple = (), params: tuple = (), duration_s: float | None = None, skip_s: float = 0.0,
                 log_rate_hz: float = 50.0, keep_logs: str | None = None) -> dict:
     """Fly as ``tandem fly`` does (``ground_station=True``) and return the figures ``tandem fly
-    --json`` gives for that flight: RMS and peak position error, per phase, the final parameter
+    --json`` gives for that flight: RMS and peak position error in flight (``analysis.in_flight``),
+    per phase, the final parameter
     estimates, crashed, the mission items reached; plus wall time and real-time factor of this
     process. ``skip_s`` > 0 adds ``skip``: the same error figures leaving out the first ``skip_s``
     of the flight and of each phase (as ``tandem analyze --skip-s``). The two logs are written at ``log_rate_hz`` into ``keep_logs`` (a run folder that
