@@ -243,13 +243,27 @@ def _run(args) -> int:
             from .link.gcs import GcsLink
             gcs = GcsLink(vehicle, home, int(ap.store["MAV_SYS_ID"]) if args.system_id is None else args.system_id,
                           (bh, int(bp)), (gh, int(gp)), key)
-        except (ValueError, OSError) as e:
+        except (ValueError, OverflowError, OSError) as e:
             _say(f"error: --gcs {args.gcs!r} / --gcs-bind {args.gcs_bind!r}: {e}")
             link.close()
             return EXIT_USAGE
         print(f"tandem-autopilot: ground-station link on udp {gcs.address[0]}:{gcs.address[1]}, "
               f"sending to {args.gcs}{', signed' if key else ''}", file=sys.stderr, flush=True)
-    idle = gcs.service if gcs is not None else None
+    events: list = []
+
+    def post(ev: Event) -> None:        # an event of the composition root's own: summary, log, STATUSTEXT
+        events.append(ev)
+        if logger is not None:
+            logger.event(ev)
+        if gcs is not None:
+            gcs.post([ev])
+
+    watch = SensorWatch(ap, post)
+
+    def serve() -> None:
+        watch.check(time.perf_counter())
+        gcs.service()
+    idle = serve if gcs is not None else None
     announced_ready = False
     next_service = 0.0
     logger = None

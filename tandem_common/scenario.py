@@ -22,7 +22,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Callable
 
-from .validate import number
+from .validate import number, read_toml
 
 
 class ScenarioError(ValueError):
@@ -187,15 +187,7 @@ MAX_EXTENDS = 32      # scenarios an extends chain may go through
 
 def _read(path: str, chain: tuple[str, ...] = ()) -> dict:
     """The TOML document at path with its ``scenario.extends`` chain resolved."""
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
-    except UnicodeDecodeError as e:
-        raise ScenarioError(f"{path}: not UTF-8 text (byte {e.start}: {e.object[e.start:e.start + 1]!r})") from None
-    except OSError as e:
-        raise ScenarioError(f"{path}: cannot read: {e.strerror or e}") from None
+    raw = read_toml(path, ScenarioError)
     parent = raw.get("scenario", {}).get("extends") if isinstance(raw.get("scenario"), dict) else None
     if not parent:
         return raw

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import tomllib
 
 
 def interval(lo: float | None, hi: float | None, lo_open: bool = False) -> str:
@@ -72,3 +73,17 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def read_toml(path, error: type[Exception] = ValueError) -> dict:
+    """The TOML document in the file at ``path``; ``error("PATH: why")`` when it cannot be read,
+    is not UTF-8 text, or is not valid TOML (scenario files and campaign specs alike)."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not UTF-8 text (byte {e.start}: {e.object[e.start:e.start + 1]!r})") from None
+    except OSError as e:
+        raise error(f"{path}: cannot read: {e.strerror or e}") from None

@@ -32,12 +32,12 @@ values and each draw) is checked against the scenario's schema before anything f
 from __future__ import annotations
 
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from tandem_common.controllers import CONTROLLERS
+from tandem_common.validate import read_toml
 
 CAMPAIGN_KEYS = ("name", "scenarios", "controllers", "seeds", "duration_s", "skip_s", "timeout_s", "logs", "set",
                  "params")
@@ -293,11 +293,4 @@ def parse(raw: dict, path: str) -> Spec:
 
 def load(path: str) -> Spec:
     """Read and check a spec file; ``CampaignError`` on a problem."""
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as e:
-        raise CampaignError(f"{path}: not valid TOML: {e}") from None
-    except OSError as e:
-        raise CampaignError(f"{path}: cannot read: {e.strerror}") from None
-    return parse(raw, path)
+    return parse(read_toml(path, CampaignError), path)
