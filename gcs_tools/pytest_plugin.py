@@ -11,6 +11,8 @@ Fixtures:
 - ``tandem_sitl``: the factory, ``tandem_sitl(scenario="ground", seed=0, params=None,
   lockstep="max", speed=1.0, upload=True, connect=True, gcs_heartbeat=True, state_hz=50.0)``;
   call it more than once for several vehicles. ``tandem_sitl_module``: the same, shared by a module's tests.
+  Under ``lockstep="max"`` the pre-flight auto-disarm is off (``COM_DISARM_PRFLT = -1``) unless
+  ``params`` sets it: simulated time there outruns the test's commands.
 
 Each vehicle is ``tandem sitl`` on ports of its own (the ground-station port is bound before the
 processes start, the simulator's and the vehicle's are the free ports the system gives), so tests
@@ -588,6 +590,17 @@ def _connect(run: SitlRun, gcs_heartbeat: bool, timeout_s: float = 30.0) -> Grou
 _PENDING: dict = {}       # run -> its ground-station connection, opened before the processes start
 
 
+def _with_defaults(params: dict | None, lockstep: str) -> dict:
+    """The parameters to set on a new vehicle: the test's, and under ``lockstep="max"``
+    ``COM_DISARM_PRFLT = -1`` unless the test sets it. As fast as it goes, simulated time runs many
+    times faster than a test's commands, and the pre-flight auto-disarm (10 s simulated) would
+    disarm the vehicle between a test's arm and its take-off (seen in CI)."""
+    given = {str(k).upper(): v for k, v in (params or {}).items()}
+    if lockstep == "max":
+        given.setdefault("COM_DISARM_PRFLT", -1.0)
+    return given
+
+
 def start(scenario: str = "ground", seed: int = 0, params: dict | None = None, lockstep: str = "max",
           speed: float = 1.0, upload: bool = True, connect: bool = True, gcs_heartbeat: bool = True,
           log_dir: Path | str = "tandem-run", state_hz: float | None = STATE_HZ):
@@ -606,7 +619,7 @@ def start(scenario: str = "ground", seed: int = 0, params: dict | None = None, l
             gs = _connect(run, gcs_heartbeat)
             if state_hz:
                 gs.stream_state(state_hz)
-            for name, value in (params or {}).items():
+            for name, value in _with_defaults(params, lockstep).items():
                 gs.param_set(name, value)
             return gs
         run.start(_free_udp_port())
