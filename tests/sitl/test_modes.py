@@ -274,7 +274,8 @@ def test_tandem_fly_progress_bar_says_reference_on_a_terminal(tmp_path):
     import select
     master, slave = pty.openpty()
     p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fly", str(ROOT / "tests" / "data" / "step.toml"),
-                          "--no-plots", "--out", str(tmp_path / "run")],
+                          "--no-plots", "--out", str(tmp_path / "run"),
+                          "--set", "scenario.duration_s=60"],       # 52 s in REFERENCE: several bar updates
                          stdin=slave, stdout=slave, stderr=slave, close_fds=True, cwd=ROOT)
     os.close(slave)
     out = b""
