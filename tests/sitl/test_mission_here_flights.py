@@ -86,8 +86,9 @@ def test_wpl_file_with_takeoff_and_land_at_zero_flies_from_and_to_where_the_vehi
                                                                         (21, 0.0, 0.0)]
     _, track = _fly(ground, len(rows))
     first_leg = next(i for i, (x, z) in enumerate(track) if x > 1.0)       # towards the waypoint
+    x_stood = track[0][0]                      # where it stood (the estimate: GPS noise moves it off 0 on the ground)
     climb = [x for x, z in track[:first_leg] if 0.3 < z < 3.5]              # below the take-off altitude, 4 m
-    assert climb and max(abs(x) for x in climb) < 0.3, track[:first_leg]    # took off straight up where it stood
+    assert climb and max(abs(x - x_stood) for x in climb) < 0.3, (x_stood, track[:first_leg])   # straight up from there
     assert max(z for x, z in track) == pytest.approx(5.0, abs=0.5)   # the loiter's altitude, here
     x_end, z_end = track[-1]
     assert abs(x_end - 6.0) < 1.0 and z_end < 0.3                # landed where it was, 6 m ahead
