@@ -216,8 +216,15 @@ def _run(args) -> int:
         _say(f"error: {e}")
         return EXIT_USAGE
     host, _, port = args.sim.rpartition(":")
+    from tandem_common.signing import SigningKeyError, hil_key_from_env
     try:
-        link = HilClient(host or "127.0.0.1", int(port), home, args.system_id or 1, max(args.spin_us, 0.0) * 1e-6)
+        session_key = hil_key_from_env()
+    except SigningKeyError as e:
+        _say(f"error: {e}")
+        return EXIT_USAGE
+    try:
+        link = HilClient(host or "127.0.0.1", int(port), home, args.system_id or 1, max(args.spin_us, 0.0) * 1e-6,
+                         session_key)
     except (ValueError, OverflowError, OSError) as e:
         _say(f"--sim {args.sim!r}: {e}")
         return EXIT_USAGE

@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 
 from tandem_common.children import child_env
+from tandem_common.signing import with_hil_key
 from tandem_common.controllers import CONTROLLERS
 from tandem_common.events import EventKind
 
@@ -269,7 +270,8 @@ def fly(scenario: str, controller: str | None = None, seed: int = 0, feedback: s
         plan.params.setdefault("COM_RDY_HOLD_S", 60.0)
     d = run_dir(out, scenario, controller, seed)
     sim_log, ap_log = d / "sim.mcap", d / "autopilot.mcap"
-    env = child_env(dict(os.environ, PYTHONUNBUFFERED="1"))    # the children exit with this process
+    env = with_hil_key(child_env(dict(os.environ, PYTHONUNBUFFERED="1")))   # the children exit with this
+    # process, and the simulator takes as its peer only the autopilot holding this session key
     set_args = [a for s in sets for a in ("--set", s)]
     try:
         gcs_conn = open_connection("udpin:127.0.0.1:0", signing_key=key)

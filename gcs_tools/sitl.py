@@ -37,6 +37,7 @@ import time
 from pathlib import Path
 
 from tandem_common.children import child_env
+from tandem_common.signing import with_hil_key
 
 from .fly import mark_failed, run_dir, stop_processes
 from .logs import recover
@@ -143,7 +144,8 @@ def sitl(scenario: str = "ground", speed: float | None = 1.0, gcs: str | None = 
                   f"(--instance {instance + 1}: every port + 1), or give {option} 0 for any free port", file=sys.stderr)
             return EXIT_USAGE
     d = run_dir(out, scenario, "sitl", seed)
-    env = child_env(dict(os.environ, PYTHONUNBUFFERED="1"))    # the children exit with this process
+    env = with_hil_key(child_env(dict(os.environ, PYTHONUNBUFFERED="1")))   # the children exit with this
+    # process, and the simulator takes as its peer only the autopilot holding this session key
     mode = ["--lockstep"] if speed is None else ["--realtime", "--speed", str(speed)]
     sim = subprocess.Popen([sys.executable, "-m", "simulator.app", "--scenario", scenario, "--seed", str(seed),
                             "--port", str(sim_port), "--duration-s", "0", "--log", str(d / "sim.mcap"),

@@ -5,7 +5,15 @@
 Lockstep (the default): frame k+1 is computed only once the ``HIL_ACTUATOR_CONTROLS`` whose
 ``time_usec`` matches frame k has arrived; the frame is sent again after ``--resend-s`` of
 silence, and after ``--timeout-s`` the run ends with exit code 3. Real time: frames are paced to
-the wall clock times ``--speed`` and the latest reply is used.
+the wall clock times ``--speed`` and the latest reply is used; a simulator that falls more than
+``--max-lag-s`` behind its pacing (it was stopped, or starved of CPU) resumes from where it is
+instead of bursting frames to catch up (``pacing_resets``); a command older than
+``simulation.esc_timeout_s`` of simulated time cuts the rotors to zero until the next one
+(``esc_timeouts``), as an ESC's signal-loss timeout does.
+
+The peer is the first sender; with a session key in ``TANDEM_HIL_KEY`` (``tandem fly`` and
+``tandem sitl`` give both programs one) the first sender of a ``HEARTBEAT`` signed with it,
+every other datagram before it counted (``refused_peers``) and ignored.
 
 The autopilot may end the session itself with a ``HEARTBEAT`` in ``MAV_STATE_POWEROFF`` (it does
 when it disarms and ``COM_END_DISARM`` is set): the run ends after the frame it last answered.
@@ -24,7 +32,7 @@ import time
 from tandem_common.validate import PORT, SEED, OneLineParser, arg_number
 
 from . import scenario as scn
-from .actuators import RotorCommand
+from .actuators import EscTimeout, RotorCommand
 from .link import HilServer
 from .session import Simulation
 
@@ -57,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="end with exit code 3 after this much silence from the autopilot in a session (default 10)")
     ap.add_argument("--wait-s", type=arg_number(0.0, 1e6, lo_open=True), default=60.0,
                     help="end with exit code 3 if no autopilot has come after this long (default 60)")
+    ap.add_argument("--max-lag-s", type=arg_number(0.0, 3600.0, lo_open=True), default=0.25,
+                    help="--realtime: fallen this far behind the wall clock (wall time), resume from now instead "
+                         "of catching up (default 0.25)")
     ap.add_argument("--log", default=None, metavar="FILE", help="write the truth log (MCAP) to FILE")
     ap.add_argument("--log-rate-hz", type=arg_number(0.0, 1e6), default=50.0, help="rate of /sim/truth records (default 50; 0: events only)")
     ap.add_argument("--spin-us", type=arg_number(0.0, 1e6), default=2000.0,
@@ -84,10 +95,16 @@ def run(args) -> int:
     if args.realtime and not args.speed > 0.0:
         _say(f"--speed {args.speed}: must be > 0")
         return EXIT_USAGE
+    from tandem_common.signing import SigningKeyError, hil_key_from_env
+    try:
+        session_key = hil_key_from_env()
+    except SigningKeyError as e:
+        _say(f"error: {e}")
+        return EXIT_USAGE
     sim = Simulation(sc, args.seed)
     try:
         link = HilServer(args.host, args.port, sc.values["home"]["heading_deg"],
-                         0.0 if args.realtime else max(args.spin_us, 0.0) * 1e-6)
+                         0.0 if args.realtime else max(args.spin_us, 0.0) * 1e-6, session_key)
     except OSError as e:
         _say(f"cannot bind udp {args.host}:{args.port}: {e.strerror}")
         return EXIT_USAGE
@@ -102,15 +119,20 @@ def run(args) -> int:
             return EXIT_USAGE
     host, port = link.address
     print(f"tandem-sim: listening on udp {host}:{port} scenario={sc.name} seed={args.seed} "
-          f"mode={'realtime' if args.realtime else 'lockstep'}", flush=True)
+          f"mode={'realtime' if args.realtime else 'lockstep'}{' session-key' if session_key else ''}", flush=True)
     cmd = RotorCommand()
     counters = {"frames": 0, "resends": 0, "late_replies": 0, "duplicate_replies": 0, "future_replies": 0}
+    if args.realtime:
+        counters.update(pacing_resets=0, esc_timeouts=0)
     outcome, code = "duration reached", EXIT_OK
     wall0 = time.perf_counter()
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        if link.recv(args.wait_s) is None:
+        if not _wait_for_peer(link, args.wait_s):
             outcome, code = f"no autopilot within {args.wait_s:g} s", EXIT_SILENT
+            if link.stats.refused_peers:
+                outcome += (f" ({link.stats.refused_peers} datagrams refused: not a heartbeat signed with the "
+                            f"session key)")
         else:
             _say(f"peer {link.peer[0]}:{link.peer[1]} connected")
             wall0 = time.perf_counter()
@@ -143,6 +165,16 @@ def run(args) -> int:
     if code == EXIT_SILENT:
         _say(f"error: {outcome}")
     return code
+
+
+def _wait_for_peer(link: HilServer, wait_s: float) -> bool:
+    """Until a peer is chosen (True) or ``wait_s`` has passed (False)."""
+    end = time.perf_counter() + wait_s
+    while link.peer is None:
+        left = end - time.perf_counter()
+        if left <= 0.0 or link.recv(left) is None:
+            return False
+    return True
 
 
 def _lockstep(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dict, args, log) -> tuple[str, int]:
@@ -201,10 +233,19 @@ def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
     last_heard = wall0
     applied_us = -1
     period = sim.frame_us * 1e-6 / args.speed
+    esc = EscTimeout(int(round(sim.scenario.values["simulation"]["esc_timeout_s"] * 1e6)))
     k = 0
     while True:
         k += 1
         deadline = wall0 + k * period
+        now = time.perf_counter()
+        if now - deadline > args.max_lag_s:       # stopped or starved: resume from here, no burst of frames
+            behind_s = now - deadline
+            wall0, deadline = now - k * period, now
+            last_heard = now                      # the silence was the simulator's, not the autopilot's
+            counters["pacing_resets"] += 1
+            _note(log, sim, f"pacing reset: {behind_s:.3f} s behind the wall clock at t = {sim.t_s:.3f} s, "
+                            f"resumed without catching up")
         while True:  # take every reply until this frame is due
             now = time.perf_counter()
             replies = link.recv(max(0.0, deadline - now)) if now < deadline else link.recv(0.0)
@@ -215,6 +256,7 @@ def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
                 if t_us > applied_us and t_us <= frame.t_us:
                     cmd.set_from(controls, mode)
                     applied_us = t_us
+                    esc.heard(frame.t_us)
                 elif t_us == applied_us:
                     counters["duplicate_replies"] += 1
                 elif t_us < applied_us:
@@ -227,6 +269,11 @@ def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
             return "the autopilot ended the session", EXIT_OK
         if time.perf_counter() - last_heard >= args.timeout_s:
             return f"autopilot silent for {args.timeout_s:g} s at t = {sim.t_s:.3f} s", EXIT_SILENT
+        if esc.expired(frame.t_us):
+            cmd.left = cmd.right = 0.0
+            counters["esc_timeouts"] += 1
+            _note(log, sim, f"ESC timeout: no actuator command for {esc.timeout_us / 1e6:g} s at t = {sim.t_s:.3f} s: "
+                            f"rotors cut to zero until the next command")
         frame = sim.advance(*cmd.fractions())
         counters["frames"] += 1
         if log is not None:
@@ -234,6 +281,13 @@ def _realtime(sim: Simulation, link: HilServer, cmd: RotorCommand, counters: dic
         if sim.finished:
             return "duration reached", EXIT_OK
         link.send(link_frame(link, sim, frame))
+
+
+def _note(log, sim: Simulation, text: str) -> None:
+    """A happening of the real-time link: on stderr and in the truth log's ``/sim/log``."""
+    _say(text)
+    if log is not None:
+        log.note(sim.t_us, text)
 
 
 def link_frame(link: HilServer, sim: Simulation, frame) -> bytes:

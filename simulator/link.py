@@ -2,8 +2,11 @@
 
 Each frame goes out as one datagram holding ``HIL_STATE_QUATERNION`` (ground truth), ``HIL_GPS``
 when a fix is delivered, and ``HIL_SENSOR`` last; a MAVLink parser reads the three in turn. The
-peer is whoever sends the first packet (the autopilot's ``HEARTBEAT``); packets from elsewhere
-are counted and ignored. Replies are ``HIL_ACTUATOR_CONTROLS``; a datagram that does not parse,
+peer is the sender of the first packet (the autopilot's ``HEARTBEAT``) or, with a session key
+(``HilServer(peer_key=...)``: ``tandem fly`` and ``tandem sitl`` give both programs one), the
+sender of the first ``HEARTBEAT`` signed with that key: until then every other datagram is
+counted (``refused_peers``) and ignored. Packets from elsewhere than the peer are counted and
+ignored. Replies are ``HIL_ACTUATOR_CONTROLS``; a datagram that does not parse,
 or a message of another kind, is counted and ignored.
 """
 from __future__ import annotations
@@ -15,6 +18,7 @@ import time
 from dataclasses import dataclass
 
 from tandem_common.mavlink import mavlink, new_parser, pack, parse_datagram
+from tandem_common.signing import SIGNATURE_LEN, Verifier
 
 from .sensors import BaroSample, GpsFix, ImuSample
 
@@ -32,6 +36,7 @@ class LinkStats:
     bad_packets: int = 0          # did not parse (bad CRC, truncated, garbage)
     other_messages: int = 0       # parsed, but not HIL_ACTUATOR_CONTROLS (heartbeats excepted)
     foreign_datagrams: int = 0    # from an address that is not the peer
+    refused_peers: int = 0        # before the peer: datagrams that were not a heartbeat signed with the session key
     datagrams_out: int = 0
 
     def as_dict(self) -> dict:
@@ -127,10 +132,14 @@ class HilCodec:
 
 
 class HilServer(HilCodec):
-    def __init__(self, host: str = "127.0.0.1", port: int = 4560, heading_deg: float = 0.0, spin_s: float = 0.0):
+    def __init__(self, host: str = "127.0.0.1", port: int = 4560, heading_deg: float = 0.0, spin_s: float = 0.0,
+                 peer_key: bytes | None = None):
         """``spin_s``: how long ``recv`` polls before it blocks (lockstep: the reply comes within
-        a few hundred microseconds, and waking a blocked process costs tens of them)."""
+        a few hundred microseconds, and waking a blocked process costs tens of them).
+        ``peer_key``: the session key; the peer is then the sender of a ``HEARTBEAT`` signed with
+        it (None: the sender of the first datagram)."""
         super().__init__(heading_deg)
+        self._hello_check = Verifier(peer_key) if peer_key is not None else None
         self.spin_s = spin_s
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
@@ -145,7 +154,8 @@ class HilServer(HilCodec):
     def recv(self, timeout_s: float | None) -> list[tuple[int, list, int]] | None:
         """One datagram's actuator replies as (time_usec, controls, mode); None on timeout.
 
-        The first datagram ever received chooses the peer.
+        The first datagram ever received chooses the peer; with a session key, the first that is
+        a ``HEARTBEAT`` signed with it (``[]`` for the others).
         """
         try:
             got = self._recvfrom(timeout_s)
@@ -156,11 +166,20 @@ class HilServer(HilCodec):
         data, addr = got
         self.stats.datagrams_in += 1
         if self.peer is None:
+            if self._hello_check is not None and not self._signed_hello(data):
+                self.stats.refused_peers += 1
+                return []
             self.peer = addr
         elif addr != self.peer:
             self.stats.foreign_datagrams += 1
             return []
         return self.replies(data)
+
+    def _signed_hello(self, data: bytes) -> bool:
+        """The datagram is one MAVLink 2 ``HEARTBEAT`` signed with the session key (and not a
+        replay of an earlier one)."""
+        return (len(data) == 12 + data[1] + SIGNATURE_LEN and data[0] == 0xFD and data[7:10] == b"\0\0\0"
+                and self._hello_check.check(data) is None)
 
     def _recvfrom(self, timeout_s: float | None):
         sock = self.sock

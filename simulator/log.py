@@ -8,7 +8,8 @@
   forward, y left, z up, so Foxglove's 3D panel shows the flight in the x-z plane) (``rate_hz``,
   at most 50 Hz);
 - ``/sim/plant``: every plant parameter, at the start and after each change;
-- ``/sim/events``: plant changes, touch-downs, crashes; ``/sim/log``: the same as ``foxglove.Log``;
+- ``/sim/events``: plant changes, touch-downs, crashes; ``/sim/log``: the same as ``foxglove.Log``,
+  and in real time the link's pacing resets and ESC timeouts;
 - ``/sim/link``: once a simulated second, the link counters;
 - ``/sim/scene``: the scenario's obstacles (``[fence]``) as ``foxglove.SceneUpdate``, at the start.
 
@@ -112,6 +113,13 @@ class TruthLog:
     def plant(self, t_us: int) -> None:
         p = self._sim.params
         self._put("/sim/plant", t_us, {"t_s": t_us / 1e6, **asdict(p), "I_yy_kgm2": p.I_yy_kgm2})
+
+    def note(self, t_us: int, text: str, level: int = 3) -> None:
+        """A line in ``/sim/log`` (3: warning): what the real-time link did (a pacing reset, an ESC
+        timeout)."""
+        ns = t_us * 1000
+        self._put("/sim/log", t_us, {"timestamp": {"sec": ns // 10**9, "nsec": ns % 10**9}, "level": level,
+                                     "message": text, "name": "sim", "file": "", "line": 0})
 
     def frame(self, frame, cmd, counters: dict | None = None) -> None:
         """After each frame: events when there are new ones, the per-frame channels at the log rate."""

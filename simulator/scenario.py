@@ -57,6 +57,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "frame_rate_hz": Field(int, 250, "Hz", "sensor and control frame rate (one HIL_SENSOR, one actuator reply)", 1, 100_000),
         "crash_speed_mps": num(2.0, "m/s", "touch-down faster than this is recorded as a crash", 0.0, None, True),
         "ground": Field(bool, True, "", "a ground at z = 0 that the vehicle cannot pass"),
+        "esc_timeout_s": num(0.5, "s", "real time: no actuator command for this long (simulated time) cuts the rotors "
+                             "to zero until the next one (0: hold the last command for ever); lockstep waits for "
+                             "every command", 0.0, 60.0),
     },
     "home": HOME_FIELDS,
     "plant": PLANT_FIELDS,

@@ -14,6 +14,11 @@ timestamp is looked at or recorded: a frame with a forged signature can neither 
 timestamp forward (which would shut the real sender out) nor add a stream (memory). pymavlink's
 own check records the timestamp first, which is why the autopilot does not use it.
 
+The simulator's HIL link has a session key of its own (``HIL_KEY_ENV``): ``tandem fly`` and
+``tandem sitl`` put a fresh one in both children's environment (``with_hil_key``), the autopilot
+signs the ``HEARTBEAT`` that opens the session with it, and the simulator takes as its peer only
+the sender of such a heartbeat (``hil_key_from_env``).
+
 Key files: ``write_key`` writes 32 random bytes (mode 0600, never over an existing file);
 ``load_key`` reads 32 raw bytes, or 64 hexadecimal digits (a key pasted into a text file).
 """
@@ -33,8 +38,30 @@ NEW_STREAM_SLACK = 6_000_000   # a new stream may be this far behind (10 us unit
 MAX_STREAMS = 256              # streams remembered (least recently heard dropped first)
 
 
+HIL_KEY_ENV = "TANDEM_HIL_KEY"   # the HIL session key, 64 hexadecimal digits, in both programs' environment
+
+
 class SigningKeyError(ValueError):
     pass
+
+
+def hil_key_from_env(environ=os.environ) -> bytes | None:
+    """The HIL session key in ``HIL_KEY_ENV`` (None: not set); SigningKeyError if it is not a key."""
+    text = environ.get(HIL_KEY_ENV)
+    if not text:
+        return None
+    try:
+        key = bytes.fromhex(text.strip())
+    except ValueError:
+        key = b""
+    if len(key) != KEY_LEN or not any(key):
+        raise SigningKeyError(f"environment variable {HIL_KEY_ENV}: not a key (64 hexadecimal digits, not all zero)")
+    return key
+
+
+def with_hil_key(env: dict) -> dict:
+    """``env`` with a fresh random HIL session key (for the simulator and the autopilot it starts)."""
+    return dict(env, **{HIL_KEY_ENV: os.urandom(KEY_LEN).hex()})
 
 
 def now_timestamp(unix_s: float | None = None) -> int:

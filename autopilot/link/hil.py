@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass
 
 from tandem_common.geo import PlaneFrame, pitch_from_quaternion
+from tandem_common.signing import now_timestamp
 
 from ..control.interface import VehicleState
 from ..messages import GpsFix, SensorFrame
@@ -118,8 +119,16 @@ class HilClient(HilCodec):
     on each of the two hops, so a short poll is what lets the two-process SITL run tens of times
     faster than real time; it costs the CPU time of the poll (0 turns it off)."""
 
-    def __init__(self, host: str, port: int, home: PlaneFrame, system_id: int = 1, spin_s: float = 0.002):
+    def __init__(self, host: str, port: int, home: PlaneFrame, system_id: int = 1, spin_s: float = 0.002,
+                 session_key: bytes | None = None):
+        """``session_key``: the HIL session key; the ``HEARTBEAT`` that opens the session is signed
+        with it, and a simulator given the same key takes only such a sender as its peer."""
         super().__init__(home, system_id)
+        self._hello_mav = None
+        if session_key is not None:      # a parser of its own: the frames' replies stay unsigned
+            self._hello_mav = new_parser(system_id, mavlink.MAV_COMP_ID_AUTOPILOT1)
+            sg = self._hello_mav.signing
+            sg.secret_key, sg.sign_outgoing, sg.link_id = bytes(session_key), True, 0
         self.sim = (host, port)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
@@ -129,7 +138,12 @@ class HilClient(HilCodec):
     def hello(self) -> None:
         hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC,
                                                0, 0, mavlink.MAV_STATE_BOOT, 3)
-        self.send(pack(self.mav, hb))
+        if self._hello_mav is None:
+            self.send(pack(self.mav, hb))
+            return
+        sg = self._hello_mav.signing             # the signing timestamps follow the wall clock
+        sg.timestamp = max(sg.timestamp, now_timestamp())
+        self.send(pack(self._hello_mav, hb))
 
     def end(self) -> None:
         """End the session from this side: a HEARTBEAT in MAV_STATE_POWEROFF (the simulator stops

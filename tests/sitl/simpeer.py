@@ -11,10 +11,10 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 
-def start_sim(*args: str) -> tuple[subprocess.Popen, int]:
-    """Start tandem-sim on a free port; returns the process and its port."""
+def start_sim(*args: str, env: dict | None = None) -> tuple[subprocess.Popen, int]:
+    """Start tandem-sim on a free port (``env``: its environment); returns the process and its port."""
     p = subprocess.Popen([sys.executable, "-m", "simulator.app", "--port", "0", "--json", *args],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     line = p.stdout.readline()
     if "listening on udp" not in line:
         p.kill()
