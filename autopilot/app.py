@@ -11,10 +11,10 @@ runs one tick per ``HIL_SENSOR`` on the simulator's clock. A frame the simulator
 the same reply, not run twice; an older one is ignored (``stale_frames``), and one stamped more
 than ``MAX_FRAME_STEP_US`` (1 s) ahead of the last one is rejected (``jump_frames``, a ``fault``
 event), not adopted: adopting it made every later frame stale. Once the session has started,
-``SIM_QUIET_S`` (1 s) of wall time without a frame to run is reported at once (``SensorWatch``):
-a ``failsafe`` event "sensor fault: no frame for 1 s: not controlling" (``STATUSTEXT``), and
-the status says so (``HEARTBEAT`` ``MAV_STATE_CRITICAL``, no sensor healthy in ``SYS_STATUS``)
-until frames come back. The session ends when the simulator says so (``HEARTBEAT`` in
+``SIM_QUIET_S`` (0.5 s) of wall time without a frame to run is reported at once (``SensorWatch``):
+a ``failsafe`` event "sensor fault: no frame for 0.5 s: not controlling" (``STATUSTEXT``), and
+the status says so (``HEARTBEAT`` ``MAV_STATE_CRITICAL``, no sensor healthy in ``SYS_STATUS``,
+both sent at once) until frames come back. The session ends when the simulator says so (``HEARTBEAT`` in
 ``MAV_STATE_POWEROFF``), or after ``COM_LINK_TO`` seconds of wall-clock silence.
 
 Exit codes: 0 the session ended normally, 2 bad arguments or scenario, 3 the simulator never
@@ -146,7 +146,7 @@ def _configure(args) -> tuple[Autopilot, PlaneFrame, dict]:
     return ap, home, meta
 
 
-SIM_QUIET_S = 1.0     # wall time without a sensor frame to run after which the vehicle says it is not controlling
+SIM_QUIET_S = 0.5     # wall time without a sensor frame to run after which the vehicle says it is not controlling
 
 
 class SensorWatch:

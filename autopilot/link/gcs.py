@@ -204,6 +204,7 @@ class GcsLink:
         self.setpoint_wall_s = -1e9    # when the last offboard setpoint came (monotonic)
         self._boot = time.monotonic()
         self._mode_sent = None         # the mode the last CURRENT_MODE said (one more at each change)
+        self._controlling_sent = True  # whether the vehicle was controlling at the last status sent
         if signing_key is not None:
             self.set_key(signing_key)
 
@@ -304,6 +305,12 @@ class GcsLink:
         if st.mode != self._mode_sent:
             self._mode_sent = st.mode
             self._send(T.current_mode(st.mode))
+        if st.controlling != self._controlling_sent:    # it stopped (or resumed) controlling: the
+            self._controlling_sent = st.controlling     # HEARTBEAT state and SYS_STATUS say so now
+            for peer in self.peers.values():
+                for mid in (m.MAVLINK_MSG_ID_HEARTBEAT, m.MAVLINK_MSG_ID_SYS_STATUS):
+                    if peer.intervals.get(mid, 0.0) > 0.0:
+                        peer.next[mid] = now
         due: dict[int, list] = {}
         for peer in self.peers.values():
             for mid, period in peer.intervals.items():

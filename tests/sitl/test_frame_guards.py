@@ -123,9 +123,10 @@ def test_a_frame_stamped_1000_s_ahead_is_rejected_and_the_flight_goes_on():
 
 
 def test_a_paused_simulator_is_reported_at_once_and_its_return_too():
-    """A silent simulator used to give 10 s of frozen "active" telemetry. Now, 1 s after the
-    last frame: STATUSTEXT "not controlling", HEARTBEAT MAV_STATE_CRITICAL, no sensor healthy in
-    SYS_STATUS; and when frames come back, a STATUSTEXT and the heartbeat state as before."""
+    """A silent simulator used to give 10 s of frozen "active" telemetry. Now, 0.5 s after the
+    last frame: STATUSTEXT "not controlling", HEARTBEAT MAV_STATE_CRITICAL and no sensor healthy
+    in SYS_STATUS, sent at once (not at the next 1 Hz heartbeat); and when frames come back, a
+    STATUSTEXT and the heartbeat state as before."""
     sim, sim_port = start_sim("--scenario", "hover", "--duration-s", "0")
     relay = Relay(sim_port)
     relay.start()
@@ -167,9 +168,11 @@ def test_a_paused_simulator_is_reported_at_once_and_its_return_too():
         gcs.close()
     texts = [(t, m.text) for t, m in during if m.get_type() == "STATUSTEXT"]
     said = [t for t, text in texts if "not controlling" in text]
-    assert said and said[0] - t_hold < 1.5, texts
-    hb = [m for _, m in during if m.get_type() == "HEARTBEAT"]
-    assert hb and hb[-1].system_status == mavlink.MAV_STATE_CRITICAL
+    assert said and said[0] - t_hold < 0.9, texts
+    hb = [(t, m) for t, m in during if m.get_type() == "HEARTBEAT"]
+    assert hb and hb[-1][1].system_status == mavlink.MAV_STATE_CRITICAL
+    critical = [t for t, m in hb if m.system_status == mavlink.MAV_STATE_CRITICAL]
+    assert critical[0] - t_hold < 0.9, (critical[0] - t_hold, said[0] - t_hold)
     sys_status = [m for _, m in during if m.get_type() == "SYS_STATUS"]
     assert sys_status and not sys_status[-1].onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
     assert any("sensor frames back" in m.text for _, m in after if m.get_type() == "STATUSTEXT")
