@@ -4,6 +4,7 @@ and ``tandem analyze`` reports the simulated span the records cover (it said 0.0
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -73,3 +74,78 @@ def test_analyze_reports_the_simulated_span_of_a_killed_run(tmp_path):
     assert p.returncode == 0, p.stderr
     s = json.loads(p.stdout.strip().splitlines()[-1])
     assert s["sim_time_s"] == pytest.approx(span) and not s["logs_complete"]["simulator"]
+
+
+def _child(pid: int, module: str, wait_s: float = 60.0) -> int:
+    """The pid of ``pid``'s child running ``python -m module`` (waiting for it to start)."""
+    from pathlib import Path
+    end = time.monotonic() + wait_s
+    while time.monotonic() < end:
+        for d in Path("/proc").iterdir():
+            if not d.name.isdigit():
+                continue
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+                cmd = (d / "cmdline").read_bytes().split(b"\0")
+            except (OSError, IndexError, ValueError):
+                continue
+            if ppid == pid and module.encode() in cmd:
+                return int(d.name)
+        time.sleep(0.1)
+    raise AssertionError(f"no child {module} of {pid}")
+
+
+def _flown_log_bytes(path, t_s: float, wait_s: float = 60.0) -> None:
+    """Wait until ``path`` holds about ``t_s`` of records (a chunk a simulated second)."""
+    end = time.monotonic() + wait_s
+    while time.monotonic() < end:
+        try:
+            if os.path.getsize(path) > 20_000 * t_s:
+                return
+        except OSError:
+            pass
+        time.sleep(0.1)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="reads /proc (Linux)")
+def test_tandem_fly_recovers_the_log_of_a_child_killed_under_it(tmp_path):
+    """tandem fly sees the simulator killed (SIGKILL) mid-flight: it says so, and the log that
+    process left without an index is rewritten so that the stock mcap reader reads it."""
+    run = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fly", "hover", "--set", "scenario.duration_s=600",
+                          "--no-plots", "--json", "--out", str(run), "--param", "COM_LINK_TO=2"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        sim = _child(p.pid, "simulator.app")
+        _flown_log_bytes(run / "sim.mcap", 3.0)
+        os.kill(sim, signal.SIGKILL)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 1, out + err
+    summary = json.loads(out.strip().splitlines()[-1])
+    said = [s for s in summary["problems"] if "tandem-sim was killed (signal 9): its log recovered up to" in s]
+    assert said, summary["problems"]
+    assert _stock_read(run / "sim.mcap") > 100 and _stock_read(run / "autopilot.mcap") > 100
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="reads /proc (Linux)")
+def test_tandem_sitl_recovers_the_log_of_a_child_killed_under_it(tmp_path):
+    """tandem sitl sees the autopilot killed (SIGKILL): it stops, says the log was recovered,
+    and the stock mcap reader reads it."""
+    from conftest import free_udp_port
+    run = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "ground", "--lockstep-max",
+                          "--gcs", f"127.0.0.1:{free_udp_port()}", "--sim-port", "0", "--vehicle-port", "0",
+                          "--out", str(run)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ap = _child(p.pid, "autopilot.app")
+        _flown_log_bytes(run / "autopilot.mcap", 3.0)
+        os.kill(ap, signal.SIGKILL)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode != 0 and "autopilot.mcap recovered (the process was killed): up to t = " in err, out + err
+    assert _stock_read(run / "autopilot.mcap") > 100
