@@ -91,51 +91,51 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_WMAX_TH", 3.0, 0.0, 1000.0, "N m", "wind estimate: projection bound |w_hat_th| (before c_t)"),
     # -- the 'pid' baseline, a PX4-style cascade (control/pid.py): PX4's names where PX4 has the
     # gain; defaults are the ones pid.py documents (PX4's, or why not)
-    _P("MPC_XY_P", 0.95, 0.0, 20.0, "1/s", "pid: position P gain, x"),
+    _P("MPC_XY_P", 0.95, 0.0, 3.0, "1/s", "pid: position P gain, x"),
     _P("MPC_Z_P", 1.0, 0.0, 20.0, "1/s", "pid: position P gain, z"),
     _P("MPC_XY_VEL_MAX", 5.0, 0.1, 50.0, "m/s", "pid: largest velocity setpoint, x (PX4 12)"),
     _P("MPC_Z_VEL_MAX_UP", 5.0, 0.1, 50.0, "m/s", "pid: largest climb-rate setpoint (PX4 3)"),
     _P("MPC_Z_VEL_MAX_DN", 5.0, 0.1, 50.0, "m/s", "pid: largest descent-rate setpoint (PX4 1.5)"),
-    _P("MPC_XY_VEL_P_ACC", 3.0, 0.01, 50.0, "1/s", "pid: velocity P gain, x (PX4 1.8)"),
-    _P("MPC_XY_VEL_I_ACC", 1.0, 0.0, 50.0, "1/s^2", "pid: velocity I gain, x (PX4 0.4)"),
-    _P("MPC_XY_VEL_D_ACC", 0.2, 0.0, 10.0, "", "pid: velocity D gain, x (on the measured acceleration)"),
+    _P("MPC_XY_VEL_P_ACC", 3.0, 1.0, 10.0, "1/s", "pid: velocity P gain, x (PX4 1.8)"),
+    _P("MPC_XY_VEL_I_ACC", 1.0, 0.0, 8.0, "1/s^2", "pid: velocity I gain, x (PX4 0.4)"),
+    _P("MPC_XY_VEL_D_ACC", 0.2, 0.0, 1.5, "", "pid: velocity D gain, x (on the measured acceleration)"),
     _P("MPC_Z_VEL_P_ACC", 4.0, 0.0, 50.0, "1/s", "pid: velocity P gain, z"),
     _P("MPC_Z_VEL_I_ACC", 2.0, 0.0, 50.0, "1/s^2", "pid: velocity I gain, z"),
     _P("MPC_Z_VEL_D_ACC", 0.0, 0.0, 10.0, "", "pid: velocity D gain, z (on the measured acceleration)"),
     _P("PID_VINT_MAX_X", 9.81, 0.0, 100.0, "m/s^2", "pid: bound of the x velocity integrator (PX4: tracking anti-windup only)"),
     _P("PID_VINT_MAX_Z", 9.81, 0.0, 100.0, "m/s^2", "pid: bound of the z velocity integrator (PX4: g)"),
     _P("MPC_VELD_LP", 5.0, 0.1, 200.0, "Hz", "pid: cutoff of the low-pass on the differenced velocity"),
-    _P("MPC_TILTMAX_AIR", 45.0, 1.0, 89.0, "deg", "pid: largest tilt of the thrust vector"),
-    _P("MPC_THR_MIN", 0.12, 0.0, 1.0, "", "pid: least collective, fraction of 2 VEH_TMAX"),
-    _P("MPC_THR_MAX", 1.0, 0.01, 1.0, "", "pid: largest collective, fraction of 2 VEH_TMAX"),
+    _P("MPC_TILTMAX_AIR", 45.0, 10.0, 89.0, "deg", "pid: largest tilt of the thrust vector"),
+    _P("MPC_THR_MIN", 0.12, 0.0, 0.15, "", "pid: least collective, fraction of 2 VEH_TMAX"),
+    _P("MPC_THR_MAX", 1.0, 0.5, 1.0, "", "pid: largest collective, fraction of 2 VEH_TMAX"),
     _P("MPC_THR_XY_MARG", 0.3, 0.0, 1.0, "", "pid: collective kept for the horizontal thrust, fraction of the largest"),
     _P("PID_HTE_EN", 1, 0, 1, "", "pid: 1: estimate the hover thrust (PX4 mc_hover_thrust_estimator)", "bool"),
     _P("PID_HTE_TAU", 2.0, 0.01, 100.0, "s", "pid: hover-thrust estimator time constant"),
     _P("PID_HTE_RESID", 3.0, 0.0, 100.0, "m/s^2", "pid: hover-thrust estimator residual clip"),
-    _P("PID_HTE_MIN", 0.1, 0.0, 1.0, "", "pid: least hover thrust, fraction of 2 VEH_TMAX"),
-    _P("PID_HTE_MAX", 0.9, 0.0, 1.0, "", "pid: largest hover thrust, fraction of 2 VEH_TMAX"),
+    _P("PID_HTE_MIN", 0.1, 0.05, 1.0, "", "pid: least hover thrust, fraction of 2 VEH_TMAX"),
+    _P("PID_HTE_MAX", 0.9, 0.2, 1.0, "", "pid: largest hover thrust, fraction of 2 VEH_TMAX"),
     _P("PID_HTE_MIN_ALT", 0.3, 0.0, 100.0, "m", "pid: hover-thrust estimator runs above this height (PX4: its land detector)"),
-    _P("MC_PITCH_P", 3.0, 0.0, 50.0, "1/s", "pid: pitch P gain (PX4 6.5)"),
-    _P("MC_PITCHRATE_MAX", 220.0, 1.0, 2000.0, "deg/s", "pid: largest pitch-rate setpoint"),
-    _P("MC_PITCHRATE_P", 0.35, 0.0, 10.0, "", "pid: pitch-rate P gain, normalised torque per rad/s (PX4 0.15)"),
+    _P("MC_PITCH_P", 3.0, 1.0, 8.0, "1/s", "pid: pitch P gain (PX4 6.5)"),
+    _P("MC_PITCHRATE_MAX", 220.0, 10.0, 2000.0, "deg/s", "pid: largest pitch-rate setpoint"),
+    _P("MC_PITCHRATE_P", 0.35, 0.2, 3.0, "", "pid: pitch-rate P gain, normalised torque per rad/s (PX4 0.15)"),
     _P("MC_PITCHRATE_I", 1.0, 0.0, 50.0, "", "pid: pitch-rate I gain, normalised torque per rad (PX4 0.2)"),
-    _P("MC_PITCHRATE_D", 0.003, 0.0, 1.0, "", "pid: pitch-rate D gain, normalised torque per rad/s^2"),
-    _P("MC_PITCHRATE_FF", 0.0, 0.0, 10.0, "", "pid: pitch-rate feed-forward, normalised torque per rad/s"),
+    _P("MC_PITCHRATE_D", 0.003, 0.0, 0.03, "", "pid: pitch-rate D gain, normalised torque per rad/s^2"),
+    _P("MC_PITCHRATE_FF", 0.0, 0.0, 0.5, "", "pid: pitch-rate feed-forward, normalised torque per rad/s"),
     _P("MC_PR_INT_LIM", 0.3, 0.0, 10.0, "", "pid: bound of the pitch-rate integrator, normalised torque"),
     _P("IMU_DGYRO_CUTOFF", 30.0, 0.1, 1000.0, "Hz", "pid: cutoff of the low-pass on the differenced pitch rate"),
-    _P("PID_TORQUE_SCL", 0.0, 0.0, 1000.0, "N m", "pid: moment of normalised torque 1 (0: VEH_TMAX VEH_ARM_L/2)"),
+    _P("PID_TORQUE_SCL", 0.0, 0.0, 100.0, "N m", "pid: moment of normalised torque 1 (0: VEH_TMAX VEH_ARM_L/2; else at least 10)"),
     _P("MC_AIRMODE", 1, 0, 1, "", "pid: 1: the mixer keeps the moment and shifts the collective (PX4 airmode, PX4 default 0)", "bool"),
     # -- the 'lqr' baseline (control/lqr.py): Bryson's rule, Q_ii = 1/dev_i^2, R_jj = 1/dev_j^2
-    _P("LQR_DEV_X", 0.25, 1e-3, 100.0, "m", "lqr: allowed deviation of x"),
-    _P("LQR_DEV_Z", 0.25, 1e-3, 100.0, "m", "lqr: allowed deviation of z"),
-    _P("LQR_DEV_TH", 0.5, 1e-3, 10.0, "rad", "lqr: allowed deviation of the pitch"),
-    _P("LQR_DEV_XD", 1.0, 1e-3, 100.0, "m/s", "lqr: allowed deviation of xd"),
+    _P("LQR_DEV_X", 0.25, 0.05, 100.0, "m", "lqr: allowed deviation of x"),
+    _P("LQR_DEV_Z", 0.25, 0.01, 100.0, "m", "lqr: allowed deviation of z"),
+    _P("LQR_DEV_TH", 0.5, 0.05, 10.0, "rad", "lqr: allowed deviation of the pitch"),
+    _P("LQR_DEV_XD", 1.0, 0.1, 100.0, "m/s", "lqr: allowed deviation of xd"),
     _P("LQR_DEV_ZD", 1.0, 1e-3, 100.0, "m/s", "lqr: allowed deviation of zd"),
-    _P("LQR_DEV_THD", 2.0, 1e-3, 100.0, "rad/s", "lqr: allowed deviation of the pitch rate"),
-    _P("LQR_DEV_IX", 0.5, 1e-3, 100.0, "m s", "lqr: allowed deviation of the x integral"),
+    _P("LQR_DEV_THD", 2.0, 0.1, 100.0, "rad/s", "lqr: allowed deviation of the pitch rate"),
+    _P("LQR_DEV_IX", 0.5, 0.1, 100.0, "m s", "lqr: allowed deviation of the x integral"),
     _P("LQR_DEV_IZ", 0.5, 1e-3, 100.0, "m s", "lqr: allowed deviation of the z integral"),
     _P("LQR_DEV_F", 10.0, 1e-3, 1000.0, "N", "lqr: allowed deviation of the collective"),
-    _P("LQR_DEV_M", 2.0, 1e-3, 1000.0, "N m", "lqr: allowed deviation of the moment"),
+    _P("LQR_DEV_M", 2.0, 0.1, 20.0, "N m", "lqr: allowed deviation of the moment"),
     _P("LQR_POS_ERR_MAX", 1.0, 1e-3, 100.0, "m", "lqr: position error fed to the law clipped to this, per axis"),
     _P("LQR_INT_MAX", 2.0, 1e-3, 100.0, "m s", "lqr: bound of the integrators"),
     _P("LQR_INT_VBAND", 0.5, 0.0, 100.0, "m/s", "lqr: an axis integrates only while its velocity error is below this"),
@@ -207,6 +207,9 @@ PARAMS: tuple[Param, ...] = (
 )
 
 BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}
+# 0 means "derived from the vehicle"; any other value must be at least this (below it the loop
+# has too little authority: PID_TORQUE_SCL = 5 crashed a hover, tests/closed_loop/test_gain_ranges.py)
+NONZERO_LO: dict[str, float] = {"PID_TORQUE_SCL": 10.0}
 # read-only while armed: the controller's type and the vehicle's constants (the nominal model the
 # flying loop was built on; VEH_TMAX = 1000 in flight scaled every rotor command and crashed it)
 ARMED_READ_ONLY: tuple[str, ...] = ("CTL_TYPE",) + tuple(p.name for p in PARAMS if p.name.startswith("VEH_"))
@@ -233,7 +236,13 @@ def check(name: str, value) -> float:
         raise ParamError(f"unknown parameter {name!r}")
     if isinstance(value, bool):
         value = float(value)
-    return number(value, name, p.lo, p.hi, unit=p.unit, whole=p.kind != "float", error=ParamError)
+    v = number(value, name, p.lo, p.hi, unit=p.unit, whole=p.kind != "float", error=ParamError)
+    least = NONZERO_LO.get(name)
+    if least is not None and 0.0 < v < least:
+        e = ParamError(f"{name} = {value!r}: 0 (derived from the vehicle) or at least {least:g} {p.unit}")
+        e.why = f"0 (derived from the vehicle) or at least {least:g} {p.unit}"
+        raise e
+    return v
 
 
 class ParamStore:
