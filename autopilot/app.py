@@ -5,8 +5,10 @@
                      [--gcs HOST:PORT] [--gcs-bind HOST:PORT] [--signing-key FILE]
 
 It connects to the simulator (default ``127.0.0.1:4560``), opens the session with a
-``HEARTBEAT`` (repeated until the first frame arrives, for ``--wait-s``; the ground-station
-link is served meanwhile, so parameters and missions can be set before the clock starts), and
+``HEARTBEAT`` (signed with the HIL session key in ``TANDEM_HIL_KEY`` when there is one: the
+simulator then takes only its sender; repeated until the first frame arrives, for ``--wait-s``;
+the ground-station link is served meanwhile, so parameters and missions can be set before the
+clock starts), and
 runs one tick per ``HIL_SENSOR`` on the simulator's clock. A frame the simulator sends again (same ``time_usec``) is answered with
 the same reply, not run twice; an older one is ignored (``stale_frames``), and one stamped more
 than ``MAX_FRAME_STEP_US`` (1 s) ahead of the last one is rejected (``jump_frames``, a ``fault``
