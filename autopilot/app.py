@@ -12,7 +12,9 @@ clock starts), and
 runs one tick per ``HIL_SENSOR`` on the simulator's clock. A frame the simulator sends again (same ``time_usec``) is answered with
 the same reply, not run twice; an older one is ignored (``stale_frames``), and one stamped more
 than ``MAX_FRAME_STEP_US`` (1 s) ahead of the last one is rejected (``jump_frames``, a ``fault``
-event), not adopted: adopting it made every later frame stale. Once the session has started,
+event), not adopted: adopting it made every later frame stale; five such frames in a row, each
+the next of the one before, are the simulator's time that moved on while the autopilot was not
+reading, and it follows them (``resync_frames``, a ``fault`` event; ``link/frameclock.py``). Once the session has started,
 ``SIM_QUIET_S`` (0.5 s) of wall time without a frame to run is reported at once (``SensorWatch``):
 a ``failsafe`` event "sensor fault: no frame for 0.5 s: not controlling" (``STATUSTEXT``), and
 the status says so (``HEARTBEAT`` ``MAV_STATE_CRITICAL``, no sensor healthy in ``SYS_STATUS``,
@@ -43,7 +45,8 @@ from .core import Autopilot, VehicleHandle
 from tandem_common import sections
 from tandem_common.validate import SYSTEM_ID, OneLineParser, arg_number
 from tandem_common.geo import PlaneFrame
-from .link.hil import MAX_FRAME_STEP_US, HilClient
+from .link.frameclock import JUMP, RESENT, RESYNC, STALE, FrameClock
+from .link.hil import HilClient
 from .messages import Event, EventKind
 
 EXIT_OK, EXIT_USAGE, EXIT_SILENT = 0, 2, 3
@@ -300,6 +303,7 @@ def _run(args) -> int:
     held_s = 0.0
     was_armed = False
     jumped = False
+    clock = FrameClock()
     try:
         link.hello()
         started = False
@@ -325,14 +329,15 @@ def _run(args) -> int:
             if frame is None:
                 continue
             started = True
-            if frame.t_us == last_t:            # a resent frame: same answer (its GPS fix not taken twice)
+            kind = clock.classify(frame.t_us)
+            if kind == RESENT:                  # a resent frame: same answer (its GPS fix not taken twice)
                 link.stats.duplicate_frames += 1
                 link.send(reply)
                 continue
-            if frame.t_us < last_t:
+            if kind == STALE:
                 link.stats.stale_frames += 1
                 continue
-            if last_t >= 0 and frame.t_us - last_t > MAX_FRAME_STEP_US:
+            if kind == JUMP:
                 link.stats.jump_frames += 1
                 if not jumped:               # one report per run of such frames
                     post(Event(last_t / 1e6, EventKind.FAULT,
@@ -341,6 +346,12 @@ def _run(args) -> int:
                                {"source": "simulator", "t_frame_s": frame.t_us / 1e6}))
                 jumped = True
                 continue
+            if kind == RESYNC:
+                link.stats.resync_frames += 1
+                post(Event(frame.t_us / 1e6, EventKind.FAULT,
+                           f"simulator time moved on {clock.gap_us / 1e6:.3f} s past the last frame run "
+                           f"({clock.resync_frames} frames in a row): following it",
+                           {"source": "simulator", "gap_s": clock.gap_us / 1e6}))
             jumped = False
             if pending_gps:                     # fixes since the last frame (normally one)
                 frame = replace(frame, gps=tuple(pending_gps))

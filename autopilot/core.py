@@ -76,6 +76,9 @@ def controller_params(name: str, ctl, store: P.ParamStore):
     return registry.controller_params(name, ctl, store)
 
 
+MAX_CONTROL_DT_S = 0.05   # the control laws' longest step (the EKF clamps its IMU step the same)
+
+
 @dataclass
 class Autopilot:
     store: P.ParamStore
@@ -183,6 +186,7 @@ class Autopilot:
         if self.store.version != self._params_version:    # a parameter was set: gains take effect now
             self._configure_controller()
         dt = 0.004 if self._t_prev_us is None else (f.t_us - self._t_prev_us) / 1e6
+        dt = min(dt, MAX_CONTROL_DT_S)       # after a gap in the frames the laws integrate one bounded step
         self._t_prev_us = f.t_us
         if f.gps:
             self._gps = f.gps[-1]

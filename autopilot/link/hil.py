@@ -37,7 +37,6 @@ class HilInput:
 
 
 NOTHING = HilInput(None)
-MAX_FRAME_STEP_US = 1_000_000   # a frame further ahead of the last one than this is not the simulator's next
 
 
 def decode(msgs: list, home: PlaneFrame) -> HilInput:
@@ -76,7 +75,8 @@ class HilStats:
     frames: int = 0
     duplicate_frames: int = 0     # a frame resent by the simulator: answered again, not re-run
     stale_frames: int = 0         # older than the last one handled: ignored
-    jump_frames: int = 0          # more than MAX_FRAME_STEP_US ahead of the last one handled: rejected
+    jump_frames: int = 0          # more than frameclock.MAX_FRAME_STEP_US ahead of the last one run: rejected
+    resync_frames: int = 0        # the clock followed a run of frames past such a gap (frameclock.py)
     bad_packets: int = 0
     datagrams_in: int = 0
 
