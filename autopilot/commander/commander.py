@@ -99,7 +99,6 @@ def parse_reference(d: dict):
 
 
 LAND_FLOOR_M = -0.3      # the landing reference's floor: a little under the ground (z = 0)
-LAND_UNDER_M = 0.1     # an estimate this far under the ground while commanded onto it: on the ground
 LAND_DETECT_S = 1.0      # ground contact held this long: landed
 LAND_RESET_S = 0.2       # ... and a break in it shorter than this does not restart the count
 
@@ -258,11 +257,7 @@ class Commander(MissionExecutor):
             # ground contact (PX4 hit_ground): commanded onto the ground, low and not moving; without a
             # floor (a landing begun below it) the reference must be under the vehicle, as before
             down = src.at_floor(t_s) if src.floor_m is not None else src.sample(t_s).z_d_m < z - 0.3
-            # still: slower than 0.3 m/s, or an estimate under the ground (a vehicle cannot descend
-            # there: dead-reckoning without GPS can keep the touch-down's descent rate for seconds
-            # after the skids stopped it, and the count must not wait for it)
-            still = abs(zd) < 0.3 or z < -LAND_UNDER_M
-            if z < 0.5 and still and down:
+            if z < 0.5 and abs(zd) < 0.3 and down:
                 self._contact_lost_at = None
                 if self._landed_since is None:
                     self._landed_since = t_s

@@ -27,7 +27,9 @@ position, pitch, velocity, gyro bias and accelerometer biases on body x and z.  
   ``ExtendedKalmanFilter.update`` (Joseph form), after a chi-square gate on the normalised
   innovation squared (NIS).  Rejected samples are counted per sensor; after a long streak of
   rejections the measured components are reset to the measurement (so a filter that lost
-  track cannot lock itself out).
+  track cannot lock itself out).  A baro reset while no GPS is fused also resets the vertical
+  velocity (nothing else observes it then): height and velocity from a line fitted through the
+  run's rejected innovations (``_reset_height_and_velocity``; ``counters.baro_vel_resets``).
 
 Delayed GPS ("innovation at the sample time, correction at the current time")
     Each IMU step pushes ``(t, x)`` into a short ring buffer (``history_length_s``).  A
@@ -134,6 +136,9 @@ class EkfParams:
     # long while it believes it is still descending through the ground.
     gps_max_consecutive_rejects: int = 5
     baro_max_consecutive_rejects: int = 25
+    # Without GPS the baro reset also resets the vertical velocity, from the rejected samples
+    # (``PlanarEkf._reset_height_and_velocity``); its 1-sigma after the reset is at least this.
+    baro_reset_vel_sigma_mps: float = 0.5
     # Delayed measurements: compare with the buffered state at the sample time.
     delay_compensation: bool = True
     history_length_s: float = 0.5
@@ -172,6 +177,7 @@ class EkfParams:
             "gps_pos_sigma_m",
             "gps_vel_sigma_mps",
             "baro_sigma_m",
+            "baro_reset_vel_sigma_mps",
             "history_length_s",
             "nominal_imu_dt_s",
             "max_imu_dt_s",
@@ -220,6 +226,7 @@ class EkfCounters:
     baro_out_of_range: int = 0
     baro_too_old: int = 0
     baro_resets: int = 0
+    baro_vel_resets: int = 0  # baro resets without GPS: the vertical velocity reset too
     nonfinite_resets: int = 0
     envelope_resets: int = 0  # the state left its envelope: reset
 
@@ -363,6 +370,34 @@ def level_pitch_from_accel(accel_x_mps2: float, accel_z_mps2: float) -> float:
     return math.atan2(accel_x_mps2, -accel_z_mps2)
 
 
+def innovation_line_fit(t_s: Sequence[float], y: Sequence[float], sigma: float,
+                        t_end_s: float) -> Optional[Tuple[float, float, np.ndarray]]:
+    """Least-squares line ``y(t) = a + b (t - t_end_s)`` through innovations of known 1-sigma.
+
+    Returns ``(a, b, C)``: the line's value at ``t_end_s``, its slope and their 2x2 covariance
+    ``sigma^2 (A'A)^-1``; None for fewer than two samples or no spread in time.  Innovations
+    taken while no measurement corrected the state (IMU dead-reckoning only) grow as
+    ``y(t) = e_z + e_v (t - t_end)``: the fit is the height error ``e_z`` and the vertical
+    velocity error ``e_v`` of the estimate.
+    """
+    n = len(t_s)
+    if n < 2:
+        return None
+    t = np.asarray(t_s, dtype=float) - t_end_s
+    yy = np.asarray(y, dtype=float)
+    tm = float(t.mean())
+    d = t - tm
+    sxx = float(d @ d)
+    if not sxx > 0.0:
+        return None
+    b = float(d @ (yy - yy.mean())) / sxx
+    a = float(yy.mean()) - b * tm
+    s2 = sigma * sigma
+    C = np.array([[s2 * (1.0 / n + tm * tm / sxx), -s2 * tm / sxx],
+                  [-s2 * tm / sxx, s2 / sxx]])
+    return a, b, C
+
+
 def _chi2_ppf(p: float, dof: int) -> float:
     # Only at construction (scipy is kept out of the hot path).
     from scipy.stats import chi2
@@ -430,6 +465,8 @@ class PlanarEkf:
         self._H_baro = eye[[IZ]].copy()
         self._R_baro = np.array([[p.baro_sigma_m ** 2]])
         self._reject_streak = {"gps": 0, "baro": 0}
+        # Rejected baro innovations (t, y) since the state was last corrected (for the velocity reset).
+        self._baro_run: list[Tuple[float, float]] = []
         self._envelope = np.array(p.envelope, dtype=float)
         self._last_meas_t = {"gps": -math.inf, "baro": -math.inf}
         # Process noise cache (Q depends only on dt).
@@ -543,6 +580,7 @@ class PlanarEkf:
 
     # ---------------------------------------------------------------- history buffer
     def _hist_reset(self) -> None:
+        self._baro_run.clear()
         self._hist_t.fill(np.nan)
         self._hist_i = 0
         self._hist_push()
@@ -691,6 +729,8 @@ class PlanarEkf:
         if not accepted:
             setattr(c, sensor + "_rejected", getattr(c, sensor + "_rejected") + 1)
             self._reject_streak[sensor] += 1
+            if sensor == "baro":
+                self._baro_run.append((t_s, float(y[0])))
             limit = (self.params.gps_max_consecutive_rejects if sensor == "gps"
                      else self.params.baro_max_consecutive_rejects)
             if self._reject_streak[sensor] >= limit:
@@ -710,6 +750,7 @@ class PlanarEkf:
             return False
         # Shift the buffered trajectory by the same correction.
         self._hist_x += kf.x - x_before
+        self._baro_run.clear()   # the state was corrected: earlier innovations no longer apply
         self._last_meas_t[sensor] = t_s
         setattr(c, sensor + "_accepted", getattr(c, sensor + "_accepted") + 1)
         return True
@@ -717,6 +758,10 @@ class PlanarEkf:
     def _reset_to_measurement(self, sensor: str, H: np.ndarray, R: np.ndarray, y: np.ndarray) -> None:
         # Too many rejections in a row: adopt the measured components (shifted to now by the
         # filter's motion since the sample time) and decorrelate them.
+        run, self._baro_run = self._baro_run, []
+        if sensor == "baro" and self._t - self._last_meas_t["gps"] > self.params.sensor_timeout_s:
+            if self._reset_height_and_velocity(run):
+                return
         kf = self._kf
         dx = H.T @ y
         x = kf.x + dx
@@ -729,6 +774,56 @@ class PlanarEkf:
         self._hist_x += dx
         self._reject_streak[sensor] = 0
         setattr(self.counters, sensor + "_resets", getattr(self.counters, sensor + "_resets") + 1)
+
+    def _reset_height_and_velocity(self, run: Sequence[Tuple[float, float]]) -> bool:
+        """Baro reset with no GPS fused for ``sensor_timeout_s``: height AND vertical velocity.
+
+        Without GPS nothing but the baro observes the vertical velocity, and the velocity that
+        drove the height away from the baro is as wrong as the height. A height-only reset keeps
+        it: the height runs away again and the gate locks the baro out once more (a touch-down
+        with GPS lost kept the 0.7 m/s descent in the estimate for good, a reset every 0.5 s,
+        and the vehicle climbed away). The rejected samples of the run were taken on
+        dead-reckoning alone, so their innovations lie on a line whose value now is the height
+        error and whose slope is the vertical velocity error (:func:`innovation_line_fit`);
+        both states are reset by it, decorrelated from the rest, with the fit's covariance and
+        a velocity 1-sigma of at least ``baro_reset_vel_sigma_mps``: the fit assumes the error
+        was constant over the run, and what caused the run (an impact the IMU did not see) can
+        happen again at any sample (the bounce and second touch-down after it); with the fit's
+        own 0.14 m/s a second touch-down went unseen for over a second (one landing in six
+        tipped over). (PX4's EKF2 resets the vertical
+        velocity to 0 with a variance of 10 m^2/s^2 in this case; the fit keeps a descent's or
+        climb's velocity through a baro glitch.) Returns False (the caller resets the height
+        only) if the run cannot be fitted (fewer than two samples).
+        """
+        if not run:
+            return False
+        fit = innovation_line_fit([t for t, _ in run], [y for _, y in run], self.params.baro_sigma_m, self._t)
+        if fit is None:
+            return False
+        a, b, C = fit
+        floor = self.params.baro_reset_vel_sigma_mps ** 2
+        if C[1, 1] < floor:
+            C = C.copy()
+            C[1, 1] = floor
+        kf = self._kf
+        x = kf.x.copy()
+        x[IZ] += a
+        x[IZD] += b
+        idx = [IZ, IZD]
+        P = kf.P.copy()
+        P[idx, :] = 0.0
+        P[:, idx] = 0.0
+        P[np.ix_(idx, idx)] = C
+        kf.x, kf.P = x, P
+        # The buffered trajectory by the same line (its heights at their own times).
+        ht = self._hist_t
+        dt = np.where(np.isfinite(ht), ht - self._t, 0.0)
+        self._hist_x[:, IZ] += a + b * dt
+        self._hist_x[:, IZD] += b
+        self._reject_streak["baro"] = 0
+        self.counters.baro_resets += 1
+        self.counters.baro_vel_resets += 1
+        return True
 
     def _inside(self, x: np.ndarray) -> bool:
         """The state is finite and inside its envelope."""

@@ -3,6 +3,7 @@ sends values no real sensor can measure is rejected and counted, and the hover h
 import math
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from tandem_common.events import EventKind
@@ -79,11 +80,32 @@ def test_gps_lost_for_a_while_holds_on_the_imu_and_comes_back_without_a_jump():
 
 
 def test_gps_lost_for_good_lands_after_com_gpsl_land_t():
-    f = harness.fly("hover", 0, 40.0, tamper=_no_gps(12.0, 1e9), params=("COM_GPSL_LAND_T=3",), record_every=5)
+    """GPS lost for good in the 5 m hover: hold, then land on the IMU and the barometer, detect
+    the landing and disarm. The touch-down stops the vehicle within one IMU sample, which only
+    the baro shows: the estimator's baro reset (after the gate rejected it) takes the vertical
+    velocity from the rejected samples too, so the estimate comes to rest on the ground and the
+    land detector (slower than 0.3 m/s for 1 s) fires. With a height-only reset the estimate kept
+    the descent and the controller flew the vehicle away; the land detector's old special case
+    (an estimate under the ground counted as still) hid that, and left the estimate 0.3 m and
+    0.4 m/s off on the ground."""
+    late = []
+
+    def script(t_s, vehicle):
+        if t_s >= 30.0:
+            late.append(vehicle._ap.ekf.x[[1, 4]])
+
+    f = harness.fly("hover", 0, 40.0, tamper=_no_gps(12.0, 1e9), params=("COM_GPSL_LAND_T=3",), record_every=5,
+                    script=script)
     fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
     assert [(e.fields["trigger"], e.fields["action"]) for e in fs] == [("gps_lost", "hold"), ("gps_lost", "land")]
     assert fs[1].t_s - fs[0].t_s == pytest.approx(3.0, abs=0.01) and fs[1].text == "GPS lost for 3 s: land"
     assert not f.sim.crashed and f.records[-1]["truth"][1] < 0.05 and not f.records[-1]["armed"]
+    touchdown = next(r["t_s"] for r in f.records if r["t_s"] > fs[1].t_s and r["truth"][1] <= 0.0)
+    landed = [e.t_s for e in f.events if e.kind == EventKind.LANDED]
+    assert len(landed) == 1 and touchdown < landed[0] < touchdown + 4.0, (touchdown, landed)
+    assert f.autopilot.ekf.counters.baro_vel_resets >= 1
+    est = np.array(late)                        # on the ground, disarmed: the estimate at rest there
+    assert np.abs(est[:, 0]).max() < 0.15 and np.abs(est[:, 1]).max() < 0.15, np.abs(est).max(axis=0)
 
 
 def _fence(command, x_m, z_m, r_m):

@@ -500,3 +500,85 @@ def test_given_initial_state_takes_time_base_from_first_sample():
     assert ekf.counters.imu_bad_dt == 1 and ekf.counters.imu_steps == 1
     h = ekf.health()
     assert h.initialised and h.baro_fresh and not h.gps_fresh
+
+
+# ------------------------------------------------------------------------------------------
+# GPS lost: a touch-down the IMU cannot see (the baro reset of height and vertical velocity)
+# ------------------------------------------------------------------------------------------
+
+def test_innovation_line_fit_recovers_a_line_and_its_covariance():
+    from autopilot.estimation.ekf import innovation_line_fit
+    t = 10.0 + 0.02 * np.arange(25)
+    a, b, C = innovation_line_fit(t, 0.4 - 0.7 * (t - t[-1]), 0.1, t[-1])
+    assert a == pytest.approx(0.4, abs=1e-12) and b == pytest.approx(-0.7, abs=1e-12)
+    # The covariance is sigma^2 (A'A)^-1 of the design [1, t - t_end].
+    A = np.stack([np.ones_like(t), t - t[-1]], axis=1)
+    np.testing.assert_allclose(C, 0.01 * np.linalg.inv(A.T @ A), rtol=1e-9)
+    assert math.sqrt(C[1, 1]) == pytest.approx(0.139, abs=1e-3)   # 25 samples at 50 Hz, 0.1 m
+    assert innovation_line_fit([1.0], [0.3], 0.1, 1.0) is None
+    assert innovation_line_fit([1.0, 1.0], [0.3, 0.2], 0.1, 1.0) is None
+
+
+def _descent_to_touchdown(gps_until_s: float, seed: int = 3, duration_s: float = 16.0,
+                          baro_glitch: Optional[tuple] = None):
+    """A converged filter in a 0.7 m/s descent from 5 m onto the ground (z = 0), GPS until
+    ``gps_until_s``. The touch-down stops the vehicle within one IMU sample: the IMU reads the
+    same specific force (-g, level) in the steady descent and at rest on the skids, so only the
+    baro shows it. ``baro_glitch``: (t0, t1, offset_m) added to the baro. Returns the filter and
+    the (t, z, zd, z_true) rows after each IMU sample."""
+    rng = np.random.default_rng(seed)
+    v0 = -0.7
+    t_td = 5.0 / -v0
+    ekf = PlanarEkf(EkfParams(), x0=[0.0, 5.0, 0.0, 0.0, v0, 0.0, 0.0, 0.0], t0_s=0.0)
+    rows = []
+    for k in range(1, int(duration_s * IMU_HZ) + 1):
+        t = k * DT
+        z, zd = (5.0 + v0 * t, v0) if t < t_td else (0.0, 0.0)
+        ekf.predict_imu(t, rng.normal(0, GYR_ND * math.sqrt(IMU_HZ)),
+                        rng.normal(0, ACC_ND * math.sqrt(IMU_HZ)), -G + rng.normal(0, ACC_ND * math.sqrt(IMU_HZ)))
+        if k % BARO_EVERY == 0:
+            alt = z + rng.normal(0, BARO_STD)
+            if baro_glitch and baro_glitch[0] <= t < baro_glitch[1]:
+                alt += baro_glitch[2]
+            ekf.update_baro(t, alt)
+        if k % GPS_EVERY == 0 and t < gps_until_s:
+            ekf.update_gps(t, rng.normal(0, GPS_POS_STD), z + rng.normal(0, GPS_POS_STD),
+                           rng.normal(0, GPS_VEL_STD), zd + rng.normal(0, GPS_VEL_STD))
+        rows.append((t, float(ekf.x[IZ]), float(ekf.x[IZD]), z))
+    return ekf, np.array(rows), t_td
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_gps_lost_touchdown_the_estimate_comes_to_rest_on_the_ground(seed):
+    """GPS lost 4 s before the touch-down: without GPS only the baro sees that the vehicle
+    stopped. The gate rejects the baro while the estimate keeps the descent; the height-only
+    reset kept the velocity error (still 0.16-0.29 m/s 3 s after the touch-down on these seeds,
+    and in closed loop the controller then flew the vehicle away). Now the reset takes the
+    vertical velocity from the rejected samples too: from 3 s after the touch-down on, the
+    estimate is at rest (under 0.15 m/s, 0.06-0.12 here) on the ground, after one reset."""
+    ekf, rows, t_td = _descent_to_touchdown(gps_until_s=3.0, seed=seed)
+    c = ekf.counters
+    assert c.baro_resets == 1 and c.baro_vel_resets == 1
+    after = rows[rows[:, 0] >= t_td + 3.0]
+    assert np.abs(after[:, 2]).max() < 0.15, "vertical velocity estimate does not come to rest"
+    assert np.abs(after[:, 1]).max() < 0.15, "height estimate is not on the ground"
+
+
+def test_gps_present_the_baro_reset_is_height_only():
+    """With GPS fused the GPS velocity holds the vertical velocity: a baro reset (a 2 m baro step
+    for 1 s in the descent) resets the height only, as before."""
+    ekf, rows, _ = _descent_to_touchdown(gps_until_s=1e9, duration_s=5.0, baro_glitch=(2.0, 3.0, 2.0))
+    assert ekf.counters.baro_resets >= 1 and ekf.counters.baro_vel_resets == 0
+
+
+def test_gps_lost_a_baro_glitch_in_a_descent_keeps_the_descent_rate():
+    """GPS lost, a 2 m baro step for 1 s in the 0.7 m/s descent: the reset follows the baro's
+    height (nothing tells a glitch from the truth without GPS) but keeps the descent rate the
+    IMU integrated (the innovations' slope is 0), unlike a reset of the velocity to 0."""
+    ekf, rows, _ = _descent_to_touchdown(gps_until_s=1.0, duration_s=5.0, baro_glitch=(2.0, 3.0, 2.0))
+    assert ekf.counters.baro_vel_resets == 2                   # onto the glitch and off it
+    after = rows[rows[:, 0] >= 2.0]
+    assert np.abs(after[after[:, 0] < 3.0][:, 2] + 0.7).max() < 0.3   # a reset to 0 is 0.7 off
+    # off the glitch the run straddles the step (not a line): a smaller error, soon gone
+    assert np.abs(after[:, 2] + 0.7).max() < 0.5
+    assert np.abs(after[after[:, 0] >= 4.0][:, 2] + 0.7).max() < 0.15
