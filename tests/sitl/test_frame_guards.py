@@ -178,3 +178,42 @@ def test_a_paused_simulator_is_reported_at_once_and_its_return_too():
     assert any("sensor frames back" in m.text for _, m in after if m.get_type() == "STATUSTEXT")
     hb = [m for _, m in after if m.get_type() == "HEARTBEAT"]      # (the flight may have landed meanwhile)
     assert hb and hb[-1].system_status in (mavlink.MAV_STATE_STANDBY, mavlink.MAV_STATE_ACTIVE)
+
+
+def test_frames_that_come_back_after_a_real_gap_are_followed_not_rejected_for_ever():
+    """A real-time simulator goes on while the autopilot gets none of its frames (here the relay
+    drops them for 1.5 s; a starved autopilot's socket buffer does the same). The frames that come
+    back are 1.5 s ahead of the last one run: the first few are rejected as a jump, then the
+    autopilot follows the simulator's clock and controls again (it used to reject every later
+    frame for ever). The gap is on the ground, before the hover's take-off: in the air 1.5 s
+    without control tumbles the vehicle whatever the autopilot does next (measured: 5 rad of pitch
+    in 1 s with the last command held). That it then takes off and hovers is the proof that it
+    controls again."""
+    sim, sim_port = start_sim("--scenario", "hover", "--duration-s", "16", "--realtime", "--speed", "2")
+    relay = Relay(sim_port)
+    relay.start()
+    gcs = _gcs_socket()
+    ap = _autopilot(relay.port, gcs.getsockname()[1])
+    try:
+        end = time.monotonic() + 60
+        while relay.k < 100 and time.monotonic() < end:     # 0.4 s simulated, on the ground
+            time.sleep(0.005)
+        relay.hold.set()
+        time.sleep(0.75)                      # 1.5 s simulated of frames dropped
+        relay.hold.clear()
+        summary, err = _summary(ap)
+        sim_out, _ = sim.communicate(timeout=60)
+    finally:
+        relay.stop.set()
+        for p in (ap, sim):
+            if p.poll() is None:
+                p.kill()
+        gcs.close()
+    texts = [e["text"] for e in summary["events"]]
+    assert summary["resync_frames"] == 1, (summary, texts)
+    assert 1 <= summary["jump_frames"] <= 4, summary
+    assert any("time moved on" in t and "following it" in t for t in texts), texts
+    assert summary["outcome"] == "simulator ended the session" and summary["sim_time_s"] > 15.9, summary
+    assert summary["mode"] == "HOLD", texts                      # took off and holds
+    sim_summary = json.loads([l for l in sim_out.splitlines() if l.startswith("{")][-1])
+    assert not sim_summary["crashed"], sim_summary
