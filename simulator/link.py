@@ -14,7 +14,7 @@ import socket
 import time
 from dataclasses import dataclass
 
-from tandem_common.mavlink import mavlink, new_parser, pack, parse_datagram
+from tandem_common.mavlink import FastDecoder, Packer, mavlink, new_parser, pack, parse_datagram
 
 from .sensors import BaroSample, GpsFix, ImuSample
 
@@ -48,12 +48,13 @@ class HilCodec:
         self.mav = new_parser(SIM_SYSTEM_ID, SIM_COMPONENT_ID)
         self._yaw = math.radians(heading_deg)
         self._cog_cdeg = int(round((heading_deg % 360.0) * 100.0))
-        # messages reused frame after frame: pack() reads their fields
-        self._sensor = mavlink.MAVLink_hil_sensor_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                                                          0.0, 0.0, 0.0, 0.0, 0, 0)
-        self._truth = mavlink.MAVLink_hil_state_quaternion_message(0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-                                                                   0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
-        self._gps = mavlink.MAVLink_hil_gps_message(0, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 10, 0, 0)
+        # precompiled packing of the three frame messages (the bytes pymavlink's encoder gives), and
+        # the fast reading of the replies (pymavlink's parser for any datagram it cannot vouch for)
+        self._p_truth = Packer(mavlink.MAVLink_hil_state_quaternion_message)
+        self._p_gps = Packer(mavlink.MAVLink_hil_gps_message)
+        self._p_sensor = Packer(mavlink.MAVLink_hil_sensor_message)
+        self._baro = (0.0, 0.0, 0.0)   # HIL_SENSOR's baro fields keep the last reading between readings
+        self._fast = FastDecoder([mavlink.MAVLink_hil_actuator_controls_message, mavlink.MAVLink_heartbeat_message])
 
     def _parse(self, data: bytes) -> list:
         msgs, bad = parse_datagram(self.mav, data)   # each datagram stands alone
@@ -64,7 +65,8 @@ class HilCodec:
         """One datagram's actuator replies as (time_usec, controls, mode); a HEARTBEAT in
         MAV_STATE_POWEROFF sets ``peer_ended``; any other message is counted."""
         out = []
-        for msg in self._parse(data):
+        msgs = self._fast.decode(data)
+        for msg in self._parse(data) if msgs is None else msgs:
             mid = msg.get_msgId()
             if mid == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
                 out.append((msg.time_usec, msg.controls, msg.mode))
@@ -81,48 +83,31 @@ class HilCodec:
         mav = self.mav
         _, _, th, _, _, thd, _, _ = state
         # ground truth: attitude = yaw(heading) then pitch(th)
-        tr = self._truth
-        tr.time_usec = t_us
         cy, sy = math.cos(0.5 * self._yaw), math.sin(0.5 * self._yaw)
         cp, sp = math.cos(0.5 * th), math.sin(0.5 * th)
-        tr.attitude_quaternion = [cy * cp, -sy * sp, cy * sp, sy * cp]
-        tr.pitchspeed = thd
         lat, lon, alt = truth_global
-        tr.lat = int(round(lat * 1e7))
-        tr.lon = int(round(lon * 1e7))
-        tr.alt = int(round(alt * 1000.0))
         vn, ve, vd = truth_vel_ned
-        tr.vx = _i16(vn * 100.0)
-        tr.vy = _i16(ve * 100.0)
-        tr.vz = _i16(vd * 100.0)
-        speed = math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0
-        tr.true_airspeed = tr.ind_airspeed = min(int(speed), 65535)
-        tr.xacc = _i16(f_body[0] * GRAVITY_MG)
-        tr.zacc = _i16(f_body[1] * GRAVITY_MG)
-        parts = [pack(mav, tr)]
+        airspeed = min(int(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0), 65535)
+        parts = [self._p_truth.pack(mav, t_us, cy * cp, -sy * sp, cy * sp, sy * cp, 0.0, thd, 0.0,
+                                    int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+                                    _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), airspeed, airspeed,
+                                    _i16(f_body[0] * GRAVITY_MG), 0, _i16(f_body[1] * GRAVITY_MG))]
         if gps is not None:
-            g = self._gps
-            g.time_usec = gps.sample_time_us
-            g.lat = int(round(gps.lat_deg * 1e7))
-            g.lon = int(round(gps.lon_deg * 1e7))
-            g.alt = int(round(gps.alt_m * 1000.0))
-            g.eph = min(int(round(gps.eph_m * 100.0)), 65534)
-            g.epv = min(int(round(gps.epv_m * 100.0)), 65534)
             vn, ve, vd = gps.vel_ned_mps
-            g.vn, g.ve, g.vd = _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0)
             gs = math.hypot(vn, ve)
-            g.vel = min(int(round(gs * 100.0)), 65534)
-            g.cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0)) % 36000 if gs > 0.2 else self._cog_cdeg
-            parts.append(pack(mav, g))
-        s = self._sensor
-        s.time_usec = t_us
-        s.xacc, s.zacc, s.ygyro = imu.fx_mps2, imu.fz_mps2, imu.gyro_y_radps
+            cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0)) % 36000 if gs > 0.2 else self._cog_cdeg
+            parts.append(self._p_gps.pack(mav, gps.sample_time_us, int(round(gps.lat_deg * 1e7)),
+                                          int(round(gps.lon_deg * 1e7)), int(round(gps.alt_m * 1000.0)),
+                                          min(int(round(gps.eph_m * 100.0)), 65534),
+                                          min(int(round(gps.epv_m * 100.0)), 65534), min(int(round(gs * 100.0)), 65534),
+                                          _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), cog, 3, 10, 0, 0))
         fields = FIELDS_IMU
         if baro is not None:
-            s.abs_pressure, s.pressure_alt, s.temperature = baro.pressure_hpa, baro.alt_m, baro.temperature_degc
+            self._baro = (baro.pressure_hpa, baro.alt_m, baro.temperature_degc)
             fields |= FIELDS_BARO
-        s.fields_updated = fields
-        parts.append(pack(mav, s))
+        abs_pressure, pressure_alt, temperature = self._baro
+        parts.append(self._p_sensor.pack(mav, t_us, imu.fx_mps2, 0.0, imu.fz_mps2, 0.0, imu.gyro_y_radps, 0.0,
+                                         0.0, 0.0, 0.0, abs_pressure, 0.0, pressure_alt, temperature, fields, 0))
         return b"".join(parts)
 
 

@@ -43,3 +43,99 @@ def pack(mav, msg) -> bytes:
     data = msg.pack(mav)
     mav.seq = (mav.seq + 1) % 256
     return data
+
+
+if mavlink.mcrf4xx is not None:
+    _crc16 = mavlink.mcrf4xx                                 # (bytes, initial) -> CRC-16/MCRF4XX
+else:                                                        # pymavlink without fastcrc: its own CRC
+    def _crc16(buf: bytes, initial: int) -> int:
+        c = mavlink.x25crc()
+        c.crc = initial
+        c.accumulate(buf)
+        return c.crc
+
+
+class Packer:
+    """One message kind's MAVLink 2 bytes from its field values, precompiled: the dialect's own
+    struct layout and CRC extra, the header and the trailing-zero trimming of pymavlink's
+    ``MAVLink_message._pack``, so the bytes are pymavlink's (``msg.pack(mav)``) to the last byte
+    (tests/unit/test_hil_codec.py), in about a fifth of the time. ``pack(mav, *values)`` takes
+    the values in wire order (``ordered_fieldnames``, arrays spread out) and advances ``mav.seq``
+    as ``pack`` does. Unsigned links only (the HIL link): a signing parser is refused."""
+
+    __slots__ = ("cls", "_st", "_id", "_extra")
+
+    def __init__(self, cls):
+        self.cls = cls
+        self._st = cls.unpacker
+        self._id = bytes((cls.id & 0xFF, (cls.id >> 8) & 0xFF, cls.id >> 16))
+        self._extra = bytes((cls.crc_extra,))
+
+    def pack(self, mav, *values) -> bytes:
+        if mav.signing.sign_outgoing:
+            raise ValueError(f"{self.cls.msgname}: a signed link is packed by pymavlink, not by Packer")
+        payload = self._st.pack(*values).rstrip(b"\x00") or b"\x00"   # MAVLink 2 trims trailing zeros, keeps one byte
+        seq = mav.seq
+        body = bytes((len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent)) + self._id + payload
+        mav.seq = (seq + 1) % 256
+        c = _crc16(body + self._extra, 0xFFFF)
+        return b"\xfd" + body + bytes((c & 0xFF, c >> 8))
+
+
+class FastDecoder:
+    """A quick path for the few message kinds that arrive 250 times a simulated second.
+
+    pymavlink's generic parser costs about 15 us a message; this one reads MAVLink 2 packets of
+    the given kinds with the dialect's own struct layout and CRC extra (the CRC is checked with
+    pymavlink's CRC), in a few microseconds. A datagram holding anything else, or anything it
+    cannot vouch for (signed packets, MAVLink 1, a bad CRC), returns None so that the caller
+    falls back to pymavlink for the whole datagram. The messages are named tuples with the
+    dialect's field names (arrays as lists) and ``get_msgId()``.
+    """
+
+    def __init__(self, classes):
+        from collections import namedtuple
+        self._kinds = {}
+        for c in classes:
+            fields = c.ordered_fieldnames
+            lengths = tuple(c.array_lengths)
+            nt = namedtuple(c.__name__, fields)
+            kind = type(c.__name__ + "_fast", (nt,), {"__slots__": (), "_id": c.id,
+                                                     "get_msgId": lambda self: self._id})
+            self._kinds[c.id] = (bytes((c.crc_extra,)), c.unpacker, c.unpacker.size, kind,
+                                 lengths if any(lengths) else None)
+
+    def decode(self, data: bytes) -> list | None:
+        out = []
+        i, n = 0, len(data)
+        kinds = self._kinds
+        crc = _crc16
+        while i < n:
+            if data[i] != 0xFD or i + 12 > n or data[i + 2] != 0:    # MAVLink 2, no incompat flags (unsigned)
+                return None
+            plen = data[i + 1]
+            end = i + 12 + plen
+            spec = kinds.get(data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16))
+            if spec is None or end > n:
+                return None
+            extra, unpacker, size, kind, lengths = spec
+            body = data[i + 1:end - 2]
+            if crc(body + extra, 0xFFFF) != data[end - 2] | (data[end - 1] << 8):
+                return None
+            payload = body[9:]
+            if plen != size:
+                payload = payload + bytes(size - plen) if plen < size else payload[:size]
+            vals = unpacker.unpack(payload)
+            if lengths is not None:
+                grouped, k = [], 0
+                for L in lengths:
+                    if L:
+                        grouped.append(list(vals[k:k + L]))
+                        k += L
+                    else:
+                        grouped.append(vals[k])
+                        k += 1
+                vals = grouped
+            out.append(kind(*vals))
+            i = end
+        return out

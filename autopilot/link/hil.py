@@ -21,7 +21,7 @@ from tandem_common.geo import PlaneFrame, pitch_from_quaternion
 
 from ..control.interface import VehicleState
 from ..messages import GpsFix, SensorFrame
-from .mav import FastDecoder, mavlink, new_parser, pack, parse_datagram
+from .mav import FastDecoder, Packer, mavlink, new_parser, pack, parse_datagram
 
 _FIELDS_BARO_ALT = 0x800
 _ID_SENSOR, _ID_TRUTH = mavlink.MAVLINK_MSG_ID_HIL_SENSOR, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
@@ -36,6 +36,7 @@ class HilInput:
 
 
 NOTHING = HilInput(None)
+_NO_CONTROLS = (0.0,) * 14   # HIL_ACTUATOR_CONTROLS controls[2:16]
 MAX_FRAME_STEP_US = 1_000_000   # a frame further ahead of the last one than this is not the simulator's next
 
 
@@ -93,7 +94,7 @@ class HilCodec:
         self.stats = HilStats()
         self._fast = FastDecoder([mavlink.MAVLink_hil_state_quaternion_message, mavlink.MAVLink_hil_gps_message,
                                   mavlink.MAVLink_hil_sensor_message, mavlink.MAVLink_heartbeat_message])
-        self._act = mavlink.MAVLink_hil_actuator_controls_message(0, [0.0] * 16, 0, 0)
+        self._act = Packer(mavlink.MAVLink_hil_actuator_controls_message)   # pymavlink's bytes, precompiled
 
     def decode_datagram(self, data: bytes) -> HilInput:
         """One datagram from the simulator, decoded (the fast path for the three HIL messages)."""
@@ -105,11 +106,9 @@ class HilCodec:
         return decode(msgs, self.home)
 
     def actuators(self, time_usec: int, left: float, right: float, armed: bool) -> bytes:
-        a = self._act
-        a.time_usec = time_usec
-        a.controls = [left, right] + [0.0] * 14
-        a.mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
-        return pack(self.mav, a)
+        # wire order: time_usec, flags, controls[16], mode
+        return self._act.pack(self.mav, time_usec, 0, left, right, *_NO_CONTROLS,
+                              mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
 
 
 class HilClient(HilCodec):

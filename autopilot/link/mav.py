@@ -1,10 +1,10 @@
 """The autopilot's MAVLink: the dialect and datagram helpers of ``tandem_common.mavlink`` (the
-autopilot's one import of it), the messages pymavlink's common dialect lacks (``PROTOCOL_VERSION``,
-and the standard-modes ``AVAILABLE_MODES`` and ``CURRENT_MODE``), and a fast decoder for the HIL
-link's frequent messages."""
+autopilot's one import of it: its fast decoder and precompiled packer for the HIL link's frequent
+messages among them), and the messages pymavlink's common dialect lacks (``PROTOCOL_VERSION``,
+and the standard-modes ``AVAILABLE_MODES`` and ``CURRENT_MODE``)."""
 from __future__ import annotations
 
-from tandem_common.mavlink import mavlink, new_parser, pack, parse_datagram  # noqa: F401
+from tandem_common.mavlink import FastDecoder, Packer, mavlink, new_parser, pack, parse_datagram  # noqa: F401
 
 
 class MAVLink_protocol_version_message(mavlink.MAVLink_message):
@@ -131,66 +131,6 @@ for _cls in (MAVLink_available_modes_message, MAVLink_current_mode_message):
 MAVLINK_MSG_ID_AVAILABLE_MODES = MAVLink_available_modes_message.id
 MAVLINK_MSG_ID_CURRENT_MODE = MAVLink_current_mode_message.id
 MAV_MODE_PROPERTY_NOT_USER_SELECTABLE = 2     # MAV_MODE_PROPERTY (development dialect): not to be offered
-
-
-class FastDecoder:
-    """A quick path for the few message kinds that arrive 250 times a simulated second.
-
-    pymavlink's generic parser costs about 15 us a message; this one reads MAVLink 2 packets of
-    the given kinds with the dialect's own struct layout and CRC extra (the CRC is checked with
-    pymavlink's CRC), in a few microseconds. A datagram holding anything else, or anything it
-    cannot vouch for (signed packets, MAVLink 1, a bad CRC), returns None so that the caller
-    falls back to pymavlink for the whole datagram.
-    """
-
-    def __init__(self, classes):
-        from collections import namedtuple
-        self._kinds = {}
-        for c in classes:
-            fields = c.ordered_fieldnames
-            lengths = c.array_lengths
-            nt = namedtuple(c.__name__, fields)
-            kind = type(c.__name__ + "_fast", (nt,), {"__slots__": (), "_id": c.id,
-                                                     "get_msgId": lambda self: self._id})
-            self._kinds[c.id] = (c.crc_extra, c.unpacker, c.unpacker.size, kind,
-                                 any(lengths), tuple(lengths))
-
-    def decode(self, data: bytes) -> list | None:
-        out = []
-        i, n = 0, len(data)
-        kinds = self._kinds
-        crc = mavlink.x25crc
-        while i < n:
-            if data[i] != 0xFD or i + 12 > n:
-                return None
-            plen, incompat = data[i + 1], data[i + 2]
-            msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-            end = i + 10 + plen + 2
-            spec = kinds.get(msgid)
-            if spec is None or incompat != 0 or end > n:
-                return None
-            extra, unpacker, size, kind, has_arrays, lengths = spec
-            c = crc(data[i + 1:i + 10 + plen])
-            c.accumulate(bytes((extra,)))
-            if c.crc != (data[end - 2] | (data[end - 1] << 8)):
-                return None
-            payload = data[i + 10:i + 10 + plen]
-            if plen < size:
-                payload = payload + bytes(size - plen)
-            vals = unpacker.unpack(payload[:size])
-            if has_arrays:
-                grouped, k = [], 0
-                for L in lengths:
-                    if L:
-                        grouped.append(list(vals[k:k + L]))
-                        k += L
-                    else:
-                        grouped.append(vals[k])
-                        k += 1
-                vals = grouped
-            out.append(kind(*vals))
-            i = end
-        return out
 
 
 def _next_magic(data: bytes, start: int) -> int:

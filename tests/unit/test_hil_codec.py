@@ -1,0 +1,128 @@
+"""The HIL link's precompiled packing (``tandem_common.mavlink.Packer``) gives pymavlink's bytes,
+and the fast decoder reads the replies as pymavlink's parser does; both links' codecs use them."""
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from autopilot.link.hil import HilCodec as AutopilotCodec
+from simulator.link import HilCodec as SimCodec
+from simulator.link import _i16, FIELDS_BARO, FIELDS_IMU, GRAVITY_MG
+from simulator.sensors import BaroSample, GpsFix, ImuSample
+from tandem_common.geo import PlaneFrame
+from tandem_common.mavlink import FastDecoder, Packer, mavlink, new_parser, pack, parse_datagram
+
+
+def _reference_frame(mav, kept: dict, t_us, state, f_body, imu, baro, gps, truth_global, truth_vel_ned, yaw, cog_cdeg):
+    """The frame as the simulator encoded it before the packer: pymavlink messages reused frame
+    after frame (``kept``), packed by pymavlink's generic encoder."""
+    s = kept.setdefault("sensor", mavlink.MAVLink_hil_sensor_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                                                      0.0, 0.0, 0.0, 0.0, 0, 0))
+    tr = kept.setdefault("truth", mavlink.MAVLink_hil_state_quaternion_message(0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+                                                                                0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    g = kept.setdefault("gps", mavlink.MAVLink_hil_gps_message(0, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 10, 0, 0))
+    _, _, th, _, _, thd, _, _ = state
+    tr.time_usec = t_us
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    cp, sp = math.cos(0.5 * th), math.sin(0.5 * th)
+    tr.attitude_quaternion = [cy * cp, -sy * sp, cy * sp, sy * cp]
+    tr.pitchspeed = thd
+    lat, lon, alt = truth_global
+    tr.lat, tr.lon, tr.alt = int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0))
+    vn, ve, vd = truth_vel_ned
+    tr.vx, tr.vy, tr.vz = _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0)
+    tr.true_airspeed = tr.ind_airspeed = min(int(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0), 65535)
+    tr.xacc, tr.zacc = _i16(f_body[0] * GRAVITY_MG), _i16(f_body[1] * GRAVITY_MG)
+    parts = [pack(mav, tr)]
+    if gps is not None:
+        g.time_usec = gps.sample_time_us
+        g.lat, g.lon = int(round(gps.lat_deg * 1e7)), int(round(gps.lon_deg * 1e7))
+        g.alt = int(round(gps.alt_m * 1000.0))
+        g.eph, g.epv = min(int(round(gps.eph_m * 100.0)), 65534), min(int(round(gps.epv_m * 100.0)), 65534)
+        vn, ve, vd = gps.vel_ned_mps
+        g.vn, g.ve, g.vd = _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0)
+        gs = math.hypot(vn, ve)
+        g.vel = min(int(round(gs * 100.0)), 65534)
+        g.cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0)) % 36000 if gs > 0.2 else cog_cdeg
+        parts.append(pack(mav, g))
+    s.time_usec = t_us
+    s.xacc, s.zacc, s.ygyro = imu.fx_mps2, imu.fz_mps2, imu.gyro_y_radps
+    fields = FIELDS_IMU
+    if baro is not None:
+        s.abs_pressure, s.pressure_alt, s.temperature = baro.pressure_hpa, baro.alt_m, baro.temperature_degc
+        fields |= FIELDS_BARO
+    s.fields_updated = fields
+    parts.append(pack(mav, s))
+    return b"".join(parts)
+
+
+@pytest.mark.parametrize("heading_deg", [0.0, 37.5, 271.0])
+def test_the_simulators_frames_are_pymavlinks_bytes(heading_deg):
+    rng = random.Random(int(heading_deg))
+    codec = SimCodec(heading_deg)
+    ref_mav, kept = new_parser(codec.mav.srcSystem, codec.mav.srcComponent), {}
+    yaw, cog = math.radians(heading_deg), int(round((heading_deg % 360.0) * 100.0))
+    for k in range(600):                  # > 256 frames: the sequence number wraps
+        u = rng.uniform
+        big = 1e3 if k % 7 == 0 else 1.0  # now and then past the int16 fields' range (clamped)
+        state = (u(-50, 50), u(0, 30), u(-1, 1), u(-9, 9) * big, u(-9, 9) * big, u(-3, 3), 5.0, 5.0)
+        f_body = (u(-20, 20) * big, u(-30, 10) * big)
+        imu = ImuSample(u(-20, 20), u(-30, 10), u(-3, 3))
+        baro = BaroSample(u(900, 1100), u(-10, 600), u(-20, 40)) if k % 5 == 0 else None   # baro fields keep
+        gps = None                                                                        # the last reading
+        if k % 10 == 3:
+            slow = k % 20 == 3                                     # below 0.2 m/s: the heading's course
+            vel = (u(-0.1, 0.1), u(-0.1, 0.1), u(-1, 1)) if slow else (u(-15, 15), u(-15, 15), u(-3, 3))
+            gps = GpsFix(k * 4000 - 1000, 47.39 + u(-1e-3, 1e-3), 8.54 + u(-1e-3, 1e-3), u(400, 600), vel,
+                         u(0.3, 900.0), u(0.5, 900.0))
+        glob = (47.39 + u(-1e-3, 1e-3), 8.54 + u(-1e-3, 1e-3), u(400, 600))
+        ned = (u(-15, 15) * big, u(-15, 15), u(-5, 5))
+        got = codec.encode_frame(k * 4000, state, f_body, imu, baro, gps, glob, ned)
+        want = _reference_frame(ref_mav, kept, k * 4000, state, f_body, imu, baro, gps, glob, ned, yaw, cog)
+        assert got == want, k
+    assert codec.mav.seq == ref_mav.seq
+
+
+def test_the_autopilots_replies_are_pymavlinks_bytes_and_the_simulator_reads_them():
+    rng = random.Random(3)
+    codec = AutopilotCodec(PlaneFrame(47.39, 8.54, 488.0, 0.0), 7)
+    ref = new_parser(7, mavlink.MAV_COMP_ID_AUTOPILOT1)
+    sim = SimCodec()
+    for k in range(300):
+        left, right = (0.0, 0.0) if k % 11 == 0 else (rng.uniform(0, 1), rng.uniform(0, 1))
+        armed = k % 3 != 0
+        got = codec.actuators(k * 4000, left, right, armed)
+        want = pack(ref, mavlink.MAVLink_hil_actuator_controls_message(
+            k * 4000, [left, right] + [0.0] * 14, mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0, 0))
+        assert got == want, k
+        fast = sim.replies(got)
+        slow, bad = parse_datagram(new_parser(1, 1), got)
+        assert bad == 0 and fast == [(m.time_usec, m.controls, m.mode) for m in slow]
+    assert sim.stats.bad_packets == sim.stats.other_messages == 0
+
+
+def test_the_packer_trims_as_pymavlink_does_and_refuses_a_signing_link():
+    mav, ref = new_parser(1, 1), new_parser(1, 1)
+    p = Packer(mavlink.MAVLink_hil_sensor_message)
+    zeros = (0,) + (0.0,) * 13 + (0, 0)
+    assert p.pack(mav, *zeros) == pack(ref, mavlink.MAVLink_hil_sensor_message(*zeros))   # one payload byte kept
+    mav.signing.sign_outgoing = True
+    with pytest.raises(ValueError, match="HIL_SENSOR"):
+        p.pack(mav, *zeros)
+
+
+def test_the_simulators_replies_fall_back_to_pymavlink_for_what_the_fast_path_cannot_vouch_for():
+    ap = new_parser(1, mavlink.MAV_COMP_ID_AUTOPILOT1)
+    reply = pack(ap, mavlink.MAVLink_hil_actuator_controls_message(4000, [0.5, 0.25] + [0.0] * 14, 128, 0))
+    off = pack(ap, mavlink.MAVLink_heartbeat_message(2, 0, 0, 0, mavlink.MAV_STATE_POWEROFF, 3))
+    other = pack(ap, mavlink.MAVLink_statustext_message(6, b"hello", 0, 0))
+    sim = SimCodec()
+    assert sim.replies(reply + other) == [(4000, [0.5, 0.25] + [0.0] * 14, 128)] and sim.stats.other_messages == 1
+    broken = bytearray(reply)
+    broken[12] ^= 0x01
+    assert sim.replies(bytes(broken)) == [] and sim.stats.bad_packets == 1          # bad CRC: counted, not read
+    assert not sim.peer_ended and sim.replies(off) == [] and sim.peer_ended        # the fast path's heartbeat
+    d = FastDecoder([mavlink.MAVLink_hil_actuator_controls_message])
+    assert d.decode(reply[:-1]) is None and d.decode(b"\xfe" + reply[1:]) is None    # truncated, MAVLink 1
