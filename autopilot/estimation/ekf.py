@@ -69,6 +69,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
+from scipy.linalg import inv as _inv   # what filterpy's update inverts S with
 
 __all__ = [
     "NX",
@@ -388,6 +389,29 @@ class _ImuDrivenEKF(ExtendedKalmanFilter):
         w, fx, fz, dt = u
         propagate_inplace(self.x, self.F, w, fx, fz, dt, self.g_mps2)
 
+    def predict(self, u=0) -> None:
+        """filterpy's ``predict``, the same arithmetic, without its copies of the prior
+        (``x_prior``, ``P_prior``: nothing here reads them; a tick's allocations)."""
+        self.predict_x(u)
+        self.P = np.dot(self.F, self.P).dot(self.F.T) + self.Q
+
+    def update(self, z, HJacobian, Hx, R=None, args=(), hx_args=(), residual=np.subtract) -> None:
+        """filterpy's ``update`` (Joseph form), the same arithmetic in the same order, for the way
+        ``PlanarEkf._fuse`` calls it (an array ``z``, a matrix ``R``), without its deep copy of
+        ``z`` and its copies of the posterior (``x_post``, ``P_post``: nothing here reads them)."""
+        H = HJacobian(self.x, *args)
+        PHT = np.dot(self.P, H.T)
+        self.S = np.dot(H, PHT) + R
+        self.SI = _inv(self.S)
+        self.K = PHT.dot(self.SI)
+        hx = Hx(self.x, *hx_args)
+        self.y = residual(z, hx)
+        self.x = self.x + np.dot(self.K, self.y)
+        I_KH = self._I - np.dot(self.K, H)
+        self.P = np.dot(I_KH, self.P).dot(I_KH.T) + np.dot(self.K, R).dot(self.K.T)
+        self.z = z
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+
 
 _GPS_IDX = (IX, IZ, IXD, IZD)
 
@@ -431,6 +455,7 @@ class PlanarEkf:
         self._R_baro = np.array([[p.baro_sigma_m ** 2]])
         self._reject_streak = {"gps": 0, "baro": 0}
         self._envelope = np.array(p.envelope, dtype=float)
+        self._envelope_list = self._envelope.tolist()
         self._last_meas_t = {"gps": -math.inf, "baro": -math.inf}
         # Process noise cache (Q depends only on dt).
         self._q_dt = p.nominal_imu_dt_s
@@ -731,8 +756,12 @@ class PlanarEkf:
         setattr(self.counters, sensor + "_resets", getattr(self.counters, sensor + "_resets") + 1)
 
     def _inside(self, x: np.ndarray) -> bool:
-        """The state is finite and inside its envelope."""
-        return bool((np.abs(x) <= self._envelope).all())   # False for NaN
+        """The state is finite and inside its envelope (a loop over floats: a third of the numpy
+        expression's cost at this size, the same answer)."""
+        for v, e in zip(x.tolist(), self._envelope_list):
+            if not -e <= v <= e:           # False for NaN
+                return False
+        return True
 
     def _recover(self, reason: str, envelope: bool = False) -> None:
         # Reset to the newest buffered state inside the envelope (else level at rest at the origin).
