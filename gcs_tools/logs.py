@@ -7,13 +7,73 @@ valid, indexed MCAP (``tandem logs recover``), as the mcap CLI's ``recover`` doe
 """
 from __future__ import annotations
 
+import io as _io
 import json
 import struct
 from collections import defaultdict
 
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
+
+_MSG_HEAD = struct.Struct("<HIQQ")       # a message record: channel, sequence, log time, publish time
+_REC_HEAD = struct.Struct("<BQ")         # any record: opcode, length
+
+
+class _Msg(tuple):
+    """A message read out of a chunk: (channel_id, log_time, data), lighter than mcap's Message."""
+    __slots__ = ()
+    channel_id = property(lambda self: self[0])
+    log_time = property(lambda self: self[1])
+    data = property(lambda self: self[2])
+
+
+def _chunk_records(chunk: Chunk) -> list:
+    """A chunk's records, as mcap's ``breakup_chunk`` gives them (the whole chunk or an error),
+    its messages read with one struct unpack each (the linear scan's cost was mcap's per-field
+    reads)."""
+    stream, n = get_chunk_data_stream(chunk)
+    data = stream.read(n)
+    out: list = []
+    i = 0
+    msg = Opcode.MESSAGE
+    while i < n:
+        op, length = _REC_HEAD.unpack_from(data, i)
+        i += 9
+        end = i + length
+        if end > n:
+            raise EOFError("a record runs past the end of its chunk")
+        if op == msg:
+            ch, _, log_time, _ = _MSG_HEAD.unpack_from(data, i)
+            out.append(_Msg((ch, log_time, data[i + 22:end])))
+        elif op == Opcode.CHANNEL:
+            out.append(Channel.read(ReadDataStream(_io.BytesIO(data[i:end]))))
+        elif op == Opcode.SCHEMA:
+            out.append(Schema.read(ReadDataStream(_io.BytesIO(data[i:end]))))
+        i = end
+    return out
+
+
+class _Scan(StreamReader):
+    """mcap's stream reader, skipping the message indexes (a linear scan does not use them; reading
+    them field by field was a quarter of the scan). A cut-short index ends the scan where it did."""
+
+    def _read_record(self, opcode: int, length: int):
+        if opcode == Opcode.MESSAGE_INDEX:
+            self._stream.read(length)
+            return None
+        return super()._read_record(opcode, length)
+
+
+def _records(records):
+    """A stream reader's records with chunks (``emit_chunks=True``) broken up as above."""
+    for rec in records:
+        if isinstance(rec, Chunk):
+            yield from _chunk_records(rec)
+        else:
+            yield rec
 
 
 class Log:
@@ -27,8 +87,12 @@ class Log:
         self.complete = True
         with open(path, "rb") as fh:
             try:
-                for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
-                    if isinstance(rec, Message):
+                for rec in _records(_Scan(fh, skip_magic=False, emit_chunks=True).records):
+                    if isinstance(rec, _Msg):
+                        ch = self.channels[rec.channel_id]
+                        self.topics[ch.topic].append(json.loads(rec.data))
+                        self.times_ns[ch.topic].append(rec.log_time)
+                    elif isinstance(rec, Message):
                         ch = self.channels[rec.channel_id]
                         self.topics[ch.topic].append(json.loads(rec.data))
                         self.times_ns[ch.topic].append(rec.log_time)
