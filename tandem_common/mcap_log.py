@@ -8,8 +8,11 @@ types) describe the messages.
 from __future__ import annotations
 
 import json
+import struct
 from typing import BinaryIO
 
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 CHUNK_SIZE = 1024 * 1024
@@ -59,11 +62,50 @@ def line_strip(points_xz, color: dict, thickness_m: float = 0.1) -> dict:
             "colors": [], "indices": []}
 
 
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")   # opcode, record length, channel, sequence, log time, publish time
+
+
+class _Writer(Writer):
+    """mcap's writer with a quicker ``add_message`` for chunked files: the same bookkeeping (the
+    statistics, the chunk's time span and message index) and the same bytes (one record written
+    whole instead of field by field; tests/unit/test_mcap_fast_paths.py compares the files), a third of
+    the cost of the 250-messages-a-second logs. Falls back to mcap's own when its internals are not
+    the ones this was written against (mcap 1.x)."""
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0):
+        cb = getattr(self, "_Writer__chunk_builder", None)
+        st = getattr(self, "_Writer__statistics", None)
+        finalize = getattr(self, "_Writer__maybe_finalize_chunk", None)
+        if cb is None or st is None or finalize is None or not hasattr(cb, "message_indices"):
+            return super().add_message(channel_id, log_time, data, publish_time, sequence)
+        if st.message_count == 0:
+            st.message_start_time = log_time
+        else:
+            st.message_start_time = min(log_time, st.message_start_time)
+        st.message_end_time = max(log_time, st.message_end_time)
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        if cb.num_messages == 0:
+            cb.message_start_time = log_time
+        else:
+            cb.message_start_time = min(cb.message_start_time, log_time)
+        cb.message_end_time = max(cb.message_end_time, log_time)
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        rw = cb.record_writer
+        index.records.append((log_time, rw.count))
+        cb.num_messages += 1
+        rw.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time))
+        rw.write(data)
+        finalize()
+
+
 def open_json_log(path: str, library: str, schemas: dict[str, dict]) -> tuple[BinaryIO, Writer, dict[str, int]]:
     """(file, started writer, channel id by topic): a JSON-schema channel for each topic of ``schemas``
     (topic -> schema with its ``title``), in that order."""
     fh = open(path, "wb")
-    w = Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+    w = _Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
     w.start(profile="", library=library)
     channels = {}
     for topic, sch in schemas.items():
