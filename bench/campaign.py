@@ -13,9 +13,10 @@
   Dask round trip of an empty task.
 - ``rtf``: the in-process real-time factor of ``paper-appendix-robust`` (300 s) on one core
   (target 60x or better), wall and CPU.
-- ``profile``: where the time of an in-process frame goes (cProfile of a 60 s flight, its own time
-  per function summed by part of the code, microseconds per 250 Hz frame; the profiler's own cost
-  inflates every part alike).
+- ``profile``: where the time of an in-process frame goes (cProfile of a 60 s flight on the
+  process's CPU clock, its own time per function summed by part of the code, microseconds per
+  250 Hz frame; a built-in's time goes to the part that called it; the profiler's own cost
+  inflates every part, the small calls most).
 - ``big``: a campaign of ``--flights`` flights of ``--duration-s`` (default 1,000 of 60 s) with its
   report, printing the resident memory of the scheduler and of each worker ten times along the way.
 
@@ -136,19 +137,26 @@ PARTS = (   # the first match of the function's file names its part
 
 def profile(tmp: Path, a) -> None:
     from gcs_tools.lockstep import fly_summary
-    prof = cProfile.Profile()
+    prof = cProfile.Profile(time.process_time)   # CPU time: on a shared machine wall time counts the others
     prof.enable()
     s = fly_summary(SCENARIO, 0, sets=("scenario.duration_s=60.0",))
     prof.disable()
     frames = s["sim_time_s"] * FRAME_HZ
     st = pstats.Stats(prof)
-    parts: dict[str, float] = {}
-    for (file, _, func), (_, _, tottime, _, _) in st.stats.items():
-        name = "other (Python built-ins and the rest)"
+    def part_of(file: str) -> str:
         for part, keys in PARTS:
             if any(k in file for k in keys):
-                name = part
-                break
+                return part
+        return "other (the standard library and the rest)"
+
+    parts: dict[str, float] = {}
+    for (file, _, func), (_, _, tottime, _, callers) in st.stats.items():
+        if file == "~" and callers:    # a built-in (math, struct, numpy's C calls): its callers' part
+            for (cfile, _, _), (_, _, ctt, _) in callers.items():
+                name = part_of(cfile)
+                parts[name] = parts.get(name, 0.0) + ctt
+            continue
+        name = part_of(file)
         parts[name] = parts.get(name, 0.0) + tottime
     total = sum(parts.values())
     print(f"profile: {SCENARIO} 60 s in-process under cProfile, {total / frames * 1e6:.0f} us a frame in all:")

@@ -102,8 +102,16 @@ class FastDecoder:
             nt = namedtuple(c.__name__, fields)
             kind = type(c.__name__ + "_fast", (nt,), {"__slots__": (), "_id": c.id,
                                                      "get_msgId": lambda self: self._id})
+            segments, k = [], 0           # runs of scalar fields, and the arrays, as slices of the unpacked values
+            for L in lengths:
+                n = L or 1
+                if not L and segments and not segments[-1][2]:
+                    segments[-1] = (segments[-1][0], k + 1, False)
+                else:
+                    segments.append((k, k + n, bool(L)))
+                k += n
             self._kinds[c.id] = (bytes((c.crc_extra,)), c.unpacker, c.unpacker.size, kind,
-                                 lengths if any(lengths) else None)
+                                 tuple(segments) if any(lengths) else None)
 
     def decode(self, data: bytes) -> list | None:
         out = []
@@ -118,7 +126,7 @@ class FastDecoder:
             spec = kinds.get(data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16))
             if spec is None or end > n:
                 return None
-            extra, unpacker, size, kind, lengths = spec
+            extra, unpacker, size, kind, segments = spec
             body = data[i + 1:end - 2]
             if crc(body + extra, 0xFFFF) != data[end - 2] | (data[end - 1] << 8):
                 return None
@@ -126,15 +134,13 @@ class FastDecoder:
             if plen != size:
                 payload = payload + bytes(size - plen) if plen < size else payload[:size]
             vals = unpacker.unpack(payload)
-            if lengths is not None:
-                grouped, k = [], 0
-                for L in lengths:
-                    if L:
-                        grouped.append(list(vals[k:k + L]))
-                        k += L
+            if segments is not None:
+                grouped = []
+                for a, b, array in segments:
+                    if array:
+                        grouped.append(list(vals[a:b]))
                     else:
-                        grouped.append(vals[k])
-                        k += 1
+                        grouped.extend(vals[a:b])
                 vals = grouped
             out.append(kind(*vals))
             i = end
