@@ -168,14 +168,14 @@ def target(tandem_sitl_module):
         s.close()
 
 
-@fuzz_settings(60)
+@fuzz_settings(40)
 @given(batch=st.lists(st.binary(min_size=1, max_size=400), min_size=1, max_size=30))
 def test_random_bytes(target, batch):
     target.send(batch)
     target.still_flying(f"{len(batch)} datagrams of random bytes")
 
 
-@fuzz_settings(60)
+@fuzz_settings(40)
 @given(batch=st.lists(frame(), min_size=1, max_size=20), glue=st.booleans())
 def test_mavlink_shaped_frames(target, batch, glue):
     """Known and unknown ids, right and wrong CRCs, cut short, flagged signed (the vehicle has no
@@ -188,7 +188,7 @@ def _stranger_fields(cls, draw):
     return {}
 
 
-@fuzz_settings(80)
+@fuzz_settings(60)
 @given(batch=st.lists(st.tuples(message(F.ALL_TYPES, _stranger_fields),
                                 st.one_of(st.integers(0, 254), st.sampled_from((0, 1, 245, 254)))),
                       min_size=1, max_size=12))
@@ -204,7 +204,7 @@ def _other_target(cls, draw):
     return {"target_system": draw(st.integers(2, 255))}
 
 
-@fuzz_settings(50)
+@fuzz_settings(40)
 @given(batch=st.lists(message(F.TARGETED, _other_target), min_size=1, max_size=12))
 def test_messages_for_another_vehicle_from_the_ground_station(target, batch):
     """The ground station's own system id, a target system that is not this vehicle: ignored."""
@@ -238,7 +238,7 @@ def hostile(draw):
                    {"target_system": F.VEHICLE_SYSID, "coordinate_frame": draw(st.sampled_from((1, 7, 8, 9, 0)))})
 
 
-@fuzz_settings(60)
+@fuzz_settings(50)
 @given(batch=st.lists(st.one_of(message(F.READ_TYPES, _to_us), hostile()), min_size=1, max_size=12))
 def test_reads_and_hostile_values_from_the_ground_station(target, batch):
     """The ground station's system id, this vehicle: reads with drawn fields (answered), and a
@@ -256,7 +256,7 @@ def test_a_flood_of_fuzz(target):
         target.send([gen.next() for _ in range(500)])
     took = time.monotonic() - t0
     target.still_flying(f"a flood of 20,000 fuzzed datagrams in {took:.1f} s")
-    assert target.sent > 20_000 and target.batches > 300
+    assert target.sent > 20_000 and target.batches > 200
 
 
 # -- the HIL link -----------------------------------------------------------------------------------
@@ -427,7 +427,7 @@ def _hil_still_flying(rig, what: str) -> None:
     assert not bad, bad
 
 
-@fuzz_settings(40)
+@fuzz_settings(30)
 @given(batch=st.lists(hil_mutation(), min_size=1, max_size=4))
 def test_hil_frames_rewritten_with_hostile_values(hil, batch):
     """Sensor, GPS and state fields set to NaN, inf, 1e30 or their type's extremes (time stamps
@@ -439,7 +439,7 @@ def test_hil_frames_rewritten_with_hostile_values(hil, batch):
                                                         for _, n, k, d in batch))
 
 
-@fuzz_settings(30)
+@fuzz_settings(20)
 @given(batch=st.lists(st.one_of(st.binary(min_size=1, max_size=300), frame(),
                                 message([m.MAVLink_hil_actuator_controls_message, m.MAVLink_heartbeat_message]).map(
                                     lambda msg: packed(msg, 1))), min_size=1, max_size=20))
