@@ -1,6 +1,6 @@
 """A soak: an hour of simulated flight of repeated missions, with wind and injected faults.
 
-    python bench/soak.py [--sim-hours H] [--seed S] [--wind I] [--out DIR] [--json]
+    python bench/soak.py [--sim-hours H] [--seed S] [--wind I] [--faults A,B] [--out DIR] [--json]
 
 Starts ``tandem-sim`` and ``tandem-autopilot`` in lockstep as fast as they go, with a relay
 between them (a process of its own, loopback) that times every tick and can take the GPS away or
@@ -23,7 +23,9 @@ armed, within 2 m of where it was, after each), the resident memory of both proc
 first mission starts and at the end (target: growth under 10 %), the tick latency percentiles
 (wall time from a frame leaving the relay for the autopilot to its reply coming back: the
 autopilot's tick and two loopback hops), the longest wait for a frame (a stall: over 1 s), and
-whether the simulator saw a crash.
+whether the simulator saw a crash. A wait that runs out or a refused command (the vehicle did
+not land, would not arm) stops the soak there, with what was flown so far; ``--faults`` picks
+the faults injected in turn.
 """
 from __future__ import annotations
 
