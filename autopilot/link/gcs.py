@@ -536,7 +536,16 @@ class GcsLink:
         """SETUP_SIGNING: the key is taken unsigned only while the vehicle has none (the trust
         rule: give the first key over a trusted link; the link binds loopback by default); with a
         key set it must come signed with it (the policy has checked), and an all-zero key with a
-        zero timestamp turns signing off."""
+        zero timestamp turns signing off. It must name this vehicle (``target_system``: not 0, the
+        broadcast a stray message may carry), and it is refused while armed, as a key changed in
+        flight can lock the ground station out of the vehicle it flies (a fuzz burst did that)."""
+        if msg.target_system != self.sysid:
+            self.stats.other_system += 1
+            return
+        if self.vehicle.status.armed:
+            self.statustext(f"SETUP_SIGNING from system {msg.get_srcSystem()} refused: armed "
+                            "(set the key on the ground)", "warning")
+            return
         key = bytes(msg.secret_key)
         if not any(key):
             if msg.initial_timestamp == 0 and self.verifier is not None:

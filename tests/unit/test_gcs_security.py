@@ -270,6 +270,19 @@ def test_setup_signing_unsigned_only_while_no_key_is_set(link):
     assert _serve(link, lambda: not link.signing)
 
 
+def test_setup_signing_must_name_this_vehicle_and_is_refused_while_armed(link):
+    import dataclasses
+    st = link.station()
+    st.send(m.MAVLink_setup_signing_message(0, 0, list(KEY), S.now_timestamp()))      # broadcast
+    st.send(m.MAVLink_setup_signing_message(7, 1, list(KEY), S.now_timestamp()))      # another vehicle
+    _serve(link, s=0.1)
+    assert not link.signing and link.stats.other_system == 2
+    link.vehicle._ap._status = dataclasses.replace(link.vehicle.status, armed=True)   # as a tick publishes it
+    st.send(m.MAVLink_setup_signing_message(1, 1, list(KEY), S.now_timestamp()))
+    assert _serve(link, lambda: any("refused: armed" in t.text for t in st.got("STATUSTEXT")))
+    assert not link.signing
+
+
 # -- system ids -----------------------------------------------------------------------------
 def test_enforced_ground_station_system_id(link):
     link.vehicle.params.set("MAV_GCS_ENFORCE", 1)
