@@ -1,22 +1,34 @@
 """The paper's appendix, reproduced in the two-process SITL and turned into numbers.
 
     python bench/paper_appendix.py [--seeds 0-4] [--controllers full-literal,full,nonadaptive,linear,pid]
-                                   [--feedback truth,estimate] [--wind 1,0] [--out DIR] [--json FILE]
+                                   [--feedback truth,estimate] [--wind 1,0] [--workers 1] [--in-process]
+                                   [--out DIR] [--resume] [--json FILE]
 
-Each run is ``tandem fly`` (simulator and autopilot as processes over UDP, both logging): the
-``paper-appendix`` scenario (Table III plant with its change at 150 s, eq. 42, Table IV gains)
-for ``full-literal`` (the paper's law as printed), ``paper-appendix-robust`` (the same with the
-documented fixes) for ``full``, ``nonadaptive`` (appendix B), ``linear`` (appendix C) and the
-PX4-style ``pid`` peer; with truth feedback (as the paper did) and with the EKF in the loop;
-with unit-intensity wind and with wind off; over the seeds. It prints one table: RMS and peak
-position error per phase, also with the first 20 s of the flight left out, and the final
-parameter estimates against truth; then the issue's targets, as ratios measured in this run.
+The flights are the campaign ``bench/paper_appendix.toml`` (``tandem campaign`` flies the same
+100 runs and writes its own table and report), and this script a thin command line over the
+campaign's runner that prints the paper's table from the campaign's rows. Each run is a flight as
+``tandem fly`` flies it (simulator and autopilot as processes over UDP, both logging; with
+``--in-process`` the lockstep harness, the same figures): the ``paper-appendix`` scenario (Table
+III plant with its change at 150 s, eq. 42, Table IV gains) for ``full-literal`` (the paper's law
+as printed), ``paper-appendix-robust`` (the same with the documented fixes) for ``full``,
+``nonadaptive`` (appendix B), ``linear`` (appendix C) and the PX4-style ``pid`` peer; with truth
+feedback (as the paper did) and with the EKF in the loop; with unit-intensity wind and with wind
+off; over the seeds. It prints one table: RMS and peak position error per phase, also with the
+first 20 s of the flight left out, and the final parameter estimates against truth; then the
+issue's targets, as ratios measured in this run.
+
+``--workers 1`` (the default) flies one run after another in this process, so the SITL speed
+line is that of a flight with the machine to itself; ``--workers 2`` flies them on a Dask
+``LocalCluster``. The selection options narrow (or widen, for the seeds) the spec's runs; a run's
+id is the campaign's, so ``--out`` with ``--resume`` continues a cut-short benchmark.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
+import os
 import statistics
 import sys
 import time
@@ -24,10 +36,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from gcs_tools import analysis  # noqa: E402
-from gcs_tools.fly import fly  # noqa: E402
-from gcs_tools.logs import Log  # noqa: E402
+from gcs_tools import campaign  # noqa: E402
+from gcs_tools.campaign import driver, report  # noqa: E402
+from gcs_tools.campaign.spec import CampaignError  # noqa: E402
 
+SPEC_FILE = Path(__file__).resolve().parent / "paper_appendix.toml"
 CONFIGS = {
     "full-literal": ("paper-appendix", "full"),
     "full": ("paper-appendix-robust", "full"),
@@ -35,6 +48,7 @@ CONFIGS = {
     "linear": ("paper-appendix-robust", "linear"),
     "pid": ("paper-appendix-robust", "pid"),
 }
+WIND_KEY = "wind.intensity"
 DIVERGED_M = 5.0   # an RMS error above this in a phase counts as divergence
 
 
@@ -46,21 +60,45 @@ def seeds_arg(text: str) -> list[int]:
     return out
 
 
-def one(config: str, feedback: str, wind: float, seed: int, out: Path) -> dict:
-    scenario, controller = CONFIGS[config]
-    d = out / f"{config}-{feedback}-w{wind:g}-s{seed}"
-    s = fly(scenario, controller=controller, seed=seed, feedback=feedback, out=str(d),
-            sets=[f"wind.intensity={wind}"], plots=False)
-    ap, sim = Log(s["logs"]["autopilot"]), Log(s["logs"]["simulator"])
-    skip = analysis.summarize(ap, sim, skip_s=20.0)
-    return {"config": config, "feedback": feedback, "wind": wind, "seed": seed,
-            "wall_time_s": s["wall_time_s"], "rtf": s["real_time_factor"], "crashed": s["crashed"],
-            "problems": s["problems"],
-            "rms": s["rms_position_error_m"], "peak": s["max_position_error_m"],
-            "pre": s["phases"][0]["rms_position_error_m"], "pre_peak": s["phases"][0]["max_position_error_m"],
-            "post": s["phases"][-1]["rms_position_error_m"], "post_peak": s["phases"][-1]["max_position_error_m"],
-            "pre20": skip["phases"][0]["rms_position_error_m"], "post20": skip["phases"][-1]["rms_position_error_m"],
-            "rms20": skip["rms_position_error_m"], "est": s["parameter_estimates"]}
+def config_of(scenario: str, controller: str | None) -> str:
+    """The table's name of a (scenario, controller) of the spec."""
+    for name, sc in CONFIGS.items():
+        if sc == (scenario, controller):
+            return name
+    raise KeyError((scenario, controller))
+
+
+def runs(configs, feedback, winds, seeds, spec_file: str = str(SPEC_FILE)) -> list[campaign.Run]:
+    """The spec's runs for this selection, in the order the table lists them: configuration x
+    feedback x wind x seed (the campaign's own order is scenario x wind x seed x controller x
+    feedback; the runs, and their ids, are the same)."""
+    spec = campaign.load(spec_file)
+    entries = []
+    for e in spec.scenarios:
+        own = tuple(c for c in (e.controllers or spec.controllers) if config_of(e.label, c) in configs)
+        if own:
+            entries.append(dataclasses.replace(e, controllers=own))
+    spec = dataclasses.replace(spec, scenarios=entries, seeds=list(seeds), feedback=tuple(feedback),
+                               grid={**spec.grid, WIND_KEY: tuple(float(w) for w in winds)})
+    plan = campaign.expand(spec)
+    order = {(c, fb, float(w), s): i for i, (c, fb, w, s) in enumerate(
+        (c, fb, w, s) for c in configs for fb in feedback for w in winds for s in seeds)}
+    return sorted(plan, key=lambda r: order[(config_of(r.label, r.controller), r.feedback,
+                                             float(dict(r.values)[WIND_KEY]), r.seed)])
+
+
+def bench_row(r: dict) -> dict:
+    """A campaign row as this table's row (a run that failed: its figures None, its reason in ``problems``)."""
+    ph, sk = r.get("phases") or [], r.get("phases_skip") or []
+    rtf, sim_s = r.get("real_time_factor"), r.get("sim_time_s")
+    return {"config": config_of(r["scenario"], r["controller"]), "feedback": r["feedback"], "wind": r[WIND_KEY],
+            "seed": r["seed"], "wall_time_s": sim_s / rtf if rtf and sim_s else r.get("wall_time_s"), "rtf": rtf,
+            "crashed": bool(r.get("crashed")), "problems": [r["reason"]] if r["status"] in ("failed", "timeout") else [],
+            "rms": r.get("rms_flight_m"), "peak": r.get("peak_flight_m"),
+            "pre": ph[0]["rms_m"] if ph else None, "pre_peak": ph[0]["peak_m"] if ph else None,
+            "post": ph[-1]["rms_m"] if ph else None, "post_peak": ph[-1]["peak_m"] if ph else None,
+            "pre20": sk[0]["rms_m"] if sk else None, "post20": sk[-1]["rms_m"] if sk else None,
+            "rms20": r.get("rms_m"), "est": r.get("estimates") or {}}
 
 
 def _m(vals):
@@ -121,34 +159,63 @@ def targets(rows: list[dict]) -> list[str]:
     return out
 
 
-def main() -> None:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0-4")
     ap.add_argument("--controllers", default=",".join(CONFIGS))
     ap.add_argument("--feedback", default="truth,estimate")
     ap.add_argument("--wind", default="1,0")
+    ap.add_argument("--workers", type=int, default=1, help="1 (default): one flight after another; more: Dask")
+    ap.add_argument("--in-process", action="store_true", help="the lockstep harness instead of the two-process SITL")
     ap.add_argument("--out", default="runs/bench-paper-appendix")
+    ap.add_argument("--resume", action="store_true", help="continue the benchmark in --out")
     ap.add_argument("--json", default=None, help="also write every run's figures to this file")
-    a = ap.parse_args()
-    out = Path(a.out)
-    rows = []
-    plan = [(c, fb, float(w), s) for c in a.controllers.split(",") for fb in a.feedback.split(",")
-            for w in a.wind.split(",") for s in seeds_arg(a.seeds)]
+    a = ap.parse_args(argv)
+    configs = [c for c in a.controllers.split(",") if c]
+    bad = [c for c in configs if c not in CONFIGS]
+    if bad or not configs:
+        ap.error(f"--controllers {a.controllers!r}: known configurations are {', '.join(CONFIGS)}")
+    if a.workers < 1:
+        ap.error(f"--workers {a.workers}: at least 1")
+    try:
+        plan = runs(configs, [f for f in a.feedback.split(",") if f], [float(w) for w in a.wind.split(",")],
+                    seeds_arg(a.seeds))
+    except (CampaignError, ValueError) as e:
+        ap.error(str(e))
+    n, count = len(plan), [0]
+
+    def progress(row: dict) -> None:
+        r = bench_row(row)
+        count[0] += 1
+        what = (f"RMS 20-150 {_f(r['pre20'])} 170-300 {_f(r['post20'])} m, {r['wall_time_s']:.1f} s wall"
+                if not r["problems"] else f"FAILED: {r['problems'][0]} (logs: {row['log_dir']})")
+        print(f"[{count[0]}/{n}] {r['config']:<12} {r['feedback']:<8} wind {r['wind']:g} seed {r['seed']}: {what}"
+              f"{'  CRASHED' if r['crashed'] else ''}", file=sys.stderr, flush=True)
+
     t0 = time.perf_counter()
-    for i, (c, fb, w, s) in enumerate(plan, 1):
-        r = one(c, fb, w, s, out)
-        rows.append(r)
-        print(f"[{i}/{len(plan)}] {c:<12} {fb:<8} wind {w:g} seed {s}: RMS 20-150 {_f(r['pre20'])} "
-              f"170-300 {_f(r['post20'])} m, {r['wall_time_s']:.1f} s wall{'  CRASHED' if r['crashed'] else ''}",
-              file=sys.stderr, flush=True)
+    try:
+        with open(os.devnull, "w") as quiet:
+            out = driver.run(plan, a.out, a.workers, None, a.in_process, campaign.load(str(SPEC_FILE)).logs,
+                             a.resume, serial=a.workers <= 1, stream=quiet, on_row=progress)
+    except CampaignError as e:
+        ap.error(str(e))
+    rows = [bench_row(r) for r in out.rows]
+    if out.rows:
+        report.write("paper-appendix", out.rows, Path(a.out),
+                     f"`python bench/paper_appendix.py {' '.join(argv if argv is not None else sys.argv[1:])}`")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
     print(table(rows))
     print()
     for line in targets(rows):
         print("- " + line)
-    print(f"\n{len(plan)} flights in {time.perf_counter() - t0:.0f} s")
+    print(f"\n{len(rows)} flights in {time.perf_counter() - t0:.0f} s"
+          + (f" ({out.resumed} resumed)" if out.resumed else ""))
+    if out.interrupted:
+        print(f"interrupted: {len(rows)}/{n} runs done; --resume --out {a.out} flies the rest", file=sys.stderr)
+        return 130
+    return 1 if any(r["problems"] for r in rows) else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -14,10 +14,10 @@ from pathlib import Path
 from .runs import Run
 
 STATUSES = ("ok", "crashed", "failed", "timeout")
-ROW_FIELDS = ("run_id", "index", "scenario", "controller", "seed", "draw", "condition", "status", "reason", "crashed",
-              "rms_m", "peak_m", "rms_flight_m", "peak_flight_m", "items_reached", "mission_items",
-              "mission_completed", "sim_time_s", "wall_time_s", "cpu_time_s", "executor", "worker", "log_dir",
-              "sets", "params")
+ROW_FIELDS = ("run_id", "index", "scenario", "controller", "feedback", "seed", "draw", "condition", "status", "reason",
+              "crashed", "rms_m", "peak_m", "rms_flight_m", "peak_flight_m", "items_reached", "mission_items",
+              "mission_completed", "sim_time_s", "wall_time_s", "cpu_time_s", "real_time_factor", "phases",
+              "phases_skip", "estimates", "executor", "worker", "log_dir", "sets", "params")
 
 
 class RunTimeout(Exception):
@@ -35,11 +35,20 @@ def _watchdog(timeout_s: float):
 
 def base_row(run: Run, index: int) -> dict:
     row = {k: None for k in ROW_FIELDS}
-    row.update(run_id=run.run_id, index=index, scenario=run.label, controller=run.controller, seed=run.seed,
+    row.update(run_id=run.run_id, index=index, scenario=run.label, controller=run.controller, feedback=run.feedback,
+               seed=run.seed,
                draw=run.draw, condition=run.condition_text, sets=" ".join(run.sets), params=" ".join(run.params))
     for k, v in run.values:
         row[k] = v
     return row
+
+
+def _phases(phases) -> list[dict] | None:
+    """A summary's phases as the row keeps them: name, start and end (s), RMS and peak error (m)."""
+    if phases is None:
+        return None
+    return [{"name": p["name"], "t_start_s": p["t_start_s"], "t_end_s": p["t_end_s"],
+             "rms_m": p["rms_position_error_m"], "peak_m": p["max_position_error_m"]} for p in phases]
 
 
 def _figures(row: dict, s: dict, skip: dict | None) -> None:
@@ -48,15 +57,18 @@ def _figures(row: dict, s: dict, skip: dict | None) -> None:
     row.update(rms_flight_m=s.get("rms_position_error_m"), peak_flight_m=s.get("max_position_error_m"),
                crashed=bool(s.get("crashed")), items_reached=len(g.get("reached") or ()),
                mission_items=g.get("mission_items"), mission_completed=bool(s.get("mission_completed")),
-               sim_time_s=s.get("sim_time_s"))
+               sim_time_s=s.get("sim_time_s"), real_time_factor=s.get("real_time_factor"),
+               phases=_phases(s.get("phases")), estimates=s.get("parameter_estimates"))
     src = skip if skip is not None else s
     row.update(rms_m=src.get("rms_position_error_m"), peak_m=src.get("max_position_error_m"))
+    if skip is not None:
+        row["phases_skip"] = _phases(skip.get("phases"))
 
 
 def _in_process(run: Run, d: Path, row: dict) -> None:
     from ..lockstep import fly_summary
-    s = fly_summary(run.scenario, run.seed, run.controller, sets=run.sets, params=run.params, skip_s=run.skip_s,
-                    keep_logs=str(d), script=_watchdog(run.timeout_s))
+    s = fly_summary(run.scenario, run.seed, run.controller, run.feedback, sets=run.sets, params=run.params,
+                    skip_s=run.skip_s, keep_logs=str(d), script=_watchdog(run.timeout_s))
     _figures(row, s, s.get("skip"))
 
 
@@ -65,8 +77,8 @@ def _two_process(run: Run, d: Path, row: dict) -> None:
     from ..fly import FlyError, fly
     from ..logs import Log
     try:
-        s = fly(run.scenario, run.controller, run.seed, out=str(d), sets=list(run.sets), params=list(run.params),
-                timeout_s=run.timeout_s, plots=False)
+        s = fly(run.scenario, run.controller, run.seed, run.feedback, out=str(d), sets=list(run.sets),
+                params=list(run.params), timeout_s=run.timeout_s, plots=False)
     except FlyError as e:
         row.update(status="failed", reason=str(e))
         return

@@ -4,6 +4,7 @@ Markdown, and its figure."""
 from __future__ import annotations
 
 import csv
+import json
 import math
 from pathlib import Path
 
@@ -11,7 +12,9 @@ from tandem_common.controllers import CONTROLLERS
 
 from .execute import ROW_FIELDS
 
-FLOAT_FIELDS = ("rms_m", "peak_m", "rms_flight_m", "peak_flight_m", "sim_time_s", "wall_time_s", "cpu_time_s")
+FLOAT_FIELDS = ("rms_m", "peak_m", "rms_flight_m", "peak_flight_m", "sim_time_s", "wall_time_s", "cpu_time_s",
+                "real_time_factor")
+JSON_FIELDS = ("phases", "phases_skip", "estimates")     # lists and tables: JSON text in the table
 INT_FIELDS = ("index", "seed", "draw", "items_reached", "mission_items")
 BOOL_FIELDS = ("crashed", "mission_completed")
 
@@ -43,7 +46,7 @@ def write_table(rows: list[dict], out: Path) -> tuple[Path, Path]:
             nums = all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in vals)
             t = pa.float64() if nums else pa.string()
         if t == pa.string():
-            vals = [None if v is None else str(v) for v in vals]
+            vals = [None if v is None else _text(v) for v in vals]
         elif t == pa.float64():
             vals = [None if v is None else float(v) for v in vals]
         fields.append((c, pa.array(vals, type=t)))
@@ -54,8 +57,12 @@ def write_table(rows: list[dict], out: Path) -> tuple[Path, Path]:
         w = csv.DictWriter(fh, fieldnames=cols)
         w.writeheader()
         for r in rows:
-            w.writerow({k: r.get(k) for k in cols})
+            w.writerow({k: None if r.get(k) is None else _text(r[k]) if k in JSON_FIELDS else r[k] for k in cols})
     return pq_path, csv_path
+
+
+def _text(v) -> str:
+    return json.dumps(v) if isinstance(v, (list, dict)) else str(v)
 
 
 def percentile(vals: list[float], q: float) -> float:

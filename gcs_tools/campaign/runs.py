@@ -1,5 +1,5 @@
 """A campaign's runs: the spec expanded into one ``Run`` per flight (scenario x grid point x draw x
-seed x controller, in that order), each with a stable id, every perturbation checked against the
+seed x controller x feedback, in that order), each with a stable id, every perturbation checked against the
 scenario before anything flies."""
 from __future__ import annotations
 
@@ -17,7 +17,8 @@ from .spec import CHANGE_KEY, CampaignError, Distribution, Spec
 class Run:
     """One flight: ``sets`` are ``tandem fly --set`` overrides (the duration's last), ``params``
     autopilot parameters; ``values`` the perturbation (key, value) pairs, ``condition`` the ones
-    the report groups by (the grid's; a Monte Carlo draw is a sample of its condition)."""
+    the report groups by (the grid's; a Monte Carlo draw is a sample of its condition); ``feedback``
+    what the controller flies on (``estimate``: the EKF's, ``truth``: the simulator's state)."""
     scenario: str
     label: str
     controller: str | None
@@ -29,12 +30,14 @@ class Run:
     values: tuple[tuple[str, object], ...] = ()
     condition: tuple[tuple[str, object], ...] = ()
     draw: int | None = None
+    feedback: str = "estimate"
 
     @property
     def run_id(self) -> str:
-        """The same flight, the same id (what ``--resume`` keys on): a hash of what is flown."""
-        what = json.dumps([self.label, self.controller, self.seed, list(self.sets), list(self.params), self.skip_s,
-                           self.draw])
+        """The same flight, the same id (what ``--resume`` keys on): a hash of what is flown (the
+        feedback only when it is not the default ``estimate``: the ids of such runs are unchanged)."""
+        what = [self.label, self.controller, self.seed, list(self.sets), list(self.params), self.skip_s, self.draw]
+        what = json.dumps(what + ([self.feedback] if self.feedback != "estimate" else []))
         return hashlib.sha1(what.encode()).hexdigest()[:12]
 
     @property
@@ -154,7 +157,8 @@ def expand(spec: Spec) -> list[Run]:
     if not points:
         raise CampaignError(f"{spec.path}: key 'grid.exclude' = ...: excludes every grid point")
     draws = [(i, draw_values(spec.vary, spec.draw_seed, i)) for i in range(spec.draws)] if spec.draws else [(None, {})]
-    n = len(spec.scenarios) * len(points) * len(draws) * len(spec.seeds) * len(spec.controllers)
+    n = (sum(len(e.controllers or spec.controllers) for e in spec.scenarios) * len(points) * len(draws)
+         * len(spec.seeds) * len(spec.feedback))
     from .spec import MAX_RUNS
     if n > MAX_RUNS:
         raise CampaignError(f"{spec.path}: {n} runs, more than {MAX_RUNS}: a smaller grid or fewer draws")
@@ -171,8 +175,10 @@ def expand(spec: Spec) -> list[Run]:
                 vals = {**point, **d}
                 sets = tuple(overrides(vals, checker.changes[entry.name]))
                 for seed in spec.seeds:
-                    for c in spec.controllers:
-                        runs.append(Run(entry.name, entry.label, c, seed, spec.sets + sets + tail, spec.params,
-                                        entry.skip_s, spec.timeout_s, tuple(vals.items()), tuple(point.items()), i))
+                    for c in entry.controllers or spec.controllers:
+                        for fb in spec.feedback:
+                            runs.append(Run(entry.name, entry.label, c, seed, spec.sets + sets + tail, spec.params,
+                                            entry.skip_s, spec.timeout_s, tuple(vals.items()), tuple(point.items()),
+                                            i, fb))
     assert len({r.run_id for r in runs}) == len(runs)
     return runs

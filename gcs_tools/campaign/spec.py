@@ -6,6 +6,7 @@ the key and the value (``CampaignError``; ``tandem campaign`` exits 2 on one).
     scenarios = ["paper-main", {name = "paper-appendix-robust", skip_s = 20.0}]
     controllers = ["full", "pid"]           # default: each scenario's own
     seeds = "0-2"                           # or [0, 1, 2]
+    feedback = ["estimate", "truth"]        # what the controller flies on (default: estimate)
     duration_s = 60.0                       # optional: scenario.duration_s of every run
     skip_s = 0.0                            # RMS after the first skip_s of each flight
     timeout_s = 900.0                       # wall time a run may take
@@ -39,8 +40,9 @@ from typing import Any
 from tandem_common.controllers import CONTROLLERS
 from tandem_common.validate import read_toml
 
-CAMPAIGN_KEYS = ("name", "scenarios", "controllers", "seeds", "duration_s", "skip_s", "timeout_s", "logs", "set",
-                 "params")
+CAMPAIGN_KEYS = ("name", "scenarios", "controllers", "seeds", "feedback", "duration_s", "skip_s", "timeout_s", "logs",
+                 "set", "params")
+FEEDBACKS = ("estimate", "truth")
 SECTIONS = ("campaign", "grid", "monte_carlo")
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 LOGS = ("failed", "all")
@@ -57,6 +59,7 @@ class ScenarioEntry:
     name: str                # a built-in name or a file (made absolute when relative to the spec)
     skip_s: float
     label: str               # as the spec wrote it (the rows' scenario column)
+    controllers: tuple | None = None     # this scenario's own list (else the campaign's)
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,7 @@ class Spec:
     seeds: list[int]
     duration_s: float | None = None
     timeout_s: float = 900.0
+    feedback: tuple[str, ...] = ("estimate",)
     logs: str = "failed"
     sets: tuple[str, ...] = ()
     params: tuple[str, ...] = ()
@@ -189,6 +193,19 @@ def _distribution(path, key, v) -> Distribution:
     return Distribution(kind, args, clip)
 
 
+def _controllers(path, key, ctl) -> list:
+    if isinstance(ctl, str):
+        ctl = [ctl]
+    if not isinstance(ctl, list):
+        raise _err(path, key, ctl, f"expected a list of {', '.join(CONTROLLERS)}")
+    for i, k in enumerate(ctl):
+        if k not in CONTROLLERS:
+            raise _err(path, f"{key}[{i}]", k, f"unknown controller (known: {', '.join(CONTROLLERS)})")
+    if len(set(ctl)) != len(ctl):
+        raise _err(path, key, ctl, "a controller is listed twice")
+    return list(ctl)
+
+
 def parse(raw: dict, path: str) -> Spec:
     """A parsed TOML document as a ``Spec`` (the values are checked against the scenarios later,
     by ``expand``)."""
@@ -217,30 +234,33 @@ def parse(raw: dict, path: str) -> Spec:
     entries = []
     for i, s in enumerate(scs):
         key = f"campaign.scenarios[{i}]"
-        skip = base_skip
+        skip, own = base_skip, None
         if isinstance(s, dict):
-            bad = [k for k in s if k not in ("name", "skip_s")]
+            bad = [k for k in s if k not in ("name", "skip_s", "controllers")]
             if bad or not isinstance(s.get("name"), str):
-                raise _err(path, key, s, "expected a name or {name = \"...\", skip_s = ...}")
+                raise _err(path, key, s, "expected a name or {name = \"...\", skip_s = ..., controllers = [...]}")
             skip = _number(path, f"{key}.skip_s", s.get("skip_s", base_skip), 0.0)
+            if "controllers" in s:
+                own = tuple(_controllers(path, f"{key}.controllers", s["controllers"])) or None
             s = s["name"]
         if not isinstance(s, str) or not s:
             raise _err(path, key, s, "expected a scenario name or file")
         local = Path(path).parent / s
         name_or_file = str(local.resolve()) if (s.endswith(".toml") and local.is_file()) else s
-        entries.append(ScenarioEntry(name_or_file, skip, s))
+        entries.append(ScenarioEntry(name_or_file, skip, s, own))
     if len({e.label for e in entries}) != len(entries):
         raise _err(path, "campaign.scenarios", scs, "a scenario is listed twice")
-    ctl = c.get("controllers", [])
-    if isinstance(ctl, str):
-        ctl = [ctl]
-    if not isinstance(ctl, list):
-        raise _err(path, "campaign.controllers", ctl, f"expected a list of {', '.join(CONTROLLERS)}")
-    for i, k in enumerate(ctl):
-        if k not in CONTROLLERS:
-            raise _err(path, f"campaign.controllers[{i}]", k, f"unknown controller (known: {', '.join(CONTROLLERS)})")
-    if len(set(ctl)) != len(ctl):
-        raise _err(path, "campaign.controllers", ctl, "a controller is listed twice")
+    ctl = _controllers(path, "campaign.controllers", c.get("controllers", []))
+    fb = c.get("feedback", ["estimate"])
+    if isinstance(fb, str):
+        fb = [fb]
+    if not isinstance(fb, list) or not fb:
+        raise _err(path, "campaign.feedback", fb, f"expected a list of {', '.join(FEEDBACKS)}")
+    for i, k in enumerate(fb):
+        if k not in FEEDBACKS:
+            raise _err(path, f"campaign.feedback[{i}]", k, f"unknown feedback (known: {', '.join(FEEDBACKS)})")
+    if len(set(fb)) != len(fb):
+        raise _err(path, "campaign.feedback", fb, "a feedback is listed twice")
     seeds = seeds_of(path, "campaign.seeds", c.get("seeds", [0]))
     duration = c.get("duration_s")
     if duration is not None:
@@ -249,7 +269,7 @@ def parse(raw: dict, path: str) -> Spec:
     logs = c.get("logs", "failed")
     if logs not in LOGS:
         raise _err(path, "campaign.logs", logs, f"expected one of {', '.join(LOGS)}")
-    spec = Spec(path, name, entries, list(ctl) or [None], seeds, duration, timeout, logs,
+    spec = Spec(path, name, entries, list(ctl) or [None], seeds, duration, timeout, tuple(fb), logs,
                 _strings(path, "campaign.set", c.get("set", [])), _strings(path, "campaign.params", c.get("params", [])))
     for i, p in enumerate(spec.params):
         n, eq, v = p.partition("=")

@@ -83,6 +83,10 @@ def test_monte_carlo_draws_are_seeded_and_do_not_depend_on_their_number(tmp_path
 
 
 @pytest.mark.parametrize("text, words", [
+    ("[campaign]\nscenarios = ['hover']\nfeedback = ['truth', 'gps']\n",
+     "key 'campaign.feedback[1]' = 'gps': unknown feedback (known: estimate, truth)"),
+    ("[campaign]\nscenarios = [{name = 'hover', controllers = ['full', 'mpc']}]\n",
+     "key 'campaign.scenarios[0].controllers[1]' = 'mpc': unknown controller"),
     ("[campaign]\nscenarios = ['hover']\nseed = 1\n", "key 'campaign.seed' = 1: unknown key"),
     ("[campaign]\nseeds = [0]\n", "key 'campaign.scenarios' is missing"),
     ("[campaign]\nscenarios = ['nowhere']\n", "key 'campaign.scenarios' = 'nowhere': nowhere: no such scenario"),
@@ -124,6 +128,19 @@ def test_tandem_campaign_exits_2_on_a_bad_spec_and_flies_nothing(tmp_path, capsy
     assert cli.main(["campaign", path, "--workers", "0"]) == 2
     assert cli.main(["campaign", path, "--scheduler", "localhost:8786"]) == 2
     assert "tcp://HOST:PORT" in capsys.readouterr().err
+
+
+def test_feedback_and_a_scenarios_own_controllers(tmp_path):
+    text = ("[campaign]\nscenarios = [{name = 'hover', controllers = ['pid']}, 'paper-main']\n"
+            "controllers = ['full', 'lqr']\nfeedback = ['estimate', 'truth']\nseeds = [0]\n")
+    runs = expand(load(_spec(tmp_path, text)))
+    assert [(r.label, r.controller, r.feedback) for r in runs] == [
+        ("hover", "pid", "estimate"), ("hover", "pid", "truth"), ("paper-main", "full", "estimate"),
+        ("paper-main", "full", "truth"), ("paper-main", "lqr", "estimate"), ("paper-main", "lqr", "truth")]
+    assert len({r.run_id for r in runs}) == 6
+    # the default feedback leaves the ids of existing campaigns as they were
+    plain = expand(load(_spec(tmp_path, text.replace("feedback = ['estimate', 'truth']", ""), "plain.toml")))
+    assert [r.run_id for r in plain] == [r.run_id for r in runs if r.feedback == "estimate"]
 
 
 def test_the_payload_sweep_spec_is_its_grid():
