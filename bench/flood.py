@@ -20,7 +20,6 @@ import argparse
 import json
 import math
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -31,6 +30,8 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
+
+from tandem_common.children import stop  # noqa: E402
 
 HERE = Path(__file__).resolve().parent.parent
 
@@ -221,12 +222,7 @@ def run(rate: float = 50_000, seconds: float = 60.0, alt_m: float = 5.0, sockets
     finally:
         if conn is not None:
             conn.close()
-        sitl.send_signal(signal.SIGTERM)
-        try:
-            sitl.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
-            sitl.communicate()
+        stop(sitl, wait_s=30, collect=True)
     return result
 
 

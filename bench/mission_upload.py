@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from gcs_tools.client import ClientError, Vehicle, mission_download, mission_upload  # noqa: E402
 from gcs_tools.missionfile import Item  # noqa: E402
 from gcs_tools.relay import LossyRelay  # noqa: E402
+from tandem_common.children import stop  # noqa: E402
 
 
 def main() -> int:
@@ -89,8 +90,7 @@ def main() -> int:
                     return 2
             results[name] = times
     finally:
-        p.terminate()
-        p.wait(30)
+        stop(p, wait_s=30)
     missed = [f"trial failed: {f}" for f in failed]
     for (name, times), target in zip(results.items(), map(float, a.targets_s.split(","))):
         if not times:

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -39,6 +38,7 @@ import time
 from pathlib import Path
 
 from tandem_common.children import child_env
+from tandem_common.children import stop as stop_children
 from tandem_common.controllers import CONTROLLERS
 from tandem_common.events import EventKind
 
@@ -134,19 +134,8 @@ def _collect(stream, lines: list) -> None:
 
 def stop_processes(*procs, wait_s: float = 10.0) -> None:
     """SIGTERM, then SIGKILL for whatever has not exited ``wait_s`` later (in all: at most about
-    ``wait_s``, not ``wait_s`` per process)."""
-    for p in procs:
-        if p is not None and p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    end = time.monotonic() + wait_s
-    for p in procs:
-        if p is None:
-            continue
-        try:
-            p.wait(max(0.0, end - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
+    ``wait_s``, not ``wait_s`` per process): ``tandem_common.children.stop``."""
+    stop_children(*procs, wait_s=wait_s)
 
 
 def set_params(v, params: dict[str, float]) -> int:

@@ -3,12 +3,14 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from tandem_common.children import stop as stop_children  # noqa: E402
 
 
 def start_sim(*args: str) -> tuple[subprocess.Popen, int]:
@@ -17,8 +19,8 @@ def start_sim(*args: str) -> tuple[subprocess.Popen, int]:
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = p.stdout.readline()
     if "listening on udp" not in line:
-        p.kill()
-        raise RuntimeError(f"simulator did not start: {line!r} {p.stderr.read()}")
+        _, err = stop_children(p, sig=signal.SIGKILL, collect=True)[0]
+        raise RuntimeError(f"simulator did not start: {line!r} {err}")
     port = int(line.split()[4].rsplit(":", 1)[1])
     return p, port
 

@@ -19,6 +19,7 @@ from mcap.reader import make_reader
 from gcs_tools import cli
 from gcs_tools.campaign import Run
 from gcs_tools.campaign.execute import execute
+from tandem_common.children import stop as stop_children
 
 SPEC = """
 [campaign]
@@ -138,16 +139,7 @@ def test_an_external_dask_scheduler_and_worker(tmp_path):
         assert "1 Dask worker(s) at tcp://127.0.0.1:" in (tmp_path / "out" / "report.md").read_text()
         assert worker.poll() is None and sched.poll() is None      # the cluster outlives the campaign
     finally:
-        for p in (worker, sched):
-            if p is not None and p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in (worker, sched):
-            if p is not None:
-                try:
-                    p.wait(20)
-                except subprocess.TimeoutExpired:
-                    os.killpg(p.pid, signal.SIGKILL)
-                    p.wait()
+        stop_children(worker, sched, wait_s=20, group=True)
 
 
 def test_a_run_that_overruns_its_time_is_a_row_with_its_reason(tmp_path):
@@ -178,8 +170,7 @@ def test_ctrl_c_keeps_the_rows_done_leaves_no_process_and_resume_goes_on(tmp_pat
         _, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
+            stop_children(p, sig=signal.SIGKILL, group=True)
     assert p.returncode == 130 and "--resume` flies the rest" in err and "Traceback" not in err
     end = time.monotonic() + 15        # multiprocessing's resource tracker leaves once it sees the end
     while (left := subprocess.run(["pgrep", "-a", "-g", str(p.pid)], capture_output=True, text=True).stdout) \

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from conftest import free_udp_port
+from tandem_common.children import stop as stop_children
 
 pytestmark = pytest.mark.sitl
 
@@ -62,5 +63,4 @@ def test_sigkilled_tandem_sitl_takes_its_children_with_it(tmp_path):
                 os.kill(k, signal.SIGKILL)
             except ProcessLookupError:
                 pass
-        if p.poll() is None:
-            p.kill()
+        stop_children(p, sig=signal.SIGKILL)

@@ -16,6 +16,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from gcs_tools.sitl import instance_ports, port_in_use  # noqa: E402
+from tandem_common.children import stop as stop_children  # noqa: E402
 
 MISSION = str(Path(__file__).parent.parent.parent / "examples" / "mission.waypoints")
 
@@ -48,9 +49,7 @@ def sitl(tmp_path, *args):
         p.ready_line = line
         yield p
     finally:
-        if p.poll() is None:
-            p.terminate()
-        p.out, p.err = p.communicate(timeout=30)
+        (p.out, p.err), = stop_children(p, wait_s=30, collect=True)
 
 
 def _until_landed(port: int, timeout_s: float = 60.0):

@@ -16,6 +16,7 @@ from gcs_tools.fly import FlyError, fly
 from gcs_tools.logs import Log
 from gcs_tools.missionfile import FENCE, MISSION, Item
 from simulator import scenario as scn
+from tandem_common.children import stop as stop_children
 
 
 def _write(tmp_path, text: str, name: str = "s.toml") -> str:
@@ -161,8 +162,7 @@ def test_ground_station_link_works_before_the_simulator_starts(tmp_path):
         result, words = v.arm()
         assert result != 0 and "waiting for the simulator" in words
     finally:
-        ap.terminate()
-        ap.wait(10)
+        stop_children(ap, wait_s=10)
 
 
 def test_a_flight_started_by_the_ground_station_repeats_bit_for_bit(tmp_path):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -18,6 +19,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from simpeer import start_sim  # noqa: E402
+from tandem_common.children import stop as stop_children  # noqa: E402
 
 pytestmark = pytest.mark.sitl
 
@@ -111,9 +113,7 @@ def test_a_frame_stamped_1000_s_ahead_is_rejected_and_the_flight_goes_on():
         sim_out, _ = sim.communicate(timeout=60)
     finally:
         relay.stop.set()
-        for p in (ap, sim):
-            if p.poll() is None:
-                p.kill()
+        stop_children(ap, sim, sig=signal.SIGKILL)
         gcs.close()
     sim_summary = json.loads([l for l in sim_out.splitlines() if l.startswith("{")][-1])
     assert summary["jump_frames"] == 1 and summary["stale_frames"] == 0, summary
@@ -157,13 +157,7 @@ def test_a_paused_simulator_is_reported_at_once_and_its_return_too():
         after = listen(2.0)
     finally:
         relay.stop.set()
-        for p in (ap, sim):
-            p.terminate()
-        for p in (ap, sim):
-            try:
-                p.communicate(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_children(ap, sim, wait_s=10, collect=True)
         gcs.close()
     texts = [(t, m.text) for t, m in during if m.get_type() == "STATUSTEXT"]
     said = [t for t, text in texts if "not controlling" in text]

@@ -16,6 +16,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
 from conftest import free_udp_port  # noqa: E402
+from tandem_common.children import stop as stop_children  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 
@@ -60,9 +61,7 @@ def test_sigterm_while_waiting_for_the_simulator_ends_within_a_second(busy):
             assert p.returncode == 0 and "stopped by signal" in err, err
         finally:
             stop.set()
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+            stop_children(p, sig=signal.SIGKILL)
 
 
 def test_sigterm_during_set_up_is_a_clean_stop():

@@ -27,6 +27,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
 from autopilot import params as P  # noqa: E402
+from tandem_common.children import stop as stop_children  # noqa: E402
 
 HOME_LAT, HOME_LON = 47.397742, 8.545594          # the ground scenario's home; plane heading 0: x is north
 R = 6378137.0
@@ -222,15 +223,7 @@ class MAVProxy:
                 self.p.stdin.close()                        # end of input: MAVProxy stops
             except OSError:
                 pass
-        try:
-            self.p.wait(20)
-        except subprocess.TimeoutExpired:
-            self.p.terminate()
-            try:
-                self.p.wait(10)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(10)
+        stop_children(self.p, grace_s=20, wait_s=10)
         self._thread.join(5)
 
 

@@ -27,6 +27,7 @@ from autopilot.link import mav as MAV  # noqa: E402
 from autopilot.link import telemetry as T  # noqa: E402
 from conftest import free_udp_port  # noqa: E402
 from tandem_common import modes as M  # noqa: E402
+from tandem_common.children import stop as stop_children  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 DEV_XML = Path(dev.__file__).with_suffix(".xml")
@@ -110,12 +111,7 @@ def _sitl(scenario: str, port: int, out: Path, *extra: str) -> subprocess.Popen:
 
 
 def _stop(p: subprocess.Popen) -> None:
-    p.terminate()
-    try:
-        p.communicate(timeout=30)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.communicate()
+    stop_children(p, wait_s=30, collect=True)
 
 
 def _command(conn, cmd, *params, timeout=3.0):
@@ -258,11 +254,7 @@ def test_mavproxy_prints_the_mode_names(tmp_path):
                 mp.stdin.close()
             except OSError:
                 pass
-            try:
-                mp.wait(20)
-            except subprocess.TimeoutExpired:
-                mp.kill()
-                mp.wait()
+            stop_children(mp, grace_s=20)
         mon.close()
         _stop(p)
 

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tandem_common.children import stop as stop_children
 
 
 # the README's user test, as it is there (test_the_readme_shows_this_test checks), and more
@@ -201,13 +202,7 @@ def test_interrupted_mid_flight_leaves_no_process_and_no_port(tmp_path, sig):
         p.send_signal(sig)
         p.wait(timeout=120)
     finally:
-        if p.poll() is None:                                           # (this test failed: leave nothing either)
-            p.send_signal(signal.SIGINT)
-            try:
-                p.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_children(p, sig=signal.SIGINT, wait_s=60)                 # (this test failed: leave nothing either)
     reader.join(10)
     while not lines.empty():
         seen.append(lines.get() or "")

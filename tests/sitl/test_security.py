@@ -15,6 +15,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
 
 from tests.conftest import free_udp_port  # noqa: E402
+from tandem_common.children import stop as stop_children  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location("flood", ROOT / "bench" / "flood.py")
@@ -53,8 +54,7 @@ def signed_sitl(tmp_path_factory):
     conn.vehicle_port = int(line.split("answers on udp ", 1)[1].split()[0].rsplit(":", 1)[1])
     yield conn, port, key
     conn.close()
-    p.terminate()
-    out, err = p.communicate(timeout=30)
+    (out, err), = stop_children(p, wait_s=30, collect=True)
     assert p.returncode == 0, err
 
 

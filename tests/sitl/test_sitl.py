@@ -8,6 +8,7 @@ import pytest
 
 from gcs_tools.fly import fly
 from gcs_tools.logs import Log
+from tandem_common.children import stop as stop_children
 
 STEP = str(Path(__file__).parent.parent / "data" / "step.toml")
 
@@ -94,8 +95,7 @@ def test_sitl_uploads_the_scenario_s_lists_for_the_ground_station(tmp_path):
         assert [it.params[0] for it in mission_download(v, FENCE)] == [2.0, 2.5, 1.5]
         v.close()
     finally:
-        p.terminate()
-        out, err = p.communicate(timeout=30)
+        (out, err), = stop_children(p, wait_s=30, collect=True)
     assert p.returncode == 0 and "stopped" in out, err
 
 
