@@ -77,11 +77,26 @@ def throughput(tmp: Path, a) -> None:
     n, dur = a.throughput_flights, a.throughput_duration_s
     rates = {}
     for workers in (1, 2):
+        load0 = os.getloadavg()[0]
         outcome, _, wall = _campaign(tmp, n, dur, workers, not a.sitl, f"throughput-{workers}")
         rates[workers] = n / wall * 3600.0
         runs_wall = sum(r["wall_time_s"] for r in outcome.rows)
+        cpu = sum(r["cpu_time_s"] or 0.0 for r in outcome.rows)
         print(f"  {workers} worker(s): {n} flights of {dur:g} s in {wall:.1f} s (cluster start-up included): "
-              f"{rates[workers]:.0f} flights/hour; the runs themselves {runs_wall / n:.2f} s each")
+              f"{rates[workers]:.0f} flights/hour; the runs themselves {runs_wall / n:.2f} s wall, "
+              f"{cpu / n:.2f} s CPU each; load average {load0:.1f} -> {os.getloadavg()[0]:.1f}")
+        # where the time went: cluster start-up, each worker's busy time and first (warm-up) run, the rest
+        by_worker: dict = {}
+        for r in outcome.rows:
+            by_worker.setdefault(r["worker"], []).append(r)
+        busy = {w: sum(r["wall_time_s"] for r in rs) for w, rs in by_worker.items()}
+        first = {w: rs[0]["wall_time_s"] - sum(r["wall_time_s"] for r in rs[1:]) / max(len(rs) - 1, 1)
+                 for w, rs in by_worker.items()}
+        span = outcome.wall_s - outcome.startup_s
+        print(f"    cluster start-up {outcome.startup_s:.1f} s; runs {span:.1f} s; report and the rest "
+              f"{wall - outcome.wall_s:.1f} s; per worker: " + ", ".join(
+                  f"{len(by_worker[w])} runs busy {busy[w]:.1f} s (idle {span - busy[w]:.1f} s, first run "
+                  f"{first[w]:+.1f} s over the others' mean)" for w in busy))
     print(f"throughput: 2 workers / 1 worker = {rates[2] / rates[1]:.2f}x (target >= 1.7x); "
           f"load average {os.getloadavg()[0]:.1f}")
 

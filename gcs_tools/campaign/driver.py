@@ -20,6 +20,11 @@ from .runs import Run
 from .spec import CampaignError
 
 ROWS_FILE = "rows.jsonl"
+# The local cluster's workers run without Dask's statistical profiler: it samples every thread's
+# stack every 10 ms, and in a flight's Python-level loop that cost a measured 7 % of the run's
+# CPU time in the worker (GIL hand-overs included). A cluster of one's own is configured by its
+# own (DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False).
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False}
 DONE = ("ok", "crashed")          # a resumed campaign flies the failed and timed-out runs again
 
 
@@ -36,6 +41,7 @@ class Outcome:
     memory: list[dict] = field(default_factory=list)   # {done, scheduler_mb, workers_mb}
     workers: int = 0
     interrupted: bool = False
+    startup_s: float = 0.0                   # of the cluster (or the connection to it), in wall_s
 
 
 def _rss_mb() -> float:
@@ -100,6 +106,7 @@ class _Bar:
 
 
 def _client(workers: int, scheduler: str | None):
+    import dask
     from distributed import Client, LocalCluster
     if scheduler:
         try:
@@ -109,8 +116,9 @@ def _client(workers: int, scheduler: str | None):
     # the workers start with Ctrl-C ignored (inherited): it interrupts this process, which closes them
     old = signal.signal(signal.SIGINT, signal.SIG_IGN) if threading.current_thread() is threading.main_thread() else None
     try:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+        with dask.config.set(LOCAL_CLUSTER_CONFIG):      # the worker processes take the config they start with
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
     finally:
         if old is not None:
             signal.signal(signal.SIGINT, old)
@@ -173,7 +181,9 @@ def run(runs: list[Run], out_dir: str, workers: int = 2, scheduler: str | None =
 
 def _on_dask(todo, out: Path, workers, scheduler, in_process, keep_logs, done, result: Outcome, samples: int) -> None:
     from distributed import as_completed
+    t0 = time.perf_counter()
     client, cluster = _client(workers, scheduler)
+    result.startup_s = time.perf_counter() - t0
     futures = []
     try:
         result.workers = len(client.scheduler_info()["workers"])

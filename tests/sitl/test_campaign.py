@@ -33,7 +33,7 @@ logs = "all"
 "plant.m_p_kg" = [0.5, 10.0]
 """
 FIGURES = ("run_id", "status", "crashed", "rms_m", "peak_m", "rms_flight_m", "peak_flight_m", "sim_time_s",
-           "items_reached", "mission_items", "plant.m_p_kg", "condition")
+           "items_reached", "mission_items", "plant.m_p_kg", "condition", "feedback", "phases", "estimates")
 
 
 def _records(path, topics) -> list:

@@ -192,12 +192,13 @@ def _mavproxy_exe() -> str | None:
 
 
 @pytest.mark.skipif(_mavproxy_exe() is None, reason="MAVProxy is not installed (pip install -e '.[test]')")
-def test_mavproxy_prints_the_mode_names(tmp_path):
+def test_mavproxy_prints_the_mode_names(tmp_path, tandem_sitl):
     """MAVProxy run without a terminal (commands on a pipe), in real time: it names the modes of
-    a take-off, hold and landing it commands (before the change it printed Mode(17039360))."""
-    port = free_udp_port()
-    mon = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=251, dialect="common")
-    p = _sitl("ground", port, tmp_path / "run")
+    a take-off, hold and landing it commands (before the change it printed Mode(17039360)). The
+    vehicle is the pytest plugin's (``tandem sitl ground`` in real time; MAVProxy is the ground
+    station, so the waits are on what it prints)."""
+    run = tandem_sitl("ground", lockstep="realtime", connect=False)
+    mon = mavutil.mavlink_connection(f"udpin:127.0.0.1:{run.gcs_port}", source_system=251, dialect="common")
     lines: list[str] = []
     cv = threading.Condition()
     mp = None
@@ -256,7 +257,6 @@ def test_mavproxy_prints_the_mode_names(tmp_path):
                 pass
             stop_children(mp, grace_s=20)
         mon.close()
-        _stop(p)
 
 
 def test_tandem_fly_progress_bar_says_reference_on_a_terminal(tmp_path):

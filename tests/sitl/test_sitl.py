@@ -8,7 +8,6 @@ import pytest
 
 from gcs_tools.fly import fly
 from gcs_tools.logs import Log
-from tandem_common.children import stop as stop_children
 
 STEP = str(Path(__file__).parent.parent / "data" / "step.toml")
 
@@ -76,27 +75,24 @@ def test_a_process_that_fails_makes_fly_fail(tmp_path):
     assert "wind.intensity" in p.stderr and "Traceback" not in p.stderr
 
 
-def test_sitl_uploads_the_scenario_s_lists_for_the_ground_station(tmp_path):
-    """`tandem sitl paper-main`: its obstacles and mission are on the vehicle when it says ready."""
-    from conftest import free_udp_port
+def test_sitl_uploads_the_scenario_s_lists_for_the_ground_station(tandem_sitl):
+    """`tandem sitl paper-main` (the pytest plugin's vehicle, lockstep max): its obstacles and
+    mission are on the vehicle when it says ready, and it stops cleanly."""
     from gcs_tools.client import Vehicle, mission_download
     from gcs_tools.missionfile import FENCE, MISSION
-    port = free_udp_port()
-    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "paper-main", "--lockstep-max",
-                          "--gcs", f"127.0.0.1:{port}", "--sim-port", "0", "--vehicle-port", "0",
-                          "--out", str(tmp_path / "sitl")],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    from gcs_tools.pytest_plugin import stop
+    run = tandem_sitl("paper-main", connect=False)
+    line = next(ln for ln in run.output().splitlines() if "tandem sitl: ready" in ln)
+    assert "uploaded the scenario fence of 3, mission of 5" in line, run.output()
+    v = Vehicle(f"udpin:127.0.0.1:{run.gcs_port}", timeout_s=10)
     try:
-        line = p.stdout.readline()
-        assert "ready" in line and "uploaded the scenario fence of 3, mission of 5" in line, line + p.stderr.read()
-        v = Vehicle(f"udpin:127.0.0.1:{port}", timeout_s=10)
         mission = mission_download(v, MISSION)
         assert [it.command for it in mission] == [22, 16, 16, 16, 21]
         assert [it.params[0] for it in mission_download(v, FENCE)] == [2.0, 2.5, 1.5]
-        v.close()
     finally:
-        (out, err), = stop_children(p, wait_s=30, collect=True)
-    assert p.returncode == 0 and "stopped" in out, err
+        v.close()
+    stop(run)                                   # SIGTERM: the clean stop (the plugin would SIGKILL a hang)
+    assert run.returncode == 0 and "tandem sitl: stopped; logs in" in run.output(), run.output()
 
 
 def test_the_outer_law_stops_adapting_after_touch_down(tmp_path):
