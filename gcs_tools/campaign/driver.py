@@ -21,9 +21,10 @@ from .spec import CampaignError
 
 ROWS_FILE = "rows.jsonl"
 # The local cluster's workers run without Dask's statistical profiler: it samples every thread's
-# stack every 10 ms, and in a flight's Python-level loop that cost a measured 7 % of the run's
-# CPU time in the worker (GIL hand-overs included). A cluster of one's own is configured by its
-# own (DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False).
+# stack every 10 ms, and with a flight's deep Python stack that costs CPU time in the worker (a
+# 30 s in-process flight: 2.0-2.2 s of the worker's CPU with it, 1.7-1.9 s without, three
+# flights each). A cluster of one's own is configured by whoever starts it
+# (DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False).
 LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False}
 DONE = ("ok", "crashed")          # a resumed campaign flies the failed and timed-out runs again
 
