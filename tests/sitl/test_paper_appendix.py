@@ -1,8 +1,9 @@
 """bench/paper_appendix.py on the campaign runner: its spec is the benchmark's 100 runs, and a small
 variant (``full`` with truth feedback and with the EKF, 32 s flights with the plant change at 26 s,
-two-process SITL) gives the table the benchmark printed before it moved onto the campaign, figure
-for figure: the reference below is the benchmark's former flight, ``tandem fly`` and the summary
-after 20 s, run on the same flight (the EKF one: three flights in all)."""
+two-process SITL; the truth-feedback run in-process, which flies it bit for bit the same) gives
+the table the benchmark printed before it moved onto the campaign, figure for figure: the
+reference below is the benchmark's former flight, ``tandem fly`` and the summary after 20 s, run
+on the same flight (the EKF one)."""
 import importlib.util
 import math
 import sys
@@ -12,6 +13,7 @@ import pytest
 
 from gcs_tools import analysis
 from gcs_tools.campaign import driver
+from gcs_tools.campaign.execute import execute
 from gcs_tools.fly import fly
 from gcs_tools.logs import Log
 
@@ -69,9 +71,12 @@ def test_a_small_variant_prints_the_benchmarks_table_figure_for_figure(tmp_path)
     spec.write_text(SMALL)
     plan = pa.runs(["full"], ["truth", "estimate"], [1.0], [0], spec_file=str(spec))
     assert [r.feedback for r in plan] == ["truth", "estimate"]
-    out = driver.run(plan, str(tmp_path / "campaign"), 1, serial=True, stream=open("/dev/null", "w"))
-    assert [r["status"] for r in out.rows] == ["ok", "ok"], [r["reason"] for r in out.rows]
-    new = [pa.bench_row(r) for r in out.rows]
+    out = driver.run(plan[1:], str(tmp_path / "campaign"), 1, serial=True, stream=open("/dev/null", "w"))
+    truth = execute(plan[0], 0, str(tmp_path / "truth"), in_process=True)      # (the same flight as two-process)
+    rows = [truth] + out.rows
+    assert [r["status"] for r in rows] == ["ok", "ok"], [r["reason"] for r in rows]
+    assert [r["executor"] for r in rows] == ["in-process", "sitl"] and rows[0]["feedback"] == "truth"
+    new = [pa.bench_row(r) for r in rows]
     old = [_old_one(plan[1], tmp_path / "old")]
     timing = ("wall_time_s", "rtf", "problems")
     a, b = old[0], new[1]
