@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gcs_tools import campaign  # noqa: E402
 from gcs_tools.campaign import driver, report  # noqa: E402
-from gcs_tools.campaign.spec import CampaignError  # noqa: E402
+from gcs_tools.campaign.spec import FEEDBACKS, CampaignError  # noqa: E402
 
 SPEC_FILE = Path(__file__).resolve().parent / "paper_appendix.toml"
 CONFIGS = {
@@ -177,10 +177,20 @@ def main(argv=None) -> int:
         ap.error(f"--controllers {a.controllers!r}: known configurations are {', '.join(CONFIGS)}")
     if a.workers < 1:
         ap.error(f"--workers {a.workers}: at least 1")
+    feedback = [f for f in a.feedback.split(",") if f]
+    if not feedback or any(f not in FEEDBACKS for f in feedback):
+        ap.error(f"--feedback {a.feedback!r}: one or more of {', '.join(FEEDBACKS)}")
     try:
-        plan = runs(configs, [f for f in a.feedback.split(",") if f], [float(w) for w in a.wind.split(",")],
-                    seeds_arg(a.seeds))
-    except (CampaignError, ValueError) as e:
+        winds = [float(w) for w in a.wind.split(",")]
+    except ValueError:
+        ap.error(f"--wind {a.wind!r}: wind intensities like 1,0")
+    try:
+        seeds = seeds_arg(a.seeds)
+    except ValueError:
+        ap.error(f"--seeds {a.seeds!r}: seeds like 0-4 or 0,3,5")
+    try:
+        plan = runs(configs, feedback, winds, seeds)
+    except CampaignError as e:
         ap.error(str(e))
     n, count = len(plan), [0]
 

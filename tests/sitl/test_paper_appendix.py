@@ -90,7 +90,15 @@ def test_a_small_variant_prints_the_benchmarks_table_figure_for_figure(tmp_path)
     assert "| full | truth | 1 | 1 |" in table and "| full | estimate | 1 | 1 |" in table and "0/1" in table
 
 
-def test_a_bad_selection_is_a_usage_error(capsys):
+@pytest.mark.parametrize("argv, words", [
+    (["--controllers", "mpc"], "known configurations are full-literal"),
+    (["--feedback", "gps"], "--feedback 'gps': one or more of estimate, truth"),
+    (["--wind", "strong"], "--wind 'strong': wind intensities"),
+    (["--seeds", "a-b"], "--seeds 'a-b': seeds like"),
+    (["--wind", "-1"], "key 'grid.wind.intensity' = -1.0"),
+])
+def test_a_bad_selection_is_a_usage_error_and_flies_nothing(argv, words, capsys, tmp_path):
     with pytest.raises(SystemExit) as e:
-        pa.main(["--controllers", "mpc"])
-    assert e.value.code == 2 and "known configurations are full-literal" in capsys.readouterr().err
+        pa.main(argv + ["--out", str(tmp_path / "out")])
+    assert e.value.code == 2 and words in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
