@@ -19,6 +19,7 @@ from mcap.reader import make_reader
 from gcs_tools import cli
 from gcs_tools.campaign import Run
 from gcs_tools.campaign.execute import execute
+from gcs_tools.campaign.report import JSON_FIELDS
 from tandem_common.children import stop as stop_children
 
 SPEC = """
@@ -102,7 +103,8 @@ def test_resume_flies_only_the_runs_not_done(tmp_path, capsys):
     rows = pq.read_table(out / "results.parquet").to_pylist()
     assert [r["plant.m_p_kg"] for r in rows] == [0.5, 1.0, 2.0]
     assert rows[0]["wall_time_s"] == first[0]["wall_time_s"]            # not flown again
-    assert {k: rows[1][k] for k in FIGURES} == {k: first[1][k] for k in FIGURES}    # flown again: the same
+    table_row = {k: json.loads(v) if k in JSON_FIELDS and v is not None else v for k, v in rows[1].items()}
+    assert {k: table_row[k] for k in FIGURES} == {k: first[1][k] for k in FIGURES}    # flown again: the same
 
 
 def test_an_external_dask_scheduler_and_worker(tmp_path):
