@@ -19,6 +19,8 @@ from mcap.reader import make_reader
 from gcs_tools import cli
 from gcs_tools.campaign import Run
 from gcs_tools.campaign.execute import execute
+from gcs_tools.campaign.report import JSON_FIELDS
+from tandem_common.children import stop as stop_children
 
 SPEC = """
 [campaign]
@@ -32,7 +34,7 @@ logs = "all"
 "plant.m_p_kg" = [0.5, 10.0]
 """
 FIGURES = ("run_id", "status", "crashed", "rms_m", "peak_m", "rms_flight_m", "peak_flight_m", "sim_time_s",
-           "items_reached", "mission_items", "plant.m_p_kg", "condition")
+           "items_reached", "mission_items", "plant.m_p_kg", "condition", "feedback", "phases", "estimates")
 
 
 def _records(path, topics) -> list:
@@ -101,7 +103,8 @@ def test_resume_flies_only_the_runs_not_done(tmp_path, capsys):
     rows = pq.read_table(out / "results.parquet").to_pylist()
     assert [r["plant.m_p_kg"] for r in rows] == [0.5, 1.0, 2.0]
     assert rows[0]["wall_time_s"] == first[0]["wall_time_s"]            # not flown again
-    assert {k: rows[1][k] for k in FIGURES} == {k: first[1][k] for k in FIGURES}    # flown again: the same
+    table_row = {k: json.loads(v) if k in JSON_FIELDS and v is not None else v for k, v in rows[1].items()}
+    assert {k: table_row[k] for k in FIGURES} == {k: first[1][k] for k in FIGURES}    # flown again: the same
 
 
 def test_an_external_dask_scheduler_and_worker(tmp_path):
@@ -138,16 +141,7 @@ def test_an_external_dask_scheduler_and_worker(tmp_path):
         assert "1 Dask worker(s) at tcp://127.0.0.1:" in (tmp_path / "out" / "report.md").read_text()
         assert worker.poll() is None and sched.poll() is None      # the cluster outlives the campaign
     finally:
-        for p in (worker, sched):
-            if p is not None and p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in (worker, sched):
-            if p is not None:
-                try:
-                    p.wait(20)
-                except subprocess.TimeoutExpired:
-                    os.killpg(p.pid, signal.SIGKILL)
-                    p.wait()
+        stop_children(worker, sched, wait_s=20, group=True)
 
 
 def test_a_run_that_overruns_its_time_is_a_row_with_its_reason(tmp_path):
@@ -178,8 +172,7 @@ def test_ctrl_c_keeps_the_rows_done_leaves_no_process_and_resume_goes_on(tmp_pat
         _, err = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
+            stop_children(p, sig=signal.SIGKILL, group=True)
     assert p.returncode == 130 and "--resume` flies the rest" in err and "Traceback" not in err
     end = time.monotonic() + 15        # multiprocessing's resource tracker leaves once it sees the end
     while (left := subprocess.run(["pgrep", "-a", "-g", str(p.pid)], capture_output=True, text=True).stdout) \

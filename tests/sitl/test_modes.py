@@ -27,6 +27,7 @@ from autopilot.link import mav as MAV  # noqa: E402
 from autopilot.link import telemetry as T  # noqa: E402
 from conftest import free_udp_port  # noqa: E402
 from tandem_common import modes as M  # noqa: E402
+from tandem_common.children import stop as stop_children  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 DEV_XML = Path(dev.__file__).with_suffix(".xml")
@@ -110,12 +111,7 @@ def _sitl(scenario: str, port: int, out: Path, *extra: str) -> subprocess.Popen:
 
 
 def _stop(p: subprocess.Popen) -> None:
-    p.terminate()
-    try:
-        p.communicate(timeout=30)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        p.communicate()
+    stop_children(p, wait_s=30, collect=True)
 
 
 def _command(conn, cmd, *params, timeout=3.0):
@@ -196,12 +192,13 @@ def _mavproxy_exe() -> str | None:
 
 
 @pytest.mark.skipif(_mavproxy_exe() is None, reason="MAVProxy is not installed (pip install -e '.[test]')")
-def test_mavproxy_prints_the_mode_names(tmp_path):
+def test_mavproxy_prints_the_mode_names(tmp_path, tandem_sitl):
     """MAVProxy run without a terminal (commands on a pipe), in real time: it names the modes of
-    a take-off, hold and landing it commands (before the change it printed Mode(17039360))."""
-    port = free_udp_port()
-    mon = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=251, dialect="common")
-    p = _sitl("ground", port, tmp_path / "run")
+    a take-off, hold and landing it commands (before the change it printed Mode(17039360)). The
+    vehicle is the pytest plugin's (``tandem sitl ground`` in real time; MAVProxy is the ground
+    station, so the waits are on what it prints)."""
+    run = tandem_sitl("ground", lockstep="realtime", connect=False)
+    mon = mavutil.mavlink_connection(f"udpin:127.0.0.1:{run.gcs_port}", source_system=251, dialect="common")
     lines: list[str] = []
     cv = threading.Condition()
     mp = None
@@ -258,13 +255,8 @@ def test_mavproxy_prints_the_mode_names(tmp_path):
                 mp.stdin.close()
             except OSError:
                 pass
-            try:
-                mp.wait(20)
-            except subprocess.TimeoutExpired:
-                mp.kill()
-                mp.wait()
+            stop_children(mp, grace_s=20)
         mon.close()
-        _stop(p)
 
 
 def test_tandem_fly_progress_bar_says_reference_on_a_terminal(tmp_path):
