@@ -125,7 +125,10 @@ class Autopilot:
 
     def _configure_controller(self, initial: bool = False) -> None:
         """(Re)build the controller's parameters from the registry; a new controller type starts
-        from its initial state, a gain change keeps the adaptive state."""
+        from its initial state, a gain change keeps the adaptive state. A change of what the
+        initial state is built from (``CTL_INIT_SCALE``, the nominal model ``VEH_*``) while
+        disarmed starts the controller from the new initial state, as a fresh boot would; while
+        armed the state is kept (the parameter protocol refuses those parameters in flight)."""
         name = self.store.controller_name()
         if initial or name != self.controller_name:
             self.controller_name = name
@@ -133,7 +136,10 @@ class Autopilot:
             self.ctl_params = controller_params(name, self.ctl, self.store)
             self.ctl_state = self.ctl.init_state(self.ctl_params)
         else:
+            old = self.ctl_params
             self.ctl_params = controller_params(name, self.ctl, self.store)
+            if not self.commander.armed and self.ctl.init_state(self.ctl_params) != self.ctl.init_state(old):
+                self.ctl_state = self.ctl.init_state(self.ctl_params)
         # on the ground the skids hold the pitch: the pitch law must not adapt to that
         # (nor integrate its error or learn a wind: the integral surfaces and w_hat are frozen)
         self.ctl_params_ground = (replace(self.ctl_params, gamma_th=0.0, integrate=False)

@@ -207,16 +207,20 @@ PARAMS: tuple[Param, ...] = (
 )
 
 BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}
-# read-only while armed: the controller's type and the vehicle's constants (the nominal model the
+# read-only while armed: the controller's type, the vehicle's constants (the nominal model the
 # flying loop was built on; VEH_TMAX = 1000 in flight scaled every rotor command and crashed it)
-ARMED_READ_ONLY: tuple[str, ...] = ("CTL_TYPE",) + tuple(p.name for p in PARAMS if p.name.startswith("VEH_"))
+# and the initial estimates' scale (set while disarmed it re-initialises the adaptive estimates,
+# as a fresh boot would: in flight it would mean nothing or throw away what the loop has learned)
+ARMED_READ_ONLY: tuple[str, ...] = ("CTL_TYPE", "CTL_INIT_SCALE") + tuple(p.name for p in PARAMS if p.name.startswith("VEH_"))
 
 
 def armed_refusal(name: str) -> str | None:
     """Why ``name`` may not be set while the vehicle is armed, or None."""
     if name not in ARMED_READ_ONLY:
         return None
-    what = "the controller" if name == "CTL_TYPE" else "a vehicle constant"
+    what = ("the controller" if name == "CTL_TYPE" else
+            "the adaptive estimates' starting point, re-initialised when it is set disarmed" if name == "CTL_INIT_SCALE"
+            else "a vehicle constant")
     return f"{name} cannot change while armed ({what}; set it on the ground)"
 assert all(len(p.name) <= 16 and p.name.isupper() for p in PARAMS)
 assert len(BY_NAME) == len(PARAMS)

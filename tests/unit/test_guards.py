@@ -309,7 +309,7 @@ class _GcsRecorder:
 
 
 @pytest.mark.parametrize("name, value", [("VEH_TMAX", 1000.0), ("VEH_MASS", 50.0), ("VEH_ARM_L", 0.05),
-                                         ("CTL_TYPE", 1.0)])
+                                         ("CTL_TYPE", 1.0), ("CTL_INIT_SCALE", 1.0)])
 def test_vehicle_constants_are_read_only_while_armed(name, value):
     """VEH_TMAX = 1000 set in flight scaled every rotor command and crashed the vehicle: the
     vehicle's constants (and the controller's type) cannot change while armed; on the ground they can."""
