@@ -36,7 +36,7 @@ from tandem_common.sections import BOOT_ONLY  # noqa: E402,F401
 # CTL_U1_MIN 1000, CTL_KD_X 100, CTL_LAMI_* 1000 and 10000).
 # The defaults are the paper's Table IV gains with the documented fixes that keep the full
 # controller stable in unit-intensity wind (CTL_PHI_TH 0.5, CTL_KTH_BAL 1, CTL_CMD_WN 8,
-# CTL_PROJ 1 with CTL_AOUT1_MIN 1.5, CTL_U1_MIN 20); the paper-appendix scenario sets the
+# CTL_PROJ 1 with CTL_AOUT1_MIN 1.5, CTL_U1_MIN 20, CTL_F_ALIGN 1); the paper-appendix scenario sets the
 # literal values back.
 
 _P = Param
@@ -70,6 +70,7 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_KTH_BAL", 1, 0, 1, "", "1: k_th = lam_th Phi_th a_hat_in1 (Slotine's balance); 0: CTL_K_TH, the paper's literal law", "bool"),
     _P("CTL_AIRMODE", 0, 0, 1, "", "1: the mixer keeps the moment and shifts the collective (PX4 airmode); 0: eqs. 34-35 clipped per rotor", "bool"),
     _P("CTL_U1_MIN", 20.0, 0.0, 100.0, "N", "th_d = -atan2(u2, max(u1, this)): bounds the tilt-command gain 1/u1 at low collective (0: eq. 26)"),
+    _P("CTL_F_ALIGN", 1, 0, 1, "", "1: below CTL_U1_MIN, F_T,d = the demand's component along th_d's thrust axis, >= 0 (eq. 27's |u| grew as u1 went negative); 0: sqrt(u1^2 + u2^2) (eq. 27)", "bool"),
     _P("CTL_KD_X", 0.0, 0.0, 30.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
     _P("CTL_KD_Z", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_z term (0: the paper's law)"),
     _P("CTL_KD_TH", 0.0, 0.0, 100.0, "N m s", "extra -k_D s_th term (0: the paper's law)"),

@@ -89,6 +89,7 @@ SLIDING: ParamMap = {
     "CTL_KTH_BAL": _f("k_th_balanced", bool),
     "CTL_AIRMODE": _f("airmode", bool),
     "CTL_U1_MIN": "u1_min",
+    "CTL_F_ALIGN": _f("f_align", bool),
     "CTL_KD_X": "k_D_x",
     "CTL_KD_Z": "k_D_z",
     "CTL_KD_TH": "k_D_th",

@@ -66,6 +66,11 @@ Options beyond the literal law, all off by default:
   ``thdd_d`` spike of ``wn^2`` times that through the command filter and a moment spike beyond
   the rotors' authority ``F l/2`` at that collective; the rotors saturated and the vehicle
   tumbled.  The bound caps that gain at ``1/u1_min`` (CTL_U1_MIN, about half the hover thrust).
+* ``f_align``: below ``u1_min``, ``F_T,d`` is the demand's component along the thrust axis
+  ``(u2, u1_min)/n`` of that ``th_d``, never negative (``thrust_command``), instead of eq. 27's
+  ``|u|``, which grows again as ``u1`` goes negative: a demand to descend faster than free fall
+  (a lift gust; a stiff ``lam_z``) became more thrust, up, and the vehicle climbed away from the
+  reference (appendix circle, seed 7 with ``lam`` 4: 4.97 m; seed 10 crashed).
 
 * ``integral``: integral sliding surfaces (Slotine and Li, sec. 7.1.3) on every loop,
   ``s = e_dot + lam e + lam_I int e`` with ``e_ddot_r = e_ddot_d - lam e_dot - lam_I e`` (so
@@ -167,6 +172,24 @@ def inner_regressor(thdd_r: float, th: float, linear: bool = False) -> Tuple[flo
     return (thdd_r, th if linear else _sin(th))
 
 
+def thrust_command(u1: float, u2: float, u1_min: float = 0.0, align: bool = False) -> Tuple[float, float]:
+    """``(th_d, F_T,d)`` from the outer law's demand ``(u2, u1)`` (x and z force, before ``c_t``).
+
+    Eqs. 26-27, ``th_d = -atan2(u2, u1)``, ``F_T,d = sqrt(u1^2 + u2^2)``, with ``max(u1, u1_min)``
+    in eq. 26. Below ``u1_min`` with ``align``, ``F_T,d`` is the demand's component along the
+    thrust axis ``(u2, u1_min)/n`` the vehicle is told to take, and never negative: eq. 27's
+    ``|u|`` grows again as ``u1`` goes negative, so a demand to descend faster than the rotors
+    can (a lift gust, a stiff ``lam_z``) became more thrust, up, and the vehicle climbed away."""
+    if u1 >= u1_min:
+        return -_atan2(u2, u1), _sqrt(u1 * u1 + u2 * u2)
+    th = -_atan2(u2, u1_min)
+    if not align:
+        return th, _sqrt(u1 * u1 + u2 * u2)
+    n = _sqrt(u2 * u2 + u1_min * u1_min)
+    F = (u2 * u2 + u1 * u1_min) / n if n > 0.0 else 0.0
+    return th, (F if F > 0.0 else 0.0)
+
+
 @dataclass(frozen=True, slots=True)
 class SlidingParams:
     """Gains (Table IV defaults), variant and options of the sliding controller."""
@@ -201,6 +224,7 @@ class SlidingParams:
     k_th_balanced: bool = False
     airmode: bool = False  # True: the mixer keeps the moment and shifts the collective (PX4 airmode)
     u1_min: float = 0.0  # th_d = -atan2(u2, max(u1, u1_min)): bounds the tilt-command gain 1/u1
+    f_align: bool = False  # below u1_min, F_T,d = the demand's component along th_d's thrust axis, >= 0
     # integral sliding surfaces s = e_dot + lam e + lam_I int e (Slotine and Li, sec. 7.1.3)
     integral: bool = False
     lam_I_x: float = 2.0  # 1/s^2; with lam 2 the roots of s = 0 are -1 +- i (lam^2/4: a double root)
@@ -396,8 +420,7 @@ class SlidingController:
         u2 = Yx1 * a1 + Yx2 * a2 - w_x - p.k_x * sx - p.k_D_x * s_x
         # eq. 26; with u1_min > 0 the pitch command uses max(u1, u1_min), so that at a low
         # collective (dth_d/du2 = u1/F^2 ~ 1/u1) a small step in u2 is not a large step in th_d
-        th_cmd = -_atan2(u2, u1 if u1 >= p.u1_min else p.u1_min)
-        F = _sqrt(u1 * u1 + u2 * u2)
+        th_cmd, F = thrust_command(u1, u2, p.u1_min, p.f_align)
 
         # ---- command filter on th_d (command_filter.py); the first tick seeds it at th_d ----
         if st.filt_ready:
