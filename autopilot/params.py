@@ -36,7 +36,7 @@ from tandem_common.sections import BOOT_ONLY  # noqa: E402,F401
 # CTL_U1_MIN 1000, CTL_KD_X 100, CTL_LAMI_* 1000 and 10000).
 # The defaults are the paper's Table IV gains with the documented fixes that keep the full
 # controller stable in unit-intensity wind (CTL_PHI_TH 0.5, CTL_KTH_BAL 1, CTL_CMD_WN 8,
-# CTL_PROJ 1 with CTL_AOUT1_MIN 1.5, CTL_U1_MIN 20); the paper-appendix scenario sets the
+# CTL_PROJ 1 with CTL_AOUT1_MIN 1.5, CTL_U1_MIN 20, CTL_F_ALIGN 1); the paper-appendix scenario sets the
 # literal values back.
 
 _P = Param
@@ -70,6 +70,7 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_KTH_BAL", 1, 0, 1, "", "1: k_th = lam_th Phi_th a_hat_in1 (Slotine's balance); 0: CTL_K_TH, the paper's literal law", "bool"),
     _P("CTL_AIRMODE", 0, 0, 1, "", "1: the mixer keeps the moment and shifts the collective (PX4 airmode); 0: eqs. 34-35 clipped per rotor", "bool"),
     _P("CTL_U1_MIN", 20.0, 0.0, 100.0, "N", "th_d = -atan2(u2, max(u1, this)): bounds the tilt-command gain 1/u1 at low collective (0: eq. 26)"),
+    _P("CTL_F_ALIGN", 1, 0, 1, "", "1: below CTL_U1_MIN, F_T,d = the demand's component along th_d's thrust axis, >= 0 (eq. 27's |u| grew as u1 went negative); 0: sqrt(u1^2 + u2^2) (eq. 27)", "bool"),
     _P("CTL_KD_X", 0.0, 0.0, 30.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
     _P("CTL_KD_Z", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_z term (0: the paper's law)"),
     _P("CTL_KD_TH", 0.0, 0.0, 100.0, "N m s", "extra -k_D s_th term (0: the paper's law)"),
@@ -210,16 +211,20 @@ BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}
 # 0 means "derived from the vehicle"; any other value must be at least this (below it the loop
 # has too little authority: PID_TORQUE_SCL = 5 crashed a hover, tests/closed_loop/test_gain_ranges.py)
 NONZERO_LO: dict[str, float] = {"PID_TORQUE_SCL": 10.0}
-# read-only while armed: the controller's type and the vehicle's constants (the nominal model the
+# read-only while armed: the controller's type, the vehicle's constants (the nominal model the
 # flying loop was built on; VEH_TMAX = 1000 in flight scaled every rotor command and crashed it)
-ARMED_READ_ONLY: tuple[str, ...] = ("CTL_TYPE",) + tuple(p.name for p in PARAMS if p.name.startswith("VEH_"))
+# and the initial estimates' scale (set while disarmed it re-initialises the adaptive estimates,
+# as a fresh boot would: in flight it would mean nothing or throw away what the loop has learned)
+ARMED_READ_ONLY: tuple[str, ...] = ("CTL_TYPE", "CTL_INIT_SCALE") + tuple(p.name for p in PARAMS if p.name.startswith("VEH_"))
 
 
 def armed_refusal(name: str) -> str | None:
     """Why ``name`` may not be set while the vehicle is armed, or None."""
     if name not in ARMED_READ_ONLY:
         return None
-    what = "the controller" if name == "CTL_TYPE" else "a vehicle constant"
+    what = ("the controller" if name == "CTL_TYPE" else
+            "the adaptive estimates' starting point, re-initialised when it is set disarmed" if name == "CTL_INIT_SCALE"
+            else "a vehicle constant")
     return f"{name} cannot change while armed ({what}; set it on the ground)"
 assert all(len(p.name) <= 16 and p.name.isupper() for p in PARAMS)
 assert len(BY_NAME) == len(PARAMS)
