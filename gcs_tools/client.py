@@ -374,16 +374,15 @@ def mission_download(v: Vehicle, mission_type: int = 0, timeout_s: float = 30.0)
     from .missionfile import Item
     conn = v.conn
     count = None
-    for _ in range(5):
+    end = time.monotonic() + timeout_s        # the whole download, the count included
+    while count is None and time.monotonic() < end:   # asked again each second (a lossy link loses either way)
         conn.mav.mission_request_list_send(v.target_system, v.target_component, mission_type)
         msg = v.recv(["MISSION_COUNT"], 1.0)
         if msg is not None and getattr(msg, "mission_type", 0) == mission_type:
             count = msg.count
-            break
     if count is None:
-        raise ClientError("download: no MISSION_COUNT")
+        raise ClientError(f"download: no MISSION_COUNT within {timeout_s:g} s")
     items = []
-    end = time.monotonic() + timeout_s
     while len(items) < count:
         if time.monotonic() > end:
             raise ClientError(f"download: {len(items)} of {count} items within {timeout_s:g} s")

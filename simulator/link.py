@@ -30,6 +30,9 @@ FIELDS_BARO = 0x200 | 0x800 | 0x1000  # abs_pressure, pressure_alt, temperature
 GRAVITY_MG = 1000.0 / 9.80665
 
 
+END_REPEATS = 3   # the end of the session is said this many times (it is never answered)
+
+
 @dataclass
 class LinkStats:
     datagrams_in: int = 0
@@ -204,7 +207,9 @@ class HilServer(HilCodec):
             pass  # peer gone for now; the silence timeout decides
 
     def send_end(self, text: str) -> None:
-        """Tell the peer the run is over: a STATUSTEXT and a HEARTBEAT in POWEROFF state."""
+        """Tell the peer the run is over: a STATUSTEXT and a HEARTBEAT in POWEROFF state, sent
+        ``END_REPEATS`` times (nothing answers it: one lost datagram left the autopilot waiting out
+        its silence timeout, and exit 3, on a lossy link)."""
         if self.peer is None:
             return
         mav = self.mav
@@ -212,7 +217,8 @@ class HilServer(HilCodec):
         hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GENERIC, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                                mavlink.MAV_STATE_POWEROFF, 3)
         data = pack(mav, st) + pack(mav, hb)
-        self._sendto(data)
+        for _ in range(END_REPEATS):
+            self._sendto(data)
 
 
 def _i16(v: float) -> int:

@@ -146,10 +146,13 @@ class HilClient(HilCodec):
 
     def end(self) -> None:
         """End the session from this side: a HEARTBEAT in MAV_STATE_POWEROFF (the simulator stops
-        after the frame it has just been answered for)."""
+        after the frame it has just been answered for), sent three times: it is never answered,
+        and on a lossy link one copy may be lost."""
         hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC,
                                                0, 0, mavlink.MAV_STATE_POWEROFF, 3)
-        self.send(pack(self.mav, hb))
+        data = pack(self.mav, hb)
+        for _ in range(3):
+            self.send(data)
 
     def _recv_bytes(self, timeout_s: float, idle=None) -> bytes | None:
         """One datagram, polling first for ``spin_s``; ``idle()`` is called about every 5 ms of
