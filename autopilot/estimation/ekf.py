@@ -758,7 +758,13 @@ class PlanarEkf:
                 self._baro_run.append((t_s, float(y[0])))
             limit = (self.params.gps_max_consecutive_rejects if sensor == "gps"
                      else self.params.baro_max_consecutive_rejects)
-            if self._reject_streak[sensor] >= limit:
+            # GPS back after an outage (nothing fused for sensor_timeout_s before this run of
+            # rejections): the dead-reckoned state is what is wrong, reset at once (PX4's EKF2
+            # resets to GPS when it resumes): the autopilot re-anchors its hold where the first fix
+            # back puts the vehicle, which must already be the corrected estimate.
+            back = (sensor == "gps" and self._reject_streak[sensor] == 1
+                    and t_s - self._last_meas_t[sensor] > self.params.sensor_timeout_s)
+            if back or self._reject_streak[sensor] >= limit:
                 self._reset_to_measurement(sensor, H, R, y)
                 self._last_meas_t[sensor] = t_s
             return False
@@ -794,11 +800,42 @@ class PlanarEkf:
         P = kf.P.copy()
         P[idx, :] = 0.0
         P[:, idx] = 0.0
+        if sensor == "gps":
+            # the horizontal part of the innovation (x, xd) alone past its gate: the pitch drove it
+            Sh = (H @ kf.P @ H.T + R)[np.ix_((0, 2), (0, 2))]
+            yh = y[[0, 2]]
+            try:
+                horizontal = float(yh @ np.linalg.solve(Sh, yh)) > self._gate[2]
+            except np.linalg.LinAlgError:
+                horizontal = True
         P[idx, idx] = np.diag(R)
+        if sensor == "gps" and horizontal:
+            self._reopen_attitude(P)
         kf.x, kf.P = x, P
         self._hist_x += dx
         self._reject_streak[sensor] = 0
         setattr(self.counters, sensor + "_resets", getattr(self.counters, sensor + "_resets") + 1)
+
+    def _reopen_attitude(self, P: np.ndarray) -> None:
+        """A GPS reset also re-opens the pitch and accelerometer-bias covariance (in place).
+
+        A run of rejected fixes means the velocity drifted away from GPS faster than ``P``
+        allowed; in a GPS-aided flight what drives the horizontal velocity is the pitch (and
+        ``b_ax``): a pitch error ``e`` is an acceleration error ``g e``. Resetting position and
+        velocity alone, decorrelated from the rest, kept the filter's confidence in the wrong
+        pitch: the velocity drifted off again, the next fixes were rejected and reset again
+        (in a long flight 1,507 of 21,239 fixes rejected, 250 resets, and "no recent GPS" on
+        the ground), while the only measurement that observes the pitch was locked out. After
+        the reset the pitch and the accelerometer biases get back at least their initial
+        1-sigma (``init_pitch_sigma_rad``, ``accel_bias_init_sigma_mps2``), decorrelated, so
+        the next fixes, accepted against the reset position and velocity, correct them.
+        """
+        p = self.params
+        for i, var in ((ITH, p.init_pitch_sigma_rad ** 2), (IBAX, p.accel_bias_init_sigma_mps2 ** 2)):
+            if P[i, i] < var:
+                P[i, :] = 0.0
+                P[:, i] = 0.0
+                P[i, i] = var
 
     def _reset_height_and_velocity(self, run: Sequence[Tuple[float, float]]) -> bool:
         """Baro reset with no GPS fused for ``sensor_timeout_s``: height AND vertical velocity.
