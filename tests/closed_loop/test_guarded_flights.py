@@ -79,6 +79,37 @@ def test_gps_lost_for_a_while_holds_on_the_imu_and_comes_back_without_a_jump():
     assert max(back) - min(back) < 0.15                        # no jump after the return
 
 
+def test_gps_back_after_a_drifted_outage_does_not_tumble_the_vehicle():
+    """The soak's third GPS loss: the pitch estimate 0.13 rad off when the fixes stop (here put
+    there at 12 s), 6 s without GPS: the vehicle flies off 21 m at up to 6.5 m/s, pitched to -1 rad,
+    while the estimate holds. When the fixes came back the estimator rejected five of them before
+    its reset, and the hold, anchored at the first fix ("GPS regained") on the old estimate, was
+    then 20 m from the corrected one: the vehicle tumbled (pitch past 7 rad) and hit the ground.
+    Now the first fix back resets the estimate on that tick, the hold is anchored on the corrected
+    estimate, and the following fixes correct the pitch: the vehicle brakes and holds."""
+    shifted = []
+
+    def script(t_s, vehicle):
+        if t_s >= 12.0 and not shifted:
+            ekf = vehicle._ap.ekf
+            ekf._kf.x[2] += 0.13
+            ekf._hist_x[:, 2] += 0.13
+            shifted.append(t_s)
+
+    f = harness.fly("hover", 0, 20.0, tamper=_no_gps(12.0, 18.0), script=script, record_every=5)
+    fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
+    assert [e.fields["trigger"] for e in fs] == ["gps_lost", "gps_regained"], [e.text for e in fs]
+    assert not f.sim.crashed and f.autopilot.status.mode == Mode.HOLD
+    out = [r for r in f.records if 12.0 <= r["t_s"] < 18.0]
+    assert max(r["truth"][0] for r in out) > 15.0              # the drift this test is about
+    back = [r for r in f.records if r["t_s"] >= 18.0]
+    # it brakes hard from 6.5 m/s (pitch up to 1.6 rad: the hold is a point, not a braking curve)
+    assert max(abs(r["truth"][2]) for r in back) < 2.0, max(abs(r["truth"][2]) for r in back)
+    assert min(r["truth"][1] for r in back) > 4.0
+    c = f.autopilot.ekf.counters
+    assert c.gps_resets == 1 and c.gps_rejected == 1, c
+
+
 def test_gps_lost_for_good_lands_after_com_gpsl_land_t():
     """GPS lost for good in the 5 m hover: hold, then land on the IMU and the barometer, detect
     the landing and disarm. The touch-down stops the vehicle within one IMU sample, which only

@@ -582,3 +582,58 @@ def test_gps_lost_a_baro_glitch_in_a_descent_keeps_the_descent_rate():
     # off the glitch the run straddles the step (not a line): a smaller error, soon gone
     assert np.abs(after[:, 2] + 0.7).max() < 0.5
     assert np.abs(after[after[:, 0] >= 4.0][:, 2] + 0.7).max() < 0.15
+
+
+def _hover_at_rest(ekf: PlanarEkf, k0: int, k1: int, rng, gps=True) -> None:
+    """IMU, baro and GPS of a vehicle at rest 5 m up at the origin (sensor noise), frames k0..k1."""
+    for k in range(k0, k1):
+        t = k * DT
+        ekf.predict_imu(t, rng.normal(0, 0.005), rng.normal(0, 0.06), -G + rng.normal(0, 0.06))
+        if k % BARO_EVERY == 0:
+            ekf.update_baro(t, 5.0 + rng.normal(0, 0.1))
+        if gps and k % GPS_EVERY == 0:
+            ekf.update_gps(t, rng.normal(0, 0.3), 5.0 + rng.normal(0, 0.3), rng.normal(0, 0.1), rng.normal(0, 0.1))
+
+
+def _converged_hover(rng) -> PlanarEkf:
+    ekf = PlanarEkf(EkfParams(), x0=[0.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], t0_s=0.0)
+    _hover_at_rest(ekf, 1, 20 * IMU_HZ, rng)
+    assert abs(ekf.x[ITH]) < 0.02 and ekf.counters.gps_resets == 0
+    return ekf
+
+
+def test_a_pitch_error_with_gps_working_is_corrected_not_locked_out():
+    """A pitch estimate 0.13 rad off while GPS works (what a long soak's estimator showed): it is an
+    acceleration error of 1.3 m/s^2, the velocity drifts off faster than P allows, and the gate
+    rejects the fixes. A reset of position and velocity alone, decorrelated from the pitch, kept the
+    filter sure of its wrong pitch: 16 resets and 85 fixes rejected over 20 s, the pitch still 0.03
+    rad off after 20 s ("no recent GPS" in between). The reset re-opens the pitch and b_ax
+    covariance, and the next fixes correct them."""
+    rng = np.random.default_rng(0)
+    ekf = _converged_hover(rng)
+    ekf._kf.x[ITH] += 0.13
+    ekf._hist_x[:, ITH] += 0.13
+    c = ekf.counters
+    _hover_at_rest(ekf, 20 * IMU_HZ, 30 * IMU_HZ, rng)
+    assert abs(ekf.x[ITH]) < 0.02, ekf.x[ITH]
+    assert c.gps_resets <= 2 and c.gps_rejected <= 15, (c.gps_resets, c.gps_rejected)
+    _hover_at_rest(ekf, 30 * IMU_HZ, 40 * IMU_HZ, rng)
+    assert c.gps_resets <= 2 and ekf.health().gps_fresh and ekf.converged()
+
+
+def test_gps_back_after_an_outage_resets_at_the_first_fix():
+    """After an outage the dead-reckoned state is what is wrong: the first fix back that fails the
+    gate resets position and velocity at once (the autopilot anchors its hold again where that fix
+    puts the vehicle; five rejected fixes later the estimate jumped under an anchored hold)."""
+    rng = np.random.default_rng(1)
+    ekf = _converged_hover(rng)
+    _hover_at_rest(ekf, 20 * IMU_HZ, 26 * IMU_HZ, rng, gps=False)
+    ekf._kf.x[IX] += 15.0                 # the drift of a 6 s outage with a wrong pitch
+    ekf._kf.x[IXD] -= 5.0
+    t = 26 * IMU_HZ * DT
+    ekf.predict_imu(t, 0.0, 0.0, -G)
+    assert not ekf.update_gps(t, 0.0, 5.0, 0.0, 0.0)
+    c = ekf.counters
+    assert c.gps_rejected == 1 and c.gps_resets == 1
+    assert ekf.x[IX] == pytest.approx(0.0, abs=1e-9) and ekf.x[IXD] == pytest.approx(0.0, abs=1e-9)
+    assert ekf.health().gps_fresh
