@@ -758,11 +758,12 @@ class PlanarEkf:
                 self._baro_run.append((t_s, float(y[0])))
             limit = (self.params.gps_max_consecutive_rejects if sensor == "gps"
                      else self.params.baro_max_consecutive_rejects)
-            # GPS back after an outage (nothing fused for sensor_timeout_s before this run of
-            # rejections): the dead-reckoned state is what is wrong, reset at once (PX4's EKF2
+            # GPS back after an outage (fused before, then nothing for sensor_timeout_s before this
+            # run of rejections): the dead-reckoned state is what is wrong, reset at once (PX4's EKF2
             # resets to GPS when it resumes): the autopilot re-anchors its hold where the first fix
             # back puts the vehicle, which must already be the corrected estimate.
             back = (sensor == "gps" and self._reject_streak[sensor] == 1
+                    and math.isfinite(self._last_meas_t[sensor])
                     and t_s - self._last_meas_t[sensor] > self.params.sensor_timeout_s)
             if back or self._reject_streak[sensor] >= limit:
                 self._reset_to_measurement(sensor, H, R, y)
