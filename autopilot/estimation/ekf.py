@@ -27,7 +27,9 @@ position, pitch, velocity, gyro bias and accelerometer biases on body x and z.  
   ``ExtendedKalmanFilter.update`` (Joseph form), after a chi-square gate on the normalised
   innovation squared (NIS).  Rejected samples are counted per sensor; after a long streak of
   rejections the measured components are reset to the measurement (so a filter that lost
-  track cannot lock itself out).  A baro reset while no GPS is fused also resets the vertical
+  track cannot lock itself out); a GPS reset whose horizontal innovation failed also re-opens
+  the pitch and ``b_ax`` covariance (``_reopen_attitude``), and GPS back after an outage is
+  reset to at its first rejected fix.  A baro reset while no GPS is fused also resets the vertical
   velocity (nothing else observes it then): height and velocity from a line fitted through the
   run's rejected innovations (``_reset_height_and_velocity``; ``counters.baro_vel_resets``).
 
