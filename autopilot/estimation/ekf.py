@@ -827,7 +827,7 @@ class PlanarEkf:
         ``b_ax``): a pitch error ``e`` is an acceleration error ``g e``. Resetting position and
         velocity alone, decorrelated from the rest, kept the filter's confidence in the wrong
         pitch: the velocity drifted off again, the next fixes were rejected and reset again
-        (in a long flight 1,507 of 21,239 fixes rejected, 250 resets, and "no recent GPS" on
+        (a soak showed 1,507 of 21,239 fixes rejected, 250 resets, and "no recent GPS" on
         the ground), while the only measurement that observes the pitch was locked out. After
         the reset the pitch and the accelerometer biases get back at least their initial
         1-sigma (``init_pitch_sigma_rad``, ``accel_bias_init_sigma_mps2``), decorrelated, so
