@@ -74,6 +74,17 @@ def cpu_s(pid: int) -> float | None:
         return None
 
 
+def loopback_sockets(n: int) -> list:
+    """``n`` non-blocking UDP sockets bound to 127.0.0.1 (a flood's many senders, on loopback only)."""
+    socks = []
+    for _ in range(n):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.setblocking(False)
+        socks.append(s)
+    return socks
+
+
 def rss_mb(pid: int) -> float | None:
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
@@ -94,12 +105,7 @@ def flood(host: str, port: int, rate: float, seconds: float, sockets: int = 64) 
                else m.MAVLink_command_long_message(1, 1, m.MAV_CMD_REQUEST_MESSAGE, 0, m.MAVLINK_MSG_ID_HEARTBEAT,
                                                    0, 0, 0, 0, 0, 0))
         datagrams.append(cmd.pack(mav))
-    socks = []
-    for _ in range(sockets):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        s.setblocking(False)
-        socks.append(s)
+    socks = loopback_sockets(sockets)
     addr = (host, port)
     sent = 0
     t0 = time.perf_counter()

@@ -22,13 +22,13 @@ with ``FIELD_SPECS`` (tests/sitl/test_fuzz.py draws the same messages with hypot
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import json
 import math
 import os
 import random
 import signal
-import socket
 import struct
 import subprocess
 import sys
@@ -229,12 +229,7 @@ def send(host: str, port: int, packets: int, rate: float, seed: int, sockets: in
          families: tuple | None = None) -> dict:
     """Send ``packets`` fuzzed datagrams at up to ``rate`` a second; the counts by family."""
     gen = Packets(seed, families)
-    socks = []
-    for _ in range(sockets):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        s.setblocking(False)
-        socks.append(s)
+    socks = _flood_module().loopback_sockets(sockets)
     addr = (host, port)
     sent = 0
     t0 = time.perf_counter()
@@ -257,6 +252,7 @@ def send(host: str, port: int, packets: int, rate: float, seed: int, sockets: in
 
 # -- the flight ---------------------------------------------------------------------------------------
 
+@functools.lru_cache(maxsize=None)           # loaded once
 def _flood_module():
     spec = importlib.util.spec_from_file_location("flood", HERE / "bench" / "flood.py")
     mod = importlib.util.module_from_spec(spec)

@@ -30,6 +30,7 @@ the faults injected in turn.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import json
 import math
@@ -187,13 +188,8 @@ def percentiles(hist: list[int], ps=(50, 90, 99, 99.9, 100)) -> dict:
 
 
 def rss_mb(pid: int) -> float | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        return None
-    return None
+    """A process's resident memory (bench/flood.py reads it)."""
+    return _fuzz_module()._flood_module().rss_mb(pid)
 
 
 # -- the flight -------------------------------------------------------------------------------------
@@ -219,6 +215,7 @@ def _scenario(path: Path, hours: float, wind: float) -> None:
     path.write_text(SCENARIO.format(wind=wind, changes="\n".join(changes)))
 
 
+@functools.lru_cache(maxsize=None)           # loaded once
 def _fuzz_module():
     spec = importlib.util.spec_from_file_location("fuzzgen", HERE / "bench" / "fuzz.py")
     mod = importlib.util.module_from_spec(spec)
