@@ -92,16 +92,7 @@ def test_while_armed_the_core_keeps_the_flying_state():
 
 
 def test_the_parameter_protocol_sets_it_on_the_ground_and_the_next_tick_starts_from_it():
-    class Gcs:
-        def __init__(self):
-            from autopilot.link.gcs import GcsStats
-            self.sent, self.texts, self.stats = [], [], GcsStats()
-
-        def _send(self, msg, to=None):
-            self.sent.append(msg)
-
-        def statustext(self, text, severity="info"):
-            self.texts.append(text)
+    from test_guards import _GcsRecorder as Gcs      # what the parameter protocol needs of the link
 
     ap = _ground()
     gcs = Gcs()
