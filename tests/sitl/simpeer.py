@@ -25,6 +25,13 @@ def start_sim(*args: str, env: dict | None = None) -> tuple[subprocess.Popen, in
     return p, port
 
 
+def sim_truth(path) -> list:
+    """The ``/sim/truth`` records of a simulator log, (log time, bytes), for bit-for-bit comparisons."""
+    from mcap.reader import make_reader
+    with open(path, "rb") as f:
+        return [(m.log_time, m.data) for _, _, m in make_reader(f).iter_messages(topics=["/sim/truth"])]
+
+
 def finish(p: subprocess.Popen, timeout: float = 30.0) -> tuple[int, dict | None, str]:
     out, err = p.communicate(timeout=timeout)
     lines = [l for l in out.splitlines() if l.startswith("{")]

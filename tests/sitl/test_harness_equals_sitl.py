@@ -3,15 +3,9 @@ the same scenario and seed give the same simulator truth log, record for record,
 import subprocess
 import sys
 
-from mcap.reader import make_reader
 
 from closed_loop import harness
-from simpeer import finish, start_sim
-
-
-def _truth(path) -> list:
-    with open(path, "rb") as f:
-        return [(m.log_time, m.data) for _, _, m in make_reader(f).iter_messages(topics=["/sim/truth"])]
+from simpeer import finish, sim_truth, start_sim
 
 
 def test_the_harness_flies_what_the_two_processes_fly(tmp_path):
@@ -24,7 +18,7 @@ def test_the_harness_flies_what_the_two_processes_fly(tmp_path):
     code, summary, err = finish(sim)
     assert code == 0 and ap.returncode == 0, (err, ap.stderr)
     harness.fly(scenario, seed, float(duration), truth_log=str(tmp_path / "harness.mcap"))
-    sitl, here = _truth(tmp_path / "sim.mcap"), _truth(tmp_path / "harness.mcap")
+    sitl, here = sim_truth(tmp_path / "sim.mcap"), sim_truth(tmp_path / "harness.mcap")
     assert len(sitl) == len(here) == 201
     assert sitl == here
 
@@ -49,4 +43,4 @@ def test_frames_received_twice_change_nothing(tmp_path):
     assert code == 0 and ap.returncode == 0, (err, ap.stderr)
     assert relay.duplicated > 400 and summary["duplicate_replies"] > 100, (relay.duplicated, summary)
     harness.fly(scenario, seed, float(duration), truth_log=str(tmp_path / "harness.mcap"))
-    assert _truth(tmp_path / "sim.mcap") == _truth(tmp_path / "harness.mcap")
+    assert sim_truth(tmp_path / "sim.mcap") == sim_truth(tmp_path / "harness.mcap")

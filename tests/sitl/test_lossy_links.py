@@ -15,22 +15,16 @@ import sys
 import time
 
 import pytest
-from mcap.reader import make_reader
 
 from closed_loop import harness
 from gcs_tools import missionfile as MF
 from gcs_tools.client import Vehicle, mission_download, mission_upload
 from gcs_tools.relay import ImpairedRelay
-from simpeer import finish, start_sim
+from simpeer import finish, sim_truth, start_sim
 
 pytestmark = pytest.mark.sitl
 
 HOME_LAT, HOME_LON = 47.397742, 8.545594
-
-
-def _truth(path) -> list:
-    with open(path, "rb") as f:
-        return [(m.log_time, m.data) for _, _, m in make_reader(f).iter_messages(topics=["/sim/truth"])]
 
 
 def test_the_lockstep_hil_link_at_5_percent_loss_flies_the_lossless_flight_bit_for_bit(tmp_path):
@@ -53,7 +47,7 @@ def test_the_lockstep_hil_link_at_5_percent_loss_flies_the_lossless_flight_bit_f
     assert c["up"]["duplicated"] > 5 and c["down"]["delayed"] > 5, c
     assert summary["resends"] > 40 and not summary["crashed"], summary
     harness.fly(scenario, seed, float(duration), truth_log=str(tmp_path / "lossless.mcap"))
-    lossy, lossless = _truth(tmp_path / "sim.mcap"), _truth(tmp_path / "lossless.mcap")
+    lossy, lossless = sim_truth(tmp_path / "sim.mcap"), sim_truth(tmp_path / "lossless.mcap")
     assert len(lossy) == len(lossless) == 301
     assert lossy == lossless
 
