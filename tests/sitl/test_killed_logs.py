@@ -107,23 +107,31 @@ def _flown_log_bytes(path, t_s: float, wait_s: float = 60.0) -> None:
         time.sleep(0.1)
 
 
+def _kill_child_mid_run(argv: list[str], run, module: str, log: str) -> tuple[int, str, str]:
+    """Start ``python -m gcs_tools.cli ARGV`` writing into ``run``, SIGKILL its child ``python -m
+    module`` once ``run/log`` holds about 3 s of records, and wait for it: (exit code, out, err)."""
+    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", *argv, "--out", str(run)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        child = _child(p.pid, module)
+        _flown_log_bytes(run / log, 3.0)
+        os.kill(child, signal.SIGKILL)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    return p.returncode, out, err
+
+
 @pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="reads /proc (Linux)")
 def test_tandem_fly_recovers_the_log_of_a_child_killed_under_it(tmp_path):
     """tandem fly sees the simulator killed (SIGKILL) mid-flight: it says so, and the log that
     process left without an index is rewritten so that the stock mcap reader reads it."""
     run = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "fly", "hover", "--set", "scenario.duration_s=600",
-                          "--no-plots", "--json", "--out", str(run), "--param", "COM_LINK_TO=2"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        sim = _child(p.pid, "simulator.app")
-        _flown_log_bytes(run / "sim.mcap", 3.0)
-        os.kill(sim, signal.SIGKILL)
-        out, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 1, out + err
+    code, out, err = _kill_child_mid_run(["fly", "hover", "--set", "scenario.duration_s=600", "--no-plots", "--json",
+                                          "--param", "COM_LINK_TO=2"], run, "simulator.app", "sim.mcap")
+    assert code == 1, out + err
     summary = json.loads(out.strip().splitlines()[-1])
     said = [s for s in summary["problems"] if "tandem-sim was killed (signal 9): its log recovered up to" in s]
     assert said, summary["problems"]
@@ -136,16 +144,8 @@ def test_tandem_sitl_recovers_the_log_of_a_child_killed_under_it(tmp_path):
     and the stock mcap reader reads it."""
     from conftest import free_udp_port
     run = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, "-m", "gcs_tools.cli", "sitl", "ground", "--lockstep-max",
-                          "--gcs", f"127.0.0.1:{free_udp_port()}", "--sim-port", "0", "--vehicle-port", "0",
-                          "--out", str(run)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        ap = _child(p.pid, "autopilot.app")
-        _flown_log_bytes(run / "autopilot.mcap", 3.0)
-        os.kill(ap, signal.SIGKILL)
-        out, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode != 0 and "autopilot.mcap recovered (the process was killed): up to t = " in err, out + err
+    code, out, err = _kill_child_mid_run(["sitl", "ground", "--lockstep-max", "--gcs", f"127.0.0.1:{free_udp_port()}",
+                                          "--sim-port", "0", "--vehicle-port", "0"], run, "autopilot.app",
+                                         "autopilot.mcap")
+    assert code != 0 and "autopilot.mcap recovered (the process was killed): up to t = " in err, out + err
     assert _stock_read(run / "autopilot.mcap") > 100
