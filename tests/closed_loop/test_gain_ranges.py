@@ -6,7 +6,8 @@ controller's ``CTL_*`` gains, and every parameter of the ``pid`` and ``lqr`` bas
 with that controller (those flights run about three times faster). Before the ranges were
 narrowed, CTL_K_X = 99 or CTL_LAM_X = 50 set in flight crashed the vehicle, and so did
 MC_PITCHRATE_P = 0, MPC_THR_MAX = 0.01, LQR_DEV_X = 0.001; PID_HTE_MAX = 0 stopped the
-autopilot with a ZeroDivisionError (docs/parameters.md). 166 flights: in the full suite only."""
+autopilot with a ZeroDivisionError (docs/parameters.md). 166 flights: in the full suite only,
+flown two at a time (tests/closed_loop/parallel.py) as the module starts, each test checking its own."""
 import math
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import pytest
 from autopilot import params as P
 
 import harness
+import parallel
 
 pytestmark = pytest.mark.sitl          # about a minute and a half: the full suite's tier, not the quick one
 
@@ -29,6 +31,8 @@ CASES = ([(None, p.name, end) for p in GAINS for end in ("lo", "hi")]
 
 
 def _hover(controller, name, value):
+    """The hover with ``name`` set to ``value`` at 1 s: (what the set returned or the refusal,
+    crashed, largest distance from the hover point in m)."""
     said = []
 
     def script(t_s, vehicle):
@@ -39,20 +43,34 @@ def _hover(controller, name, value):
                 said.append(e)
 
     f = harness.fly(HOVER, 0, None, controller=controller, script=script, record_every=25)
-    return f, said[0]
+    err = max(math.hypot(r["truth"][0], r["truth"][1] - 5.0) for r in f.records)
+    return said[0], f.sim.crashed, err
+
+
+def _value(name, end):
+    return P.NONZERO_LO[name] if end == "nonzero_lo" else getattr(P.BY_NAME[name], end)
+
+
+@pytest.fixture(scope="module")
+def hovers(request):
+    """The flights of the cases this run selected, submitted at once to a pool of processes:
+    {(controller, name, end): future}."""
+    wanted = [item.callspec.params for item in request.session.items
+              if item.module is request.module and hasattr(item, "callspec")]
+    cases = [(c["controller"], c["name"], c["end"]) for c in wanted]
+    with parallel.pool() as pool:
+        yield {case: pool.submit(_hover, case[0], case[1], _value(case[1], case[2])) for case in cases}
 
 
 @pytest.mark.parametrize("controller, name, end", CASES, ids=[f"{c or 'full'}-{n}-{e}" for c, n, e in CASES])
-def test_a_hover_holds_at_each_gains_minimum_and_maximum(controller, name, end):
-    p = P.BY_NAME[name]
-    value = P.NONZERO_LO[name] if end == "nonzero_lo" else getattr(p, end)
-    f, said = _hover(controller, name, value)
+def test_a_hover_holds_at_each_gains_minimum_and_maximum(controller, name, end, hovers):
+    value = _value(name, end)
+    said, crashed, err = hovers[(controller, name, end)].result()
     if isinstance(said, P.ParamError):        # refused, with the reason: nothing changed
         assert "is above" in str(said) and name.startswith("CTL_A"), said
         return
     assert said == value
-    err = max(math.hypot(r["truth"][0], r["truth"][1] - 5.0) for r in f.records)
-    assert not f.sim.crashed and err < 1.0, f"{name} = {value:g} ({controller or 'full'}): error {err:.2f} m"
+    assert not crashed and err < 1.0, f"{name} = {value:g} ({controller or 'full'}): error {err:.2f} m"
 
 
 def test_a_derived_parameter_takes_0_or_at_least_its_least_value():

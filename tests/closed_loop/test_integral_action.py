@@ -4,6 +4,7 @@ surfaces leave the wind's bias inside the boundary layers (docs/paper.md, "Repro
 import math
 
 import harness
+import parallel
 
 WIND = ("wind.intensity=0", "wind.steady_x_mps=-1.5")   # a steady 1.5 m/s headwind, no gusts
 
@@ -21,12 +22,16 @@ def cruise_pitch_bias(params: tuple = ()) -> tuple[float, float]:
     return sum(cruise) / len(cruise), math.sqrt(sum(e * e for e in err) / len(err))
 
 
+# the paper's law, same flight: eqs. 19-20 with Table II's lam 2, no integral, started at 0.5x
+# (started at the nominal model, as paper-main now is, it hits the second obstacle at 36.4 s)
+PAPER = ("CTL_INT=0", "CTL_LAM_X=2", "CTL_LAM_Z=2", "CTL_INIT_SCALE=0.5")
+
+
 def test_full_holds_the_pitch_at_cruise_in_a_steady_wind():
-    bias, rms = cruise_pitch_bias()
+    with parallel.pool() as pool:                # the two flights side by side
+        full, paper = pool.submit(cruise_pitch_bias), pool.submit(cruise_pitch_bias, PAPER)
+        (bias, rms), (paper_bias, paper_rms) = full.result(), paper.result()
     assert abs(bias) < 0.01, bias
-    # the paper's law, same flight: eqs. 19-20 with Table II's lam 2, no integral, started at 0.5x
-    # (started at the nominal model, as paper-main now is, it hits the second obstacle at 36.4 s)
-    paper_bias, paper_rms = cruise_pitch_bias(("CTL_INT=0", "CTL_LAM_X=2", "CTL_LAM_Z=2", "CTL_INIT_SCALE=0.5"))
     # (0.085 rad on the straight legs before the planner; 0.04 rad on the planned legs, which cruise
     # less of the time above 1.5 m/s)
     assert abs(paper_bias) > max(0.02, 3 * abs(bias)), (paper_bias, bias)
