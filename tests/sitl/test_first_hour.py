@@ -133,7 +133,7 @@ def test_start_arm_and_the_not_armed_refusal_explains_itself(tmp_path):
 
 
 def test_two_instances_side_by_side_and_a_shared_port(tmp_path):
-    n = free_instance(2)
+    n = free_instance(3)
     with sitl(tmp_path, "--lockstep-max", "--instance", n), sitl(tmp_path, "--lockstep-max", "--instance", n + 1) as q:
         assert f"system id {n + 2}" in q.ready_line and str(instance_ports(n + 1)["gcs_port"]) in q.ready_line
         for k in (n, n + 1):
@@ -142,17 +142,16 @@ def test_two_instances_side_by_side_and_a_shared_port(tmp_path):
             r = tandem("param", "get", "MAV_SYS_ID", "--connect",
                        f"udpout:127.0.0.1:{instance_ports(k)['vehicle_port']}")    # the vehicle's own port
             assert r.returncode == 0 and r.stdout.split() == ["MAV_SYS_ID", str(1 + k)], r.stdout + r.stderr
-    # two vehicles sending to one ground-station port: the client names both and asks for --sysid
-    m = free_instance(2)
-    shared = instance_ports(m)["gcs_port"]
-    with sitl(tmp_path, "--lockstep-max", "--instance", m), \
-            sitl(tmp_path, "--lockstep-max", "--instance", m + 1, "--gcs", f"127.0.0.1:{shared}"):
-        r = tandem("param", "get", "MAV_SYS_ID", "--instance", m)
-        assert r.returncode == 2, r.stdout + r.stderr
-        assert "two vehicles" in r.stderr and f"system id {m + 1}" in r.stderr and f"system id {m + 2}" in r.stderr \
-            and "--sysid" in r.stderr, r.stderr
-        r = tandem("param", "get", "MAV_SYS_ID", "--instance", m, "--sysid", m + 2)
-        assert r.returncode == 0 and r.stdout.split() == ["MAV_SYS_ID", str(m + 2)], r.stdout + r.stderr
+        # a third vehicle sending to the first one's ground-station port: two vehicles on one port,
+        # the client names both and asks for --sysid
+        shared = instance_ports(n)["gcs_port"]
+        with sitl(tmp_path, "--lockstep-max", "--instance", n + 2, "--gcs", f"127.0.0.1:{shared}"):
+            r = tandem("param", "get", "MAV_SYS_ID", "--instance", n)
+            assert r.returncode == 2, r.stdout + r.stderr
+            assert "two vehicles" in r.stderr and f"system id {n + 1}" in r.stderr \
+                and f"system id {n + 3}" in r.stderr and "--sysid" in r.stderr, r.stderr
+            r = tandem("param", "get", "MAV_SYS_ID", "--instance", n, "--sysid", n + 3)
+            assert r.returncode == 0 and r.stdout.split() == ["MAV_SYS_ID", str(n + 3)], r.stdout + r.stderr
 
 
 @pytest.mark.parametrize("which", ["sim_port", "vehicle_port"])
