@@ -38,12 +38,18 @@ def test_every_channel_round_trips_and_validates_against_its_schema(step_run):
             reader = make_reader(fh)           # the stock reader: a clean stop wrote summary and index
             summary = reader.get_summary()
             assert summary is not None and summary.statistics.message_count > 0
-            seen = {}
+            seen, validators = {}, {}
             for schema, channel, message in reader.iter_messages():
                 assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
-                sch = json.loads(schema.data)
-                assert sch == declared[channel.topic]
-                jsonschema.validate(json.loads(message.data), sch)
+                if channel.topic not in validators:      # the schema checked once a channel, as validate() does
+                    sch = json.loads(schema.data)
+                    assert sch == declared[channel.topic]
+                    cls = jsonschema.validators.validator_for(sch)
+                    cls.check_schema(sch)
+                    validators[channel.topic] = (schema.data, cls(sch))
+                data, validator = validators[channel.topic]
+                assert schema.data == data                  # one schema a channel
+                validator.validate(json.loads(message.data))
                 seen[channel.topic] = seen.get(channel.topic, 0) + 1
         # /autopilot/plan carries the planner's legs: this flight has no mission (see
         # tests/closed_loop/test_planned_mission.py, which validates it on paper-main)
