@@ -174,15 +174,26 @@ class Autopilot:
             self._imu_rejecting = False
         if f.baro_alt_m is not None:
             ekf.update_baro(t_s, f.baro_alt_m)
-        for g in f.gps:
-            if g.fix_type >= 3:
-                ekf.update_gps(g.t_us / 1e6, g.x_m, g.z_m, g.xd_mps, g.zd_mps)
+        if f.gps:
+            airborne = not self._on_ground()
+            for g in f.gps:
+                if g.fix_type >= 3:
+                    ekf.update_gps(g.t_us / 1e6, g.x_m, g.z_m, g.xd_mps, g.zd_mps, airborne)
         if c.nonfinite_resets + c.envelope_resets != resets:
             self._estimator_reset(t_s)
         if not ekf.initialised:
             return None
         x = ekf.x
         return VehicleState(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), ekf.pitch_rate_radps)
+
+    def _on_ground(self) -> bool:
+        """Whether the vehicle stands on the ground, as the last tick left it (for the EKF):
+        disarmed, landed, down in a landing, or under ``GROUND_Z_M`` in a take-off or a mission."""
+        cmd = self.commander
+        if not cmd.armed or cmd.mode == LANDED or self._down_in_land:
+            return True
+        vs = self.last.state if self.last is not None else None
+        return cmd.mode in (TAKEOFF, MISSION) and vs is not None and vs.z_m < GROUND_Z_M
 
     def tick(self, f: SensorFrame, commands=()) -> TickResult:
         t_s = f.t_us / 1e6
@@ -223,6 +234,10 @@ class Autopilot:
             self._fence_watch(t_s, vs)
         ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps, self._plant_est) if vs is not None else (
             cmd.step(t_s, 0.0, 0.0, 0.0) if self.initial_state is None else None)
+        if self._events and any(e.kind == EventKind.LANDED for e in self._events):
+            # on the skids: the pitch from the gravity direction (the touch-down levelled the
+            # vehicle within one IMU sample, unseen by the gyro: EKF level_at_rest)
+            self.ekf.level_at_rest()
         out = None
         left = right = 0.0
         if cmd.armed and cmd.mode != LANDED:

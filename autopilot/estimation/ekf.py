@@ -155,6 +155,9 @@ class EkfParams:
     init_rest_gyro_tol_radps: float = 0.05  # |mean gyro| below this counts as at rest
     init_pitch_sigma_rad: float = 0.2  # pitch sigma when not levelled from the accelerometer
     init_rest_gyro_bias_sigma_radps: float = 2e-3
+    # On the ground (the caller's word): the pitch from the gravity direction at rest, averaged
+    # over this time constant (``PlanarEkf.level_at_rest``).
+    rest_average_tau_s: float = 0.25
     # Health / pre-arm thresholds (1-sigma).
     converged_pos_sigma_m: float = 1.0
     converged_vel_sigma_mps: float = 0.5
@@ -187,6 +190,7 @@ class EkfParams:
             "init_average_tau_s",
             "init_pitch_sigma_rad",
             "init_rest_gyro_bias_sigma_radps",
+            "rest_average_tau_s",
             "accel_range_mps2",
             "gyro_range_radps",
             "gps_range_m",
@@ -230,6 +234,7 @@ class EkfCounters:
     baro_too_old: int = 0
     baro_resets: int = 0
     baro_vel_resets: int = 0  # baro resets without GPS: the vertical velocity reset too
+    ground_levels: int = 0  # on the ground: the pitch set from the gravity direction at rest
     nonfinite_resets: int = 0
     envelope_resets: int = 0  # the state left its envelope: reset
 
@@ -510,6 +515,11 @@ class PlanarEkf:
         self._avg_gyro = 0.0
         self._avg_t: Optional[float] = None
         self._last_baro: Optional[Tuple[float, float]] = None  # (t, alt) before init
+        # IMU averages after initialisation (time constant rest_average_tau_s), for levelling on
+        # the ground (``level_at_rest``): specific force (body x, z) and gyro.
+        self._rest_n = 0
+        self._rest_acc = [0.0, 0.0]
+        self._rest_gyro = 0.0
         if x0 is not None:
             self.initialise(0.0 if t0_s is None else t0_s, x0, P0)
             if t0_s is None:
@@ -683,6 +693,13 @@ class PlanarEkf:
         self._gyro_corr = gyro_y_radps - float(kf.x[IBG])
         self._hist_push()
         self.counters.imu_steps += 1
+        # the averages for levelling on the ground (EMA with a cumulative-mean start)
+        self._rest_n += 1
+        a = max(1.0 / self._rest_n, min(1.0, dt / p.rest_average_tau_s))
+        ra = self._rest_acc
+        ra[0] += a * (accel_x_mps2 - ra[0])
+        ra[1] += a * (accel_z_mps2 - ra[1])
+        self._rest_gyro += a * (gyro_y_radps - self._rest_gyro)
         return True
 
     def _accumulate_rest(self, t_s: float, w: float, fx: float, fz: float) -> None:
@@ -697,8 +714,13 @@ class PlanarEkf:
 
     # ---------------------------------------------------------------- updates
     def update_gps(self, t_sample_s: float, x_m: float, z_m: float, xd_mps: float,
-                   zd_mps: float) -> bool:
-        """Fuse one GPS fix stamped with its *sample* time. Returns True if fused."""
+                   zd_mps: float, airborne: bool = True) -> bool:
+        """Fuse one GPS fix stamped with its *sample* time. Returns True if fused.
+
+        ``airborne``: the caller's word whether the vehicle flies (False: it stands on the
+        ground). It decides what a GPS reset whose horizontal part failed does to the pitch: in
+        the air it re-opens the pitch and ``b_ax`` covariance (``_reopen_attitude``); on the
+        ground the pitch is set from the gravity direction at rest (``level_at_rest``)."""
         zg = np.array([x_m, z_m, xd_mps, zd_mps], dtype=float)
         if not (math.isfinite(t_sample_s) and np.all(np.isfinite(zg))):
             self.counters.gps_nonfinite += 1
@@ -712,7 +734,7 @@ class PlanarEkf:
             self._init_from_gps(t_sample_s, zg)
             self._last_meas_t["gps"] = t_sample_s
             return True
-        return self._fuse("gps", t_sample_s, zg, self._H_gps, self._R_gps)
+        return self._fuse("gps", t_sample_s, zg, self._H_gps, self._R_gps, airborne)
 
     def update_baro(self, t_s: float, alt_m: float) -> bool:
         """Fuse one barometric altitude (m, up) sampled at ``t_s``. Returns True if fused."""
@@ -727,7 +749,8 @@ class PlanarEkf:
             return False
         return self._fuse("baro", t_s, np.array([alt_m], dtype=float), self._H_baro, self._R_baro)
 
-    def _fuse(self, sensor: str, t_s: float, z: np.ndarray, H: np.ndarray, R: np.ndarray) -> bool:
+    def _fuse(self, sensor: str, t_s: float, z: np.ndarray, H: np.ndarray, R: np.ndarray,
+              airborne: bool = True) -> bool:
         c = self.counters
         if self._t is None:  # initialised without a time and no IMU yet: adopt this time
             self._t = t_s
@@ -768,7 +791,7 @@ class PlanarEkf:
                     and math.isfinite(self._last_meas_t[sensor])
                     and t_s - self._last_meas_t[sensor] > self.params.sensor_timeout_s)
             if back or self._reject_streak[sensor] >= limit:
-                self._reset_to_measurement(sensor, H, R, y)
+                self._reset_to_measurement(sensor, H, R, y, airborne)
                 self._last_meas_t[sensor] = t_s
             return False
         self._reject_streak[sensor] = 0
@@ -789,7 +812,8 @@ class PlanarEkf:
         setattr(c, sensor + "_accepted", getattr(c, sensor + "_accepted") + 1)
         return True
 
-    def _reset_to_measurement(self, sensor: str, H: np.ndarray, R: np.ndarray, y: np.ndarray) -> None:
+    def _reset_to_measurement(self, sensor: str, H: np.ndarray, R: np.ndarray, y: np.ndarray,
+                              airborne: bool = True) -> None:
         # Too many rejections in a row: adopt the measured components (shifted to now by the
         # filter's motion since the sample time) and decorrelate them.
         run, self._baro_run = self._baro_run, []
@@ -812,12 +836,14 @@ class PlanarEkf:
             except np.linalg.LinAlgError:
                 horizontal = True
         P[idx, idx] = np.diag(R)
-        if sensor == "gps" and horizontal:
+        if sensor == "gps" and horizontal and airborne:
             self._reopen_attitude(P)
         kf.x, kf.P = x, P
         self._hist_x += dx
         self._reject_streak[sensor] = 0
         setattr(self.counters, sensor + "_resets", getattr(self.counters, sensor + "_resets") + 1)
+        if sensor == "gps" and horizontal and not airborne:
+            self.level_at_rest()
 
     def _reopen_attitude(self, P: np.ndarray) -> None:
         """A GPS reset also re-opens the pitch and accelerometer-bias covariance (in place).
@@ -839,6 +865,50 @@ class PlanarEkf:
                 P[i, :] = 0.0
                 P[:, i] = 0.0
                 P[i, i] = var
+
+    def level_at_rest(self) -> bool:
+        """The caller's word that the vehicle stands on the ground: set the pitch from the
+        gravity direction (the averaged accelerometer, bias-corrected), if the averages say the
+        vehicle is at rest. Returns True if it did (``counters.ground_levels``).
+
+        On its skids the vehicle's pitch is the ground's, and a touch-down levels it within one
+        IMU sample (the simulator's skids do: no rotation the gyro sees), so the filter keeps the
+        pitch it landed with: a soak's estimate stood on the ground 0.070 rad nose-up, with a
+        1-sigma of 0.004 rad. At rest a pitch error ``e`` is an acceleration error ``g e``
+        (less what ``b_ax`` absorbed: 0.4 m/s^2 there): the velocity ran off, the fixes were
+        rejected and reset, and a reset in flight's answer, re-opening the pitch
+        (``_reopen_attitude``), then refused the arming ("estimator not converged", pitch 1-sigma 0.2 rad: at rest only ``g th + b_ax``
+        is observed, so the pitch converges only slowly). At rest the specific force is
+        gravity's: ``th = atan2(fx - b_ax, -(fz - b_az))``, the way the initialisation levels
+        (``level_pitch_from_accel``), keeping the bias estimates. The pitch error is then the
+        ``b_ax`` error over ``g`` (with the average's noise): its covariance is that of
+        ``-b_ax / g``, so ``g th + b_ax`` is as certain as the averaged accelerometer and the
+        velocity stops running off. Not at rest (| |f| - g | or the gyro past the
+        initialisation's tolerances): nothing is changed.
+        """
+        p = self.params
+        if not self._initialised or self._rest_n == 0:
+            return False
+        fx, fz = self._rest_acc
+        if not (abs(math.hypot(fx, fz) - p.gravity_mps2) < p.init_rest_accel_tol_mps2
+                and abs(self._rest_gyro) < p.init_rest_gyro_tol_radps):
+            return False
+        kf = self._kf
+        x = kf.x.copy()
+        th = level_pitch_from_accel(fx - float(x[IBAX]), fz - float(x[IBAZ]))
+        dth = th - float(x[ITH])
+        x[ITH] = th
+        g = p.gravity_mps2
+        P = kf.P.copy()
+        row = -P[IBAX, :] / g               # e_th = -e_bax / g (+ the average's noise)
+        P[ITH, :] = row
+        P[:, ITH] = row
+        noise = p.accel_noise_density_mps2_rthz ** 2 / (2.0 * p.rest_average_tau_s) / (g * g)
+        P[ITH, ITH] = P[IBAX, IBAX] / (g * g) + noise + 1e-6
+        kf.x, kf.P = x, P
+        self._hist_x[:, ITH] += dth
+        self.counters.ground_levels += 1
+        return True
 
     def _reset_height_and_velocity(self, run: Sequence[Tuple[float, float]]) -> bool:
         """Baro reset with no GPS fused for ``sensor_timeout_s``: height AND vertical velocity.

@@ -637,3 +637,80 @@ def test_gps_back_after_an_outage_resets_at_the_first_fix():
     assert c.gps_rejected == 1 and c.gps_resets == 1
     assert ekf.x[IX] == pytest.approx(0.0, abs=1e-9) and ekf.x[IXD] == pytest.approx(0.0, abs=1e-9)
     assert ekf.health().gps_fresh
+
+
+def _at_rest(ekf: PlanarEkf, k0: int, k1: int, rng, z_m: float, b_ax: float = 0.0, airborne: bool = True) -> None:
+    """IMU, baro and GPS of a vehicle at rest, level, ``z_m`` up at the origin (sensor noise; an
+    accelerometer bias ``b_ax`` on body x); GPS fused with the caller's word ``airborne``."""
+    for k in range(k0, k1):
+        t = k * DT
+        ekf.predict_imu(t, rng.normal(0, 0.005), b_ax + rng.normal(0, 0.06), -G + rng.normal(0, 0.06))
+        if k % BARO_EVERY == 0:
+            ekf.update_baro(t, z_m + rng.normal(0, 0.1))
+        if k % GPS_EVERY == 0:
+            ekf.update_gps(t, rng.normal(0, 0.3), z_m + rng.normal(0, 0.3), rng.normal(0, 0.1),
+                           rng.normal(0, 0.1), airborne)
+
+
+def _touched_down_with_a_pitch(seed: int) -> PlanarEkf:
+    """Converged at rest on the ground, then the pitch estimate put 0.07 rad nose-up: what a
+    touch-down leaves (the skids level the vehicle within one IMU sample, unseen by the gyro; the
+    soak's estimate stood on the ground 0.070 rad off with a 1-sigma of 0.004 rad)."""
+    rng = np.random.default_rng(seed)
+    ekf = PlanarEkf(EkfParams(), x0=[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.0], t0_s=0.0)
+    _at_rest(ekf, 1, 20 * IMU_HZ, rng, 0.0, b_ax=0.1)
+    assert ekf.converged() and ekf.counters.gps_resets == 0
+    ekf._kf.x[ITH] += 0.07
+    ekf._hist_x[:, ITH] += 0.07
+    return ekf, rng
+
+
+def test_a_gps_reset_on_the_ground_levels_the_pitch_and_stays_converged():
+    """Issue 14's soak: on the ground after a landing the estimate kept the landing's pitch, the
+    velocity ran off, five fixes were rejected and the reset re-opened the pitch to 0.2 rad: the
+    arming was refused ("estimator not converged ... pitch sigma 0.200 rad"). On the ground
+    (``airborne=False``) the reset sets the pitch from the gravity direction instead: converged,
+    the pitch right, and no more rejections."""
+    ekf, rng = _touched_down_with_a_pitch(2)
+    c = ekf.counters
+    _at_rest(ekf, 20 * IMU_HZ, 25 * IMU_HZ, rng, 0.0, b_ax=0.1, airborne=False)
+    assert c.gps_resets == 1 and c.ground_levels == 1, c
+    # the pitch as sure as b_ax over g (0.02 rad here, from a start with b_ax unknown), not 0.2 rad
+    assert ekf.converged() and ekf.health().pitch_sigma_rad < 0.025, ekf.health()
+    assert abs(ekf.x[ITH]) < 0.01, ekf.x[ITH]
+    rejected = c.gps_rejected
+    _at_rest(ekf, 25 * IMU_HZ, 35 * IMU_HZ, rng, 0.0, b_ax=0.1, airborne=False)
+    assert c.gps_resets == 1 and c.gps_rejected - rejected <= 1, c
+    assert ekf.converged() and ekf.health().gps_fresh
+
+
+def test_the_same_reset_in_the_air_reopens_the_pitch():
+    """The same stream with ``airborne`` (the default): the reset re-opens the pitch and ``b_ax``
+    covariance (``_reopen_attitude``), as in flight, and does not level."""
+    ekf, rng = _touched_down_with_a_pitch(2)
+    c = ekf.counters
+    k = 20 * IMU_HZ
+    while c.gps_resets == 0 and k < 25 * IMU_HZ:
+        _at_rest(ekf, k, k + 1, rng, 0.0, b_ax=0.1)
+        k += 1
+    assert c.gps_resets == 1 and c.ground_levels == 0, c
+    assert ekf.health().pitch_sigma_rad >= 0.2 - 1e-9 and not ekf.converged()
+
+
+def test_level_at_rest_needs_the_vehicle_at_rest():
+    """The caller's word "on the ground" is not enough: in a free fall (no specific force) or
+    while rotating the pitch is left alone."""
+    ekf = PlanarEkf(EkfParams(), x0=[0.0, 5.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0], t0_s=0.0)
+    for k in range(1, IMU_HZ):
+        ekf.predict_imu(k * DT, 0.0, 0.0, 0.0)          # free fall
+    P = ekf.P
+    assert not ekf.level_at_rest() and ekf.x[ITH] == pytest.approx(0.05) and np.array_equal(ekf.P, P)
+    for k in range(IMU_HZ, 2 * IMU_HZ):
+        ekf.predict_imu(k * DT, 0.3, 0.0, -G)           # turning at 0.3 rad/s
+    assert not ekf.level_at_rest() and ekf.counters.ground_levels == 0
+    for k in range(2 * IMU_HZ, 3 * IMU_HZ):
+        ekf.predict_imu(k * DT, 0.0, G * math.sin(0.02), -G * math.cos(0.02))   # at rest, 0.02 rad up
+    assert ekf.level_at_rest() and ekf.x[ITH] == pytest.approx(0.02, abs=1e-3)
+    P = ekf.P
+    assert P[ITH, IBAX] == pytest.approx(-P[IBAX, IBAX] / G)
+    assert np.all(np.linalg.eigvalsh(P) > -1e-12)
