@@ -24,8 +24,9 @@ first mission starts and at the end (target: growth under 10 %), the tick latenc
 (wall time from a frame leaving the relay for the autopilot to its reply coming back: the
 autopilot's tick and two loopback hops), the longest wait for a frame (a stall: over 1 s), and
 whether the simulator saw a crash. A wait that runs out or a refused command (the vehicle did
-not land, would not arm) stops the soak there, with what was flown so far; ``--faults`` picks
-the faults injected in turn.
+not land, would not arm) stops the soak there, with what was flown so far; a refused arming is
+first tried again for 5 s of simulated time (as a user's script would), and every refusal is
+printed with its reason. ``--faults`` picks the faults injected in turn.
 """
 from __future__ import annotations
 
@@ -231,6 +232,26 @@ def _read_for(v, wall_s: float) -> None:
 
 
 FAULTS = ("gps_loss", "gcs_loss", "hil_loss", "fuzz_burst")
+ARM_RETRY_S = 5.0      # a refused arming is tried again for this long (simulated time) before the soak stops
+
+
+def _arm(v, result: dict, say, retry_s: float = ARM_RETRY_S) -> None:
+    """Arm as a user's script would: a refusal is tried again every 0.5 s of simulated time for
+    ``retry_s``; each refusal is counted and its reason kept (``arm_refusals``), and one that lasts
+    raises (the soak stops there and says why)."""
+    from gcs_tools.pytest_plugin import TandemError
+    t0 = v.seen.t_s or 0.0
+    while True:
+        res, words = v.arm(check=False)
+        if res == 0:
+            return
+        refusals = result.setdefault("arm_refusals", [])
+        refusals.append(f"at sim time {v.seen.t_s:.1f} s: {words}")
+        if (v.seen.t_s or 0.0) - t0 >= retry_s:
+            raise TandemError(f"arm: refused for {retry_s:g} s of simulated time: {words} "
+                              f"(last seen at {v.seen.describe()})")
+        say(f"soak: arming refused at sim time {v.seen.t_s:.1f} s ({words}); trying again")
+        v.wait_sim_s(0.5)
 
 
 def run(sim_hours: float = 1.0, seed: int = 0, wind: float = 1.0, out: str | None = None, say=print,
@@ -274,7 +295,7 @@ def run(sim_hours: float = 1.0, seed: int = 0, wind: float = 1.0, out: str | Non
                 [{"command": "waypoint", "x_m": round(x, 2), "z_m": round(z, 2)} for x, z in pts] + \
                 [{"command": "waypoint", "x_m": 0.0, "z_m": 5.0}, {"command": "land", "x_m": 0.0}]
             v.upload_mission(items)
-            v.arm()
+            _arm(v, result, say)
             if rss0 is None:
                 rss0 = {"simulator": rss_mb(sim.pid), "autopilot": rss_mb(ap.pid)}
                 result["rss_start_mb"] = rss0
@@ -287,7 +308,7 @@ def run(sim_hours: float = 1.0, seed: int = 0, wind: float = 1.0, out: str | Non
             # a hover with a fault
             fault = faults[k % len(faults)]
             k += 1
-            v.arm()
+            _arm(v, result, say)
             v.takeoff(5.0)
             v.wait_altitude(5.0, tol_m=0.3, timeout_s=60)
             v.wait_sim_s(3.0)
@@ -414,6 +435,8 @@ def main(argv=None) -> int:
         print(f"memory track (sim time s, simulator MB, autopilot MB): {r.get('rss_track')}")
         print(f"crashed: {r['crashed']}; controller faults {r['controller_faults']}; exits: autopilot "
               f"{r.get('autopilot_exit')}, simulator {r.get('simulator_exit')}; logs in {r['out']}")
+        for a_ in r.get("arm_refusals", []):
+            print("arming refused (tried again): " + a_)
         for f in r["failures"]:
             print("FAILED: " + f)
     m0, m1 = r.get("rss_warm_mb") or {}, r.get("rss_end_mb") or {}
