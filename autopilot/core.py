@@ -21,7 +21,13 @@ and the controller state is kept. A controller fault in flight is a failsafe: LA
 GPS lost in flight (no 3D fix for ``GPS_LOSS_S``): a failsafe that holds where the estimate is
 (the EKF dead-reckons on the IMU and the barometer) and lands after ``COM_GPSL_LAND_T``. When
 fixes come back the hold (or the landing) is anchored again where the corrected estimate puts the
-vehicle, so the correction does not make it jump back.
+vehicle, so the correction does not make it jump back. When the fixes move the estimate by more
+than ``GPS_JUMP_M`` in one tick (the first fix back after a drifted outage resets it to GPS at
+once), a point hold there asks for a stop from the vehicle's speed in one step, and a hold at the
+old point for a jump back: the hold becomes a braking curve from where the estimate now is, with
+its velocity, and then a smooth way back to the hold's point (``Commander.rejoin``; PX4 re-sets
+its position setpoint from the estimate after a reset). The same in a hold with GPS (a reset after
+a run of rejected fixes): a ``failsafe`` event, trigger ``position_jump``.
 
 A geofence breach in flight (the estimate outside the fence's inclusion shape or inside one of its
 exclusion shapes, checked every ``FENCE_CHECK_S``) is announced once per breach and answered as
@@ -54,6 +60,7 @@ from .messages import (Arm, Command, Event, EventKind, LandedState, PlantEstimat
 GROUND_Z_M = 0.15   # below this, in take-off, mission or landing, the vehicle counts as on the ground
 GPS_LOSS_S = 1.0    # no 3D fix for this long (simulated time): GPS lost
 FENCE_CHECK_S = 0.1  # how often the geofence breach is checked (simulated time)
+GPS_JUMP_M = 1.0    # the fixes of one tick moved the estimate further than this: a jump (rejoin the hold)
 
 
 def ekf_params(store: P.ParamStore) -> EkfParams:
@@ -111,6 +118,7 @@ class Autopilot:
         self._ekf_reset_t_s: float | None = None   # an estimator reset this tick: land (the failsafe)
         self._status: VehicleStatus | None = None     # built when first read after a tick
         self._plant_est: PlantEstimate | None = None  # the adaptive loops' estimates of the last tick (for the planner)
+        self._gps_shift_m = 0.0               # how far this tick's fixes moved the position estimate
 
     def _event(self, t_s: float, kind: EventKind, text: str, **fields) -> None:
         self._events.append(Event(t_s, kind, text, fields))
@@ -174,11 +182,16 @@ class Autopilot:
             self._imu_rejecting = False
         if f.baro_alt_m is not None:
             ekf.update_baro(t_s, f.baro_alt_m)
+        self._gps_shift_m = 0.0
         if f.gps:
             airborne = not self._on_ground()
+            before = ekf.x if ekf.initialised else None
             for g in f.gps:
                 if g.fix_type >= 3:
                     ekf.update_gps(g.t_us / 1e6, g.x_m, g.z_m, g.xd_mps, g.zd_mps, airborne)
+            if before is not None:
+                after = ekf.x
+                self._gps_shift_m = math.hypot(after[0] - before[0], after[1] - before[1])
         if c.nonfinite_resets + c.envelope_resets != resets:
             self._estimator_reset(t_s)
         if not ekf.initialised:
@@ -229,6 +242,12 @@ class Autopilot:
             self._failsafe_land(t_s, vs, f"estimator reset ({self.ekf.last_reset_reason})", "estimator_reset")
         if vs is not None and self._fix_t_s is not None:
             self._gps_watch(t_s, vs)
+        if vs is not None and self._gps_shift_m > GPS_JUMP_M:
+            shift = self._gps_shift_m
+            why = self._jump_watch(t_s, vs)
+            if why is not None:
+                self._event(t_s, EventKind.FAILSAFE, why, trigger="position_jump", action="rejoin",
+                            jump_m=round(shift, 3))
         if vs is not None and (cmd.fence or self._fence_breached) and t_s >= self._fence_next_t_s:
             self._fence_next_t_s = t_s + FENCE_CHECK_S
             self._fence_watch(t_s, vs)
@@ -305,6 +324,12 @@ class Autopilot:
             return
         if not lost:
             self._gps_lost_t_s = None
+            shift = self._gps_shift_m
+            why = self._jump_watch(t_s, vs)
+            if why is not None:                       # the fix moved the estimate: brake, come back
+                self._event(t_s, EventKind.FAILSAFE, f"GPS regained: {why}", trigger="gps_regained",
+                            action="rejoin", jump_m=round(shift, 3))
+                return
             self._event(t_s, EventKind.FAILSAFE, "GPS regained", trigger="gps_regained", action="nothing")
             if cmd.armed and cmd.mode == HOLD:        # anchored again where the vehicle now is
                 cmd.hold(t_s, vs.x_m, vs.z_m)
@@ -314,6 +339,21 @@ class Autopilot:
         if not self._gps_landing and t_s - self._gps_lost_t_s >= self.store["COM_GPSL_LAND_T"]:
             self._gps_landing = True
             self._failsafe_land(t_s, vs, f"GPS lost for {self.store['COM_GPSL_LAND_T']:g} s", "gps_lost")
+
+    def _jump_watch(self, t_s: float, vs: VehicleState) -> str | None:
+        """This tick's fixes moved the estimate by more than ``GPS_JUMP_M`` under a hold in flight:
+        the hold becomes ``Commander.rejoin`` (module docstring). Returns the event's text, or None
+        (no jump, not holding, on the ground, or the controller flies on the truth). Consumes the
+        tick's shift."""
+        shift, self._gps_shift_m = self._gps_shift_m, 0.0
+        cmd = self.commander
+        if shift <= GPS_JUMP_M or self.feedback == "truth" or not cmd.armed or vs.z_m <= 0.3:
+            return None
+        target = cmd.rejoin(t_s, vs.x_m, vs.z_m, vs.xd_mps, vs.zd_mps)
+        if target is None:
+            return None
+        return (f"position estimate moved {shift:.1f} m: braking, back to the hold at x = {target[0]:.1f} m, "
+                f"z = {target[1]:.1f} m")
 
     def _fence_watch(self, t_s: float, vs: VehicleState) -> None:
         """The geofence-breach failsafe (module docstring)."""

@@ -41,7 +41,7 @@ from ..control.interface import Reference
 from .. import params as P
 from .. import messages as C
 from ..messages import EventKind as K, Event, Verdict
-from ..planning.reference import Descent, Hold, MinJerk, PaperCircle
+from ..planning.reference import Descent, Hold, MinJerk, PaperCircle, Rejoin
 from .executor import MissionExecutor
 
 from tandem_common.modes import HOLD, LAND, LANDED, MISSION, OFFBOARD, REFERENCE, RTL, STANDBY, TAKEOFF, Mode  # noqa: F401
@@ -101,6 +101,9 @@ def parse_reference(d: dict):
 LAND_FLOOR_M = -0.3      # the landing reference's floor: a little under the ground (z = 0)
 LAND_DETECT_S = 1.0      # ground contact held this long: landed
 LAND_RESET_S = 0.2       # ... and a break in it shorter than this does not restart the count
+REJOIN_BRAKE_MPS2 = 2.5  # Rejoin (after the estimate jumped under a hold): the braking's peak acceleration,
+REJOIN_BACK_MPS2 = 1.0   # ... the way back's peak acceleration
+REJOIN_BACK_MPS = 2.0    # ... and its peak speed (or the cruise speed, if lower)
 
 
 @dataclass(frozen=True)
@@ -195,6 +198,29 @@ class Commander(MissionExecutor):
     def goto(self, t_s: float, x: float, z: float, tx: float, tz: float, speed_mps: float | None = None) -> None:
         """Fly to (tx, tz) on a minimum-jerk segment and hold there (PX4's reposition: mode HOLD)."""
         self._set_mode(t_s, HOLD, MinJerk.for_speed(x, z, tx, tz, t_s, speed_mps or self.cruise_speed()))
+
+    def hold_point(self) -> tuple[float, float] | None:
+        """Where HOLD holds (a point, a reposition's or a rejoin's end), or None in another mode."""
+        src = self.source
+        if self.mode != HOLD:
+            return None
+        if isinstance(src, Hold):
+            return src.x_m, src.z_m
+        if isinstance(src, (MinJerk, Rejoin)):
+            return src.x1_m, src.z1_m
+        return None
+
+    def rejoin(self, t_s: float, x: float, z: float, xd: float, zd: float) -> tuple[float, float] | None:
+        """The estimate jumped under a hold (a GPS reset): from (x, z) moving at (xd, zd), brake and
+        come back to the hold's point (``Rejoin``: braking at up to ``REJOIN_BRAKE_MPS2``, the way back
+        at up to ``REJOIN_BACK_MPS2`` and ``REJOIN_BACK_MPS``, or the cruise speed if lower). Returns
+        that point, or None when not holding."""
+        target = self.hold_point()
+        if target is None:
+            return None
+        self._set_mode(t_s, HOLD, Rejoin.for_limits(x, z, xd, zd, target[0], target[1], t_s, REJOIN_BRAKE_MPS2,
+                                                    REJOIN_BACK_MPS2, min(REJOIN_BACK_MPS, self.cruise_speed())))
+        return target
 
     def start_reference(self, t_s: float) -> None:
         if self.reference is None:

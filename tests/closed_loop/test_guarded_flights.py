@@ -110,6 +110,41 @@ def test_gps_back_after_a_drifted_outage_does_not_tumble_the_vehicle():
     assert c.gps_resets == 1 and c.gps_rejected == 1, c
 
 
+def _peak_acceleration(records, window_s=0.2):
+    """The truth's largest mean acceleration over ``window_s`` (m/s^2, x-z)."""
+    w = max(1, round(window_s / (records[1]["t_s"] - records[0]["t_s"])))
+    return max(math.hypot(b["truth"][3] - a["truth"][3], b["truth"][4] - a["truth"][4]) / (b["t_s"] - a["t_s"])
+               for a, b in zip(records, records[w:]))
+
+
+def test_gps_back_after_a_drift_in_wind_brakes_and_comes_back_to_the_hold_without_a_spike():
+    """Issue 14, "GPS back: no jump": 9 s without GPS in wind 1 at a 5 m hold, the vehicle drifts
+    2.6 m on the IMU and the barometer. When the fixes return the estimate moves 2.5 m in one tick.
+    The hold then becomes a braking curve from where the estimate puts the vehicle, with its
+    velocity, and a smooth way back to the hold's point: no overshoot past it, no spike (the peak
+    acceleration over 0.2 s stays under 3 m/s^2, the pitch under 0.35 rad), at the hold 4 s later.
+    (Before, the hold was anchored again where the vehicle was when the fixes came back: it stayed
+    2.5 m from its hold.)"""
+    f = harness.fly("hover", 0, 31.0, sets=("wind.intensity=1", "start.land_at_s=100"),
+                    tamper=_no_gps(12.0, 21.0), record_every=5)
+    fs = [e for e in f.events if e.kind == EventKind.FAILSAFE]
+    assert [e.fields["trigger"] for e in fs] == ["gps_lost", "gps_regained"], [e.text for e in fs]
+    assert fs[1].fields["action"] == "rejoin" and fs[1].fields["jump_m"] > 2.0, fs[1]
+    assert not f.sim.crashed and f.autopilot.status.mode == Mode.HOLD
+    hold = [r for r in f.records if 10.0 <= r["t_s"] < 12.0]
+    hx = sum(r["truth"][0] for r in hold) / len(hold)
+    back = [r for r in f.records if r["t_s"] >= 21.0]
+    drift = back[0]["truth"][0] - hx
+    assert drift > 2.0, drift                                         # the drift this test is about
+    side = math.copysign(1.0, drift)
+    assert min(side * (r["truth"][0] - hx) for r in back) > -0.3     # no overshoot past the hold
+    assert _peak_acceleration(back) < 3.0, _peak_acceleration(back)
+    assert max(abs(r["truth"][2]) for r in back) < 0.35
+    assert min(r["truth"][1] for r in back) > 4.7
+    end = [r for r in back if r["t_s"] >= 27.0]
+    assert max(abs(r["truth"][0] - hx) for r in end) < 0.3           # back at the hold
+
+
 def test_gps_lost_for_good_lands_after_com_gpsl_land_t():
     """GPS lost for good in the 5 m hover: hold, then land on the IMU and the barometer, detect
     the landing and disarm. The touch-down stops the vehicle within one IMU sample, which only

@@ -11,7 +11,7 @@ from autopilot.core import Autopilot
 from autopilot.messages import EventKind, SensorFrame
 from tandem_common.geo import PlaneFrame, pitch_from_quaternion
 from autopilot.link.mav import FastDecoder, mavlink, new_parser, pack, parse_datagram
-from autopilot.planning.reference import Descent, MinJerk, PaperCircle
+from autopilot.planning.reference import Descent, MinJerk, PaperCircle, Rejoin
 from tandem_common.modes import Mode
 
 
@@ -70,6 +70,39 @@ def test_min_jerk_starts_and_ends_at_rest_with_the_asked_peak_speed():
     d = Descent(1.0, 5.0, 0.0, 0.7)
     assert d.sample(0.0).zd_d_mps == 0.0 and d.sample(3.0).zd_d_mps == -0.7
     assert d.sample(3.0).z_d_m == pytest.approx(5.0 - 0.35 - 0.7 * 2.0)
+
+
+def test_rejoin_starts_with_the_vehicles_velocity_brakes_and_comes_back_to_rest_smoothly():
+    """The reference after a jump of the estimate under a hold: it starts where the vehicle is with
+    its velocity (no step for the controller to chase), brakes within its acceleration, then comes
+    back to the hold's point at rest; position, velocity and acceleration are continuous, and each
+    is the derivative of the one before."""
+    r = Rejoin.for_limits(20.0, 5.0, 6.0, -1.0, 0.0, 5.0, 10.0, brake_acc_mps2=2.5, back_acc_mps2=1.0,
+                          speed_max_mps=2.0)
+    a = r.sample(10.0)
+    assert (a.x_d_m, a.z_d_m, a.xd_d_mps, a.zd_d_mps, a.xdd_d_mps2, a.zdd_d_mps2) == pytest.approx(
+        (20.0, 5.0, 6.0, -1.0, 0.0, 0.0))
+    e = r.sample(r.t_end_s)
+    assert (e.x_d_m, e.z_d_m, e.xd_d_mps, e.zd_d_mps) == pytest.approx((0.0, 5.0, 0.0, 0.0))
+    assert r.sample(r.t_end_s + 5.0) == r.sample(r.t_end_s)
+    ts = [10.0 + k * 0.01 for k in range(int((r.t_end_s - 10.0) / 0.01) + 1)]
+    refs = [r.sample(t) for t in ts]
+    acc = [math.hypot(q.xdd_d_mps2, q.zdd_d_mps2) for q in refs]
+    assert max(acc[:int(r.T_brake_s / 0.01)]) <= 2.5 + 1e-9          # braking
+    assert max(acc[int(r.T_brake_s / 0.01) + 1:]) <= 1.0 + 1e-9      # the way back
+    back = refs[int(r.T_brake_s / 0.01) + 1:]
+    assert max(math.hypot(q.xd_d_mps, q.zd_d_mps) for q in back) <= 2.0 + 1e-9
+    assert max(q.x_d_m for q in refs) == pytest.approx(r.stop[0]) and r.stop[0] < 20.0 + 6.0 ** 2 / 2.5
+    h = 1e-5
+    for t in (10.3, 12.0, r.t0_s + r.T_brake_s - 0.1, r.t0_s + r.T_brake_s + 0.1, r.t_end_s - 1.0):
+        m, lo, hi = r.sample(t), r.sample(t - h), r.sample(t + h)
+        assert (hi.x_d_m - lo.x_d_m) / (2 * h) == pytest.approx(m.xd_d_mps, abs=1e-5)
+        assert (hi.xd_d_mps - lo.xd_d_mps) / (2 * h) == pytest.approx(m.xdd_d_mps2, abs=1e-5)
+        assert (hi.xdd_d_mps2 - lo.xdd_d_mps2) / (2 * h) == pytest.approx(m.xddd_d_mps3, abs=1e-4)
+        assert (hi.zd_d_mps - lo.zd_d_mps) / (2 * h) == pytest.approx(m.zdd_d_mps2, abs=1e-5)
+    tb = r.t0_s + r.T_brake_s
+    for f in ("x_d_m", "z_d_m", "xd_d_mps", "xdd_d_mps2"):       # continuous where the phases meet
+        assert getattr(r.sample(tb - 1e-9), f) == pytest.approx(getattr(r.sample(tb + 1e-9), f), abs=1e-6)
 
 
 def test_start_and_reference_sections_are_validated():
