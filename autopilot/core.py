@@ -192,6 +192,12 @@ class Autopilot:
             if before is not None:
                 after = ekf.x
                 self._gps_shift_m = math.hypot(after[0] - before[0], after[1] - before[1])
+        if self.commander.mode == LANDED:
+            # landed (the detector's second of ground contact), rotors idle: the pitch from the
+            # gravity direction whenever the vehicle is at rest (EKF level_at_rest): the touch-down
+            # levelled it within one IMU sample, unseen by the gyro, and a bounce on the skids can
+            # tip it again. (Not in LAND's last centimetres: a steady descent looks at rest too.)
+            ekf.level_at_rest()
         if c.nonfinite_resets + c.envelope_resets != resets:
             self._estimator_reset(t_s)
         if not ekf.initialised:
@@ -253,10 +259,6 @@ class Autopilot:
             self._fence_watch(t_s, vs)
         ref = cmd.step(t_s, vs.x_m, vs.z_m, vs.zd_mps, self._plant_est) if vs is not None else (
             cmd.step(t_s, 0.0, 0.0, 0.0) if self.initial_state is None else None)
-        if self._events and any(e.kind == EventKind.LANDED for e in self._events):
-            # on the skids: the pitch from the gravity direction (the touch-down levelled the
-            # vehicle within one IMU sample, unseen by the gyro: EKF level_at_rest)
-            self.ekf.level_at_rest()
         out = None
         left = right = 0.0
         if cmd.armed and cmd.mode != LANDED:

@@ -30,7 +30,7 @@ position, pitch, velocity, gyro bias and accelerometer biases on body x and z.  
   track cannot lock itself out); a GPS reset whose horizontal innovation failed also re-opens
   the pitch and ``b_ax`` covariance (``_reopen_attitude``) in the air, and on the ground (the
   caller's ``airborne``) sets the pitch from the gravity direction at rest (``level_at_rest``,
-  which the caller also asks for at a landing); GPS back after an outage is reset to at its
+  which the caller also asks for while landed); GPS back after an outage is reset to at its
   first rejected fix.  A baro reset while no GPS is fused also resets the vertical
   velocity (nothing else observes it then): height and velocity from a line fitted through the
   run's rejected innovations (``_reset_height_and_velocity``; ``counters.baro_vel_resets``).

@@ -205,3 +205,24 @@ def test_a_geofence_breach_is_announced_and_answered_as_com_fence_act_says(shape
     assert where in fs[0].text and fs[0].text.endswith(("rtl", "hold")[act == 1])
     modes = [e.fields["to"] for e in f.events if e.kind == EventKind.MODE_CHANGE and e.t_s >= fs[0].t_s]
     assert breached and modes[0] == mode and not f.sim.crashed
+
+
+def test_after_a_touch_down_in_wind_the_estimated_pitch_is_the_skids(tmp_path):
+    """The soak's arming refusals: a touch-down levels the vehicle within one IMU sample (the
+    skids), which the gyro does not see, and a bounce on the skids tips it again. Here a landing in
+    wind 1 with a 1 kg payload and c_t 0.9 (the soak's plant) touches down at 0.03 rad and rocks
+    twice on its skids: the estimate kept 0.12-0.31 rad nose-up or down on the ground (0.196 rad
+    0.1 s after "landed", still 0.022 rad at the disarm). Landed, the pitch is now set from the
+    gravity direction whenever the vehicle is at rest: within 0.03 rad from 0.5 s after "landed"
+    to the end (before: 0.083 rad), and the vehicle is ready to arm again at once."""
+    scen = tmp_path / "land-wind-payload.toml"
+    scen.write_text('[scenario]\nextends = "hover"\nname = "land-wind-payload"\ndescription = "a landing in wind '
+                    'with a payload"\nduration_s = 32.0\n\n[wind]\nintensity = 1.0\n\n[[plant_change]]\n'
+                    't_s = 0.5\nm_p_kg = 1.0\nc_t = 0.9\n')
+    f = harness.fly(str(scen), 1, 32.0, record_every=5)
+    landed = [e.t_s for e in f.events if e.kind == EventKind.LANDED]
+    assert len(landed) == 1 and not f.sim.crashed
+    down = [r for r in f.records if r["t_s"] >= landed[0] + 0.5]
+    assert max(abs(r["flown"][2] - r["truth"][2]) for r in down) < 0.03
+    assert not f.records[-1]["armed"] and f.autopilot.pre_arm_failure() is None
+    assert f.autopilot.ekf.counters.ground_levels > 0
