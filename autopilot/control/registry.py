@@ -90,6 +90,7 @@ SLIDING: ParamMap = {
     "CTL_AIRMODE": _f("airmode", bool),
     "CTL_U1_MIN": "u1_min",
     "CTL_F_ALIGN": _f("f_align", bool),
+    "CTL_AW_ADAPT": _f("aw_adapt", int),
     "CTL_KD_X": "k_D_x",
     "CTL_KD_Z": "k_D_z",
     "CTL_KD_TH": "k_D_th",

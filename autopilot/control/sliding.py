@@ -90,6 +90,11 @@ Options beyond the literal law, all off by default:
   what eq. 26 uses) x does not integrate and z only in the direction that raises ``u1``; nor do they
   move while ``integrate`` is False (the autopilot's ground parameters, in
   TAKEOFF and LAND on the ground), and each is clipped to its bound (``e_int_max_*``, ``w_max_*``).
+* ``aw_adapt`` (bits): anti-windup of the adaptation (``adaptation_anti_windup``). Bit 1: while
+  a rotor command is clamped, the estimates' step loses its component that would deepen the clamp
+  (more collective with a rotor above ``T_max``, less with one below 0; more or less moment as
+  the clamped rotor says), to first order in the demand; the rest of the step adapts. Bit 2:
+  while ``u1 < u1_min``, the outer step loses its component that would lower ``u1``.
 
 Safety: if any input (state, reference, dt) is non-finite, or ``dt < 0``, or a result is, the
 step returns a safe output (thrust ``a_hat_out[0] g`` split evenly, zero moment, ``th_d = 0``,
@@ -190,6 +195,83 @@ def thrust_command(u1: float, u2: float, u1_min: float = 0.0, align: bool = Fals
     return th, (F if F > 0.0 else 0.0)
 
 
+def _sat_of(s: float, Phi: float) -> float:
+    return sat(s / Phi)
+
+
+def _half_space(d: Tuple[float, float], g: Tuple[float, float], sign: float) -> Tuple[float, float]:
+    """The step ``d`` projected onto ``{d : sign g.d <= 0}`` (unchanged if it is already inside)."""
+    gd = g[0] * d[0] + g[1] * d[1]
+    if sign * gd <= 0.0:
+        return d
+    gg = g[0] * g[0] + g[1] * g[1]
+    if not gg > 0.0:
+        return d
+    r = gd / gg
+    return d[0] - r * g[0], d[1] - r * g[1]
+
+
+def adaptation_anti_windup(
+    a1: float, a2: float, b1: float, b2: float,
+    a1n: float, a2n: float, b1n: float, b2n: float,
+    mode: int, TL: float, TR: float, T_max: float, u1: float, u2: float, u1_min: float,
+    Yz: Tuple[float, float], Yx: Tuple[float, float], dM_db: Tuple[float, float],
+    linear: bool = False, align: bool = False,
+) -> Tuple[float, float, float, float]:
+    """The adaptation's step ``a_hat(t+dt) - a_hat(t)`` projected so that it does not deepen a
+    saturation (anti-windup of the adaptation; ``mode`` bits as ``SlidingParams.aw_adapt``).
+
+    Bit 1, a rotor command ``T_L,d``, ``T_R,d`` (before the clamp) outside ``[0, T_max]``: the rotor
+    above ``T_max`` must not be asked for more, the one below 0 for less. The collective ``F_T,d``
+    moves both rotors by ``dF/2``: while one is above ``T_max`` (and none below 0) the outer step
+    may not raise ``F_T,d``, while one is below 0 (and none above) not lower it, and with one above
+    and one below it is left alone. The moment moves ``T_L`` by ``+dM/l`` and ``T_R`` by ``-dM/l``:
+    ``M_T,d`` may not rise while ``T_L > T_max`` or ``T_R < 0``, nor fall while ``T_R > T_max`` or
+    ``T_L < 0`` (both rotors above ``T_max``, or both below 0: left alone, as the collective is). To first order ``dF = c . (Y_z . da, Y_x . da)`` with ``c`` the unit thrust axis
+    (``(u1, u2)/F``, or ``(u1_min, u2)/n`` below ``u1_min`` with ``f_align``) and ``dM = dM_db . db``
+    (``dM_db = (thdd_r - dk/db1 sat(s_th/Phi_th), sin th)``); a step with a component that deepens
+    the clamp loses that component (projection onto the half-space), the rest adapts as before.
+
+    Bit 2, ``u1 < u1_min``: the outer step may not lower ``u1`` (``Y_z . da >= 0``).
+
+    With both on the outer estimates, the projections are applied in turn and the step is dropped
+    if the second undid the first."""
+    da = (a1n - a1, a2n - a2)
+    db = (b1n - b1, b2n - b2)
+    out_cons = []       # (gradient, sign): sign g . da must be <= 0
+    if mode & 2 and u1 < u1_min:
+        out_cons.append(((Yz[0], Yz[1]), -1.0))
+    if mode & 1:
+        hi_l, hi_r, lo_l, lo_r = TL > T_max, TR > T_max, TL < 0.0, TR < 0.0
+        hi, lo = hi_l or hi_r, lo_l or lo_r
+        if hi != lo:
+            if align and u1 < u1_min:
+                c1, c2 = u1_min, u2
+            else:
+                c1, c2 = u1, u2
+            n = _sqrt(c1 * c1 + c2 * c2)
+            if n > 0.0:
+                c1 /= n
+                c2 /= n
+                out_cons.append(((c1 * Yz[0] + c2 * Yx[0], c1 * Yz[1] + c2 * Yx[1]), 1.0 if hi else -1.0))
+        up = hi_l or lo_r       # M rising deepens it
+        down = hi_r or lo_l     # M falling deepens it
+        if up != down:
+            db2 = _half_space(db, dM_db, 1.0 if up else -1.0)
+            if db2 is not db:
+                b1n, b2n = b1 + db2[0], b2 + db2[1]
+    if linear:
+        out_cons = [((g[0], 0.0), s_) for g, s_ in out_cons]
+    da0 = da
+    for g, s_ in out_cons:
+        da = _half_space(da, g, s_)
+    if len(out_cons) > 1 and any(s_ * (g[0] * da[0] + g[1] * da[1]) > 1e-15 for g, s_ in out_cons):
+        da = (0.0, 0.0)
+    if da is not da0:
+        a1n, a2n = a1 + da[0], (a2 if linear else a2 + da[1])
+    return a1n, a2n, b1n, b2n
+
+
 @dataclass(frozen=True, slots=True)
 class SlidingParams:
     """Gains (Table IV defaults), variant and options of the sliding controller."""
@@ -242,6 +324,9 @@ class SlidingParams:
     w_max_z: float = 20.0
     w_max_th: float = 3.0
     integrate: bool = True  # False freezes int e and w_hat (the autopilot: on the ground)
+    # anti-windup of the adaptation (bits): 1 while a rotor is clamped, the step of a_hat is projected
+    # so as not to deepen the clamp; 2 while u1 < u1_min, so as not to lower u1 further
+    aw_adapt: int = 0
     # derived in __post_init__
     adapt: bool = field(init=False, default=True)
     linear: bool = field(init=False, default=False)
@@ -434,6 +519,10 @@ class SlidingController:
         M, s_th, s_dth, _, _, thdd_r = inner_law(th, thd, y, yd, ydd, b1, b2, p, st.ei_th, w_th)
         Yt1, Yt2 = inner_regressor(thdd_r, th, linear)
 
+        # ---- mixer (eqs. 34-35) ----
+        veh = p.vehicle
+        TL, TR = mix(F, M, veh.l_m)
+
         # ---- adaptation, explicit Euler over dt ----
         if p.adapt:
             gz = p.gamma_z * s_dz * dt_s
@@ -443,6 +532,13 @@ class SlidingController:
             gt = p.gamma_th * s_dth * dt_s
             b1n = b1 - Yt1 * gt
             b2n = b2 - Yt2 * gt
+            if p.aw_adapt:
+                kb = 0.0   # dk_th/db1 sat(s_th/Phi_th) of the balanced k_th = lam_th Phi_th b1
+                if p.k_th_balanced and b1 > 0.0:
+                    kb = p.lam_th * p.Phi_th * _sat_of(s_th, p.Phi_th)
+                a1n, a2n, b1n, b2n = adaptation_anti_windup(
+                    a1, a2, b1, b2, a1n, a2n, b1n, b2n, p.aw_adapt, TL, TR, veh.T_max_N, u1, u2, p.u1_min,
+                    (Yz1, Yz2), (Yx1, Yx2), (thdd_r - kb, Yt2), linear, p.f_align)
             if p.projection:
                 lo = p.a_out_min
                 hi = p.a_out_max
@@ -459,9 +555,7 @@ class SlidingController:
             b1n = b1
             b2n = b2
 
-        # ---- mixer (eqs. 34-35) and clamp ----
-        veh = p.vehicle
-        TL, TR = mix(F, M, veh.l_m)
+        # ---- clamp ----
         if not _isfinite(TL + TR + a1n + a2n + b1n + b2n + y_next + yd_next + ydd):
             return self._safe(st, p, "nonfinite_result")
         if p.airmode:
