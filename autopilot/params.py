@@ -71,7 +71,7 @@ PARAMS: tuple[Param, ...] = (
     _P("CTL_AIRMODE", 0, 0, 1, "", "1: the mixer keeps the moment and shifts the collective (PX4 airmode); 0: eqs. 34-35 clipped per rotor", "bool"),
     _P("CTL_U1_MIN", 20.0, 0.0, 100.0, "N", "th_d = -atan2(u2, max(u1, this)): bounds the tilt-command gain 1/u1 at low collective (0: eq. 26)"),
     _P("CTL_F_ALIGN", 1, 0, 1, "", "1: below CTL_U1_MIN, F_T,d = the demand's component along th_d's thrust axis, >= 0 (eq. 27's |u| grew as u1 went negative); 0: sqrt(u1^2 + u2^2) (eq. 27)", "bool"),
-    _P("CTL_AW_ADAPT", 0, 0, 3, "", "anti-windup of the adaptation (bits): 1 while a rotor is clamped, a_hat's step loses its component that deepens the clamp; 2 while u1 < CTL_U1_MIN, the one that lowers u1; 0: the paper's law", "int"),
+    _P("CTL_AW_ADAPT", 0, 0, 7, "", "anti-windup of the adaptation (bits): while a rotor is clamped the step loses its component that deepens the clamp, 1 of a_hat_out, 4 of a_hat_in; 2: while u1 < CTL_U1_MIN, a_hat_out's that lowers u1; 0: the paper's law", "int"),
     _P("CTL_KD_X", 0.0, 0.0, 30.0, "N s/m", "extra -k_D s_x term (0: the paper's law)"),
     _P("CTL_KD_Z", 0.0, 0.0, 100.0, "N s/m", "extra -k_D s_z term (0: the paper's law)"),
     _P("CTL_KD_TH", 0.0, 0.0, 100.0, "N m s", "extra -k_D s_th term (0: the paper's law)"),

@@ -90,11 +90,12 @@ Options beyond the literal law, all off by default:
   what eq. 26 uses) x does not integrate and z only in the direction that raises ``u1``; nor do they
   move while ``integrate`` is False (the autopilot's ground parameters, in
   TAKEOFF and LAND on the ground), and each is clipped to its bound (``e_int_max_*``, ``w_max_*``).
-* ``aw_adapt`` (bits): anti-windup of the adaptation (``adaptation_anti_windup``). Bit 1: while
-  a rotor command is clamped, the estimates' step loses its component that would deepen the clamp
-  (more collective with a rotor above ``T_max``, less with one below 0; more or less moment as
-  the clamped rotor says), to first order in the demand; the rest of the step adapts. Bit 2:
-  while ``u1 < u1_min``, the outer step loses its component that would lower ``u1``.
+* ``aw_adapt`` (bits): anti-windup of the adaptation (``adaptation_anti_windup``). While a rotor
+  command is clamped, the estimates' step loses its component that would deepen the clamp, to
+  first order in the demand; the rest of the step adapts. Bit 1: ``a_hat_out`` (more collective
+  with a rotor above ``T_max``, less with one below 0); bit 4: ``a_hat_in`` (more or less moment
+  as the clamped rotor says). Bit 2: while ``u1 < u1_min``, the outer step loses its component
+  that would lower ``u1``.
 
 Safety: if any input (state, reference, dt) is non-finite, or ``dt < 0``, or a result is, the
 step returns a safe output (thrust ``a_hat_out[0] g`` split evenly, zero moment, ``th_d = 0``,
@@ -221,11 +222,12 @@ def adaptation_anti_windup(
     """The adaptation's step ``a_hat(t+dt) - a_hat(t)`` projected so that it does not deepen a
     saturation (anti-windup of the adaptation; ``mode`` bits as ``SlidingParams.aw_adapt``).
 
-    Bit 1, a rotor command ``T_L,d``, ``T_R,d`` (before the clamp) outside ``[0, T_max]``: the rotor
-    above ``T_max`` must not be asked for more, the one below 0 for less. The collective ``F_T,d``
+    A rotor command ``T_L,d``, ``T_R,d`` (before the clamp) outside ``[0, T_max]``: the rotor
+    above ``T_max`` must not be asked for more, the one below 0 for less. Bit 1, the outer
+    estimates: the collective ``F_T,d``
     moves both rotors by ``dF/2``: while one is above ``T_max`` (and none below 0) the outer step
     may not raise ``F_T,d``, while one is below 0 (and none above) not lower it, and with one above
-    and one below it is left alone. The moment moves ``T_L`` by ``+dM/l`` and ``T_R`` by ``-dM/l``:
+    and one below it is left alone. Bit 4, the inner estimates: the moment moves ``T_L`` by ``+dM/l`` and ``T_R`` by ``-dM/l``:
     ``M_T,d`` may not rise while ``T_L > T_max`` or ``T_R < 0``, nor fall while ``T_R > T_max`` or
     ``T_L < 0`` (both rotors above ``T_max``, or both below 0: left alone, as the collective is). To first order ``dF = c . (Y_z . da, Y_x . da)`` with ``c`` the unit thrust axis
     (``(u1, u2)/F``, or ``(u1_min, u2)/n`` below ``u1_min`` with ``f_align``) and ``dM = dM_db . db``
@@ -241,8 +243,8 @@ def adaptation_anti_windup(
     out_cons = []       # (gradient, sign): sign g . da must be <= 0
     if mode & 2 and u1 < u1_min:
         out_cons.append(((Yz[0], Yz[1]), -1.0))
+    hi_l, hi_r, lo_l, lo_r = TL > T_max, TR > T_max, TL < 0.0, TR < 0.0
     if mode & 1:
-        hi_l, hi_r, lo_l, lo_r = TL > T_max, TR > T_max, TL < 0.0, TR < 0.0
         hi, lo = hi_l or hi_r, lo_l or lo_r
         if hi != lo:
             if align and u1 < u1_min:
@@ -254,6 +256,7 @@ def adaptation_anti_windup(
                 c1 /= n
                 c2 /= n
                 out_cons.append(((c1 * Yz[0] + c2 * Yx[0], c1 * Yz[1] + c2 * Yx[1]), 1.0 if hi else -1.0))
+    if mode & 4:
         up = hi_l or lo_r       # M rising deepens it
         down = hi_r or lo_l     # M falling deepens it
         if up != down:
@@ -324,8 +327,9 @@ class SlidingParams:
     w_max_z: float = 20.0
     w_max_th: float = 3.0
     integrate: bool = True  # False freezes int e and w_hat (the autopilot: on the ground)
-    # anti-windup of the adaptation (bits): 1 while a rotor is clamped, the step of a_hat is projected
-    # so as not to deepen the clamp; 2 while u1 < u1_min, so as not to lower u1 further
+    # anti-windup of the adaptation (bits): while a rotor is clamped the step of a_hat is projected so
+    # as not to deepen the clamp, 1 of a_hat_out (the collective), 4 of a_hat_in (the moment);
+    # 2 while u1 < u1_min, a_hat_out's so as not to lower u1 further
     aw_adapt: int = 0
     # derived in __post_init__
     adapt: bool = field(init=False, default=True)

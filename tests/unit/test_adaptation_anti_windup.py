@@ -1,6 +1,7 @@
 """Anti-windup of the adaptation (autopilot/control/sliding.py, ``aw_adapt``, CTL_AW_ADAPT): while a
-rotor is clamped the estimates' step loses its component that would deepen the clamp, and while
-``u1 < u1_min`` the one that would lower ``u1``; the rest of the step adapts as before.
+rotor is clamped the estimates' step loses its component that would deepen the clamp (bit 1 the
+outer estimates, bit 4 the inner ones), and while ``u1 < u1_min`` the one that would lower ``u1``
+(bit 2); the rest of the step adapts as before.
 
 Each case steps the law twice on the same state, the second time with only the estimates updated
 (the command filter as in the first step), so that what changes in the demand is the adaptation's
@@ -52,13 +53,13 @@ def test_left_rotor_below_zero_the_moment_does_not_fall_by_adaptation():
     out1, out2, _ = twice(TUMBLE, gamma_th=20.0)
     assert out1.saturated and out1.F_T_d_N / 2 + out1.M_T_d_Nm / 0.5 < 0.0     # T_L,d < 0: clamped
     assert out2.M_T_d_Nm < out1.M_T_d_Nm - 1e-6                 # the paper's law asks for more of it
-    out1, out2, st1 = twice(TUMBLE, gamma_th=20.0, aw_adapt=1)
+    out1, out2, st1 = twice(TUMBLE, gamma_th=20.0, aw_adapt=4)
     assert out2.M_T_d_Nm == pytest.approx(out1.M_T_d_Nm, abs=1e-9)   # anti-windup: no deeper
     # the inner step is along its own regressor, which is the moment's gradient (k_th fixed): the
     # projection stops it whole, but only in this direction (a step that relieves the clamp passes)
     assert (st1.a_in1, st1.a_in2) == pytest.approx(tuple(TRUE.a_in))
-    # the other bit alone (low collective) leaves the clamp to the paper's law
-    out1, out2, _ = twice(TUMBLE, gamma_th=20.0, aw_adapt=2)
+    # the outer bits alone leave the inner estimates to the paper's law
+    out1, out2, _ = twice(TUMBLE, gamma_th=20.0, aw_adapt=3)
     assert out2.M_T_d_Nm < out1.M_T_d_Nm - 1e-6
 
 
@@ -74,7 +75,7 @@ def test_below_u1_min_the_outer_adaptation_does_not_lower_u1():
     # above u1_min and unclamped, it is the paper's law bit for bit
     near = VehicleState(0.3, 10.2, 0.0, 0.0, 0.0, 0.0)
     a = twice(near)[2]
-    b = twice(near, aw_adapt=3)[2]
+    b = twice(near, aw_adapt=7)[2]
     assert a == b
 
 
@@ -82,19 +83,19 @@ def test_the_projection_hand_values():
     """The pure core: the component of the step along the gradient that deepens the clamp goes."""
     Yz, Yx, dM = (10.0, 0.0), (0.0, 1.0), (2.0, 0.5)
     # T_L above T_max, thrust axis straight up (u2 = 0): F rises with Yz . da; da = (0.1, 0.2) -> (0, 0.2)
-    a1n, a2n, b1n, b2n = adaptation_anti_windup(5.0, 1.5, 0.4, -7.0, 5.1, 1.7, 0.5, -7.0, 1,
+    a1n, a2n, b1n, b2n = adaptation_anti_windup(5.0, 1.5, 0.4, -7.0, 5.1, 1.7, 0.5, -7.0, 5,
                                                 90.0, 50.0, 80.0, 60.0, 0.0, 20.0, Yz, Yx, dM)
     assert (a1n, a2n) == pytest.approx((5.0, 1.7))
     # T_L above T_max: M may not rise; db = (0.1, 0) has dM = 0.2 > 0, projected onto dM . db = 0
     assert dM[0] * (b1n - 0.4) + dM[1] * (b2n + 7.0) == pytest.approx(0.0, abs=1e-12)
     # a step that relieves the clamp passes untouched (the very same floats)
-    assert adaptation_anti_windup(5.0, 1.5, 0.4, -7.0, 4.9, 1.5, 0.3, -7.0, 1, 90.0, 50.0, 80.0, 60.0,
+    assert adaptation_anti_windup(5.0, 1.5, 0.4, -7.0, 4.9, 1.5, 0.3, -7.0, 5, 90.0, 50.0, 80.0, 60.0,
                                   0.0, 20.0, Yz, Yx, dM) == (4.9, 1.5, 0.3, -7.0)
     # one rotor above T_max, the other below 0: the collective is left alone, the moment may not rise
-    a1n, a2n, b1n, b2n = adaptation_anti_windup(5.0, 1.5, 0.4, -7.0, 5.1, 1.5, 0.5, -7.0, 1,
+    a1n, a2n, b1n, b2n = adaptation_anti_windup(5.0, 1.5, 0.4, -7.0, 5.1, 1.5, 0.5, -7.0, 5,
                                                 90.0, -5.0, 80.0, 60.0, 0.0, 20.0, Yz, Yx, dM)
     assert (a1n, a2n) == (5.1, 1.5)
     assert dM[0] * (b1n - 0.4) + dM[1] * (b2n + 7.0) == pytest.approx(0.0, abs=1e-12)
     # nothing clamped and u1 above u1_min: untouched
-    assert adaptation_anti_windup(5.0, 1.5, 0.4, -7.0, 5.1, 1.7, 0.5, -7.0, 3, 40.0, 40.0, 80.0, 60.0,
+    assert adaptation_anti_windup(5.0, 1.5, 0.4, -7.0, 5.1, 1.7, 0.5, -7.0, 7, 40.0, 40.0, 80.0, 60.0,
                                   0.0, 20.0, Yz, Yx, dM) == (5.1, 1.7, 0.5, -7.0)
