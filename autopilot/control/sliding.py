@@ -222,17 +222,23 @@ def adaptation_anti_windup(
     """The adaptation's step ``a_hat(t+dt) - a_hat(t)`` projected so that it does not deepen a
     saturation (anti-windup of the adaptation; ``mode`` bits as ``SlidingParams.aw_adapt``).
 
-    A rotor command ``T_L,d``, ``T_R,d`` (before the clamp) outside ``[0, T_max]``: the rotor
-    above ``T_max`` must not be asked for more, the one below 0 for less. Bit 1, the outer
-    estimates: the collective ``F_T,d``
-    moves both rotors by ``dF/2``: while one is above ``T_max`` (and none below 0) the outer step
-    may not raise ``F_T,d``, while one is below 0 (and none above) not lower it, and with one above
-    and one below it is left alone. Bit 4, the inner estimates: the moment moves ``T_L`` by ``+dM/l`` and ``T_R`` by ``-dM/l``:
-    ``M_T,d`` may not rise while ``T_L > T_max`` or ``T_R < 0``, nor fall while ``T_R > T_max`` or
-    ``T_L < 0`` (both rotors above ``T_max``, or both below 0: left alone, as the collective is). To first order ``dF = c . (Y_z . da, Y_x . da)`` with ``c`` the unit thrust axis
-    (``(u1, u2)/F``, or ``(u1_min, u2)/n`` below ``u1_min`` with ``f_align``) and ``dM = dM_db . db``
-    (``dM_db = (thdd_r - dk/db1 sat(s_th/Phi_th), sin th)``); a step with a component that deepens
-    the clamp loses that component (projection onto the half-space), the rest adapts as before.
+    A rotor command ``T_L,d``, ``T_R,d`` of eqs. 34-35 (before the clamp, or ``airmode``'s shift)
+    outside ``[0, T_max]``: the rotor above ``T_max`` must not be asked for more, the one below 0
+    for less.
+
+    Bit 1, the outer estimates: the collective ``F_T,d`` moves both rotors by ``dF/2``; while one
+    is above ``T_max`` (and none below 0) the outer step may not raise ``F_T,d``, while one is
+    below 0 (and none above) not lower it; with one above and one below it is left alone. To first
+    order ``dF = c . (Y_z . da, Y_x . da)`` with ``c`` the unit thrust axis (``(u1, u2)/F``, or
+    ``(u1_min, u2)/n`` below ``u1_min`` with ``f_align``).
+
+    Bit 4, the inner estimates: the moment moves ``T_L`` by ``+dM/l`` and ``T_R`` by ``-dM/l``;
+    ``M_T,d`` may not rise while ``T_L > T_max`` or ``T_R < 0``, nor fall while ``T_R > T_max``
+    or ``T_L < 0`` (both rotors above ``T_max``, or both below 0: left alone, as the collective
+    is). ``dM = dM_db . db`` with ``dM_db = (thdd_r - dk/db1 sat(s_th/Phi_th), sin th)``.
+
+    A step with a component that deepens the clamp loses that component (projection onto the
+    half-space); the rest adapts as before, and a step that relieves the clamp is untouched.
 
     Bit 2, ``u1 < u1_min``: the outer step may not lower ``u1`` (``Y_z . da >= 0``).
 
