@@ -308,7 +308,7 @@ def _run(args) -> int:
         link.hello()
         started = False
         while True:
-            got = link.recv(0.2 if not started else timeout, idle)
+            got = link.recv(0.2 if not started else timeout, idle, gcs)
             now = time.perf_counter()
             watch.check(now)
             if not started:
@@ -378,8 +378,8 @@ def _run(args) -> int:
                 if now >= next_service:            # the ground station at wall-clock rates
                     next_service = now + 0.005
                     gcs.service()
-                elif now - gcs.last_rx_s < 0.05:   # a conversation (an upload, a download): answer each
-                    gcs.poll()                     # message at tick rate, not every 5 ms
+                elif gcs.in_conversation(now):     # a conversation (an upload, a download): read at each
+                    gcs.poll()                     # tick, and as datagrams come while the frame is awaited
             last_t = frame.t_us
             link.stats.frames += 1
             if logger is not None:

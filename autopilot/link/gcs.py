@@ -37,12 +37,19 @@ within its rate.
 
 A link no input can starve: ``poll`` spends at most ``LINK_SHARE`` of the wall time (and
 ``POLL_BUDGET_S``, ``POLL_MESSAGES``, ``POLL_PER_SENDER`` a poll); past it datagrams wait in the
-socket's queue or are dropped, and counted. The peer table (streamed to) is bounded and expires,
-the command-resend cache is bounded.
+socket's queue or are dropped, and counted. Transfers (a mission upload or download: a round trip
+per item) are served as their messages come: the message a transfer awaits (``awaiting``) is let
+past its sender's share of a poll and never drained, a poll that finds the socket empty waits up
+to ``LINGER_S`` for it, and during a conversation (``in_conversation``: a datagram handled in the
+last ``CONVERSATION_S``) the autopilot also polls while it waits for the simulator's next frame
+(``wants_reading``; ``link/hil.py``). The share is charged for reading and handling datagrams and
+for those waits, not for the read that finds the socket empty. The peer table (streamed to) is
+bounded and expires, the command-resend cache is bounded.
 """
 from __future__ import annotations
 
 import math
+import os
 import socket
 import struct
 import sys
@@ -76,7 +83,10 @@ FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 # (a flood is read and dropped, counted, past it; the kernel drops what is not read).
 LINK_SHARE = 0.15              # CPU seconds a wall second, at most, for the link's incoming work
 LINK_BURST_S = 0.02            # and at most this much at once (a 100-item upload fits; a poll still takes at most POLL_BUDGET_S)
-POLL_BUDGET_S = 0.001          # handling time (CPU) per poll; polls come every tick or 5 ms
+POLL_BUDGET_S = 0.001          # handling time (CPU) per poll; polls come every tick or 5 ms, and as datagrams come in a conversation
+POLL_MIN_S = 0.00005           # a poll starts with at least this much of the share left (else it reads nothing, no system call)
+CONVERSATION_S = 0.05          # a datagram handled this recently: a conversation (an upload, a download) is going on
+LINGER_S = 0.0003              # a poll that finds the socket empty waits this long for a transfer's next message (awaited)
 POLL_MESSAGES = 32             # messages handled per poll
 POLL_PER_SENDER = 8            # of which from one address (a flooding sender cannot take the others' share)
 DRAIN_DATAGRAMS = 512          # datagrams read and dropped per poll past the budget
@@ -196,6 +206,7 @@ class GcsLink:
         self._text_id = 0
         self._after_ack: list = []
         self._sender: tuple | None = None   # the address of the message being handled (refusals go there only)
+        self._awaited: tuple | None = None  # (address, wall time until which a poll waits): a transfer's next message
         self._others_text = Peer(("", 0), 0.0)   # the text allowance of senders not in the peer table
         self.missions = MissionProto(self, vehicle)
         self.params = ParamProto(self, vehicle)
@@ -395,7 +406,26 @@ class GcsLink:
         self.vehicle.submit(C.GcsLost())
 
     # -- receiving ------------------------------------------------------------------------------
-    def poll(self) -> None:
+    def in_conversation(self, now: float) -> bool:
+        """A datagram was handled in the last CONVERSATION_S (``now``: ``time.perf_counter``)."""
+        return now - self.last_rx_s < CONVERSATION_S
+
+    def _refill(self, now: float) -> float:
+        return min(LINK_BURST_S, self._tokens_s + (now - self._tokens_t) * LINK_SHARE)
+
+    def wants_reading(self, now: float) -> bool:
+        """Whether to read the socket as datagrams come (while the autopilot waits for a frame):
+        a conversation is going on and the link's share is not spent."""
+        return now - self.last_rx_s < CONVERSATION_S and self._refill(now) >= POLL_MIN_S
+
+    def awaiting(self, addr) -> None:
+        """A transfer's next message from ``addr`` is on its way (the vehicle has just asked for an
+        item, or sent one of a download): that one datagram is let past its sender's share of a
+        poll (a transfer that keeps pace is a round trip per message, not a flood), and a poll
+        that finds the socket empty waits up to LINGER_S for it. One sender at a time (the latest)."""
+        self._awaited = (addr, time.perf_counter() + LINGER_S)
+
+    def poll(self) -> int:
         """Read and handle what came in, within the link's budget: at most LINK_SHARE of a CPU over
         any stretch of wall time (a bucket of at most LINK_BURST_S), at most POLL_BUDGET_S and
         POLL_MESSAGES a poll, at most POLL_PER_SENDER of them from one address. Past a sender's
@@ -403,45 +433,66 @@ class GcsLink:
         poll); once the poll's budget is spent, the first datagram from anyone else is left queued
         for the next poll (what the kernel's queue cannot hold it drops: counted too, from the
         socket's SO_RXQ_OVFL). A flood cannot push the others' share out, and the control tick
-        never waits on the link for more than its share."""
+        never waits on the link for more than its share. The datagram a transfer awaits
+        (``awaiting``) is handled past its sender's share, or left queued once the budget is spent,
+        never dropped; when the socket is empty the poll waits up to LINGER_S for it. The share is
+        charged for the CPU time of reading, handling and those waits, not for the read that finds
+        the socket empty or the peek that leaves a datagram queued; with less than POLL_MIN_S of it
+        left a poll returns at once. Returns the datagrams read."""
         wall = time.perf_counter()
-        self._tokens_s = min(LINK_BURST_S, self._tokens_s + (wall - self._tokens_t) * LINK_SHARE)
+        self._tokens_s = self._refill(wall)
         self._tokens_t = wall
+        if self._tokens_s < POLL_MIN_S:
+            return 0
         cpu = time.thread_time           # the work is counted in CPU time: on a loaded machine the
-        c0 = cpu()                       # wall clock also counts the time other processes ran
+        c0 = c = cpu()                   # wall clock also counts the time other processes ran
         end = c0 + min(POLL_BUDGET_S, self._tokens_s)
-        handled = drained = 0
+        worked = c0                      # the CPU clock at the end of the last datagram read (or wait)
+        handled = drained = read = 0
         per_sender: dict = {}
         sock = self.sock
         try:
             while True:
-                spent = handled >= POLL_MESSAGES or cpu() >= end
+                spent = handled >= POLL_MESSAGES or c >= end
+                awaited = self._awaited
                 try:
                     if spent:
                         _, addr = sock.recvfrom(1, socket.MSG_PEEK)
-                        if per_sender.get(addr, 0) < POLL_PER_SENDER:
-                            return                       # its turn comes at the next poll
+                        if per_sender.get(addr, 0) < POLL_PER_SENDER or (awaited and addr == awaited[0]):
+                            return read                  # its turn comes at the next poll
                     data, anc, _, addr = sock.recvmsg(65535, self._anc_size)
                 except (BlockingIOError, InterruptedError):
-                    return
+                    if not spent and awaited and time.perf_counter() < awaited[1]:
+                        os.sched_yield()                 # a transfer's next message is on its way
+                        c = worked = cpu()
+                        continue
+                    return read
                 except OSError:
-                    return
+                    return read
+                read += 1
                 if anc:
                     self._kernel_drops(anc)
                 self.stats.datagrams_in += 1
                 mine = per_sender.get(addr, 0)
-                if spent or mine >= POLL_PER_SENDER:
+                share = True                     # counted in its sender's share
+                if awaited and addr == awaited[0]:
+                    self._awaited = None         # the one message awaited: not counted, never dropped
+                    share = False
+                elif spent or mine >= POLL_PER_SENDER:
                     self.stats.dropped_datagrams += 1
                     drained += 1
-                    if drained >= DRAIN_DATAGRAMS or cpu() >= end + DRAIN_S:
-                        return
+                    c = worked = cpu()
+                    if drained >= DRAIN_DATAGRAMS or c >= end + DRAIN_S:
+                        return read
                     continue
                 self.last_rx_s = time.perf_counter()
-                n = self._datagram(data, addr, min(POLL_MESSAGES - handled, POLL_PER_SENDER - mine))
+                n = self._datagram(data, addr, min(POLL_MESSAGES - handled, POLL_PER_SENDER - mine if share else 1))
                 handled += n
-                per_sender[addr] = mine + n
+                if share:
+                    per_sender[addr] = mine + n
+                c = worked = cpu()
         finally:
-            self._tokens_s -= cpu() - c0
+            self._tokens_s -= worked - c0
 
     def _kernel_drops(self, anc) -> None:
         for level, kind, value in anc:

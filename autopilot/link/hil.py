@@ -13,6 +13,7 @@ and longitude become plane coordinates here and nowhere else in the autopilot's 
 from __future__ import annotations
 
 import os
+import select
 import socket
 import time
 from dataclasses import dataclass
@@ -154,9 +155,13 @@ class HilClient(HilCodec):
         for _ in range(3):
             self.send(data)
 
-    def _recv_bytes(self, timeout_s: float, idle=None) -> bytes | None:
+    def _recv_bytes(self, timeout_s: float, idle=None, talk=None) -> bytes | None:
         """One datagram, polling first for ``spin_s``; ``idle()`` is called about every 5 ms of
-        waiting (the ground-station link is served from there)."""
+        waiting (the ground-station link is served from there). ``talk``: a second link served as
+        its datagrams come while this one waits, whenever ``talk.wants_reading(now)`` says so (the
+        ground-station link during a transfer: an upload is a round trip per item, and a round
+        trip per tick is a tick per item); ``talk.poll()`` reads it, ``talk.fileno()`` is its
+        socket."""
         sock = self.sock
         now = time.perf_counter()
         end = now + timeout_s
@@ -174,6 +179,8 @@ class HilClient(HilCodec):
                     if idle is not None and now >= next_idle:
                         idle()
                         next_idle = now + 0.005
+                    elif talk is not None and talk.wants_reading(now):
+                        talk.poll()
                     os.sched_yield()   # an oversubscribed machine: let the peer run
         while True:
             now = time.perf_counter()
@@ -182,17 +189,30 @@ class HilClient(HilCodec):
             if idle is not None and now >= next_idle:
                 idle()
                 next_idle = now + 0.005
-            sock.settimeout(max(min(end - now, 0.005 if idle is not None else end - now), 1e-4))
+            wait = max(min(end - now, 0.005 if idle is not None else end - now), 1e-4)
+            if talk is not None and talk.wants_reading(now):    # whichever comes first
+                ready, _, _ = select.select([sock, talk], [], [], wait)
+                if sock in ready:
+                    sock.setblocking(False)
+                    try:
+                        return sock.recv(65535)
+                    except BlockingIOError:
+                        pass
+                if talk not in ready or talk.poll():
+                    continue
+                wait = max(min(end - time.perf_counter(), wait), 1e-4)   # read nothing: do not spin on it
+            sock.settimeout(wait)
             try:
                 return sock.recv(65535)
             except socket.timeout:
                 continue
 
-    def recv(self, timeout_s: float, idle=None) -> HilInput | None:
+    def recv(self, timeout_s: float, idle=None, talk=None) -> HilInput | None:
         """One datagram from the simulator, decoded; None on timeout, ``NOTHING`` (no frame, no
-        fix) when the simulator is not there (yet) or the datagram held nothing it knows."""
+        fix) when the simulator is not there (yet) or the datagram held nothing it knows.
+        ``idle``, ``talk``: as ``_recv_bytes``."""
         try:
-            data = self._recv_bytes(timeout_s, idle)
+            data = self._recv_bytes(timeout_s, idle, talk)
         except ConnectionRefusedError:   # simulator not there (yet)
             return NOTHING
         if data is None:

@@ -93,6 +93,7 @@ class MissionProto:
         seq = len(u["items"])
         cls = m.MAVLink_mission_request_message if u["legacy"] else m.MAVLink_mission_request_int_message
         self._send(cls(*u["src"], seq, u["type"]), u["peer"])
+        self.gcs.awaiting(u["peer"])        # the item asked for: served as it comes (gcs.py)
         u["deadline"] = time.monotonic() + self.vehicle.params["MIS_RETRY_S"]
 
     def on_item(self, msg, addr, is_int: bool) -> None:
@@ -150,6 +151,8 @@ class MissionProto:
         mtype = getattr(msg, "mission_type", 0)
         n = len(self.lists.get(mtype, []))
         self._send(m.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), n, mtype), addr)
+        if n:
+            self.gcs.awaiting(addr)         # the first item's request is on its way
 
     def on_request(self, msg, addr, is_int: bool) -> None:
         mtype = getattr(msg, "mission_type", 0)
@@ -168,6 +171,7 @@ class MissionProto:
                                                               r.z, mtype)), addr)
         else:
             self._send(m.MAVLink_mission_item_message(*common, r.x, r.y, r.z, mtype), addr)
+        self.gcs.awaiting(addr)             # the next request (or the closing ACK) is on its way
 
     def on_clear(self, msg, addr) -> None:
         mtype = getattr(msg, "mission_type", 0)

@@ -197,6 +197,9 @@ def test_a_here_item_uploaded_as_legacy_nan_downloads_as_int_zero():
         def statustext(self, text, severity="info"):
             self.sent.append(text)
 
+        def awaiting(self, addr):         # a transfer's next message is on its way (served as it comes)
+            pass
+
     ap = Autopilot(P.ParamStore(), StartPlan(), None, "truth", None, HOME)
     gcs = Recorder()
     proto = MissionProto(gcs, ap.handle())
