@@ -1,7 +1,7 @@
 """The MAVLink parameter protocol over the one registry (``params.py``).
 
-``PARAM_REQUEST_LIST`` queues every parameter (sent paced, twenty ``PARAM_VALUE`` s per service
-call), ``PARAM_REQUEST_READ`` answers one (by index or name), ``PARAM_SET`` sets one and answers
+``PARAM_REQUEST_LIST`` queues every parameter (sent paced, ``LIST_BATCH`` ``PARAM_VALUE`` s per
+service call, about every 5 ms of wall time), ``PARAM_REQUEST_READ`` answers one (by index or name), ``PARAM_SET`` sets one and answers
 with the value now in force, also after a refusal (a ``STATUSTEXT`` says why: unknown name, out of
 range, read at start-up only, ``CTL_TYPE`` while armed). Names are matched in any case (``mpc_xy_vel_max``
 is ``MPC_XY_VEL_MAX``), as MAVProxy does client side, and answered with the registry's spelling.
@@ -15,6 +15,9 @@ from __future__ import annotations
 
 from .. import params as P
 from .mav import mavlink as m
+
+LIST_BATCH = 50      # PARAM_VALUEs of a list sent per service call (150 parameters: three calls, about 10 ms)
+
 
 def _param_type(p: P.Param) -> int:
     return m.MAV_PARAM_TYPE_REAL32 if p.kind == "float" else m.MAV_PARAM_TYPE_INT32
@@ -76,7 +79,7 @@ class ParamProto:
                                                      _param_type(p), len(P.PARAMS), idx), to)
 
     def service(self) -> None:
-        for _ in range(min(len(self.queue), 20)):   # paced: twenty PARAM_VALUEs per call
+        for _ in range(min(len(self.queue), LIST_BATCH)):   # paced: LIST_BATCH PARAM_VALUEs per call
             self.send(self.queue.pop(0))
 
     def on_request_list(self, msg, addr) -> None:
