@@ -99,6 +99,8 @@ TEXT_RATE = 5.0                # refusal STATUSTEXTs a second to one sender (and
 TEXT_BURST = 20.0
 # Linux: the count of datagrams the kernel's queue dropped comes with each datagram (40 there)
 SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40) if sys.platform.startswith("linux") else None
+# and its arrival time (CLOCK_REALTIME, ns): a transfer's awaited message is one that came after it was asked for
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35) if sys.platform.startswith("linux") else None
 
 
 class GcsStats:
@@ -191,6 +193,14 @@ class GcsLink:
                 self._anc_size = socket.CMSG_SPACE(4)
             except OSError:
                 pass
+        self._stamped = False           # arrival times: without them no message is let past its sender's share
+        if SO_TIMESTAMPNS is not None:
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+                self._anc_size += socket.CMSG_SPACE(16)
+                self._stamped = True
+            except OSError:
+                pass
         self._tokens_s, self._tokens_t = LINK_BURST_S, time.perf_counter()
         self.target = target
         self.peers: dict[tuple, Peer] = {}
@@ -206,7 +216,8 @@ class GcsLink:
         self._text_id = 0
         self._after_ack: list = []
         self._sender: tuple | None = None   # the address of the message being handled (refusals go there only)
-        self._awaited: tuple | None = None  # (address, wall time until which a poll waits): a transfer's next message
+        self._awaited: tuple | None = None  # a transfer's next message: (address, perf_counter until which a poll
+        #                                     waits for it, time_ns when it was asked for)
         self._others_text = Peer(("", 0), 0.0)   # the text allowance of senders not in the peer table
         self.missions = MissionProto(self, vehicle)
         self.params = ParamProto(self, vehicle)
@@ -422,8 +433,22 @@ class GcsLink:
         """A transfer's next message from ``addr`` is on its way (the vehicle has just asked for an
         item, or sent one of a download): that one datagram is let past its sender's share of a
         poll (a transfer that keeps pace is a round trip per message, not a flood), and a poll
-        that finds the socket empty waits up to LINGER_S for it. One sender at a time (the latest)."""
-        self._awaited = (addr, time.perf_counter() + LINGER_S)
+        that finds the socket empty waits up to LINGER_S for it. Only a datagram that arrived after
+        this call counts (its kernel time stamp, SO_TIMESTAMPNS): a sender's backlog, queued
+        before, is a flood and keeps to its share. One sender at a time (the latest)."""
+        if self._stamped:
+            self._awaited = (addr, time.perf_counter() + LINGER_S, time.time_ns())
+
+    def _is_awaited(self, addr, anc, awaited) -> bool:
+        """Whether this datagram (``addr``, its ancillary data) is the awaited one: from the
+        awaited sender, and arrived after it was asked for."""
+        if awaited is None or addr != awaited[0]:
+            return False
+        for level, kind, value in anc:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(value) >= 16:
+                sec, ns = struct.unpack_from("qq", value)
+                return sec * 1_000_000_000 + ns >= awaited[2]
+        return False
 
     def poll(self) -> int:
         """Read and handle what came in, within the link's budget: at most LINK_SHARE of a CPU over
@@ -444,6 +469,7 @@ class GcsLink:
         self._tokens_t = wall
         if self._tokens_s < POLL_MIN_S:
             return 0
+        linger_end = wall + POLL_BUDGET_S   # waits for an awaited message end within the poll's budget of wall time
         cpu = time.thread_time           # the work is counted in CPU time: on a loaded machine the
         c0 = c = cpu()                   # wall clock also counts the time other processes ran
         end = c0 + min(POLL_BUDGET_S, self._tokens_s)
@@ -457,12 +483,12 @@ class GcsLink:
                 awaited = self._awaited
                 try:
                     if spent:
-                        _, addr = sock.recvfrom(1, socket.MSG_PEEK)
-                        if per_sender.get(addr, 0) < POLL_PER_SENDER or (awaited and addr == awaited[0]):
+                        _, anc, _, addr = sock.recvmsg(1, self._anc_size, socket.MSG_PEEK)
+                        if per_sender.get(addr, 0) < POLL_PER_SENDER or self._is_awaited(addr, anc, awaited):
                             return read                  # its turn comes at the next poll
                     data, anc, _, addr = sock.recvmsg(65535, self._anc_size)
                 except (BlockingIOError, InterruptedError):
-                    if not spent and awaited and time.perf_counter() < awaited[1]:
+                    if not spent and awaited and time.perf_counter() < min(awaited[1], linger_end):
                         os.sched_yield()                 # a transfer's next message is on its way
                         c = worked = cpu()
                         continue
@@ -475,7 +501,7 @@ class GcsLink:
                 self.stats.datagrams_in += 1
                 mine = per_sender.get(addr, 0)
                 share = True                     # counted in its sender's share
-                if awaited and addr == awaited[0]:
+                if self._is_awaited(addr, anc, awaited):
                     self._awaited = None         # the one message awaited: not counted, never dropped
                     share = False
                 elif spent or mine >= POLL_PER_SENDER:

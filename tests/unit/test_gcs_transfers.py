@@ -62,15 +62,9 @@ def _item(seq: int):
                                               0, 1, 0.0, 1.0, 0.0, 0.0, int(lat * 1e7), int(8.545594 * 1e7), 5.0, 0)
 
 
-def test_the_items_a_transfer_awaits_are_never_dropped_for_their_senders_share(link):
-    """A poll handles at most POLL_PER_SENDER messages from one sender and dropped the rest: a
-    station that answered each MISSION_REQUEST_INT within the same poll had its ninth item
-    dropped, and the upload waited MIS_RETRY_S for each such item (the 10x slower upload in SITL).
-    Here the items are already queued (as a fast station's answers are by the time the link reads
-    again): each one, awaited in turn, is handled, nothing is dropped, and the station's next
-    message after the upload (a download's MISSION_REQUEST_LIST) is not dropped either."""
-    g, st = link
-    n = 3 * G.POLL_MESSAGES + 4
+def _upload_queued(g, st, n):
+    """MISSION_COUNT, the first request read, then all ``n`` items and a MISSION_REQUEST_LIST
+    queued at once; polled until the download's MISSION_COUNT comes back (or 50 polls)."""
     st.send(m.MAVLink_mission_count_message(1, 1, n, 0))
     g.poll()
     assert [r.seq for r in st.got("MISSION_REQUEST_INT")] == [0]
@@ -82,6 +76,24 @@ def test_the_items_a_transfer_awaits_are_never_dropped_for_their_senders_share(l
         g.poll()
         polls += 1
         time.sleep(0.002)                  # the link's share refills
+    return polls
+
+
+def test_the_items_a_transfer_awaits_are_never_dropped_for_their_senders_share(link, monkeypatch):
+    """A poll handles at most POLL_PER_SENDER messages from one sender and dropped the rest: a
+    station that answered each MISSION_REQUEST_INT within the same poll had its ninth item
+    dropped, and the upload waited MIS_RETRY_S for each such item (the 10x slower upload in SITL).
+    The items here are queued at once (one thread cannot answer during a poll), and each request
+    is stamped as if asked before they came (``awaiting``'s time 0: as a fast station's answers
+    come after each request): each one, awaited in turn, is handled, nothing is dropped, and the
+    station's next message after the upload (a download's MISSION_REQUEST_LIST) is not dropped
+    either."""
+    g, st = link
+    assert g._stamped                      # Linux: the kernel's arrival times
+    monkeypatch.setattr(G.GcsLink, "awaiting",
+                        lambda self, addr: setattr(self, "_awaited", (addr, time.perf_counter() + G.LINGER_S, 0)))
+    n = 3 * G.POLL_MESSAGES + 4
+    polls = _upload_queued(g, st, n)
     acks = st.got("MISSION_ACK")
     assert acks and acks[-1].type == m.MAV_MISSION_ACCEPTED, [a.type for a in acks]
     assert [r.seq for r in st.got("MISSION_REQUEST_INT")] == list(range(n))    # each asked once: none lost
@@ -90,16 +102,14 @@ def test_the_items_a_transfer_awaits_are_never_dropped_for_their_senders_share(l
     assert polls <= n // 4                      # many items a poll, not one a tick
 
 
-def test_an_awaited_sender_gets_no_more_than_the_message_it_was_asked_for(link):
-    """The exemption is one datagram per request: a station that floods items while an upload
-    waits for one gets that one past its share, and the rest of its flood is dropped as before."""
+def test_a_senders_backlog_keeps_to_its_share(link):
+    """Only a datagram that arrived after its request is let past the share (the kernel's time
+    stamp): items queued before they were asked for are a sender's backlog, a flood as any other,
+    and past its share in a poll they are dropped."""
     g, st = link
-    st.send(m.MAVLink_mission_count_message(1, 1, 2, 0))
-    g.poll()
-    for _ in range(3 * G.POLL_PER_SENDER):
-        st.send(m.MAVLink_ping_message(0, 0, 0, 0))
-    g.poll()
-    assert g.stats.dropped_datagrams == 2 * G.POLL_PER_SENDER - 1
+    _upload_queued(g, st, 3 * G.POLL_PER_SENDER)
+    assert g.stats.dropped_datagrams >= G.POLL_PER_SENDER
+    assert not any(a.type == m.MAV_MISSION_ACCEPTED for a in st.got("MISSION_ACK"))
 
 
 def test_an_empty_poll_costs_the_link_nothing(link, monkeypatch):
