@@ -92,8 +92,8 @@ class MissionProto:
         u = self.up
         seq = len(u["items"])
         cls = m.MAVLink_mission_request_message if u["legacy"] else m.MAVLink_mission_request_int_message
+        self.gcs.awaiting(u["peer"])        # the item asked for (from now on): served as it comes (gcs.py)
         self._send(cls(*u["src"], seq, u["type"]), u["peer"])
-        self.gcs.awaiting(u["peer"])        # the item asked for: served as it comes (gcs.py)
         u["deadline"] = time.monotonic() + self.vehicle.params["MIS_RETRY_S"]
 
     def on_item(self, msg, addr, is_int: bool) -> None:
@@ -150,9 +150,9 @@ class MissionProto:
     def on_request_list(self, msg, addr) -> None:
         mtype = getattr(msg, "mission_type", 0)
         n = len(self.lists.get(mtype, []))
-        self._send(m.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), n, mtype), addr)
         if n:
             self.gcs.awaiting(addr)         # the first item's request is on its way
+        self._send(m.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), n, mtype), addr)
 
     def on_request(self, msg, addr, is_int: bool) -> None:
         mtype = getattr(msg, "mission_type", 0)
@@ -164,6 +164,7 @@ class MissionProto:
         cur = 1 if mtype == MI.MISSION and msg.seq == self.vehicle.status.mission_index else 0
         common = (msg.get_srcSystem(), msg.get_srcComponent(), r.seq, r.frame, r.command, cur, r.autocontinue,
                   *r.params)
+        self.gcs.awaiting(addr)             # the next request (or the closing ACK) is on its way
         if is_int:
             scale = 1.0 if r.frame == MI.F_MISSION else 1e7
             # a NaN ("here", from a legacy MISSION_ITEM) goes out as 0, the INT form's "here"
@@ -171,7 +172,6 @@ class MissionProto:
                                                               r.z, mtype)), addr)
         else:
             self._send(m.MAVLink_mission_item_message(*common, r.x, r.y, r.z, mtype), addr)
-        self.gcs.awaiting(addr)             # the next request (or the closing ACK) is on its way
 
     def on_clear(self, msg, addr) -> None:
         mtype = getattr(msg, "mission_type", 0)
