@@ -15,9 +15,12 @@ answered as the protocol says.
 The retry is faster than the spec's guideline (1.5 s, then 0.25 s per item, 5 retries): 0.02 s and
 20 retries keep a 100-item upload over a link that loses one packet in five each way to about two
 seconds; a loopback or LAN answers in well under a millisecond (raise ``MIS_RETRY_S`` on a slow
-radio link). While a conversation is going on (a datagram from the ground station in the last
-50 ms) the autopilot reads its link every tick, so each answer goes out within a tick. If the final ACK is lost, the ground station's repeated last item is answered with
-it again.
+radio link). Each item asked for (and a download's next request) is awaited (``gcs.awaiting``):
+the link serves it as it comes, past its sender's share of a poll, and while a conversation is
+going on (a datagram from the ground station in the last 50 ms) the autopilot reads its link
+every tick and while it waits for the next frame, so a fast station's upload takes a fraction of
+a tick per item. If the final ACK is lost, the ground station's repeated last item is answered
+with it again.
 
 The protocol keeps the lists as uploaded (for download); validation and what the vehicle does
 with a list are the commander's (``SetList``, checked and taken at once).
