@@ -15,9 +15,12 @@ answered as the protocol says.
 The retry is faster than the spec's guideline (1.5 s, then 0.25 s per item, 5 retries): 0.02 s and
 20 retries keep a 100-item upload over a link that loses one packet in five each way to about two
 seconds; a loopback or LAN answers in well under a millisecond (raise ``MIS_RETRY_S`` on a slow
-radio link). While a conversation is going on (a datagram from the ground station in the last
-50 ms) the autopilot reads its link every tick, so each answer goes out within a tick. If the final ACK is lost, the ground station's repeated last item is answered with
-it again.
+radio link). Each item asked for (and a download's next request) is awaited (``gcs.awaiting``):
+the link serves it as it comes, past its sender's share of a poll, and while a conversation is
+going on (a datagram from the ground station in the last 50 ms) the autopilot reads its link
+every tick and while it waits for the next frame, so a fast station's upload takes a fraction of
+a tick per item. If the final ACK is lost, the ground station's repeated last item is answered
+with it again.
 
 The protocol keeps the lists as uploaded (for download); validation and what the vehicle does
 with a list are the commander's (``SetList``, checked and taken at once).
@@ -92,6 +95,7 @@ class MissionProto:
         u = self.up
         seq = len(u["items"])
         cls = m.MAVLink_mission_request_message if u["legacy"] else m.MAVLink_mission_request_int_message
+        self.gcs.awaiting(u["peer"])        # the item asked for (from now on): served as it comes (gcs.py)
         self._send(cls(*u["src"], seq, u["type"]), u["peer"])
         u["deadline"] = time.monotonic() + self.vehicle.params["MIS_RETRY_S"]
 
@@ -149,6 +153,8 @@ class MissionProto:
     def on_request_list(self, msg, addr) -> None:
         mtype = getattr(msg, "mission_type", 0)
         n = len(self.lists.get(mtype, []))
+        if n:
+            self.gcs.awaiting(addr)         # the first item's request is on its way
         self._send(m.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), n, mtype), addr)
 
     def on_request(self, msg, addr, is_int: bool) -> None:
@@ -161,6 +167,7 @@ class MissionProto:
         cur = 1 if mtype == MI.MISSION and msg.seq == self.vehicle.status.mission_index else 0
         common = (msg.get_srcSystem(), msg.get_srcComponent(), r.seq, r.frame, r.command, cur, r.autocontinue,
                   *r.params)
+        self.gcs.awaiting(addr)             # the next request (or the closing ACK) is on its way
         if is_int:
             scale = 1.0 if r.frame == MI.F_MISSION else 1e7
             # a NaN ("here", from a legacy MISSION_ITEM) goes out as 0, the INT form's "here"
