@@ -1,9 +1,12 @@
 """In-process lockstep: the simulator's session and the autopilot's core in one process, no sockets.
 
-Each frame takes the path it takes over UDP, less the socket: the simulator's ``HilCodec`` encodes
-it (``HIL_STATE_QUATERNION``, ``HIL_GPS``, ``HIL_SENSOR``), the autopilot's ``HilCodec`` decodes it
-into a ``SensorFrame`` (latitude and longitude to the plane), ``Autopilot.tick`` runs, and the reply
-goes back as ``HIL_ACTUATOR_CONTROLS`` through the simulator's codec and ``RotorCommand``. The
+Each frame takes the path it takes over UDP, less the socket and the bytes: the simulator's
+``HilCodec`` makes its messages (``HIL_STATE_QUATERNION``, ``HIL_GPS``, ``HIL_SENSOR``) and hands
+their field values across as the autopilot would unpack them from the datagram (float32 and
+integer fields: ``Packer.carry``), the autopilot's ``HilCodec`` decodes them into a ``SensorFrame``
+(latitude and longitude to the plane), ``Autopilot.tick`` runs, and the reply goes back as
+``HIL_ACTUATOR_CONTROLS`` through the simulator's codec and ``RotorCommand``; ``fly(...,
+wire_bytes=True)`` packs and parses the real datagrams instead, to the same flight. The
 autopilot is configured from the scenario as ``tandem-autopilot --scenario`` configures it
 (``autopilot.app._configure``), and GPS fixes join the frame they came with, as in ``app.run``.
 
@@ -38,7 +41,7 @@ from autopilot.commander import mission as MI
 from autopilot.link.hil import HilCodec as AutopilotCodec
 from simulator import scenario as scn
 from simulator.actuators import RotorCommand
-from simulator.app import link_frame
+from simulator.app import frame_fields, link_frame
 from simulator.link import HilCodec as SimCodec
 from simulator.session import Simulation
 from tandem_common.controllers import CONTROLLERS
@@ -117,13 +120,17 @@ def _ground_station_setup(vehicle, plan) -> dict:
 def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tuple = (), params: tuple = (),
         controller: str | None = None, feedback: str = "estimate", record_every: int = 25, script=None,
         truth_log: str | None = None, truth_log_rate_hz: float = 50.0, autopilot_log: str | None = None,
-        autopilot_log_rate_hz: float = 50.0, ground_station: bool = False, tamper=None) -> Flight:
+        autopilot_log_rate_hz: float = 50.0, ground_station: bool = False, tamper=None,
+        wire_bytes: bool = False) -> Flight:
     """Fly ``scenario`` (a name or a file) in lockstep until its duration (or ``duration_s``).
     ``sets``: ``SECTION.KEY=VALUE`` for both sides (as ``tandem fly --set``); ``params``:
     ``NAME=VALUE`` autopilot parameters; ``truth_log`` / ``autopilot_log``: write the simulator's /
     the autopilot's log (MCAP); ``ground_station``: fly as ``tandem fly`` does (module docstring);
     ``tamper(frame)``: a faulty sensor or link, the simulator's ``Frame`` as the autopilot is sent it
-    (the simulator's own state is untouched).
+    (the simulator's own state is untouched). ``wire_bytes``: each frame and reply is packed into
+    its MAVLink bytes and decoded from them, as over UDP; by default (False) the messages' values
+    go across as the receiver would unpack them (``Packer.carry``: float32, integer fields), the
+    same messages without the bytes (tests/closed_loop/test_wire.py flies both).
     Raises ``LockstepError`` (a ``ValueError``) on a bad scenario, override or parameter."""
     overrides = list(sets) + ([f"scenario.duration_s={duration_s}"] if duration_s is not None else [])
     try:
@@ -184,8 +191,20 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
     frame = sim.frame
     if log is not None:
         log.frame(frame, cmd, counters)
+    if wire_bytes:
+        def frame_to_autopilot(fr):
+            return ap_codec.decode_datagram(link_frame(sim_codec, sim, fr))
+
+        def reply_to_sim(t_us, left, right, armed):
+            return sim_codec.replies(ap_codec.actuators(t_us, left, right, armed))
+    else:
+        def frame_to_autopilot(fr):
+            return ap_codec.decode_wire(sim_codec.frame_wire(*frame_fields(sim, fr)))
+
+        def reply_to_sim(t_us, left, right, armed):
+            return sim_codec.replies_wire(ap_codec.actuators_wire(t_us, left, right, armed))
     while True:
-        got = ap_codec.decode_datagram(link_frame(sim_codec, sim, frame if tamper is None else tamper(frame)))
+        got = frame_to_autopilot(frame if tamper is None else tamper(frame))
         f = got.frame if not got.gps else replace(got.frame, gps=tuple(got.gps))
         if script is not None:
             script(f.t_us / 1e6, vehicle)
@@ -210,7 +229,7 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         end_session = end_on_disarm and was_armed and not out.armed and ap.store["COM_END_DISARM"]
         if ap_log is not None:
             ap_log.tick(f, result)
-        for t_us, controls, mode in sim_codec.replies(ap_codec.actuators(f.t_us, out.left, out.right, out.armed)):
+        for t_us, controls, mode in reply_to_sim(f.t_us, out.left, out.right, out.armed):
             if t_us == frame.t_us:
                 cmd.set_from(controls, mode)
         frame = sim.advance(*cmd.fractions())

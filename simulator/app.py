@@ -291,9 +291,14 @@ def _note(log, sim: Simulation, text: str) -> None:
 
 
 def link_frame(link: HilServer, sim: Simulation, frame) -> bytes:
+    return link.encode_frame(*frame_fields(sim, frame))
+
+
+def frame_fields(sim: Simulation, frame) -> tuple:
+    """The arguments of ``HilCodec.encode_frame`` (and ``frame_wire``) for this frame."""
     s = frame.state
-    return link.encode_frame(frame.t_us, s, frame.f_body, frame.imu, frame.baro, frame.gps,
-                             sim.home.to_global(s[0], s[1]), sim.home.vel_to_ned(s[3], s[4], 0.0))
+    return (frame.t_us, s, frame.f_body, frame.imu, frame.baro, frame.gps,
+            sim.home.to_global(s[0], s[1]), sim.home.vel_to_ned(s[3], s[4], 0.0))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -72,9 +72,18 @@ class HilCodec:
     def replies(self, data: bytes) -> list[tuple[int, list, int]]:
         """One datagram's actuator replies as (time_usec, controls, mode); a HEARTBEAT in
         MAV_STATE_POWEROFF sets ``peer_ended``; any other message is counted."""
-        out = []
         msgs = self._fast.decode(data)
-        for msg in self._parse(data) if msgs is None else msgs:
+        return self._replies_of(self._parse(data) if msgs is None else msgs)
+
+    def replies_wire(self, wire: list[tuple[int, tuple]]) -> list[tuple[int, list, int]]:
+        """``replies`` of a datagram given as its messages' ``(id, values)`` (``Packer.carry``):
+        the in-process lockstep's reply, the same replies without the bytes."""
+        message = self._fast.message
+        return self._replies_of([message(i, v) for i, v in wire])
+
+    def _replies_of(self, msgs: list) -> list[tuple[int, list, int]]:
+        out = []
+        for msg in msgs:
             mid = msg.get_msgId()
             if mid == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
                 out.append((msg.time_usec, msg.controls, msg.mode))
@@ -88,7 +97,22 @@ class HilCodec:
     def encode_frame(self, t_us: int, state: tuple, f_body: tuple[float, float], imu: ImuSample,
                      baro: BaroSample | None, gps: GpsFix | None, truth_global: tuple[float, float, float],
                      truth_vel_ned: tuple[float, float, float]) -> bytes:
+        """The frame's datagram: ``HIL_STATE_QUATERNION``, ``HIL_GPS`` with a fix, ``HIL_SENSOR``."""
         mav = self.mav
+        return b"".join([p.pack(mav, *v) for p, v in self._frame_values(
+            t_us, state, f_body, imu, baro, gps, truth_global, truth_vel_ned)])
+
+    def frame_wire(self, t_us: int, state: tuple, f_body: tuple[float, float], imu: ImuSample,
+                   baro: BaroSample | None, gps: GpsFix | None, truth_global: tuple[float, float, float],
+                   truth_vel_ned: tuple[float, float, float]) -> list[tuple[int, tuple]]:
+        """``encode_frame``'s messages as the receiver unpacks them, ``(id, values)`` each
+        (``Packer.carry``), without the bytes: the in-process lockstep's frame."""
+        mav = self.mav
+        return [p.carry(mav, *v) for p, v in self._frame_values(
+            t_us, state, f_body, imu, baro, gps, truth_global, truth_vel_ned)]
+
+    def _frame_values(self, t_us, state, f_body, imu, baro, gps, truth_global, truth_vel_ned) -> list:
+        """The frame's messages as (packer, field values in wire order)."""
         _, _, th, _, _, thd, _, _ = state
         # ground truth: attitude = yaw(heading) then pitch(th)
         cy, sy = math.cos(0.5 * self._yaw), math.sin(0.5 * self._yaw)
@@ -96,27 +120,27 @@ class HilCodec:
         lat, lon, alt = truth_global
         vn, ve, vd = truth_vel_ned
         airspeed = min(int(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0), 65535)
-        parts = [self._p_truth.pack(mav, t_us, cy * cp, -sy * sp, cy * sp, sy * cp, 0.0, thd, 0.0,
-                                    int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
-                                    _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), airspeed, airspeed,
-                                    _i16(f_body[0] * GRAVITY_MG), 0, _i16(f_body[1] * GRAVITY_MG))]
+        parts = [(self._p_truth, (t_us, cy * cp, -sy * sp, cy * sp, sy * cp, 0.0, thd, 0.0,
+                                  int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+                                  _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), airspeed, airspeed,
+                                  _i16(f_body[0] * GRAVITY_MG), 0, _i16(f_body[1] * GRAVITY_MG)))]
         if gps is not None:
             vn, ve, vd = gps.vel_ned_mps
             gs = math.hypot(vn, ve)
             cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0)) % 36000 if gs > 0.2 else self._cog_cdeg
-            parts.append(self._p_gps.pack(mav, gps.sample_time_us, int(round(gps.lat_deg * 1e7)),
-                                          int(round(gps.lon_deg * 1e7)), int(round(gps.alt_m * 1000.0)),
-                                          min(int(round(gps.eph_m * 100.0)), 65534),
-                                          min(int(round(gps.epv_m * 100.0)), 65534), min(int(round(gs * 100.0)), 65534),
-                                          _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), cog, 3, 10, 0, 0))
+            parts.append((self._p_gps, (gps.sample_time_us, int(round(gps.lat_deg * 1e7)),
+                                        int(round(gps.lon_deg * 1e7)), int(round(gps.alt_m * 1000.0)),
+                                        min(int(round(gps.eph_m * 100.0)), 65534),
+                                        min(int(round(gps.epv_m * 100.0)), 65534), min(int(round(gs * 100.0)), 65534),
+                                        _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), cog, 3, 10, 0, 0)))
         fields = FIELDS_IMU
         if baro is not None:
             self._baro = (baro.pressure_hpa, baro.alt_m, baro.temperature_degc)
             fields |= FIELDS_BARO
         abs_pressure, pressure_alt, temperature = self._baro
-        parts.append(self._p_sensor.pack(mav, t_us, imu.fx_mps2, 0.0, imu.fz_mps2, 0.0, imu.gyro_y_radps, 0.0,
-                                         0.0, 0.0, 0.0, abs_pressure, 0.0, pressure_alt, temperature, fields, 0))
-        return b"".join(parts)
+        parts.append((self._p_sensor, (t_us, imu.fx_mps2, 0.0, imu.fz_mps2, 0.0, imu.gyro_y_radps, 0.0,
+                                       0.0, 0.0, 0.0, abs_pressure, 0.0, pressure_alt, temperature, fields, 0)))
+        return parts
 
 
 class HilServer(HilCodec):

@@ -63,10 +63,11 @@ class Packer:
     the values in wire order (``ordered_fieldnames``, arrays spread out) and advances ``mav.seq``
     as ``pack`` does. Unsigned links only (the HIL link): a signing parser is refused."""
 
-    __slots__ = ("cls", "_st", "_id", "_extra")
+    __slots__ = ("cls", "id", "_st", "_id", "_extra")
 
     def __init__(self, cls):
         self.cls = cls
+        self.id = cls.id
         self._st = cls.unpacker
         self._id = bytes((cls.id & 0xFF, (cls.id >> 8) & 0xFF, cls.id >> 16))
         self._extra = bytes((cls.crc_extra,))
@@ -80,6 +81,19 @@ class Packer:
         mav.seq = (seq + 1) % 256
         c = _crc16(body + self._extra, 0xFFFF)
         return b"\xfd" + body + bytes((c & 0xFF, c >> 8))
+
+    def carry(self, mav, *values) -> tuple[int, tuple]:
+        """What ``pack`` would put on the wire, as the receiver unpacks it, without the bytes:
+        ``(message id, values)``, the values in wire order through the message's struct layout
+        (floats rounded to float32, integers range-checked as ``pack`` does); ``mav.seq`` advances
+        as with ``pack``. The in-process lockstep hands frames across this way
+        (``FastDecoder.message`` makes them the messages ``decode`` would give)."""
+        if mav.signing.sign_outgoing:
+            raise ValueError(f"{self.cls.msgname}: a signed link is packed by pymavlink, not by Packer")
+        st = self._st
+        vals = st.unpack(st.pack(*values))
+        mav.seq = (mav.seq + 1) % 256
+        return self.id, vals
 
 
 class FastDecoder:
@@ -134,14 +148,23 @@ class FastDecoder:
             if plen != size:
                 payload = payload + bytes(size - plen) if plen < size else payload[:size]
             vals = unpacker.unpack(payload)
-            if segments is not None:
-                grouped = []
-                for a, b, array in segments:
-                    if array:
-                        grouped.append(list(vals[a:b]))
-                    else:
-                        grouped.extend(vals[a:b])
-                vals = grouped
-            out.append(kind(*vals))
+            out.append(kind(*vals) if segments is None else kind(*_grouped(vals, segments)))
             i = end
         return out
+
+    def message(self, msg_id: int, vals: tuple):
+        """The message ``decode`` gives for a packet of kind ``msg_id`` whose payload unpacks to
+        ``vals`` (``Packer.carry``'s values: the same message, no bytes in between)."""
+        _, _, _, kind, segments = self._kinds[msg_id]
+        return kind(*vals) if segments is None else kind(*_grouped(vals, segments))
+
+
+def _grouped(vals: tuple, segments: tuple) -> list:
+    """Unpacked payload values with each array field gathered into a list."""
+    grouped = []
+    for a, b, array in segments:
+        if array:
+            grouped.append(list(vals[a:b]))
+        else:
+            grouped.extend(vals[a:b])
+    return grouped

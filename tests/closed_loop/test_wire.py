@@ -1,0 +1,27 @@
+"""The in-process lockstep hands each frame and reply across as the messages' unpacked values
+(``Packer.carry``), not as bytes: it flies what the byte path (``wire_bytes=True``: pack, parse)
+flies, record for record, byte for byte in both logs (GPS, baro, a plant change and wind in the
+flight; tests/sitl/test_harness_equals_sitl.py compares the default path with the two processes)."""
+from mcap.reader import make_reader
+
+from closed_loop import harness
+
+
+def _records(path) -> list:
+    with open(path, "rb") as f:
+        return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages()]
+
+
+def test_the_messages_carried_across_fly_what_the_bytes_fly(tmp_path):
+    logs = {}
+    for wire_bytes in (True, False):
+        d = tmp_path / str(wire_bytes)
+        d.mkdir()
+        f = harness.fly("paper-appendix-robust", 2, 6.0, record_every=1, wire_bytes=wire_bytes,
+                        sets=("wind.intensity=1.0", "plant_change=[{t_s = 3.0, m_p_kg = 1.0}]"),
+                        truth_log=str(d / "sim.mcap"), autopilot_log=str(d / "autopilot.mcap"))
+        logs[wire_bytes] = (f.records, _records(d / "sim.mcap"), _records(d / "autopilot.mcap"),
+                            f.autopilot.ekf.counters, f.sim.events)
+    assert logs[True][0][-1]["t_s"] > 5.9 and logs[True][4]                  # flown, with the plant change
+    assert logs[True][3].gps_accepted > 40 and logs[True][3].baro_accepted > 250
+    assert logs[True] == logs[False]
