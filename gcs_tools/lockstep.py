@@ -48,7 +48,7 @@ from tandem_common.controllers import CONTROLLERS
 from tandem_common.events import EventKind
 
 from . import analysis
-from .logs import Log
+from .logs import MemoryLog
 from .missionfile import FENCE, MISSION, RALLY
 from .scenario_plan import from_scenario
 
@@ -69,6 +69,7 @@ class Flight:
     frames: int = 0
     outcome: str = "duration reached"
     setup: dict = field(default_factory=dict)         # ground_station: what was set and uploaded
+    logs: dict = field(default_factory=dict)          # keep_logs: "sim", "autopilot" -> logs.MemoryLog
 
 
 def _f32(v: float) -> float:
@@ -121,7 +122,7 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         controller: str | None = None, feedback: str = "estimate", record_every: int = 25, script=None,
         truth_log: str | None = None, truth_log_rate_hz: float = 50.0, autopilot_log: str | None = None,
         autopilot_log_rate_hz: float = 50.0, ground_station: bool = False, tamper=None,
-        wire_bytes: bool = False) -> Flight:
+        wire_bytes: bool = False, keep_logs: bool = False) -> Flight:
     """Fly ``scenario`` (a name or a file) in lockstep until its duration (or ``duration_s``).
     ``sets``: ``SECTION.KEY=VALUE`` for both sides (as ``tandem fly --set``); ``params``:
     ``NAME=VALUE`` autopilot parameters; ``truth_log`` / ``autopilot_log``: write the simulator's /
@@ -130,7 +131,9 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
     (the simulator's own state is untouched). ``wire_bytes``: each frame and reply is packed into
     its MAVLink bytes and decoded from them, as over UDP; by default (False) the messages' values
     go across as the receiver would unpack them (``Packer.carry``: float32, integer fields), the
-    same messages without the bytes (tests/closed_loop/test_wire.py flies both).
+    same messages without the bytes (tests/closed_loop/test_wire.py flies both). ``keep_logs``: the
+    logs written are also kept in memory, ``Flight.logs`` (``gcs_tools.logs.MemoryLog``: the records
+    reading the files back gives).
     Raises ``LockstepError`` (a ``ValueError``) on a bad scenario, override or parameter."""
     overrides = list(sets) + ([f"scenario.duration_s={duration_s}"] if duration_s is not None else [])
     try:
@@ -179,13 +182,13 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
     log = ap_log = None
     if truth_log:
         from simulator.log import TruthLog
-        log = TruthLog(truth_log, sim, seed, truth_log_rate_hz)
+        log = TruthLog(truth_log, sim, seed, truth_log_rate_hz, keep=keep_logs)
     if autopilot_log:
         from autopilot import __version__
         from autopilot.log.flight_log import FlightLog
         ap_log = FlightLog(autopilot_log, {**meta, "seed": seed, "version": __version__,
                                            "controller": ap.controller_name, "feedback": ap.feedback},
-                           ap.store, ap.ekf, autopilot_log_rate_hz)
+                           ap.store, ap.ekf, autopilot_log_rate_hz, keep=keep_logs)
     end_on_disarm = plan is not None
     was_armed = announced_ready = False
     frame = sim.frame
@@ -248,6 +251,9 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
     if ap_log is not None:
         ap_log.close({"outcome": flight.outcome, "controller": ap.controller_name, "feedback": ap.feedback,
                       "sim_time_s": f.t_us / 1e6, "events": [e.as_dict() for e in flight.events]})
+    if keep_logs:
+        flight.logs = {name: MemoryLog(lg.kept, path) for name, lg, path in (
+            ("sim", log, truth_log), ("autopilot", ap_log, autopilot_log)) if lg is not None}
     return flight
 
 
@@ -260,7 +266,8 @@ def fly_summary(scenario: str, seed: int = 0, controller: str | None = None, fee
     estimates, crashed, the mission items reached; plus wall time and real-time factor of this
     process. ``skip_s`` > 0 adds ``skip``: the same error figures leaving out the first ``skip_s``
     of the flight and of each phase (as ``tandem analyze --skip-s``). The two logs are written at ``log_rate_hz`` into ``keep_logs`` (a run folder that
-    ``tandem analyze`` reads) or a temporary folder, and summarised by ``gcs_tools.analysis``.
+    ``tandem analyze`` reads) or a temporary folder, and summarised by ``gcs_tools.analysis`` from
+    the records they were written with (kept in memory: the files are not read back).
     ``script``: as ``fly``'s (``tandem campaign`` stops a flight that overruns its wall time with it)."""
     with tempfile.TemporaryDirectory(prefix="lockstep-") as tmp:
         d = Path(keep_logs) if keep_logs else Path(tmp)
@@ -269,9 +276,10 @@ def fly_summary(scenario: str, seed: int = 0, controller: str | None = None, fee
         wall0 = time.perf_counter()
         fl = fly(scenario, seed, duration_s, tuple(sets), tuple(params), controller, feedback,
                  record_every=1 << 30, script=script, truth_log=str(sim_path), truth_log_rate_hz=log_rate_hz,
-                 autopilot_log=str(ap_path), autopilot_log_rate_hz=log_rate_hz, ground_station=True)
+                 autopilot_log=str(ap_path), autopilot_log_rate_hz=log_rate_hz, ground_station=True,
+                 keep_logs=True)
         wall = time.perf_counter() - wall0
-        ap, sim = Log(str(ap_path)), Log(str(sim_path))
+        ap, sim = fl.logs["autopilot"], fl.logs["sim"]
         out = {"scenario": fl.sim.scenario.name, "controller": fl.autopilot.controller_name, "seed": seed,
                "feedback": feedback, "sim_time_s": fl.sim.t_s, "wall_time_s": wall,
                "real_time_factor": fl.sim.t_s / wall if wall > 0 else None}

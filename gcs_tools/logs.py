@@ -115,6 +115,42 @@ class Log:
         return max(last) / 1e9 if last else None
 
 
+class MemoryLog(Log):
+    """A log as ``Log`` reads it, from what its writer kept in memory (``tandem_common.mcap_log.Kept``:
+    the same message bytes, decoded by the same JSON parser, so the same records) instead of from
+    the file: a flight's summary without reading back the logs it has just written. A topic's
+    records are decoded when first asked for (``get``); ``topics`` and ``times_ns`` decode them all."""
+
+    def __init__(self, kept, path: str = ""):
+        self.path = path
+        self.metadata = {k: dict(v) for k, v in kept.metadata.items()}
+        self.schemas, self.channels = {}, {}
+        self.complete = True
+        names = kept.topics
+        self._raw: dict[str, list] = defaultdict(list)
+        self._times: dict[str, list[int]] = defaultdict(list)
+        for channel_id, log_time, data, _, _ in kept.messages:
+            topic = names[channel_id]
+            self._raw[topic].append(data)
+            self._times[topic].append(log_time)
+        self._decoded: dict[str, list[dict]] = {}
+
+    def get(self, topic: str) -> list[dict]:
+        got = self._decoded.get(topic)
+        if got is None:
+            loads = json.loads
+            got = self._decoded[topic] = [loads(d) for d in self._raw.get(topic, ())]
+        return got
+
+    @property
+    def topics(self) -> dict[str, list[dict]]:
+        return defaultdict(list, {t: self.get(t) for t in self._raw})
+
+    @property
+    def times_ns(self) -> dict[str, list[int]]:
+        return self._times
+
+
 # -- recovering a killed log ---------------------------------------------------------------------
 def recover(path: str, out: str | None = None) -> dict:
     """Rewrite the MCAP log at ``path`` (one whose writer was killed: no summary, a truncated last

@@ -55,8 +55,10 @@ POSE_MAX_HZ = 50.0   # the 3D view needs no more, whatever the truth rate
 
 
 class TruthLog:
-    def __init__(self, path: str, sim, seed: int, rate_hz: float):
-        self._fh, self._w, self._ch = open_json_log(path, "tandem-sim", SCHEMAS)
+    def __init__(self, path: str, sim, seed: int, rate_hz: float, keep: bool = False):
+        """``keep``: also keep everything written in memory (``kept``: ``tandem_common.mcap_log.Kept``)."""
+        self._fh, self._w, self._ch = open_json_log(path, "tandem-sim", SCHEMAS, keep)
+        self.kept = self._w.kept
         sc = sim.scenario
         self._w.add_metadata("run", {"wall_clock_start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                      "scenario": sc.name, "scenario_path": sc.path, "seed": str(seed),

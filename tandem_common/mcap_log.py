@@ -63,49 +63,130 @@ def line_strip(points_xz, color: dict, thickness_m: float = 0.1) -> dict:
 
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")   # opcode, record length, channel, sequence, log time, publish time
+_MESSAGE_HEAD_LEN = 31                      # the record's opcode and length, then its 22 bytes of fields
+BATCH = 1024                                # messages held before they are written into the chunk
+
+
+class Kept:
+    """What a writer wrote, kept in memory (``open_json_log(..., keep=True)``): the channels'
+    topics by id, every message as ``(channel id, log time, data, publish time, sequence)`` in
+    the order written, and the metadata records by name; ``gcs_tools.logs.MemoryLog`` reads it as
+    ``Log`` reads the file."""
+
+    def __init__(self):
+        self.topics: dict[int, str] = {}
+        self.messages: list[tuple] = []
+        self.metadata: dict[str, dict] = {}
 
 
 class _Writer(Writer):
-    """mcap's writer with a quicker ``add_message`` for chunked files: the same bookkeeping (the
-    statistics, the chunk's time span and message index) and the same bytes (one record written
-    whole instead of field by field; tests/unit/test_mcap_fast_paths.py compares the files), a third of
-    the cost of the 250-messages-a-second logs. Falls back to mcap's own when its internals are not
-    the ones this was written against (mcap 1.x)."""
+    """mcap's writer with a quicker ``add_message`` for chunked files, the same bytes
+    (tests/unit/test_mcap_fast_paths.py compares the files): messages are held (up to ``BATCH``)
+    and written into the chunk in one go before anything else is written (a schema, a channel,
+    metadata, an attachment, a flush, the end), with the same bookkeeping one by one (the
+    statistics, the chunk's time span and message index, a chunk finished where mcap finishes
+    it), each record written whole instead of field by field. Falls back to mcap's own when its
+    internals are not the ones this was written against (mcap 1.x). ``kept``: a ``Kept`` that
+    also holds everything written, or None."""
+
+    def __init__(self, *args, keep: bool = False, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._held: list = []
+        self.kept = Kept() if keep else None
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0):
+        held = self._held
+        held.append((channel_id, log_time, data, publish_time, sequence))
+        if len(held) >= BATCH:
+            self._write_held()
+
+    def _write_held(self) -> None:
+        held = self._held
+        if not held:
+            return
+        self._held = []
+        if self.kept is not None:
+            self.kept.messages.extend(held)
         cb = getattr(self, "_Writer__chunk_builder", None)
         st = getattr(self, "_Writer__statistics", None)
         finalize = getattr(self, "_Writer__maybe_finalize_chunk", None)
-        if cb is None or st is None or finalize is None or not hasattr(cb, "message_indices"):
-            return super().add_message(channel_id, log_time, data, publish_time, sequence)
-        if st.message_count == 0:
-            st.message_start_time = log_time
-        else:
-            st.message_start_time = min(log_time, st.message_start_time)
-        st.message_end_time = max(log_time, st.message_end_time)
-        st.channel_message_counts[channel_id] += 1
-        st.message_count += 1
-        if cb.num_messages == 0:
-            cb.message_start_time = log_time
-        else:
-            cb.message_start_time = min(cb.message_start_time, log_time)
-        cb.message_end_time = max(cb.message_end_time, log_time)
-        index = cb.message_indices.get(channel_id)
-        if index is None:
-            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        size = getattr(self, "_Writer__chunk_size", None)
+        if (cb is None or st is None or finalize is None or not isinstance(size, int)
+                or not hasattr(cb, "message_indices") or not hasattr(cb, "record_writer")):
+            for m in held:
+                Writer.add_message(self, *m)
+            return
+        head, op, head_len = _MESSAGE_HEAD.pack, Opcode.MESSAGE, _MESSAGE_HEAD_LEN
+        counts, indices = st.channel_message_counts, cb.message_indices
+        n_st, st_start, st_end = st.message_count, st.message_start_time, st.message_end_time
+        n_cb, cb_start, cb_end = cb.num_messages, cb.message_start_time, cb.message_end_time
         rw = cb.record_writer
-        index.records.append((log_time, rw.count))
-        cb.num_messages += 1
-        rw.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time))
-        rw.write(data)
-        finalize()
+        offset = rw.count
+        parts: list = []
+        last = len(held) - 1
+        for k, (channel_id, log_time, data, publish_time, sequence) in enumerate(held):
+            st_start = log_time if n_st == 0 else min(log_time, st_start)
+            st_end = max(log_time, st_end)
+            counts[channel_id] += 1
+            n_st += 1
+            cb_start = log_time if n_cb == 0 else min(cb_start, log_time)
+            cb_end = max(cb_end, log_time)
+            index = indices.get(channel_id)
+            if index is None:
+                index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index.records.append((log_time, offset))
+            n_cb += 1
+            parts.append(head(op, 22 + len(data), channel_id, sequence, log_time, publish_time))
+            parts.append(data)
+            offset += head_len + len(data)
+            if offset > size or k == last:      # where mcap finishes a chunk (after the message that fills it)
+                rw.write(b"".join(parts))
+                parts = []
+                st.message_count, st.message_start_time, st.message_end_time = n_st, st_start, st_end
+                cb.num_messages, cb.message_start_time, cb.message_end_time = n_cb, cb_start, cb_end
+                finalize()
+                n_cb, cb_start, cb_end = cb.num_messages, cb.message_start_time, cb.message_end_time
+                rw = cb.record_writer
+                offset = rw.count
+
+    # everything else is written after the messages held
+    def add_attachment(self, *args, **kwargs):
+        self._write_held()
+        return super().add_attachment(*args, **kwargs)
+
+    def add_metadata(self, name: str, data: dict):
+        self._write_held()
+        if self.kept is not None:
+            self.kept.metadata[name] = dict(data)
+        return super().add_metadata(name, data)
+
+    def register_schema(self, *args, **kwargs):
+        self._write_held()
+        return super().register_schema(*args, **kwargs)
+
+    def register_channel(self, topic: str, *args, **kwargs):
+        self._write_held()
+        cid = super().register_channel(topic, *args, **kwargs)
+        if self.kept is not None:
+            self.kept.topics[cid] = topic
+        return cid
+
+    def flush(self):
+        self._write_held()
+        return super().flush()
+
+    def finish(self):
+        self._write_held()
+        return super().finish()
 
 
-def open_json_log(path: str, library: str, schemas: dict[str, dict]) -> tuple[BinaryIO, Writer, dict[str, int]]:
+def open_json_log(path: str, library: str, schemas: dict[str, dict],
+                  keep: bool = False) -> tuple[BinaryIO, Writer, dict[str, int]]:
     """(file, started writer, channel id by topic): a JSON-schema channel for each topic of ``schemas``
-    (topic -> schema with its ``title``), in that order."""
+    (topic -> schema with its ``title``), in that order. ``keep``: the writer's ``kept`` holds
+    everything written (``Kept``)."""
     fh = open(path, "wb")
-    w = _Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+    w = _Writer(fh, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, keep=keep)
     w.start(profile="", library=library)
     channels = {}
     for topic, sch in schemas.items():

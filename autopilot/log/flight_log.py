@@ -88,9 +88,31 @@ _CTL_W_FMT = _CTL_FMT[:-1] + ',"w_hat":[%.5f,%.5f,%.5f]}'   # with a wind estima
 
 
 
+_INNOV_FMT = '{"t_s":%r,"sensor":%s,"y":[%s],"S_diag":[%s],"nis":%r,"gate":%r,"accepted":%s}'
+_SENSOR_JSON: dict = {}
+
+
+def innovation_json(t_s: float, sensor: str, inn) -> bytes:
+    """An ``/autopilot/innovation`` record: ``json.dumps`` of it (compact separators) byte for byte,
+    formatted directly when every number is finite (``repr`` of a float is what ``json`` writes;
+    tests/unit/test_mcap_fast_paths.py compares the two); otherwise ``json.dumps`` itself (``NaN``)."""
+    ys, ss = inn.y.tolist(), inn.S.diagonal().tolist()
+    nis, gate = float(inn.nis), float(inn.gate)
+    quoted = _SENSOR_JSON.get(sensor)
+    if quoted is None:
+        quoted = _SENSOR_JSON.setdefault(sensor, json.dumps(sensor))
+    if type(t_s) is float and math.isfinite(t_s + sum(ys) + sum(ss) + nis + gate):
+        return (_INNOV_FMT % (t_s, quoted, ",".join(map(repr, ys)), ",".join(map(repr, ss)), nis, gate,
+                              "true" if inn.accepted else "false")).encode()
+    return json.dumps({"t_s": t_s, "sensor": sensor, "y": ys, "S_diag": ss, "nis": nis, "gate": gate,
+                       "accepted": bool(inn.accepted)}, separators=(",", ":")).encode()
+
+
 class FlightLog:
-    def __init__(self, path: str, meta: dict, store, ekf, rate_hz: float = 50.0, link_stats=None):
-        self._fh, self._w, self._ch = open_json_log(path, "tandem-autopilot", SCHEMAS)
+    def __init__(self, path: str, meta: dict, store, ekf, rate_hz: float = 50.0, link_stats=None, keep: bool = False):
+        """``keep``: also keep everything written in memory (``kept``: ``tandem_common.mcap_log.Kept``)."""
+        self._fh, self._w, self._ch = open_json_log(path, "tandem-autopilot", SCHEMAS, keep)
+        self.kept = self._w.kept
         self._w.add_metadata("run", {"wall_clock_start": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                      "program": "tandem-autopilot", **{k: str(v) for k, v in meta.items()}})
         self._w.add_metadata("params", {k: repr(v) for k, v in store.as_dict().items()})
@@ -134,10 +156,7 @@ class FlightLog:
         for sensor, inn in ekf.last_innovation.items():
             if self._innov_seen.get(sensor) is not inn:
                 self._innov_seen[sensor] = inn
-                self._put("/autopilot/innovation", t_ns, {
-                    "t_s": t_s, "sensor": sensor, "y": [float(v) for v in inn.y],
-                    "S_diag": [float(v) for v in inn.S.diagonal()], "nis": float(inn.nis), "gate": float(inn.gate),
-                    "accepted": bool(inn.accepted)})
+                self._w.add_message(self._ch["/autopilot/innovation"], t_ns, innovation_json(t_s, sensor, inn), t_ns)
         if t_us >= self._next_status_us:
             self._next_status_us = t_us + 1_000_000
             status = result.status

@@ -25,3 +25,17 @@ def test_the_messages_carried_across_fly_what_the_bytes_fly(tmp_path):
     assert logs[True][0][-1]["t_s"] > 5.9 and logs[True][4]                  # flown, with the plant change
     assert logs[True][3].gps_accepted > 40 and logs[True][3].baro_accepted > 250
     assert logs[True] == logs[False]
+
+
+def test_the_summary_from_the_records_kept_is_the_summary_from_the_files(tmp_path):
+    """``fly_summary`` summarises the records its logs were written with (kept in memory), not the
+    files read back: the same figures to the last bit, from a flight with a mission and a fence."""
+    from gcs_tools import analysis
+    from gcs_tools.logs import Log
+    s = harness.fly_summary("paper-main", 0, duration_s=40.0, skip_s=5.0, keep_logs=str(tmp_path))
+    ap, sim = Log(str(tmp_path / "autopilot.mcap")), Log(str(tmp_path / "sim.mcap"))
+    want = analysis.summarize(ap, sim)
+    assert s["min_obstacle_clearance_m"] is not None and s["phases"]
+    assert {k: s[k] for k in want} == want
+    sk = analysis.summarize(ap, sim, 5.0)
+    assert s["skip"] == {"skip_s": 5.0, **{k: sk[k] for k in ("rms_position_error_m", "max_position_error_m", "phases")}}
