@@ -75,6 +75,22 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.linalg import inv as _inv   # what filterpy's update inverts S with
 
+try:   # scipy.linalg.inv's own worker (scipy >= 1.16), without its argument checks
+    from scipy.linalg._batched_linalg import _inv as _scipy_inv_core
+except ImportError:  # pragma: no cover - an older scipy: inv itself
+    _scipy_inv_core = None
+
+
+def _inv_as_scipy(S: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.inv(S)`` for a finite square float64 ``S``: its worker called directly (the
+    same call ``inv`` makes, so the same bits), and ``inv`` itself for anything it would warn
+    about or refuse."""
+    if _scipy_inv_core is not None and math.isfinite(float(np.add.reduce(S, None))):
+        out, errors = _scipy_inv_core(S, -1, False, False)
+        if not errors:
+            return out
+    return _inv(S)
+
 __all__ = [
     "NX",
     "IX",
@@ -267,6 +283,15 @@ class EkfHealth:
 # --------------------------------------------------------------------------------------------
 
 
+# The entries of F that ``propagate_inplace`` writes, as flat (row-major) indices, in its order.
+_F_ENTRIES = np.array([r * NX + c for r, c in (
+    (IX, IXD), (IZ, IZD), (ITH, IBG),
+    (IXD, ITH), (IXD, IBG), (IXD, IBAX), (IXD, IBAZ),
+    (IZD, ITH), (IZD, IBG), (IZD, IBAX), (IZD, IBAZ),
+    (IX, ITH), (IX, IBG), (IX, IBAX), (IX, IBAZ),
+    (IZ, ITH), (IZ, IBG), (IZ, IBAX), (IZ, IBAZ))], dtype=np.intp)
+
+
 def propagate_inplace(
     x: np.ndarray,
     F: np.ndarray,
@@ -301,36 +326,20 @@ def propagate_inplace(
         th_new -= _TWO_PI
     elif th_new < -math.pi:
         th_new += _TWO_PI
-    x[IX] = px + vx * dt_s + ax * hdt2
-    x[IZ] = pz + vz * dt_s + az * hdt2
-    x[ITH] = th_new
-    x[IXD] = vx + ax * dt_s
-    x[IZD] = vz + az * dt_s
+    x[:5] = (px + vx * dt_s + ax * hdt2, pz + vz * dt_s + az * hdt2, th_new, vx + ax * dt_s, vz + az * dt_s)
     # Jacobian: d(ax, az)/d(thm) = (-(az + g), ax); d thm/d th = 1, d thm/d bg = -dt/2;
-    # d(ax, az)/d(bax, baz) = -(c, s), -(s, -c).
+    # d(ax, az)/d(bax, baz) = -(c, s), -(s, -c). Written in one call (``_F_ENTRIES``' order).
     dax_th = -az_g
     daz_th = ax
     dax_bg = -dax_th * hdt
     daz_bg = -daz_th * hdt
-    F[IX, IXD] = dt_s
-    F[IZ, IZD] = dt_s
-    F[ITH, IBG] = -dt_s
-    F[IXD, ITH] = dax_th * dt_s
-    F[IXD, IBG] = dax_bg * dt_s
-    F[IXD, IBAX] = -c * dt_s
-    F[IXD, IBAZ] = -s * dt_s
-    F[IZD, ITH] = daz_th * dt_s
-    F[IZD, IBG] = daz_bg * dt_s
-    F[IZD, IBAX] = -s * dt_s
-    F[IZD, IBAZ] = c * dt_s
-    F[IX, ITH] = dax_th * hdt2
-    F[IX, IBG] = dax_bg * hdt2
-    F[IX, IBAX] = -c * hdt2
-    F[IX, IBAZ] = -s * hdt2
-    F[IZ, ITH] = daz_th * hdt2
-    F[IZ, IBG] = daz_bg * hdt2
-    F[IZ, IBAX] = -s * hdt2
-    F[IZ, IBAZ] = c * hdt2
+    F.put(_F_ENTRIES, (
+        dt_s, dt_s, -dt_s,
+        dax_th * dt_s, dax_bg * dt_s, -c * dt_s, -s * dt_s,
+        daz_th * dt_s, daz_bg * dt_s, -s * dt_s, c * dt_s,
+        dax_th * hdt2, dax_bg * hdt2, -c * hdt2, -s * hdt2,
+        daz_th * hdt2, daz_bg * hdt2, -s * hdt2, c * hdt2,
+    ))
 
 
 def transition(x: Sequence[float], imu: Tuple[float, float, float], dt_s: float,
@@ -449,8 +458,37 @@ class _ImuDrivenEKF(ExtendedKalmanFilter):
         self.z = z
         self._log_likelihood = self._likelihood = self._mahalanobis = None
 
+    def update_selected(self, z: np.ndarray, idx: list, S: np.ndarray, R: np.ndarray, y: np.ndarray) -> None:
+        """``update`` for a measurement of the states ``idx`` (``H``'s rows one-hot), with ``S = H P
+        H' + R`` and the innovation ``y`` already computed, its products with ``H`` written out:
+        ``P H'`` is P's columns ``idx``, ``K H`` is K placed in the columns ``idx``, the values the
+        matrix products give (every other term of their sums is a product with zero). ``S`` is
+        inverted as ``update`` inverts it (a 1 x 1 ``S`` as ``1 / S``, scipy's own answer for one),
+        and the gain, the state step and the Joseph form are ``update``'s numpy products
+        (tests/unit/test_ekf.py compares the two)."""
+        P = self.P
+        if len(idx) == 1:
+            i = idx[0]
+            PHT = P[:, i:i + 1]
+            s00 = float(S[0, 0])
+            self.SI = 1.0 / S if s00 > 0.0 and math.isfinite(s00) else _inv(S)
+            self.K = PHT * self.SI
+        else:
+            PHT = P[:, idx]
+            self.SI = _inv_as_scipy(S)
+            self.K = PHT.dot(self.SI)
+        self.S = S
+        self.y = y
+        self.x = self.x + np.dot(self.K, y)
+        I_KH = self._I.copy()
+        I_KH[:, idx] -= self.K
+        self.P = np.dot(I_KH, P).dot(I_KH.T) + np.dot(self.K, R).dot(self.K.T)
+        self.z = z
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+
 
 _GPS_IDX = (IX, IZ, IXD, IZD)
+_sum = np.add.reduce    # what ndarray.sum() calls (axis None: every entry), without its Python wrapper
 
 
 class PlanarEkf:
@@ -489,6 +527,7 @@ class PlanarEkf:
         self._H_gps = eye[list(_GPS_IDX)].copy()
         self._R_gps = np.diag([p.gps_pos_sigma_m ** 2] * 2 + [p.gps_vel_sigma_mps ** 2] * 2)
         self._H_baro = eye[[IZ]].copy()
+        self._measured = {"gps": list(_GPS_IDX), "baro": [IZ]}   # the states H selects
         self._R_baro = np.array([[p.baro_sigma_m ** 2]])
         self._reject_streak = {"gps": 0, "baro": 0}
         # Rejected baro innovations (t, y) since the state was last corrected (for the velocity reset).
@@ -674,7 +713,7 @@ class PlanarEkf:
         kf.predict(u=(gyro_y_radps, accel_x_mps2, accel_z_mps2, dt))
         self._t = t_s
         # Non-finite guard: P.sum() is NaN/inf if any entry is (x checked the same way).
-        if not math.isfinite(float(kf.P.sum()) + float(kf.x.sum())):
+        if not math.isfinite(float(_sum(kf.P, None)) + float(_sum(kf.x, None))):
             self._recover("non-finite state after predict")
             return False
         if not self._inside(kf.x):
@@ -738,9 +777,15 @@ class PlanarEkf:
             setattr(c, sensor + "_too_old", getattr(c, sensor + "_too_old") + 1)
             return False
         kf = self._kf
-        hz = H @ xs
-        y = z - hz
-        S = H @ kf.P @ H.T + R
+        # H x and H P H' + R: H's rows are one-hot, the products select (the values they give)
+        idx = self._measured[sensor]
+        if len(idx) == 1:
+            i = idx[0]
+            y = z - xs[i:i + 1]
+            S = kf.P[i:i + 1, i:i + 1] + R
+        else:
+            y = z - xs[idx]
+            S = kf.P[np.ix_(idx, idx)] + R
         # Chi-square gate on the NIS.
         if y.shape[0] == 1:
             s00 = float(S[0, 0])
@@ -773,10 +818,10 @@ class PlanarEkf:
             return False
         self._reject_streak[sensor] = 0
         # filterpy EKF update (Joseph form) with the delay-compensated innovation y = z - H x(t_s).
-        x_before = kf.x.copy()
-        kf.update(z, HJacobian=lambda _x: H, Hx=lambda _x: hz, R=R)
+        x_before = kf.x                 # update_selected makes a new x
+        kf.update_selected(z, idx, S, R, y)
         kf.P = 0.5 * (kf.P + kf.P.T)
-        if not math.isfinite(float(kf.P.sum()) + float(kf.x.sum())):
+        if not math.isfinite(float(_sum(kf.P, None)) + float(_sum(kf.x, None))):
             self._recover(f"non-finite state after {sensor} update")
             return False
         if not self._inside(kf.x):

@@ -637,3 +637,29 @@ def test_gps_back_after_an_outage_resets_at_the_first_fix():
     assert c.gps_rejected == 1 and c.gps_resets == 1
     assert ekf.x[IX] == pytest.approx(0.0, abs=1e-9) and ekf.x[IXD] == pytest.approx(0.0, abs=1e-9)
     assert ekf.health().gps_fresh
+
+
+def test_the_selected_update_is_filterpys_update_bit_for_bit():
+    """``update_selected`` (H's products written out as selections) gives what the Joseph-form
+    ``update`` with the matrix ``H`` gives, to the last bit, for the baro (1-D) and GPS (4-D)."""
+    from autopilot.estimation.ekf import _ImuDrivenEKF, _GPS_IDX
+    rng = np.random.default_rng(7)
+    eye = np.eye(8)
+    for k in range(400):
+        A = rng.normal(size=(8, 8)) * 10.0 ** rng.integers(-4, 1)
+        P0 = A @ A.T + np.diag(rng.uniform(1e-6, 1.0, 8))
+        x0 = rng.normal(size=8) * 10.0
+        idx = list(_GPS_IDX) if k % 2 else [1]
+        H = eye[idx].copy()
+        R = np.diag(rng.uniform(1e-3, 1.0, len(idx)))
+        z = H @ x0 + rng.normal(size=len(idx))
+        a, b = _ImuDrivenEKF(9.81), _ImuDrivenEKF(9.81)
+        for f in (a, b):
+            f.x, f.P = x0.copy(), P0.copy()
+        hz = H @ x0
+        a.update(z, HJacobian=lambda _x: H, Hx=lambda _x: hz, R=R)
+        S = b.P[np.ix_(idx, idx)] + R
+        assert np.array_equal(S, H @ P0 @ H.T + R)
+        b.update_selected(z, idx, S, R, z - x0[idx])
+        assert np.array_equal(a.x, b.x) and np.array_equal(a.P, b.P), k
+        assert np.array_equal(a.K, b.K) and np.array_equal(a.S, b.S) and np.array_equal(a.y, b.y), k
