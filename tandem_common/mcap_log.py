@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import struct
+from itertools import chain
 from typing import BinaryIO
 
 from mcap.opcode import Opcode
@@ -65,6 +66,17 @@ def line_strip(points_xz, color: dict, thickness_m: float = 0.1) -> dict:
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")   # opcode, record length, channel, sequence, log time, publish time
 _MESSAGE_HEAD_LEN = 31                      # the record's opcode and length, then its 22 bytes of fields
 BATCH = 1024                                # messages held before they are written into the chunk
+
+
+class _MessageIndex(MessageIndex):
+    """mcap's message index record, written with one struct pack instead of two calls a message
+    (the same bytes: tests/unit/test_mcap_fast_paths.py compares the files)."""
+
+    def write(self, stream):
+        n = len(self.records)
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write(struct.pack(f"<HI{2 * n}Q", self.channel_id, 16 * n, *chain.from_iterable(self.records)))
+        stream.finish_record()
 
 
 class Kept:
@@ -133,7 +145,7 @@ class _Writer(Writer):
             cb_end = max(cb_end, log_time)
             index = indices.get(channel_id)
             if index is None:
-                index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+                index = indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
             index.records.append((log_time, offset))
             n_cb += 1
             parts.append(head(op, 22 + len(data), channel_id, sequence, log_time, publish_time))
