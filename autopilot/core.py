@@ -181,8 +181,8 @@ class Autopilot:
             self._estimator_reset(t_s)
         if not ekf.initialised:
             return None
-        x = ekf.x
-        return VehicleState(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), ekf.pitch_rate_radps)
+        x, z, th, xd, zd = ekf.x.tolist()[:5]
+        return VehicleState(x, z, th, xd, zd, ekf.pitch_rate_radps)
 
     def tick(self, f: SensorFrame, commands=()) -> TickResult:
         t_s = f.t_us / 1e6

@@ -1,6 +1,6 @@
 """What ``tandem campaign`` costs and how fast it flies.
 
-    python bench/campaign.py [--only throughput,overhead,rtf,profile,big] [--flights 1000]
+    python bench/campaign.py [--only throughput,overhead,rtf,profile,split,big] [--flights 1000]
                              [--duration-s 60] [--throughput-flights 8] [--throughput-duration-s 60]
                              [--sitl]
 
@@ -17,6 +17,10 @@
   process's CPU clock, its own time per function summed by part of the code, microseconds per
   250 Hz frame; a built-in's time goes to the part that called it; the profiler's own cost
   inflates every part, the small calls most).
+- ``split``: the same without a profiler: the thread's CPU clock read around each part of a
+  60 s flight (encoding and decoding the frame, the autopilot's tick and in it the EKF, commander
+  and control law, both logs, the reply, the simulator's physics, the summary), microseconds of
+  CPU per frame; the lockstep loop and the rest is what is left of the flight's CPU time.
 - ``big``: a campaign of ``--flights`` flights of ``--duration-s`` (default 1,000 of 60 s) with its
   report, printing the resident memory of the scheduler and of each worker ten times along the way.
 
@@ -179,6 +183,75 @@ def profile(tmp: Path, a) -> None:
         print(f"  {name:<50} {t / frames * 1e6:7.1f} us a frame  {100 * t / total:5.1f} %")
 
 
+def _timed(acc: dict, owner, name: str, part: str) -> None:
+    """Charge the CPU time of ``owner.name`` (a class's or a module's, where it exists) to ``part``."""
+    f = owner.__dict__.get(name)
+    if f is None:
+        return
+    clock = time.thread_time
+
+    def timed(*args, **kwargs):
+        t0 = clock()
+        try:
+            return f(*args, **kwargs)
+        finally:
+            acc[part] = acc.get(part, 0.0) + clock() - t0
+    setattr(owner, name, timed)
+
+
+SPLIT = (   # (module, owner, function, part); a part inside another is indented under it
+    ("simulator.link", "HilCodec", "encode_frame", "simulator: encoding the frame (HIL messages)"),
+    ("simulator.link", "HilCodec", "frame_wire", "simulator: encoding the frame (HIL messages)"),
+    ("autopilot.link.hil", "HilCodec", "decode_datagram", "autopilot: decoding the frame"),
+    ("autopilot.link.hil", "HilCodec", "decode_wire", "autopilot: decoding the frame"),
+    ("autopilot.core", "Autopilot", "tick", "autopilot: tick"),
+    ("autopilot.estimation.ekf", "PlanarEkf", "predict_imu", "  EKF predict"),
+    ("autopilot.estimation.ekf", "PlanarEkf", "update_baro", "  EKF baro update"),
+    ("autopilot.estimation.ekf", "PlanarEkf", "update_gps", "  EKF GPS update"),
+    ("autopilot.commander.commander", "Commander", "step", "  commander"),
+    ("autopilot.control.sliding", "SlidingController", "step", "  control law"),
+    ("autopilot.log.flight_log", "FlightLog", "tick", "autopilot: 50 Hz log"),
+    ("autopilot.link.hil", "HilCodec", "actuators", "the reply (encoding, decoding)"),
+    ("autopilot.link.hil", "HilCodec", "actuators_wire", "the reply (encoding, decoding)"),
+    ("simulator.link", "HilCodec", "replies", "the reply (encoding, decoding)"),
+    ("simulator.link", "HilCodec", "replies_wire", "the reply (encoding, decoding)"),
+    ("simulator.session", "Simulation", "advance", "simulator: physics, wind, sensors"),
+    ("simulator.log", "TruthLog", "frame", "simulator: 50 Hz log"),
+    ("gcs_tools.logs", "Log", "__init__", "summary (reading logs back, metrics)"),
+    ("gcs_tools.logs", "MemoryLog", "__init__", "summary (reading logs back, metrics)"),
+    ("gcs_tools.analysis", None, "summarize", "summary (reading logs back, metrics)"),
+)
+
+
+def split(tmp: Path, a) -> None:
+    """Where an in-process frame's CPU time goes, without a profiler: the thread's CPU clock read
+    around each part (``SPLIT``), a 60 s flight as ``fly_summary`` flies it (both logs, summary)."""
+    import importlib
+    from gcs_tools import lockstep
+    fly_summary = lockstep.fly_summary
+    fly_summary(SCENARIO, 0, sets=("scenario.duration_s=2.0",))      # imports and caches warm
+    acc: dict = {}
+    for mod, owner, name, part in SPLIT:
+        m = importlib.import_module(mod)
+        if owner is None:
+            _timed(acc, m, name, part)          # a module's function
+        elif hasattr(m, owner):
+            _timed(acc, getattr(m, owner), name, part)
+    c0 = time.process_time()
+    s = fly_summary(SCENARIO, 0, sets=("scenario.duration_s=60.0",))
+    cpu = time.process_time() - c0
+    frames = s["sim_time_s"] * FRAME_HZ
+    top = sum(t for k, t in acc.items() if not k.startswith(" "))
+    acc["the lockstep loop, set-up and the rest"] = cpu - top
+    print(f"split: {SCENARIO} 60 s in-process (fly_summary), {cpu / frames * 1e6:.0f} us of CPU a frame, "
+          f"{s['sim_time_s'] / cpu:.1f}x real time per CPU second (the clock reads included); load average "
+          f"{os.getloadavg()[0]:.1f}")
+    for part in dict.fromkeys([p for *_, p in SPLIT] + ["the lockstep loop, set-up and the rest"]):
+        if part in acc:
+            t = acc[part]
+            print(f"  {part:<50} {t / frames * 1e6:7.1f} us a frame  {100 * t / cpu:5.1f} %")
+
+
 def big(tmp: Path, a) -> None:
     outcome, files, wall = _campaign(tmp, a.flights, a.duration_s, 2, not a.sitl, "big", memory_samples=10)
     print(f"big: {len(outcome.rows)} flights of {a.duration_s:g} s on 2 workers in {wall:.0f} s "
@@ -198,7 +271,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sitl", action="store_true", help="two-process SITL runs instead of in-process")
     ap.add_argument("--keep", default=None, metavar="DIR", help="keep the campaigns' folders here")
     a = ap.parse_args(argv)
-    steps = {"throughput": throughput, "overhead": overhead, "rtf": rtf, "profile": profile, "big": big}
+    steps = {"throughput": throughput, "overhead": overhead, "rtf": rtf, "profile": profile, "split": split,
+             "big": big}
     only = [s for s in a.only.split(",") if s]
     bad = [s for s in only if s not in steps]
     if bad:

@@ -710,7 +710,10 @@ class PlanarEkf:
             self._q_dt = dt
             self._kf.Q = process_noise(p, dt)
         kf = self._kf
-        kf.predict(u=(gyro_y_radps, accel_x_mps2, accel_z_mps2, dt))
+        # filterpy's predict (``_ImuDrivenEKF.predict``: the model's step, then P = F P F' + Q), inline
+        propagate_inplace(kf.x, kf.F, gyro_y_radps, accel_x_mps2, accel_z_mps2, dt, kf.g_mps2)
+        F = kf.F
+        kf.P = np.dot(F, kf.P).dot(F.T) + kf.Q
         self._t = t_s
         # Non-finite guard: P.sum() is NaN/inf if any entry is (x checked the same way).
         if not math.isfinite(float(_sum(kf.P, None)) + float(_sum(kf.x, None))):
