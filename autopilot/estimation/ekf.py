@@ -85,7 +85,7 @@ def _inv_as_scipy(S: np.ndarray) -> np.ndarray:
     """``scipy.linalg.inv(S)`` for a finite square float64 ``S``: its worker called directly (the
     same call ``inv`` makes, so the same bits), and ``inv`` itself for anything it would warn
     about or refuse."""
-    if _scipy_inv_core is not None and math.isfinite(float(np.add.reduce(S, None))):
+    if _scipy_inv_core is not None and math.isfinite(float(_sum(S, None))):
         out, errors = _scipy_inv_core(S, -1, False, False)
         if not errors:
             return out
@@ -527,7 +527,8 @@ class PlanarEkf:
         self._H_gps = eye[list(_GPS_IDX)].copy()
         self._R_gps = np.diag([p.gps_pos_sigma_m ** 2] * 2 + [p.gps_vel_sigma_mps ** 2] * 2)
         self._H_baro = eye[[IZ]].copy()
-        self._measured = {"gps": list(_GPS_IDX), "baro": [IZ]}   # the states H selects
+        self._measured = {"gps": np.array(_GPS_IDX, dtype=np.intp), "baro": [IZ]}   # the states H selects
+        self._block = {"gps": np.ix_(_GPS_IDX, _GPS_IDX)}                           # and H P H' of them
         self._R_baro = np.array([[p.baro_sigma_m ** 2]])
         self._reject_streak = {"gps": 0, "baro": 0}
         # Rejected baro innovations (t, y) since the state was last corrected (for the velocity reset).
@@ -788,7 +789,7 @@ class PlanarEkf:
             S = kf.P[i:i + 1, i:i + 1] + R
         else:
             y = z - xs[idx]
-            S = kf.P[np.ix_(idx, idx)] + R
+            S = kf.P[self._block[sensor]] + R
         # Chi-square gate on the NIS.
         if y.shape[0] == 1:
             s00 = float(S[0, 0])
