@@ -202,8 +202,8 @@ class Autopilot:
             self._estimator_reset(t_s)
         if not ekf.initialised:
             return None
-        x = ekf.x
-        return VehicleState(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), ekf.pitch_rate_radps)
+        x, z, th, xd, zd = ekf.x.tolist()[:5]
+        return VehicleState(x, z, th, xd, zd, ekf.pitch_rate_radps)
 
     def _on_ground(self) -> bool:
         """Whether the vehicle stands on the ground, as the last tick left it (for the EKF):

@@ -1,9 +1,12 @@
 """In-process lockstep: the simulator's session and the autopilot's core in one process, no sockets.
 
-Each frame takes the path it takes over UDP, less the socket: the simulator's ``HilCodec`` encodes
-it (``HIL_STATE_QUATERNION``, ``HIL_GPS``, ``HIL_SENSOR``), the autopilot's ``HilCodec`` decodes it
-into a ``SensorFrame`` (latitude and longitude to the plane), ``Autopilot.tick`` runs, and the reply
-goes back as ``HIL_ACTUATOR_CONTROLS`` through the simulator's codec and ``RotorCommand``. The
+Each frame takes the path it takes over UDP, less the socket and the bytes: the simulator's
+``HilCodec`` makes its messages (``HIL_STATE_QUATERNION``, ``HIL_GPS``, ``HIL_SENSOR``) and hands
+their field values across as the autopilot would unpack them from the datagram (float32 and
+integer fields: ``Packer.carry``), the autopilot's ``HilCodec`` decodes them into a ``SensorFrame``
+(latitude and longitude to the plane), ``Autopilot.tick`` runs, and the reply goes back as
+``HIL_ACTUATOR_CONTROLS`` through the simulator's codec and ``RotorCommand``; ``fly(...,
+wire_bytes=True)`` packs and parses the real datagrams instead, to the same flight. The
 autopilot is configured from the scenario as ``tandem-autopilot --scenario`` configures it
 (``autopilot.app._configure``), and GPS fixes join the frame they came with, as in ``app.run``.
 
@@ -38,14 +41,14 @@ from autopilot.commander import mission as MI
 from autopilot.link.hil import HilCodec as AutopilotCodec
 from simulator import scenario as scn
 from simulator.actuators import RotorCommand
-from simulator.app import link_frame
+from simulator.app import frame_fields, link_frame
 from simulator.link import HilCodec as SimCodec
 from simulator.session import Simulation
 from tandem_common.controllers import CONTROLLERS
 from tandem_common.events import EventKind
 
 from . import analysis
-from .logs import Log
+from .logs import MemoryLog
 from .missionfile import FENCE, MISSION, RALLY
 from .scenario_plan import from_scenario
 
@@ -66,6 +69,7 @@ class Flight:
     frames: int = 0
     outcome: str = "duration reached"
     setup: dict = field(default_factory=dict)         # ground_station: what was set and uploaded
+    logs: dict = field(default_factory=dict)          # keep_logs: "sim", "autopilot" -> logs.MemoryLog
 
 
 def _f32(v: float) -> float:
@@ -117,13 +121,19 @@ def _ground_station_setup(vehicle, plan) -> dict:
 def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tuple = (), params: tuple = (),
         controller: str | None = None, feedback: str = "estimate", record_every: int = 25, script=None,
         truth_log: str | None = None, truth_log_rate_hz: float = 50.0, autopilot_log: str | None = None,
-        autopilot_log_rate_hz: float = 50.0, ground_station: bool = False, tamper=None) -> Flight:
+        autopilot_log_rate_hz: float = 50.0, ground_station: bool = False, tamper=None,
+        wire_bytes: bool = False, keep_logs: bool = False) -> Flight:
     """Fly ``scenario`` (a name or a file) in lockstep until its duration (or ``duration_s``).
     ``sets``: ``SECTION.KEY=VALUE`` for both sides (as ``tandem fly --set``); ``params``:
     ``NAME=VALUE`` autopilot parameters; ``truth_log`` / ``autopilot_log``: write the simulator's /
     the autopilot's log (MCAP); ``ground_station``: fly as ``tandem fly`` does (module docstring);
     ``tamper(frame)``: a faulty sensor or link, the simulator's ``Frame`` as the autopilot is sent it
-    (the simulator's own state is untouched).
+    (the simulator's own state is untouched). ``wire_bytes``: each frame and reply is packed into
+    its MAVLink bytes and decoded from them, as over UDP; by default (False) the messages' values
+    go across as the receiver would unpack them (``Packer.carry``: float32, integer fields), the
+    same messages without the bytes (tests/closed_loop/test_wire.py flies both). ``keep_logs``: the
+    logs written are also kept in memory, ``Flight.logs`` (``gcs_tools.logs.MemoryLog``: the records
+    reading the files back gives).
     Raises ``LockstepError`` (a ``ValueError``) on a bad scenario, override or parameter."""
     overrides = list(sets) + ([f"scenario.duration_s={duration_s}"] if duration_s is not None else [])
     try:
@@ -172,20 +182,32 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
     log = ap_log = None
     if truth_log:
         from simulator.log import TruthLog
-        log = TruthLog(truth_log, sim, seed, truth_log_rate_hz)
+        log = TruthLog(truth_log, sim, seed, truth_log_rate_hz, keep=keep_logs)
     if autopilot_log:
         from autopilot import __version__
         from autopilot.log.flight_log import FlightLog
         ap_log = FlightLog(autopilot_log, {**meta, "seed": seed, "version": __version__,
                                            "controller": ap.controller_name, "feedback": ap.feedback},
-                           ap.store, ap.ekf, autopilot_log_rate_hz)
+                           ap.store, ap.ekf, autopilot_log_rate_hz, keep=keep_logs)
     end_on_disarm = plan is not None
     was_armed = announced_ready = False
     frame = sim.frame
     if log is not None:
         log.frame(frame, cmd, counters)
+    if wire_bytes:
+        def frame_to_autopilot(fr):
+            return ap_codec.decode_datagram(link_frame(sim_codec, sim, fr))
+
+        def reply_to_sim(t_us, left, right, armed):
+            return sim_codec.replies(ap_codec.actuators(t_us, left, right, armed))
+    else:
+        def frame_to_autopilot(fr):
+            return ap_codec.decode_wire(sim_codec.frame_wire(*frame_fields(sim, fr)))
+
+        def reply_to_sim(t_us, left, right, armed):
+            return sim_codec.replies_wire(ap_codec.actuators_wire(t_us, left, right, armed))
     while True:
-        got = ap_codec.decode_datagram(link_frame(sim_codec, sim, frame if tamper is None else tamper(frame)))
+        got = frame_to_autopilot(frame if tamper is None else tamper(frame))
         f = got.frame if not got.gps else replace(got.frame, gps=tuple(got.gps))
         if script is not None:
             script(f.t_us / 1e6, vehicle)
@@ -210,7 +232,7 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         end_session = end_on_disarm and was_armed and not out.armed and ap.store["COM_END_DISARM"]
         if ap_log is not None:
             ap_log.tick(f, result)
-        for t_us, controls, mode in sim_codec.replies(ap_codec.actuators(f.t_us, out.left, out.right, out.armed)):
+        for t_us, controls, mode in reply_to_sim(f.t_us, out.left, out.right, out.armed):
             if t_us == frame.t_us:
                 cmd.set_from(controls, mode)
         frame = sim.advance(*cmd.fractions())
@@ -229,6 +251,9 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
     if ap_log is not None:
         ap_log.close({"outcome": flight.outcome, "controller": ap.controller_name, "feedback": ap.feedback,
                       "sim_time_s": f.t_us / 1e6, "events": [e.as_dict() for e in flight.events]})
+    if keep_logs:
+        flight.logs = {name: MemoryLog(lg.kept, path) for name, lg, path in (
+            ("sim", log, truth_log), ("autopilot", ap_log, autopilot_log)) if lg is not None}
     return flight
 
 
@@ -241,7 +266,8 @@ def fly_summary(scenario: str, seed: int = 0, controller: str | None = None, fee
     estimates, crashed, the mission items reached; plus wall time and real-time factor of this
     process. ``skip_s`` > 0 adds ``skip``: the same error figures leaving out the first ``skip_s``
     of the flight and of each phase (as ``tandem analyze --skip-s``). The two logs are written at ``log_rate_hz`` into ``keep_logs`` (a run folder that
-    ``tandem analyze`` reads) or a temporary folder, and summarised by ``gcs_tools.analysis``.
+    ``tandem analyze`` reads) or a temporary folder, and summarised by ``gcs_tools.analysis`` from
+    the records they were written with (kept in memory: the files are not read back).
     ``script``: as ``fly``'s (``tandem campaign`` stops a flight that overruns its wall time with it)."""
     with tempfile.TemporaryDirectory(prefix="lockstep-") as tmp:
         d = Path(keep_logs) if keep_logs else Path(tmp)
@@ -250,9 +276,10 @@ def fly_summary(scenario: str, seed: int = 0, controller: str | None = None, fee
         wall0 = time.perf_counter()
         fl = fly(scenario, seed, duration_s, tuple(sets), tuple(params), controller, feedback,
                  record_every=1 << 30, script=script, truth_log=str(sim_path), truth_log_rate_hz=log_rate_hz,
-                 autopilot_log=str(ap_path), autopilot_log_rate_hz=log_rate_hz, ground_station=True)
+                 autopilot_log=str(ap_path), autopilot_log_rate_hz=log_rate_hz, ground_station=True,
+                 keep_logs=True)
         wall = time.perf_counter() - wall0
-        ap, sim = Log(str(ap_path)), Log(str(sim_path))
+        ap, sim = fl.logs["autopilot"], fl.logs["sim"]
         out = {"scenario": fl.sim.scenario.name, "controller": fl.autopilot.controller_name, "seed": seed,
                "feedback": feedback, "sim_time_s": fl.sim.t_s, "wall_time_s": wall,
                "real_time_factor": fl.sim.t_s / wall if wall > 0 else None}
