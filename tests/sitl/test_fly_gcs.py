@@ -176,4 +176,16 @@ def test_a_flight_started_by_the_ground_station_repeats_bit_for_bit(tmp_path):
                           ("simulator", ("/sim/truth", "/sim/events"))):
         a, b = (Log(r["logs"][log]) for r in runs)
         for ch in channels:
-            assert a.get(ch) and a.get(ch) == b.get(ch), ch
+            ra, rb = (_flight_records(x.get(ch)) for x in (a, b))
+            assert ra and ra == rb, (ch, [m for m in ra if m not in rb][:3], [m for m in rb if m not in ra][:3])
+
+
+# The autopilot's word that the simulator's frames stopped for SIM_QUIET_S of wall time, and that
+# they came back (autopilot/app.py, SensorWatch), is about the wall clock by design: on a loaded
+# machine a lockstep simulator can pause that long between two frames. It changes the status
+# only, never the flight (the truth and control channels are compared whole).
+_WALL_CLOCK_EVENTS = ("sensor fault: no frame for ", "sensor frames back after ")
+
+
+def _flight_records(records):
+    return [r for r in records if not str(r.get("message", "")).startswith(_WALL_CLOCK_EVENTS)]
