@@ -441,8 +441,21 @@ class GroundStation:
                           f"{time.monotonic() - w0:.1f} s of wall time); last seen at {self.seen.describe()}"
                           + (f"; last texts {new}" if new else "") + self._logs())
 
+    def _catch_up(self, max_messages: int = 20000, max_wall_s: float = 0.5) -> None:
+        """Read what is already queued (bounded in count and time), so that a wait counts its
+        simulated time from the vehicle's time now, not from the last message this test read: a
+        vehicle left unread (while the test started another, say) runs on in lockstep, and its
+        backlog would otherwise look like simulated time spent in the wait."""
+        end = time.monotonic() + max_wall_s
+        for _ in range(max_messages):
+            msg = self.conn.recv_match(blocking=False)
+            if msg is None or time.monotonic() > end:
+                return
+            if msg.get_type() == "STATUSTEXT" and msg.get_srcSystem() == self.client.target_system:
+                self.client._text(msg)
+
     def wait_until(self, cond, what: str, timeout_s: float = 30.0, wall_timeout_s: float | None = None,
-                   types: list[str] | None = None, fresh: list[str] | None = None):
+                   types: list[str] | None = None, fresh: list[str] | None = None, catch_up: bool = False):
         """Read until ``cond(seen)`` is true (``seen``: ``Seen``, updated from every message); fail
         after ``timeout_s`` of simulated time (and a fresh report of ``fresh``, default ``STATE``,
         see GRACE_WALL_S), or ``wall_timeout_s`` of wall time (default ``wall_guard_s(timeout_s)``),
@@ -451,8 +464,10 @@ class GroundStation:
         wall = wall_guard_s(timeout_s) if wall_timeout_s is None else wall_timeout_s
         fresh = STATE if fresh is None else fresh
         w0 = time.monotonic()
-        t0 = self.seen.t_s
         n_texts = len(self.texts)
+        if catch_up:                 # the waits on the vehicle's state (which read and drop other messages anyway)
+            self._catch_up()
+        t0 = self.seen.t_s
         late = None                  # (wall time, messages heard) when the simulated time ran out
         while True:
             if cond(self.seen):
@@ -527,7 +542,7 @@ class GroundStation:
         """Altitude above home within ``tol_m`` of ``alt_m``; returns it."""
         __tracebackhide__ = True
         self.wait_until(lambda s: s.alt_m is not None and abs(s.alt_m - alt_m) <= tol_m,
-                        f"altitude {alt_m:g} m (within {tol_m:g} m)", timeout_s)
+                        f"altitude {alt_m:g} m (within {tol_m:g} m)", timeout_s, catch_up=True)
         return self.seen.alt_m
 
     def wait_position(self, north_m: float, alt_m: float, east_m: float | None = None, tol_m: float = 0.5,
@@ -541,7 +556,7 @@ class GroundStation:
             d2 = (s.north_m - north_m) ** 2 + (s.alt_m - alt_m) ** 2
             return math.sqrt(d2 + ((s.east_m - east_m) ** 2 if east_m is not None else 0.0))
         where = f"north {north_m:g} m, altitude {alt_m:g} m" + (f", east {east_m:g} m" if east_m is not None else "")
-        self.wait_until(lambda s: dist(s) <= tol_m, f"position {where} (within {tol_m:g} m)", timeout_s)
+        self.wait_until(lambda s: dist(s) <= tol_m, f"position {where} (within {tol_m:g} m)", timeout_s, catch_up=True)
         return self.seen.north_m, self.seen.east_m, self.seen.alt_m
 
     def wait_mode(self, name: str, timeout_s: float = 30.0) -> str:
@@ -555,13 +570,13 @@ class GroundStation:
         except ValueError:
             raise TandemError(f"wait_mode({name!r}): unknown mode (known: "
                               f"{', '.join(sorted(set(M.NAMES) | {str(x) for x in M.Mode}))})") from None
-        self.wait_until(lambda s: s.mode == want, f"mode {want}", timeout_s)
+        self.wait_until(lambda s: s.mode == want, f"mode {want}", timeout_s, catch_up=True)
         return want
 
     def wait_disarmed(self, timeout_s: float = 60.0) -> None:
         """Disarmed (HEARTBEAT), on the ground (EXTENDED_SYS_STATE): after a landing."""
         __tracebackhide__ = True
-        self.wait_until(lambda s: not s.armed and s.landed_state == "ON_GROUND", "disarmed on the ground", timeout_s)
+        self.wait_until(lambda s: not s.armed and s.landed_state == "ON_GROUND", "disarmed on the ground", timeout_s, catch_up=True)
 
     def wait_mission_complete(self, timeout_s: float = 120.0, disarmed: bool = False) -> list[int]:
         """The mission's last item reached (MISSION_ITEM_REACHED, or MISSION_CURRENT saying
@@ -571,7 +586,7 @@ class GroundStation:
             last = s.mission_total - 1 if s.mission_total else None
             complete = s.mission_state == "complete" or (last is not None and last in s.reached)
             return complete and (not disarmed or (not s.armed and s.landed_state == "ON_GROUND"))
-        self.wait_until(done, "the mission complete" + (" and the vehicle disarmed" if disarmed else ""), timeout_s)
+        self.wait_until(done, "the mission complete" + (" and the vehicle disarmed" if disarmed else ""), timeout_s, catch_up=True)
         return list(self.seen.reached)
 
 
