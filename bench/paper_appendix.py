@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from gcs_tools import campaign  # noqa: E402
 from gcs_tools.campaign import driver, report  # noqa: E402
 from gcs_tools.campaign.spec import FEEDBACKS, CampaignError  # noqa: E402
+from tandem_common.validate import seed_list  # noqa: E402
 
 SPEC_FILE = Path(__file__).resolve().parent / "paper_appendix.toml"
 CONFIGS = {
@@ -50,14 +51,6 @@ CONFIGS = {
 }
 WIND_KEY = "wind.intensity"
 DIVERGED_M = 5.0   # an RMS error above this in a phase counts as divergence
-
-
-def seeds_arg(text: str) -> list[int]:
-    out = []
-    for part in text.split(","):
-        a, _, b = part.partition("-")
-        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
-    return out
 
 
 def config_of(scenario: str, controller: str | None) -> str:
@@ -185,9 +178,9 @@ def main(argv=None) -> int:
     except ValueError:
         ap.error(f"--wind {a.wind!r}: wind intensities like 1,0")
     try:
-        seeds = seeds_arg(a.seeds)
-    except ValueError:
-        ap.error(f"--seeds {a.seeds!r}: seeds like 0-4 or 0,3,5")
+        seeds = seed_list(a.seeds)
+    except ValueError as e:
+        ap.error(f"--seeds {a.seeds!r}: {e}")
     try:
         plan = runs(configs, feedback, winds, seeds)
     except CampaignError as e:

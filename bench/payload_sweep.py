@@ -62,6 +62,7 @@ from gcs_tools import campaign  # noqa: E402
 from gcs_tools.campaign import driver  # noqa: E402
 from gcs_tools.campaign.execute import execute  # noqa: E402
 from tandem_common.controllers import CONTROLLERS  # noqa: E402
+from tandem_common.validate import seed_list  # noqa: E402
 
 SPEC_FILE = Path(__file__).resolve().parent / "payload_sweep.toml"
 SPEC = campaign.load(str(SPEC_FILE))
@@ -296,16 +297,10 @@ def plot(rows: list[dict], path: Path) -> str:
 
 # -- the command line ----------------------------------------------------------------------------
 def seeds_arg(text: str) -> list[int]:
-    out = []
     try:
-        for part in text.split(","):
-            a, _, b = part.partition("-")
-            out += list(range(int(a), int(b) + 1)) if b else [int(a)]
-    except ValueError:
-        raise SweepError(f"--seeds {text!r}: expected seeds like 0-2 or 0,3,5") from None
-    if not out:
-        raise SweepError(f"--seeds {text!r}: no seed")
-    return out
+        return seed_list(text)
+    except ValueError as e:
+        raise SweepError(f"--seeds {text!r}: {e}") from None
 
 
 def grid_arg(items: list[str], base: dict) -> dict:

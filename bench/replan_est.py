@@ -35,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from gcs_tools.lockstep import fly_summary  # noqa: E402
 from gcs_tools.logs import Log  # noqa: E402
 from tandem_common.events import EventKind  # noqa: E402
+from tandem_common.validate import seed_list  # noqa: E402
 
 VARIANTS = {
     "main": ((), ()),
@@ -106,13 +107,6 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
-def _seeds(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-", 1)
-        return list(range(int(a), int(b) + 1))
-    return [int(s) for s in text.split(",")]
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="0-4", help="seeds: 0-4 or 0,2,3")
@@ -132,9 +126,9 @@ def main(argv=None) -> int:
     if bad:
         ap.error(f"--variants: {', '.join(bad)}: unknown (known: {', '.join(VARIANTS)})")
     try:
-        seeds = _seeds(a.seeds)
-    except ValueError:
-        ap.error(f"--seeds {a.seeds!r}: expected 0-4 or 0,2,3")
+        seeds = seed_list(a.seeds)
+    except ValueError as e:
+        ap.error(f"--seeds {a.seeds!r}: {e}")
     rows = []
     for v in variants:
         for seed in seeds:

@@ -63,6 +63,28 @@ def arg_number(lo: float | None = None, hi: float | None = None, *, lo_open: boo
     return number_arg
 
 
+SEEDS_FORM = "seeds like 0-2, 0,3,5 or 0,3,5-7"
+
+
+def seed_list(text: str) -> list[int]:
+    """The seeds of ``"0-2"``, ``"0,3,5"`` or ``"0,3,5-7"`` (campaign specs and the benchmarks'
+    ``--seeds``); ``ValueError`` with the reason alone (the caller names the flag or key)."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            a, _, b = part.strip().partition("-")
+            out += list(range(int(a), int(b) + 1)) if b else [int(a)]
+    except ValueError:
+        raise ValueError(f"expected {SEEDS_FORM}") from None
+    if not out:
+        raise ValueError("no seed")
+    if len(set(out)) != len(out):
+        raise ValueError("a seed is listed twice")
+    if any(not 0 <= s < 2 ** 32 for s in out):
+        raise ValueError("seeds are 0 to 2^32 - 1")
+    return out
+
+
 PORT = arg_number(0, 65535, whole=True)          # a UDP port (0: any free one)
 SYSTEM_ID = arg_number(1, 255, whole=True)       # a MAVLink system id
 SEED = arg_number(0, 2 ** 32 - 1, whole=True)

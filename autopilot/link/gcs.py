@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 import os
+import platform
 import socket
 import struct
 import sys
@@ -97,10 +98,26 @@ CACHE_MAX = 64                 # command results kept for resends (oldest droppe
 CACHE_S = 5.0                  # and for how long
 TEXT_RATE = 5.0                # refusal STATUSTEXTs a second to one sender (and to all unlisted senders together)
 TEXT_BURST = 20.0
-# Linux: the count of datagrams the kernel's queue dropped comes with each datagram (40 there)
-SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40) if sys.platform.startswith("linux") else None
+# Linux machines whose socket options have the kernel's generic numbers (asm-generic/socket.h) and
+# a 64-bit time_t: there an option Python does not name may be set by its number. Elsewhere (alpha,
+# mips, parisc, sparc number them their own way; 32-bit machines pack a shorter timespec) an unnamed
+# option is left off: the link then works without it.
+GENERIC_SOCKOPT_MACHINES = ("x86_64", "amd64", "aarch64", "arm64", "riscv64", "ppc64le", "s390x")
+
+
+def _linux_sockopt(name: str, generic: int) -> int | None:
+    """Socket option ``name``: Python's number, else the generic one on GENERIC_SOCKOPT_MACHINES."""
+    if not sys.platform.startswith("linux"):
+        return None
+    if hasattr(socket, name):
+        return getattr(socket, name)
+    return generic if platform.machine().lower() in GENERIC_SOCKOPT_MACHINES and struct.calcsize("P") == 8 else None
+
+
+# the count of datagrams the kernel's queue dropped comes with each datagram
+SO_RXQ_OVFL = _linux_sockopt("SO_RXQ_OVFL", 40)
 # and its arrival time (CLOCK_REALTIME, ns): a transfer's awaited message is one that came after it was asked for
-SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35) if sys.platform.startswith("linux") else None
+SO_TIMESTAMPNS = _linux_sockopt("SO_TIMESTAMPNS", 35)
 
 
 class GcsStats:

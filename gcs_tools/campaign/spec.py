@@ -110,12 +110,11 @@ def seeds_of(path, key, value) -> list[int]:
     elif isinstance(value, int) and not isinstance(value, bool):
         out = [int(_number(path, key, value, 0, whole=True))]
     elif isinstance(value, str):
+        from tandem_common.validate import seed_list
         try:
-            for part in value.split(","):
-                a, _, b = part.strip().partition("-")
-                out += list(range(int(a), int(b) + 1)) if b else [int(a)]
-        except ValueError:
-            raise _err(path, key, value, "expected seeds like \"0-2\", \"0,3,5\" or [0, 1]") from None
+            return seed_list(value)
+        except ValueError as e:
+            raise _err(path, key, value, str(e)) from None
     else:
         raise _err(path, key, value, "expected seeds like \"0-2\", \"0,3,5\" or [0, 1]")
     if not out:

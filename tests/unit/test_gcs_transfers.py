@@ -4,6 +4,7 @@ poll, the share is charged for work and not for empty polls, and the HIL link se
 ground-station link while it waits for a frame (``HilClient.recv(..., talk=...)``)."""
 import math
 import socket
+import struct
 import time
 
 import pytest
@@ -173,3 +174,37 @@ def _until(cond, s=0.5):
             return True
         time.sleep(0.001)
     return False
+
+
+@pytest.mark.parametrize("machine, expected", [("x86_64", 35), ("aarch64", 35), ("mips64", None), ("sparc64", None),
+                                               ("parisc64", None), ("alpha", None)])
+def test_unnamed_socket_options_are_set_by_number_only_where_the_number_is_the_generic_one(monkeypatch, machine, expected):
+    """SO_TIMESTAMPNS has no name in Python's socket module; its number differs on some machines
+    (alpha, mips, parisc, sparc), where setting 35 would set another option: there it stays off."""
+    monkeypatch.delattr(socket, "SO_TIMESTAMPNS", raising=False)
+    monkeypatch.setattr(G.sys, "platform", "linux")
+    monkeypatch.setattr(G.platform, "machine", lambda: machine)
+    assert G._linux_sockopt("SO_TIMESTAMPNS", 35) == expected
+    monkeypatch.setattr(G.sys, "platform", "darwin")
+    assert G._linux_sockopt("SO_TIMESTAMPNS", 35) is None
+
+
+def test_the_arrival_stamp_is_the_kernels_on_this_machine():
+    """Where the option is on, a datagram carries a 16-byte timespec within a second of the wall clock."""
+    if G.SO_TIMESTAMPNS is None:
+        pytest.skip("no kernel arrival stamps on this platform")
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        rx.bind(("127.0.0.1", 0))
+        rx.setsockopt(socket.SOL_SOCKET, G.SO_TIMESTAMPNS, 1)
+        rx.settimeout(2.0)
+        tx.sendto(b"x", rx.getsockname())
+        _, anc, _, _ = rx.recvmsg(16, socket.CMSG_SPACE(16))
+        stamps = [v for level, kind, v in anc if level == socket.SOL_SOCKET and kind == G.SO_TIMESTAMPNS]
+        assert stamps and len(stamps[0]) == 16
+        sec, ns = struct.unpack("qq", stamps[0])
+        assert abs(sec + ns * 1e-9 - time.time()) < 1.0
+    finally:
+        rx.close()
+        tx.close()

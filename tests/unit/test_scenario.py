@@ -110,3 +110,19 @@ def test_every_program_words_a_bad_number_the_same(tmp_path):
     path = _write(tmp_path, '[mission]\nitems = [{ command = "takeoff", z_m = inf }]\n')
     with pytest.raises(SP.ScenarioPlanError, match=r"key 'mission.items\[0\].z_m' = inf: must be a finite number$"):
         SP.from_scenario(scn.load(path))
+
+
+@pytest.mark.parametrize("text, seeds", [("0-2", [0, 1, 2]), ("0,3,5", [0, 3, 5]), ("0, 3,5-7", [0, 3, 5, 6, 7]), ("4", [4])])
+def test_seed_lists_read_one_way(text, seeds):
+    """Campaign specs and the benchmarks' --seeds read seed lists with the one parser."""
+    from tandem_common.validate import seed_list
+    assert seed_list(text) == seeds
+
+
+@pytest.mark.parametrize("text, why", [("two", "expected seeds like"), ("3-x", "expected seeds like"), ("-1", "expected seeds like"),
+                                       ("1,1", "listed twice"), ("0-1,1", "listed twice"), ("5-3", "no seed"),
+                                       ("4294967296", "0 to 2^32 - 1")])
+def test_bad_seed_lists_say_why(text, why):
+    from tandem_common.validate import seed_list
+    with pytest.raises(ValueError, match=why.replace("^", r"\^")):
+        seed_list(text)
