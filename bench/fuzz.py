@@ -28,7 +28,6 @@ import json
 import math
 import os
 import random
-import signal
 import struct
 import subprocess
 import sys
@@ -39,6 +38,8 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as m  # noqa: E402
+
+from tandem_common.children import stop  # noqa: E402
 
 HERE = Path(__file__).resolve().parent.parent
 GCS_SYSID = 255
@@ -371,12 +372,7 @@ def run(packets: int = 1_000_000, rate: float = 20_000, seed: int = 0, alt_m: fl
     finally:
         if conn is not None:
             conn.close()
-        sitl.send_signal(signal.SIGTERM)
-        try:
-            _, err = sitl.communicate(timeout=60)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
-            _, err = sitl.communicate()
+        (_, err), = stop(sitl, wait_s=60, collect=True)
     s = summary_of(out / "autopilot.mcap")
     from gcs_tools.logs import Log
     log = Log(str(out / "autopilot.mcap")) if (out / "autopilot.mcap").exists() else None

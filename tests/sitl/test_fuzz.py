@@ -36,6 +36,7 @@ from pymavlink.dialects.v20 import common as m  # noqa: E402
 
 from gcs_tools.relay import ImpairedRelay  # noqa: E402
 from simpeer import start_sim  # noqa: E402
+from tandem_common.children import stop as stop_children  # noqa: E402
 
 pytestmark = pytest.mark.sitl
 
@@ -373,19 +374,9 @@ class HilRig:
     def close(self) -> dict | None:
         import json
         self.v.close()
-        self.ap.terminate()
-        try:
-            out, _ = self.ap.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            self.ap.kill()
-            out, _ = self.ap.communicate()
+        (out, _), = stop_children(self.ap, wait_s=30, collect=True)
         self.relay.close()
-        self.sim.terminate()
-        try:
-            self.sim.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            self.sim.kill()
-            self.sim.communicate()
+        stop_children(self.sim, wait_s=30, collect=True)
         lines = [ln for ln in (out or "").splitlines() if ln.startswith("{")]
         return json.loads(lines[-1]) if lines else None
 

@@ -18,6 +18,7 @@ import pytest
 from mcap.reader import make_reader
 
 from simpeer import Peer, finish, mavlink, start_sim
+from tandem_common.children import stop as stop_children
 
 pytestmark = pytest.mark.sitl
 
@@ -39,13 +40,8 @@ def _autopilot(sim_port: int, env: dict | None = None, *args: str) -> subprocess
 def _stop(*procs) -> None:
     for p in procs:
         if p.poll() is None:
-            p.send_signal(signal.SIGCONT)
-            p.terminate()
-    for p in procs:
-        try:
-            p.wait(20)
-        except subprocess.TimeoutExpired:
-            p.kill()
+            p.send_signal(signal.SIGCONT)       # a stopped process would not see the SIGTERM
+    stop_children(*procs, wait_s=20)
 
 
 def test_a_simulator_stopped_for_5_s_in_hover_resumes_without_a_time_jump(tmp_path):
