@@ -94,7 +94,7 @@ def test_a_small_variant_prints_the_benchmarks_table_figure_for_figure(tmp_path)
     (["--controllers", "mpc"], "known configurations are full-literal"),
     (["--feedback", "gps"], "--feedback 'gps': one or more of estimate, truth"),
     (["--wind", "strong"], "--wind 'strong': wind intensities"),
-    (["--seeds", "a-b"], "--seeds 'a-b': seeds like"),
+    (["--seeds", "a-b"], "--seeds 'a-b': expected seeds like"),
     (["--wind", "-1"], "key 'grid.wind.intensity' = -1.0"),
 ])
 def test_a_bad_selection_is_a_usage_error_and_flies_nothing(argv, words, capsys, tmp_path):
