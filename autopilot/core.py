@@ -47,7 +47,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from . import params as P
-from .commander.commander import HOLD, LAND, LANDED, STANDBY, TAKEOFF, Commander, StartPlan
+from .commander.commander import HOLD, LAND, LANDED, RTL, STANDBY, TAKEOFF, Commander, StartPlan
 from tandem_common.modes import MISSION
 from .control.fallback import fallback_thrusts
 from .control.interface import VehicleState
@@ -60,7 +60,8 @@ from .messages import (Arm, Command, Event, EventKind, LandedState, PlantEstimat
 GROUND_Z_M = 0.15   # below this, in take-off, mission or landing, the vehicle counts as on the ground
 GPS_LOSS_S = 1.0    # no 3D fix for this long (simulated time): GPS lost
 FENCE_CHECK_S = 0.1  # how often the geofence breach is checked (simulated time)
-GPS_JUMP_M = 1.0    # the fixes of one tick moved the estimate further than this: a jump (rejoin the hold)
+GPS_JUMP_M = 1.0    # the fixes of one tick moved the estimate further than this: a jump (re-plan the reference)
+_GOAL = {HOLD: "hold", MISSION: "leg's goal", TAKEOFF: "take-off's goal", RTL: "return's goal"}
 
 
 def ekf_params(store: P.ParamStore) -> EkfParams:
@@ -119,6 +120,7 @@ class Autopilot:
         self._status: VehicleStatus | None = None     # built when first read after a tick
         self._plant_est: PlantEstimate | None = None  # the adaptive loops' estimates of the last tick (for the planner)
         self._gps_shift_m = 0.0               # how far this tick's fixes moved the position estimate
+        self._gps_delta = (0.0, 0.0)          # ... and by how much along x and z
 
     def _event(self, t_s: float, kind: EventKind, text: str, **fields) -> None:
         self._events.append(Event(t_s, kind, text, fields))
@@ -191,7 +193,8 @@ class Autopilot:
                     ekf.update_gps(g.t_us / 1e6, g.x_m, g.z_m, g.xd_mps, g.zd_mps, airborne)
             if before is not None:
                 after = ekf.x
-                self._gps_shift_m = math.hypot(after[0] - before[0], after[1] - before[1])
+                self._gps_delta = (float(after[0] - before[0]), float(after[1] - before[1]))
+                self._gps_shift_m = math.hypot(*self._gps_delta)
         if self.commander.mode == LANDED:
             # landed (the detector's second of ground contact), rotors idle: the pitch from the
             # gravity direction whenever the vehicle is at rest (EKF level_at_rest): the touch-down
@@ -246,14 +249,9 @@ class Autopilot:
         if self._ekf_reset_t_s is not None and vs is not None:
             self._ekf_reset_t_s = None
             self._failsafe_land(t_s, vs, f"estimator reset ({self.ekf.last_reset_reason})", "estimator_reset")
-        if vs is not None and self._fix_t_s is not None:
-            self._gps_watch(t_s, vs)
-        if vs is not None and self._gps_shift_m > GPS_JUMP_M:
-            shift = self._gps_shift_m
-            why = self._jump_watch(t_s, vs)
-            if why is not None:
-                self._event(t_s, EventKind.FAILSAFE, why, trigger="position_jump", action="rejoin",
-                            jump_m=round(shift, 3))
+        regained = vs is not None and self._fix_t_s is not None and self._gps_watch(t_s, vs)
+        if vs is not None and (regained or self._gps_shift_m > GPS_JUMP_M):
+            self._position_moved(t_s, vs, regained)
         if vs is not None and (cmd.fence or self._fence_breached) and t_s >= self._fence_next_t_s:
             self._fence_next_t_s = t_s + FENCE_CHECK_S
             self._fence_watch(t_s, vs)
@@ -309,8 +307,9 @@ class Autopilot:
             self.sensor_loss = why
             self._status = None
 
-    def _gps_watch(self, t_s: float, vs: VehicleState) -> None:
-        """The GPS-loss failsafe (module docstring)."""
+    def _gps_watch(self, t_s: float, vs: VehicleState) -> bool:
+        """The GPS-loss failsafe (module docstring). True: the fixes are back at this tick (what
+        that does is ``_position_moved``'s)."""
         cmd = self.commander
         lost = t_s - self._fix_t_s > GPS_LOSS_S
         if self._gps_lost_t_s is None:
@@ -323,39 +322,51 @@ class Autopilot:
                 self._event(t_s, EventKind.FAILSAFE, f"GPS lost: hold on IMU and baro, land in {land_t:g} s"
                             + ("" if v.accepted else f" (hold refused: {v.text})"),
                             trigger="gps_lost", action="hold", accepted=v.accepted)
-            return
+            return False
         if not lost:
             self._gps_lost_t_s = None
-            shift = self._gps_shift_m
-            why = self._jump_watch(t_s, vs)
-            if why is not None:                       # the fix moved the estimate: brake, come back
-                self._event(t_s, EventKind.FAILSAFE, f"GPS regained: {why}", trigger="gps_regained",
-                            action="rejoin", jump_m=round(shift, 3))
-                return
-            self._event(t_s, EventKind.FAILSAFE, "GPS regained", trigger="gps_regained", action="nothing")
-            if cmd.armed and cmd.mode == HOLD:        # anchored again where the vehicle now is
-                cmd.hold(t_s, vs.x_m, vs.z_m)
-            elif cmd.armed and cmd.mode == LAND:
-                cmd.land(t_s, vs.x_m, vs.z_m)
-            return
+            return True
         if not self._gps_landing and t_s - self._gps_lost_t_s >= self.store["COM_GPSL_LAND_T"]:
             self._gps_landing = True
             self._failsafe_land(t_s, vs, f"GPS lost for {self.store['COM_GPSL_LAND_T']:g} s", "gps_lost")
+        return False
 
-    def _jump_watch(self, t_s: float, vs: VehicleState) -> str | None:
-        """This tick's fixes moved the estimate by more than ``GPS_JUMP_M`` under a hold in flight:
-        the hold becomes ``Commander.rejoin`` (module docstring). Returns the event's text, or None
-        (no jump, not holding, on the ground, or the controller flies on the truth). Consumes the
+    def _position_moved(self, t_s: float, vs: VehicleState, regained: bool) -> None:
+        """The one path for what moves the position estimate under the reference: the fixes back
+        after a GPS loss (``regained``), or this tick's fixes moving it by more than ``GPS_JUMP_M``
+        (a reset after an outage or after a run of rejected fixes). A jump in flight re-plans the
+        mode's reference from the new estimate and its velocity (``Commander.rejoin``, per mode;
+        not when the controller flies on the truth): a ``failsafe`` event, trigger
+        ``gps_regained`` or ``position_jump``, action ``rejoin`` (``nothing`` where the mode has
+        no reference of its own to re-plan), with ``jump_m`` and the mode. Fixes back without a
+        jump anchor a hold (or a landing) again where the corrected estimate is. Consumes the
         tick's shift."""
         shift, self._gps_shift_m = self._gps_shift_m, 0.0
         cmd = self.commander
-        if shift <= GPS_JUMP_M or self.feedback == "truth" or not cmd.armed or vs.z_m <= 0.3:
-            return None
-        target = cmd.rejoin(t_s, vs.x_m, vs.z_m, vs.xd_mps, vs.zd_mps)
-        if target is None:
-            return None
-        return (f"position estimate moved {shift:.1f} m: braking, back to the hold at x = {target[0]:.1f} m, "
-                f"z = {target[1]:.1f} m")
+        trigger, head = ("gps_regained", "GPS regained: ") if regained else ("position_jump", "")
+        if shift > GPS_JUMP_M and self.feedback != "truth" and cmd.armed and vs.z_m > 0.3:
+            mode = cmd.mode
+            target = cmd.rejoin(t_s, vs.x_m, vs.z_m, vs.xd_mps, vs.zd_mps, *self._gps_delta)
+            if target is not None:
+                why = (f"landing where the braking stops, at x = {target[0]:.1f} m" if mode == LAND else
+                       f"braking, back to the hold at x = {target[0]:.1f} m, z = {target[1]:.1f} m" if mode == HOLD
+                       else f"reference moved with it, blended back onto the way to the {_GOAL[mode]} at "
+                       f"x = {target[0]:.1f} m, z = {target[1]:.1f} m")
+                self._event(t_s, EventKind.FAILSAFE, f"{head}position estimate moved {shift:.1f} m in {mode}: {why}",
+                            trigger=trigger, action="rejoin", jump_m=round(shift, 3), mode=str(mode))
+                return
+            if mode not in (HOLD, LAND):      # a mode whose reference is not the autopilot's to re-plan: say so
+                self._event(t_s, EventKind.FAILSAFE, f"{head}position estimate moved {shift:.1f} m in {mode}: "
+                            "reference kept", trigger=trigger, action="nothing", jump_m=round(shift, 3),
+                            mode=str(mode))
+                return
+        if not regained:
+            return
+        self._event(t_s, EventKind.FAILSAFE, "GPS regained", trigger="gps_regained", action="nothing")
+        if cmd.armed and cmd.mode == HOLD:        # anchored again where the vehicle now is
+            cmd.hold(t_s, vs.x_m, vs.z_m)
+        elif cmd.armed and cmd.mode == LAND:
+            cmd.land(t_s, vs.x_m, vs.z_m)
 
     def _fence_watch(self, t_s: float, vs: VehicleState) -> None:
         """The geofence-breach failsafe (module docstring)."""

@@ -41,7 +41,7 @@ from ..control.interface import Reference
 from .. import params as P
 from .. import messages as C
 from ..messages import EventKind as K, Event, Verdict
-from ..planning.reference import Descent, Hold, MinJerk, PaperCircle, Rejoin
+from ..planning.reference import BrakingDescent, Descent, Hold, MinJerk, PaperCircle, Rejoin, Shifted
 from .executor import MissionExecutor
 
 from tandem_common.modes import HOLD, LAND, LANDED, MISSION, OFFBOARD, REFERENCE, RTL, STANDBY, TAKEOFF, Mode  # noqa: F401
@@ -101,7 +101,7 @@ def parse_reference(d: dict):
 LAND_FLOOR_M = -0.3      # the landing reference's floor: a little under the ground (z = 0)
 LAND_DETECT_S = 1.0      # ground contact held this long: landed
 LAND_RESET_S = 0.2       # ... and a break in it shorter than this does not restart the count
-REJOIN_BRAKE_MPS2 = 2.5  # Rejoin (after the estimate jumped under a hold): the braking's peak acceleration,
+REJOIN_BRAKE_MPS2 = 2.5  # Rejoin (after the estimate jumped): the braking's peak acceleration,
 REJOIN_BACK_MPS2 = 1.0   # ... the way back's peak acceleration
 REJOIN_BACK_MPS = 2.0    # ... and its peak speed (or the cruise speed, if lower)
 
@@ -122,7 +122,7 @@ class Landing:
         r = self.descent.sample(t_s)
         if self.floor_m is None or r.z_d_m > self.floor_m:
             return r
-        return Reference(r.x_d_m, 0.0, 0.0, self.floor_m, r.zd_d_mps, 0.0)
+        return Reference(r.x_d_m, r.xd_d_mps, r.xdd_d_mps2, self.floor_m, r.zd_d_mps, 0.0)
 
 
 @dataclass(frozen=True)
@@ -210,17 +210,47 @@ class Commander(MissionExecutor):
             return src.x1_m, src.z1_m
         return None
 
-    def rejoin(self, t_s: float, x: float, z: float, xd: float, zd: float) -> tuple[float, float] | None:
-        """The estimate jumped under a hold (a GPS reset): from (x, z) moving at (xd, zd), brake and
-        come back to the hold's point (``Rejoin``: braking at up to ``REJOIN_BRAKE_MPS2``, the way back
-        at up to ``REJOIN_BACK_MPS2`` and ``REJOIN_BACK_MPS``, or the cruise speed if lower). Returns
-        that point, or None when not holding."""
-        target = self.hold_point()
-        if target is None:
-            return None
-        self._set_mode(t_s, HOLD, Rejoin.for_limits(x, z, xd, zd, target[0], target[1], t_s, REJOIN_BRAKE_MPS2,
-                                                    REJOIN_BACK_MPS2, min(REJOIN_BACK_MPS, self.cruise_speed())))
-        return target
+    def rejoin(self, t_s: float, x: float, z: float, xd: float, zd: float, dx: float = 0.0,
+               dz: float = 0.0) -> tuple[float, float] | None:
+        """The position estimate jumped by (dx, dz) (a GPS reset) and is now (x, z), moving at
+        (xd, zd): re-plan the reference so that it does not step and the commanded acceleration
+        stays bounded; the mode's goal in the world stays (docs/autopilot.md, "Rejoin"). Per mode:
+
+        - HOLD (a point, a reposition, a rejoin): ``Rejoin`` from the estimate and its velocity
+          back to the hold's point (braking at up to ``REJOIN_BRAKE_MPS2``, the way back at up to
+          ``REJOIN_BACK_MPS2`` and ``REJOIN_BACK_MPS``, or the cruise speed if lower);
+        - TAKEOFF, RTL, MISSION (a leg, planned or not, a waypoint's hold): the reference moves
+          with the estimate and the move is blended out within ``REJOIN_BACK_MPS2``
+          (``Shifted``, PX4's reset deltas added to the setpoints): the tracking error does not
+          step, and the leg flies on to its goal;
+        - LAND: ``BrakingDescent``: from the estimate and its velocity, brake horizontally and land
+          where that stops, the descent going on from the estimate's height and climb rate;
+        - REFERENCE, OFFBOARD: nothing (the built-in reference and the ground station's
+          setpoints are their owners'; PX4 too leaves an offboard setpoint to its sender).
+
+        Returns the goal that stays (for LAND where it lands), or None when nothing was re-planned."""
+        mode, src = self.mode, self.source
+        if mode == HOLD:
+            target = self.hold_point()
+            if target is None:
+                return None
+            self._set_mode(t_s, HOLD, Rejoin.for_limits(x, z, xd, zd, target[0], target[1], t_s, REJOIN_BRAKE_MPS2,
+                                                        REJOIN_BACK_MPS2, min(REJOIN_BACK_MPS, self.cruise_speed())))
+            return target
+        if mode in (TAKEOFF, RTL, MISSION) and src is not None and hasattr(src, "x1_m") or (
+                mode == MISSION and isinstance(src, Hold) and src.z_m > 0.0):
+            if mode == MISSION and self.mission_state != "active":
+                return None
+            self.source = Shifted.for_limits(src, dx, dz, t_s, REJOIN_BACK_MPS2)
+            if mode == MISSION and self._target is not None:
+                return self._target
+            return (src.x_m, src.z_m) if isinstance(src, Hold) else (src.x1_m, src.z1_m)
+        if mode == LAND and isinstance(src, Landing):
+            self._landed_since = self._contact_lost_at = None
+            descent = BrakingDescent.for_limits(x, z, xd, zd, t_s, self.params["NAV_LAND_SPEED"], REJOIN_BRAKE_MPS2)
+            self.source = Landing(descent, src.floor_m)
+            return descent.x_m, 0.0
+        return None
 
     def start_reference(self, t_s: float) -> None:
         if self.reference is None:

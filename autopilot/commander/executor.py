@@ -25,7 +25,7 @@ import math
 
 from ..messages import EventKind as K
 from ..planning.mission_plan import MissionPlan, PlannedLeg, PlanVehicle, describe, replan_change
-from ..planning.reference import Hold, MinJerk
+from ..planning.reference import Hold, MinJerk, Shifted
 from tandem_common.modes import MISSION
 
 AIRBORNE_Z_M = 0.3       # above this the estimate may start a replan (the status's "airborne")
@@ -152,6 +152,11 @@ class MissionExecutor:
         self._event(t_s, K.PLAN, f"replanning {which}: {reason}", state="replan", reason="estimate", legs=legs,
                     change=change, a_out_used=used.a_out1, a_out_hat=list(est.a_out), a_in_hat=list(est.a_in))
 
+    def _settled(self, t_s: float) -> bool:
+        """Not blending out a jump (``Commander.rejoin``): the next leg may start from rest."""
+        src = self.source
+        return not isinstance(src, Shifted) or t_s >= src.t_end_s
+
     def _planning_step(self, t_s: float, x: float, z: float) -> bool:
         """Spend this tick's planning budget; report finished legs. False: a leg has no plan
         (the mission is stopped and the vehicle holds)."""
@@ -256,7 +261,7 @@ class MissionExecutor:
         self._replan_check(t_s, z)
         if not self._planning_step(t_s, x, z):
             return
-        if self._phase == "plan":
+        if self._phase == "plan" and self._settled(t_s):
             self._fly_planned(t_s, x, z)
         if self._phase == "fly" and t_s >= self.source.t_end_s:
             it = self.mission[self.mission_index]      # (in "hold" the index is already the next item's)
@@ -275,6 +280,6 @@ class MissionExecutor:
             self._land_seq = self.mission[self.mission_index].raw.seq
             self.land(t_s, x, z)
             return
-        if self._phase == "hold" and t_s >= self._hold_until:
+        if self._phase == "hold" and t_s >= self._hold_until and self._settled(t_s):
             self._begin_item(t_s, x, z)
 

@@ -8,7 +8,13 @@ Pure and time-indexed (``sample(t_s) -> Reference``), so the commander can switc
 - ``MinJerk``: a minimum-jerk segment between two points at rest (take-off, point to point).
 - ``Descent``: a constant-speed descent that goes on below the ground until landing is detected.
 - ``Rejoin``: from a point in motion back to a point at rest (a quintic per axis): the braking
-  curve after the estimate jumped (a GPS reset) under a hold.
+  curve after the estimate jumped (a GPS reset), and the way on to the mode's goal
+  (``Rejoin.braking``: the braking curve alone, coming to rest where it stops).
+- ``Shifted``: a source moved by the estimate's jump, the move blended out (the way on after a
+  jump in a take-off, a return or a mission).
+- ``BrakingDescent``: a landing after the estimate jumped: horizontally the braking curve from
+  the estimate's velocity to rest, vertically from the estimate's climb rate to the landing
+  speed, then down at it.
 """
 from __future__ import annotations
 
@@ -135,6 +141,19 @@ class Rejoin:
         Tk = max(min_T_s, 1.875 * dist / speed_max_mps, math.sqrt(10.0 / math.sqrt(3.0) * dist / back_acc_mps2))
         return Rejoin(x0, z0, xd0, zd0, x1, z1, t0_s, Tb, Tk)
 
+    @staticmethod
+    def braking(x0, z0, xd0, zd0, t0_s, brake_acc_mps2, min_T_s=1.0) -> "Rejoin":
+        """The braking curve alone (``brake_acc_mps2`` its peak, at least ``min_T_s``), at rest
+        where it stops (``T_back_s`` 0): where a re-plan from the stop point starts."""
+        Tb = max(min_T_s, 1.5 * math.hypot(xd0, zd0) / brake_acc_mps2)
+        return Rejoin(x0, z0, xd0, zd0, x0 + 0.5 * xd0 * Tb, z0 + 0.5 * zd0 * Tb, t0_s, Tb, 0.0)
+
+    @property
+    def peak_speed_mps(self) -> float:
+        """The way back's peak speed (1.875 times its mean)."""
+        xs, zs = self.stop
+        return 1.875 * math.hypot(self.x1_m - xs, self.z1_m - zs) / self.T_back_s if self.T_back_s > 0.0 else 0.0
+
     @property
     def t_end_s(self) -> float:
         return self.t0_s + self.T_brake_s + self.T_back_s
@@ -148,6 +167,8 @@ class Rejoin:
         T = self.T_brake_s
         if t_s >= self.t0_s + T:
             xs, zs = self.stop
+            if self.T_back_s <= 0.0:         # braking alone: at rest where it stopped
+                return Reference(xs, 0.0, 0.0, zs, 0.0, 0.0)
             return MinJerk(xs, zs, self.x1_m, self.z1_m, self.t0_s + T, self.T_back_s).sample(t_s)
         u = max((t_s - self.t0_s) / T, 0.0)
         fp = u - u ** 3 + 0.5 * u ** 4               # position: v0 T fp(u)
@@ -157,3 +178,101 @@ class Rejoin:
         vx, vz = self.xd0_mps, self.zd0_mps
         return Reference(self.x0_m + vx * T * fp, vx * fv, vx * fa, self.z0_m + vz * T * fp, vz * fv, vz * fa,
                          vx * fj, vz * fj)
+
+
+@dataclass(frozen=True)
+class BrakingDescent:
+    """A landing from a point in motion (after the estimate jumped: ``Commander.rejoin``): along
+    x the braking curve of ``Rejoin`` from ``xd0_mps`` to rest in ``T_brake_s``, so it lands where
+    that stops, with no lateral dash; along z from ``zd0_mps`` to the landing speed ``-speed_mps``
+    at a constant acceleration over ``ease_s``, then down at that speed without end (as
+    ``Descent``, which is this from rest)."""
+    x0_m: float
+    z0_m: float
+    xd0_mps: float
+    zd0_mps: float
+    t0_s: float
+    speed_mps: float
+    T_brake_s: float
+    ease_s: float
+
+    @staticmethod
+    def for_limits(x0, z0, xd0, zd0, t0_s, speed_mps, acc_mps2, min_T_s=1.0) -> "BrakingDescent":
+        """Each phase at least ``min_T_s`` and within ``acc_mps2`` (the braking's peak, the
+        vertical change's constant acceleration)."""
+        return BrakingDescent(x0, z0, xd0, zd0, t0_s, speed_mps, max(min_T_s, 1.5 * abs(xd0) / acc_mps2),
+                              max(min_T_s, abs(-speed_mps - zd0) / acc_mps2))
+
+    @property
+    def x_m(self) -> float:
+        """Where it lands (the braking's stop)."""
+        return self.x0_m + 0.5 * self.xd0_mps * self.T_brake_s
+
+    def sample(self, t_s: float) -> Reference:
+        t = max(t_s - self.t0_s, 0.0)
+        T, v0 = self.T_brake_s, self.xd0_mps
+        if t >= T:
+            x, xd, xdd, xddd = self.x_m, 0.0, 0.0, 0.0
+        else:
+            u = t / T
+            x = self.x0_m + v0 * T * (u - u ** 3 + 0.5 * u ** 4)
+            xd = v0 * (1.0 - 3.0 * u * u + 2.0 * u ** 3)
+            xdd = v0 * 6.0 * u * (u - 1.0) / T
+            xddd = v0 * (12.0 * u - 6.0) / (T * T) if u > 0.0 else 0.0
+        v, e, w0 = self.speed_mps, self.ease_s, self.zd0_mps
+        a = (-v - w0) / e
+        if t < e:
+            z, zd, zdd = self.z0_m + w0 * t + 0.5 * a * t * t, w0 + a * t, a
+        else:
+            z, zd, zdd = self.z0_m + w0 * e + 0.5 * a * e * e - v * (t - e), -v, 0.0
+        return Reference(x, xd, xdd, z, zd, zdd, xddd, 0.0)
+
+
+@dataclass(frozen=True)
+class Shifted:
+    """A trajectory source moved by the estimate's jump (``dx_m``, ``dz_m``, a GPS reset at
+    ``t0_s``), the move blended out on a minimum-jerk step over ``T_s``: at the jump the
+    reference moves with the estimate (PX4 adds the estimator's reset deltas to its setpoints),
+    so the tracking error does not step; after ``T_s`` it is ``source``'s again, whose goal in
+    the world stays. The blend adds at most ``5.77 |d| / T^2`` of acceleration and ``1.875 |d| / T``
+    of speed. ``t_end_s``, ``x1_m``, ``z1_m`` are the source's (its end not before the blend's;
+    a ``Hold``'s goal its point)."""
+    source: object
+    dx_m: float
+    dz_m: float
+    t0_s: float
+    T_s: float
+
+    @staticmethod
+    def for_limits(source, dx_m, dz_m, t0_s, acc_mps2, min_T_s=1.0) -> "Shifted":
+        """The blend's time that keeps its added acceleration within ``acc_mps2``."""
+        return Shifted(source, dx_m, dz_m, t0_s,
+                       max(min_T_s, math.sqrt(10.0 / math.sqrt(3.0) * math.hypot(dx_m, dz_m) / acc_mps2)))
+
+    @property
+    def t_end_s(self) -> float:
+        return max(getattr(self.source, "t_end_s", self.t0_s), self.t0_s + self.T_s)
+
+    @property
+    def x1_m(self) -> float:
+        """The source's goal (a ``Hold``'s point)."""
+        return getattr(self.source, "x1_m", None) if not isinstance(self.source, Hold) else self.source.x_m
+
+    @property
+    def z1_m(self) -> float:
+        return getattr(self.source, "z1_m", None) if not isinstance(self.source, Hold) else self.source.z_m
+
+    def sample(self, t_s: float) -> Reference:
+        r = self.source.sample(t_s)
+        u = min(max((t_s - self.t0_s) / self.T_s, 0.0), 1.0)
+        if u >= 1.0:
+            return r
+        T = self.T_s
+        k = 1.0 - u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u)
+        k1 = -30.0 * u * u * (1.0 - u) ** 2 / T
+        k2 = -60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / T ** 2
+        k3 = -60.0 * (1.0 - 6.0 * u + 6.0 * u * u) / T ** 3 if u > 0.0 else 0.0
+        dx, dz = self.dx_m, self.dz_m
+        return Reference(r.x_d_m + dx * k, r.xd_d_mps + dx * k1, r.xdd_d_mps2 + dx * k2,
+                         r.z_d_m + dz * k, r.zd_d_mps + dz * k1, r.zdd_d_mps2 + dz * k2,
+                         r.xddd_d_mps3 + dx * k3, r.zddd_d_mps3 + dz * k3)
