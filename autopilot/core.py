@@ -120,7 +120,6 @@ class Autopilot:
         self._status: VehicleStatus | None = None     # built when first read after a tick
         self._plant_est: PlantEstimate | None = None  # the adaptive loops' estimates of the last tick (for the planner)
         self._gps_shift_m = 0.0               # how far this tick's fixes moved the position estimate
-        self._gps_delta = (0.0, 0.0)          # ... and by how much along x and z
 
     def _event(self, t_s: float, kind: EventKind, text: str, **fields) -> None:
         self._events.append(Event(t_s, kind, text, fields))
@@ -193,8 +192,7 @@ class Autopilot:
                     ekf.update_gps(g.t_us / 1e6, g.x_m, g.z_m, g.xd_mps, g.zd_mps, airborne)
             if before is not None:
                 after = ekf.x
-                self._gps_delta = (float(after[0] - before[0]), float(after[1] - before[1]))
-                self._gps_shift_m = math.hypot(*self._gps_delta)
+                self._gps_shift_m = math.hypot(after[0] - before[0], after[1] - before[1])
         if self.commander.mode == LANDED:
             # landed (the detector's second of ground contact), rotors idle: the pitch from the
             # gravity direction whenever the vehicle is at rest (EKF level_at_rest): the touch-down
@@ -346,11 +344,11 @@ class Autopilot:
         trigger, head = ("gps_regained", "GPS regained: ") if regained else ("position_jump", "")
         if shift > GPS_JUMP_M and self.feedback != "truth" and cmd.armed and vs.z_m > 0.3:
             mode = cmd.mode
-            target = cmd.rejoin(t_s, vs.x_m, vs.z_m, vs.xd_mps, vs.zd_mps, *self._gps_delta)
+            target = cmd.rejoin(t_s, vs.x_m, vs.z_m, vs.xd_mps, vs.zd_mps)
             if target is not None:
                 why = (f"landing where the braking stops, at x = {target[0]:.1f} m" if mode == LAND else
                        f"braking, back to the hold at x = {target[0]:.1f} m, z = {target[1]:.1f} m" if mode == HOLD
-                       else f"reference moved with it, blended back onto the way to the {_GOAL[mode]} at "
+                       else f"the reference from there, blended back onto the way to the {_GOAL[mode]} at "
                        f"x = {target[0]:.1f} m, z = {target[1]:.1f} m")
                 self._event(t_s, EventKind.FAILSAFE, f"{head}position estimate moved {shift:.1f} m in {mode}: {why}",
                             trigger=trigger, action="rejoin", jump_m=round(shift, 3), mode=str(mode))

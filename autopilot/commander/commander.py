@@ -210,19 +210,18 @@ class Commander(MissionExecutor):
             return src.x1_m, src.z1_m
         return None
 
-    def rejoin(self, t_s: float, x: float, z: float, xd: float, zd: float, dx: float = 0.0,
-               dz: float = 0.0) -> tuple[float, float] | None:
-        """The position estimate jumped by (dx, dz) (a GPS reset) and is now (x, z), moving at
-        (xd, zd): re-plan the reference so that it does not step and the commanded acceleration
+    def rejoin(self, t_s: float, x: float, z: float, xd: float, zd: float) -> tuple[float, float] | None:
+        """The position estimate jumped (a GPS reset) and is now (x, z), moving at (xd, zd): re-plan the reference so that it does not step and the commanded acceleration
         stays bounded; the mode's goal in the world stays (docs/autopilot.md, "Rejoin"). Per mode:
 
         - HOLD (a point, a reposition, a rejoin): ``Rejoin`` from the estimate and its velocity
           back to the hold's point (braking at up to ``REJOIN_BRAKE_MPS2``, the way back at up to
           ``REJOIN_BACK_MPS2`` and ``REJOIN_BACK_MPS``, or the cruise speed if lower);
-        - TAKEOFF, RTL, MISSION (a leg, planned or not, a waypoint's hold): the reference moves
-          with the estimate and the move is blended out within ``REJOIN_BACK_MPS2``
-          (``Shifted``, PX4's reset deltas added to the setpoints): the tracking error does not
-          step, and the leg flies on to its goal;
+        - TAKEOFF, RTL, MISSION (a leg, planned or not, a waypoint's hold): the reference starts
+          where the estimate is, with its velocity, and that offset from the mode's own reference
+          is blended out, adding at most ``REJOIN_BACK_MPS2`` for the position's part and
+          ``REJOIN_BRAKE_MPS2`` for the velocity's (``Shifted``; PX4's auto modes set their
+          trajectory's state to the estimate at a reset), and the leg flies on to its goal;
         - LAND: ``BrakingDescent``: from the estimate and its velocity, brake horizontally and land
           where that stops, the descent going on from the estimate's height and climb rate;
         - REFERENCE, OFFBOARD: nothing (the built-in reference and the ground station's
@@ -241,7 +240,9 @@ class Commander(MissionExecutor):
                 mode == MISSION and isinstance(src, Hold) and src.z_m > 0.0):
             if mode == MISSION and self.mission_state != "active":
                 return None
-            self.source = Shifted.for_limits(src, dx, dz, t_s, REJOIN_BACK_MPS2)
+            r = src.sample(t_s)
+            self.source = Shifted.for_limits(src, x - r.x_d_m, z - r.z_d_m, xd - r.xd_d_mps, zd - r.zd_d_mps, t_s,
+                                             REJOIN_BACK_MPS2, REJOIN_BRAKE_MPS2)
             if mode == MISSION and self._target is not None:
                 return self._target
             return (src.x_m, src.z_m) if isinstance(src, Hold) else (src.x1_m, src.z1_m)

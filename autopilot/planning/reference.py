@@ -230,24 +230,31 @@ class BrakingDescent:
 
 @dataclass(frozen=True)
 class Shifted:
-    """A trajectory source moved by the estimate's jump (``dx_m``, ``dz_m``, a GPS reset at
-    ``t0_s``), the move blended out on a minimum-jerk step over ``T_s``: at the jump the
-    reference moves with the estimate (PX4 adds the estimator's reset deltas to its setpoints),
-    so the tracking error does not step; after ``T_s`` it is ``source``'s again, whose goal in
-    the world stays. The blend adds at most ``5.77 |d| / T^2`` of acceleration and ``1.875 |d| / T``
-    of speed. ``t_end_s``, ``x1_m``, ``z1_m`` are the source's (its end not before the blend's;
-    a ``Hold``'s goal its point)."""
+    """A trajectory source moved by the estimate's jump at ``t0_s`` (a GPS reset: the position by
+    ``dx_m``, ``dz_m``, the velocity by ``dxd_mps``, ``dzd_mps``), the move blended out over
+    ``T_s``: at the jump the reference moves with the estimate (PX4 adds the estimator's reset
+    deltas to its position and velocity setpoints), so the tracking error does not step; after
+    ``T_s`` it is ``source``'s again, whose goal in the world stays. The offset is per axis the
+    quintic from the jump (``d``, ``v``, no acceleration) to rest at zero,
+    ``d (1 - s(u)) + v T q(u)`` with ``s = 10u^3 - 15u^4 + 6u^5`` and ``q = u (1 - u)^3 (1 + 3u)``:
+    it adds at most ``5.77 |d| / T^2 + 3.94 |v| / T`` of acceleration. ``t_end_s``, ``x1_m``,
+    ``z1_m`` are the source's (its end not before the blend's; a ``Hold``'s goal its point)."""
     source: object
     dx_m: float
     dz_m: float
     t0_s: float
     T_s: float
+    dxd_mps: float = 0.0
+    dzd_mps: float = 0.0
 
     @staticmethod
-    def for_limits(source, dx_m, dz_m, t0_s, acc_mps2, min_T_s=1.0) -> "Shifted":
-        """The blend's time that keeps its added acceleration within ``acc_mps2``."""
-        return Shifted(source, dx_m, dz_m, t0_s,
-                       max(min_T_s, math.sqrt(10.0 / math.sqrt(3.0) * math.hypot(dx_m, dz_m) / acc_mps2)))
+    def for_limits(source, dx_m, dz_m, dxd_mps, dzd_mps, t0_s, pos_acc_mps2, vel_acc_mps2,
+                   min_T_s=1.0) -> "Shifted":
+        """The blend's time that keeps the acceleration it adds within ``pos_acc_mps2`` for the
+        position's part and ``vel_acc_mps2`` for the velocity's."""
+        T = max(min_T_s, math.sqrt(10.0 / math.sqrt(3.0) * math.hypot(dx_m, dz_m) / pos_acc_mps2),
+                3.94 * math.hypot(dxd_mps, dzd_mps) / vel_acc_mps2)
+        return Shifted(source, dx_m, dz_m, t0_s, T, dxd_mps, dzd_mps)
 
     @property
     def t_end_s(self) -> float:
@@ -272,7 +279,11 @@ class Shifted:
         k1 = -30.0 * u * u * (1.0 - u) ** 2 / T
         k2 = -60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / T ** 2
         k3 = -60.0 * (1.0 - 6.0 * u + 6.0 * u * u) / T ** 3 if u > 0.0 else 0.0
-        dx, dz = self.dx_m, self.dz_m
-        return Reference(r.x_d_m + dx * k, r.xd_d_mps + dx * k1, r.xdd_d_mps2 + dx * k2,
-                         r.z_d_m + dz * k, r.zd_d_mps + dz * k1, r.zdd_d_mps2 + dz * k2,
-                         r.xddd_d_mps3 + dx * k3, r.zddd_d_mps3 + dz * k3)
+        q = u * (1.0 - u) ** 3 * (1.0 + 3.0 * u) * T        # = (u - 6u^3 + 8u^4 - 3u^5) T
+        q1 = 1.0 - 18.0 * u * u + 32.0 * u ** 3 - 15.0 * u ** 4
+        q2 = (-36.0 * u + 96.0 * u * u - 60.0 * u ** 3) / T
+        q3 = (-36.0 + 192.0 * u - 180.0 * u * u) / (T * T) if u > 0.0 else 0.0
+        dx, dz, vx, vz = self.dx_m, self.dz_m, self.dxd_mps, self.dzd_mps
+        return Reference(r.x_d_m + dx * k + vx * q, r.xd_d_mps + dx * k1 + vx * q1, r.xdd_d_mps2 + dx * k2 + vx * q2,
+                         r.z_d_m + dz * k + vz * q, r.zd_d_mps + dz * k1 + vz * q1, r.zdd_d_mps2 + dz * k2 + vz * q2,
+                         r.xddd_d_mps3 + dx * k3 + vx * q3, r.zddd_d_mps3 + dz * k3 + vz * q3)

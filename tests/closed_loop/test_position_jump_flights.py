@@ -50,10 +50,9 @@ def test_a_gps_glitch_in_a_mission_leg_moves_the_reference_with_the_estimate_and
     assert all(e.fields["jump_m"] > 2.0 for e in fs)
     assert not f.sim.crashed
     recs = f.records
-    for e in fs:          # the tracking error (reference - estimate) does not step at the jump
-        i = next(k for k, r in enumerate(recs) if r["t_s"] >= e.t_s - 1e-9)
-        err = [(recs[k]["ref"][0] - recs[k]["flown"][0], recs[k]["ref"][1] - recs[k]["flown"][1]) for k in (i - 1, i)]
-        assert math.dist(*err) < 0.1, (e.t_s, err)
+    for e in fs:          # the reference starts where the estimate now is: no step to chase
+        r = next(r for r in recs if r["t_s"] >= e.t_s - 1e-9)
+        assert math.dist(r["ref"], r["flown"][:2]) < 1e-6, (e.t_s, r["ref"], r["flown"])
     after = [r for r in recs if r["t_s"] >= fs[1].t_s]
     assert max(r["truth"][0] for r in after) < 6.0 + 0.3             # no overshoot past the goal
     soon = [r for r in after if r["t_s"] < fs[1].t_s + 6.0]          # (the touch-down comes later)
