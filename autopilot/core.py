@@ -23,11 +23,14 @@ GPS lost in flight (no 3D fix for ``GPS_LOSS_S``): a failsafe that holds where t
 fixes come back the hold (or the landing) is anchored again where the corrected estimate puts the
 vehicle, so the correction does not make it jump back. When the fixes move the estimate by more
 than ``GPS_JUMP_M`` in one tick (the first fix back after a drifted outage resets it to GPS at
-once), a point hold there asks for a stop from the vehicle's speed in one step, and a hold at the
-old point for a jump back: the hold becomes a braking curve from where the estimate now is, with
-its velocity, and then a smooth way back to the hold's point (``Commander.rejoin``; PX4 re-sets
-its position setpoint from the estimate after a reset). The same in a hold with GPS (a reset after
-a run of rejected fixes): a ``failsafe`` event, trigger ``position_jump``.
+once; so does a run of rejected fixes), a reference left where it was asks for a jump back, and
+one anchored at rest for a stop in one step: the mode's reference is re-planned from where the
+estimate now is, with its velocity, and its goal stays (``Commander.rejoin``, per mode: a hold
+brakes and comes back, a take-off, a return or a mission leg blends back onto its way, a landing
+brakes and lands where that stops; PX4 sets its trajectory's state to the estimate after a
+reset). One path for both, ``_position_moved``: a ``failsafe`` event, trigger ``gps_regained``
+(the fixes back) or ``position_jump``, action ``rejoin`` (``nothing`` in a mode whose reference is
+not the autopilot's: REFERENCE, OFFBOARD), with ``jump_m`` and the mode.
 
 A geofence breach in flight (the estimate outside the fence's inclusion shape or inside one of its
 exclusion shapes, checked every ``FENCE_CHECK_S``) is announced once per breach and answered as

@@ -10,7 +10,9 @@ acceptance radius (``param2`` of a waypoint, else ``NAV_ACC_RAD``) once its segm
 ten seconds after; then it holds for the item's hold time. ``DO_CHANGE_SPEED`` sets the cruise
 speed, payload and heading commands are passed over (and reported), ``NAV_DELAY`` holds,
 ``NAV_RTL`` returns, ``NAV_LAND`` lands (reached on the ground). Past the last item: mission
-complete, hold.
+complete, hold. After a jump of the position estimate (``Commander.rejoin``: the leg's or the
+waypoint's reference blended back from where the estimate is) the next leg starts once the
+blend is over (``_settled``), from rest.
 
 Replanning with the estimates (``PLN_REPLAN_EST`` 1, docs/planner.md): in a mission, airborne and
 past its take-off, with no planning under way, when the adaptive loops' estimate
