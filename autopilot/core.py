@@ -64,7 +64,7 @@ GROUND_Z_M = 0.15   # below this, in take-off, mission or landing, the vehicle c
 GPS_LOSS_S = 1.0    # no 3D fix for this long (simulated time): GPS lost
 FENCE_CHECK_S = 0.1  # how often the geofence breach is checked (simulated time)
 GPS_JUMP_M = 1.0    # the fixes of one tick moved the estimate further than this: a jump (re-plan the reference)
-_GOAL = {HOLD: "hold", MISSION: "leg's goal", TAKEOFF: "take-off's goal", RTL: "return's goal"}
+_GOAL = {MISSION: "leg's goal", TAKEOFF: "take-off's goal", RTL: "return's goal"}   # (for the events' text)
 
 
 def ekf_params(store: P.ParamStore) -> EkfParams:

@@ -101,7 +101,7 @@ def parse_reference(d: dict):
 LAND_FLOOR_M = -0.3      # the landing reference's floor: a little under the ground (z = 0)
 LAND_DETECT_S = 1.0      # ground contact held this long: landed
 LAND_RESET_S = 0.2       # ... and a break in it shorter than this does not restart the count
-REJOIN_BRAKE_MPS2 = 2.5  # Rejoin (after the estimate jumped): the braking's peak acceleration,
+REJOIN_BRAKE_MPS2 = 2.5  # after the estimate jumped (Commander.rejoin): the braking's peak acceleration,
 REJOIN_BACK_MPS2 = 1.0   # ... the way back's peak acceleration
 REJOIN_BACK_MPS = 2.0    # ... and its peak speed (or the cruise speed, if lower)
 
@@ -211,8 +211,9 @@ class Commander(MissionExecutor):
         return None
 
     def rejoin(self, t_s: float, x: float, z: float, xd: float, zd: float) -> tuple[float, float] | None:
-        """The position estimate jumped (a GPS reset) and is now (x, z), moving at (xd, zd): re-plan the reference so that it does not step and the commanded acceleration
-        stays bounded; the mode's goal in the world stays (docs/autopilot.md, "Rejoin"). Per mode:
+        """The position estimate jumped (a GPS reset) and is now (x, z), moving at (xd, zd): re-plan
+        the reference from there so that it does not step and the commanded acceleration stays
+        bounded; the mode's goal in the world stays (docs/autopilot.md, "Rejoin"). Per mode:
 
         - HOLD (a point, a reposition, a rejoin): ``Rejoin`` from the estimate and its velocity
           back to the hold's point (braking at up to ``REJOIN_BRAKE_MPS2``, the way back at up to
@@ -224,8 +225,8 @@ class Commander(MissionExecutor):
           trajectory's state to the estimate at a reset), and the leg flies on to its goal;
         - LAND: ``BrakingDescent``: from the estimate and its velocity, brake horizontally and land
           where that stops, the descent going on from the estimate's height and climb rate;
-        - REFERENCE, OFFBOARD: nothing (the built-in reference and the ground station's
-          setpoints are their owners'; PX4 too leaves an offboard setpoint to its sender).
+        - REFERENCE, OFFBOARD: nothing (the built-in reference is the experiment's, and the ground
+          station's setpoints are its own: the next one it sends is flown as it comes).
 
         Returns the goal that stays (for LAND where it lands), or None when nothing was re-planned."""
         mode, src = self.mode, self.source
@@ -236,8 +237,9 @@ class Commander(MissionExecutor):
             self._set_mode(t_s, HOLD, Rejoin.for_limits(x, z, xd, zd, target[0], target[1], t_s, REJOIN_BRAKE_MPS2,
                                                         REJOIN_BACK_MPS2, min(REJOIN_BACK_MPS, self.cruise_speed())))
             return target
-        if mode in (TAKEOFF, RTL, MISSION) and src is not None and hasattr(src, "x1_m") or (
-                mode == MISSION and isinstance(src, Hold) and src.z_m > 0.0):
+        on_its_way = mode in (TAKEOFF, RTL, MISSION) and hasattr(src, "x1_m")     # a segment, a leg, a blend
+        at_waypoint = mode == MISSION and isinstance(src, Hold) and src.z_m > 0.0  # its hold, or a leg's plan
+        if on_its_way or at_waypoint:
             if mode == MISSION and self.mission_state != "active":
                 return None
             r = src.sample(t_s)
