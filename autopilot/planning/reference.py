@@ -8,8 +8,7 @@ Pure and time-indexed (``sample(t_s) -> Reference``), so the commander can switc
 - ``MinJerk``: a minimum-jerk segment between two points at rest (take-off, point to point).
 - ``Descent``: a constant-speed descent that goes on below the ground until landing is detected.
 - ``Rejoin``: from a point in motion back to a point at rest (a quintic per axis): the braking
-  curve after the estimate jumped (a GPS reset), and the way on to the mode's goal
-  (``Rejoin.braking``: the braking curve alone, coming to rest where it stops).
+  curve after the estimate jumped (a GPS reset) under a hold.
 - ``Shifted``: a source moved by the estimate's jump, the move blended out (the way on after a
   jump in a take-off, a return or a mission).
 - ``BrakingDescent``: a landing after the estimate jumped: horizontally the braking curve from
@@ -141,19 +140,6 @@ class Rejoin:
         Tk = max(min_T_s, 1.875 * dist / speed_max_mps, math.sqrt(10.0 / math.sqrt(3.0) * dist / back_acc_mps2))
         return Rejoin(x0, z0, xd0, zd0, x1, z1, t0_s, Tb, Tk)
 
-    @staticmethod
-    def braking(x0, z0, xd0, zd0, t0_s, brake_acc_mps2, min_T_s=1.0) -> "Rejoin":
-        """The braking curve alone (``brake_acc_mps2`` its peak, at least ``min_T_s``), at rest
-        where it stops (``T_back_s`` 0): where a re-plan from the stop point starts."""
-        Tb = max(min_T_s, 1.5 * math.hypot(xd0, zd0) / brake_acc_mps2)
-        return Rejoin(x0, z0, xd0, zd0, x0 + 0.5 * xd0 * Tb, z0 + 0.5 * zd0 * Tb, t0_s, Tb, 0.0)
-
-    @property
-    def peak_speed_mps(self) -> float:
-        """The way back's peak speed (1.875 times its mean)."""
-        xs, zs = self.stop
-        return 1.875 * math.hypot(self.x1_m - xs, self.z1_m - zs) / self.T_back_s if self.T_back_s > 0.0 else 0.0
-
     @property
     def t_end_s(self) -> float:
         return self.t0_s + self.T_brake_s + self.T_back_s
@@ -167,8 +153,6 @@ class Rejoin:
         T = self.T_brake_s
         if t_s >= self.t0_s + T:
             xs, zs = self.stop
-            if self.T_back_s <= 0.0:         # braking alone: at rest where it stopped
-                return Reference(xs, 0.0, 0.0, zs, 0.0, 0.0)
             return MinJerk(xs, zs, self.x1_m, self.z1_m, self.t0_s + T, self.T_back_s).sample(t_s)
         u = max((t_s - self.t0_s) / T, 0.0)
         fp = u - u ** 3 + 0.5 * u ** 4               # position: v0 T fp(u)
