@@ -9,6 +9,11 @@ Pure and time-indexed (``sample(t_s) -> Reference``), so the commander can switc
 - ``Descent``: a constant-speed descent that goes on below the ground until landing is detected.
 - ``Rejoin``: from a point in motion back to a point at rest (a quintic per axis): the braking
   curve after the estimate jumped (a GPS reset) under a hold.
+- ``Shifted``: a source moved by the estimate's jump, the move blended out (the way on after a
+  jump in a take-off, a return or a mission).
+- ``BrakingDescent``: a landing after the estimate jumped: horizontally the braking curve from
+  the estimate's velocity to rest, vertically from the estimate's climb rate to the landing
+  speed, then down at it.
 """
 from __future__ import annotations
 
@@ -157,3 +162,112 @@ class Rejoin:
         vx, vz = self.xd0_mps, self.zd0_mps
         return Reference(self.x0_m + vx * T * fp, vx * fv, vx * fa, self.z0_m + vz * T * fp, vz * fv, vz * fa,
                          vx * fj, vz * fj)
+
+
+@dataclass(frozen=True)
+class BrakingDescent:
+    """A landing from a point in motion (after the estimate jumped: ``Commander.rejoin``): along
+    x the braking curve of ``Rejoin`` from ``xd0_mps`` to rest in ``T_brake_s``, so it lands where
+    that stops, with no lateral dash; along z from ``zd0_mps`` to the landing speed ``-speed_mps``
+    at a constant acceleration over ``ease_s``, then down at that speed without end (as
+    ``Descent``, which is this from rest)."""
+    x0_m: float
+    z0_m: float
+    xd0_mps: float
+    zd0_mps: float
+    t0_s: float
+    speed_mps: float
+    T_brake_s: float
+    ease_s: float
+
+    @staticmethod
+    def for_limits(x0, z0, xd0, zd0, t0_s, speed_mps, acc_mps2, min_T_s=1.0) -> "BrakingDescent":
+        """Each phase at least ``min_T_s`` and within ``acc_mps2`` (the braking's peak, the
+        vertical change's constant acceleration)."""
+        return BrakingDescent(x0, z0, xd0, zd0, t0_s, speed_mps, max(min_T_s, 1.5 * abs(xd0) / acc_mps2),
+                              max(min_T_s, abs(-speed_mps - zd0) / acc_mps2))
+
+    @property
+    def x_m(self) -> float:
+        """Where it lands (the braking's stop)."""
+        return self.x0_m + 0.5 * self.xd0_mps * self.T_brake_s
+
+    def sample(self, t_s: float) -> Reference:
+        t = max(t_s - self.t0_s, 0.0)
+        T, v0 = self.T_brake_s, self.xd0_mps
+        if t >= T:
+            x, xd, xdd, xddd = self.x_m, 0.0, 0.0, 0.0
+        else:
+            u = t / T
+            x = self.x0_m + v0 * T * (u - u ** 3 + 0.5 * u ** 4)
+            xd = v0 * (1.0 - 3.0 * u * u + 2.0 * u ** 3)
+            xdd = v0 * 6.0 * u * (u - 1.0) / T
+            xddd = v0 * (12.0 * u - 6.0) / (T * T) if u > 0.0 else 0.0
+        v, e, w0 = self.speed_mps, self.ease_s, self.zd0_mps
+        a = (-v - w0) / e
+        if t < e:
+            z, zd, zdd = self.z0_m + w0 * t + 0.5 * a * t * t, w0 + a * t, a
+        else:
+            z, zd, zdd = self.z0_m + w0 * e + 0.5 * a * e * e - v * (t - e), -v, 0.0
+        return Reference(x, xd, xdd, z, zd, zdd, xddd, 0.0)
+
+
+@dataclass(frozen=True)
+class Shifted:
+    """A trajectory source moved by the estimate's jump at ``t0_s`` (a GPS reset: the position by
+    ``dx_m``, ``dz_m``, the velocity by ``dxd_mps``, ``dzd_mps``), the move blended out over
+    ``T_s``: at the jump the reference moves with the estimate (PX4 adds the estimator's reset
+    deltas to its position and velocity setpoints), so the tracking error does not step; after
+    ``T_s`` it is ``source``'s again, whose goal in the world stays. The offset is per axis the
+    quintic from the jump (``d``, ``v``, no acceleration) to rest at zero,
+    ``d (1 - s(u)) + v T q(u)`` with ``s = 10u^3 - 15u^4 + 6u^5`` and ``q = u (1 - u)^3 (1 + 3u)``:
+    it adds at most ``5.77 |d| / T^2 + 3.94 |v| / T`` of acceleration. ``t_end_s``, ``x1_m``,
+    ``z1_m`` are the source's (its end not before the blend's; a ``Hold``'s goal its point)."""
+    source: object
+    dx_m: float
+    dz_m: float
+    t0_s: float
+    T_s: float
+    dxd_mps: float = 0.0
+    dzd_mps: float = 0.0
+
+    @staticmethod
+    def for_limits(source, dx_m, dz_m, dxd_mps, dzd_mps, t0_s, pos_acc_mps2, vel_acc_mps2,
+                   min_T_s=1.0) -> "Shifted":
+        """The blend's time that keeps the acceleration it adds within ``pos_acc_mps2`` for the
+        position's part and ``vel_acc_mps2`` for the velocity's."""
+        T = max(min_T_s, math.sqrt(10.0 / math.sqrt(3.0) * math.hypot(dx_m, dz_m) / pos_acc_mps2),
+                3.94 * math.hypot(dxd_mps, dzd_mps) / vel_acc_mps2)
+        return Shifted(source, dx_m, dz_m, t0_s, T, dxd_mps, dzd_mps)
+
+    @property
+    def t_end_s(self) -> float:
+        return max(getattr(self.source, "t_end_s", self.t0_s), self.t0_s + self.T_s)
+
+    @property
+    def x1_m(self) -> float:
+        """The source's goal (a ``Hold``'s point)."""
+        return getattr(self.source, "x1_m", None) if not isinstance(self.source, Hold) else self.source.x_m
+
+    @property
+    def z1_m(self) -> float:
+        return getattr(self.source, "z1_m", None) if not isinstance(self.source, Hold) else self.source.z_m
+
+    def sample(self, t_s: float) -> Reference:
+        r = self.source.sample(t_s)
+        u = min(max((t_s - self.t0_s) / self.T_s, 0.0), 1.0)
+        if u >= 1.0:
+            return r
+        T = self.T_s
+        k = 1.0 - u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u)
+        k1 = -30.0 * u * u * (1.0 - u) ** 2 / T
+        k2 = -60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / T ** 2
+        k3 = -60.0 * (1.0 - 6.0 * u + 6.0 * u * u) / T ** 3 if u > 0.0 else 0.0
+        q = u * (1.0 - u) ** 3 * (1.0 + 3.0 * u) * T        # = (u - 6u^3 + 8u^4 - 3u^5) T
+        q1 = 1.0 - 18.0 * u * u + 32.0 * u ** 3 - 15.0 * u ** 4
+        q2 = (-36.0 * u + 96.0 * u * u - 60.0 * u ** 3) / T
+        q3 = (-36.0 + 192.0 * u - 180.0 * u * u) / (T * T) if u > 0.0 else 0.0
+        dx, dz, vx, vz = self.dx_m, self.dz_m, self.dxd_mps, self.dzd_mps
+        return Reference(r.x_d_m + dx * k + vx * q, r.xd_d_mps + dx * k1 + vx * q1, r.xdd_d_mps2 + dx * k2 + vx * q2,
+                         r.z_d_m + dz * k + vz * q, r.zd_d_mps + dz * k1 + vz * q1, r.zdd_d_mps2 + dz * k2 + vz * q2,
+                         r.xddd_d_mps3 + dx * k3 + vx * q3, r.zddd_d_mps3 + dz * k3 + vz * q3)
