@@ -43,6 +43,7 @@ from . import params as P
 from .commander.commander import PlanError, parse_reference, parse_start
 from .core import Autopilot, VehicleHandle
 from tandem_common import sections
+from tandem_common.memory import release_free_memory
 from tandem_common.validate import SYSTEM_ID, OneLineParser, arg_number
 from tandem_common.geo import PlaneFrame
 from .link.frameclock import JUMP, RESENT, RESYNC, STALE, FrameClock
@@ -302,6 +303,7 @@ def _run(args) -> int:
     wall0 = time.perf_counter()
     held_s = 0.0
     was_armed = False
+    armed_before = False
     jumped = False
     clock = FrameClock()
     try:
@@ -384,6 +386,13 @@ def _run(args) -> int:
             link.stats.frames += 1
             if logger is not None:
                 logger.tick(frame, result)
+            if armed_before and not out.armed:
+                # disarmed, the reply sent: a quiet point. What the flight freed (a mission's
+                # planning, the temporaries of a burst of messages) goes back to the system, so the
+                # resident size follows what is held, not its high water (0.5-2 ms, once a landing)
+                gc.collect()
+                release_free_memory()
+            armed_before = out.armed
             if end_session:
                 link.end()                    # the simulator stops after this frame
                 outcome = "the vehicle disarmed: session ended (COM_END_DISARM)"

@@ -188,6 +188,9 @@ class MissionExecutor:
                 self._event(t_s, K.PLAN, f"mission {where}: {lp.error}" + (": holding" if self.mode == MISSION else ""),
                             state="failed", leg=n, seq=leg.seq, why=lp.error)
                 ok = False
+            # reported: the plan is all the flight needs; the search tree (nodes, connections, the
+            # clearance grid: 1-7 MB a leg) is let go, not kept until the next mission replaces it
+            lp.planner = None
         if not ok:
             self._plan_failure = next(e.text for e in reversed(self.events) if e.kind == K.PLAN)
             self._mplan = None

@@ -410,7 +410,9 @@ class Planner:
         self.stats["samples"] += (gi + 1) * B
         self.stats["rejected"] += gi * B + j
         self._buf_pos += (gi + 1) * B
-        return self._buf_S[k0 + gi * B + j]
+        # a copy: a row of the buffer is a view that kept the whole buffer alive (about 33 kB) in
+        # the tree's connections, one buffer per refill: 40-70 MB for a mission's legs
+        return self._buf_S[k0 + gi * B + j].copy()
 
     def _lb_sum(self, S, t_in, t_out, best=math.inf):
         """``lb(start, s) + lb(s, goal)`` of samples (``lower_bound_cost``, given its time part).
