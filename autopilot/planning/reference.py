@@ -109,6 +109,23 @@ class Descent:
 
 
 
+def brake_time_s(speed_mps: float, acc_mps2: float, min_T_s: float = 1.0) -> float:
+    """The braking curve's time from ``speed_mps`` to rest with its peak acceleration (``1.5 v0 / T``)
+    at ``acc_mps2``, at least ``min_T_s``."""
+    return max(min_T_s, 1.5 * speed_mps / acc_mps2)
+
+
+def braking_shape(u: float, T: float) -> tuple[float, float, float, float]:
+    """The braking curve from a speed ``v0`` to rest in ``T`` at ``u = t / T`` in [0, 1]: position
+    ``v0 T fp``, velocity ``v0 fv``, acceleration ``v0 fa``, jerk ``v0 fj`` (``Rejoin``,
+    ``BrakingDescent``)."""
+    fp = u - u ** 3 + 0.5 * u ** 4
+    fv = 1.0 - 3.0 * u * u + 2.0 * u ** 3
+    fa = 6.0 * u * (u - 1.0) / T
+    fj = (12.0 * u - 6.0) / (T * T) if u > 0.0 else 0.0
+    return fp, fv, fa, fj
+
+
 @dataclass(frozen=True)
 class Rejoin:
     """From (x0, z0) moving at (xd0, zd0) at ``t0_s`` back to (x1, z1) at rest: first a braking
@@ -134,7 +151,7 @@ class Rejoin:
         """The braking time that keeps its acceleration to ``brake_acc_mps2``, and a way back at no
         more than ``speed_max_mps`` and ``back_acc_mps2`` (a minimum-jerk segment's peaks are 1.875
         and 5.77 times the distance over ``T`` and ``T^2``); each at least ``min_T_s``."""
-        Tb = max(min_T_s, 1.5 * math.hypot(xd0, zd0) / brake_acc_mps2)
+        Tb = brake_time_s(math.hypot(xd0, zd0), brake_acc_mps2, min_T_s)
         xs, zs = x0 + 0.5 * xd0 * Tb, z0 + 0.5 * zd0 * Tb
         dist = math.hypot(x1 - xs, z1 - zs)
         Tk = max(min_T_s, 1.875 * dist / speed_max_mps, math.sqrt(10.0 / math.sqrt(3.0) * dist / back_acc_mps2))
@@ -154,11 +171,7 @@ class Rejoin:
         if t_s >= self.t0_s + T:
             xs, zs = self.stop
             return MinJerk(xs, zs, self.x1_m, self.z1_m, self.t0_s + T, self.T_back_s).sample(t_s)
-        u = max((t_s - self.t0_s) / T, 0.0)
-        fp = u - u ** 3 + 0.5 * u ** 4               # position: v0 T fp(u)
-        fv = 1.0 - 3.0 * u * u + 2.0 * u ** 3        # velocity: v0 fv(u)
-        fa = 6.0 * u * (u - 1.0) / T                 # acceleration: v0 fa(u)
-        fj = (12.0 * u - 6.0) / (T * T) if u > 0.0 else 0.0
+        fp, fv, fa, fj = braking_shape(max((t_s - self.t0_s) / T, 0.0), T)
         vx, vz = self.xd0_mps, self.zd0_mps
         return Reference(self.x0_m + vx * T * fp, vx * fv, vx * fa, self.z0_m + vz * T * fp, vz * fv, vz * fa,
                          vx * fj, vz * fj)
@@ -184,7 +197,7 @@ class BrakingDescent:
     def for_limits(x0, z0, xd0, zd0, t0_s, speed_mps, acc_mps2, min_T_s=1.0) -> "BrakingDescent":
         """Each phase at least ``min_T_s`` and within ``acc_mps2`` (the braking's peak, the
         vertical change's constant acceleration)."""
-        return BrakingDescent(x0, z0, xd0, zd0, t0_s, speed_mps, max(min_T_s, 1.5 * abs(xd0) / acc_mps2),
+        return BrakingDescent(x0, z0, xd0, zd0, t0_s, speed_mps, brake_time_s(abs(xd0), acc_mps2, min_T_s),
                               max(min_T_s, abs(-speed_mps - zd0) / acc_mps2))
 
     @property
@@ -198,11 +211,8 @@ class BrakingDescent:
         if t >= T:
             x, xd, xdd, xddd = self.x_m, 0.0, 0.0, 0.0
         else:
-            u = t / T
-            x = self.x0_m + v0 * T * (u - u ** 3 + 0.5 * u ** 4)
-            xd = v0 * (1.0 - 3.0 * u * u + 2.0 * u ** 3)
-            xdd = v0 * 6.0 * u * (u - 1.0) / T
-            xddd = v0 * (12.0 * u - 6.0) / (T * T) if u > 0.0 else 0.0
+            fp, fv, fa, fj = braking_shape(t / T, T)
+            x, xd, xdd, xddd = self.x0_m + v0 * T * fp, v0 * fv, v0 * fa, v0 * fj
         v, e, w0 = self.speed_mps, self.ease_s, self.zd0_mps
         a = (-v - w0) / e
         if t < e:
