@@ -141,6 +141,32 @@ def sweep_row(spec: RunSpec, r: dict) -> dict:
     return row
 
 
+def row_key(r) -> tuple:
+    """What names a flight of the sweep, from a spec or from its row."""
+    get = (lambda k: getattr(r, k)) if isinstance(r, RunSpec) else r.__getitem__
+    return (get("scenario"), get("controller"), int(get("seed")), float(get("m_p_kg")), float(get("l_p_m")),
+            float(get("c_t")), get("plant_change"))
+
+
+def resumed_rows(path: Path, plan: list[RunSpec]) -> dict:
+    """The rows of ``path`` that are flights of ``plan`` and were flown (no ``error``), by key;
+    a missing file is an empty sweep."""
+    if not path.exists():
+        return {}
+    wanted, out = {row_key(sp) for sp in plan}, {}
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            r = json.loads(line)
+            key = row_key(r)
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"{path}, line {n}: not a row of this sweep ({e})") from None
+        if key in wanted and not r.get("error"):
+            out[key] = r
+    return out
+
+
 def run_one(spec: RunSpec) -> dict:
     """Fly one spec in this process (the campaign's in-process run); its flat row."""
     with tempfile.TemporaryDirectory(prefix="sweep-") as tmp:
@@ -336,6 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", action="store_true", help="print one JSON object per flight (and no table)")
     ap.add_argument("--out", default=None, help="write rows.csv, summary.md and rms_per_plant.png here")
+    ap.add_argument("--resume", action="store_true",
+                    help="with --out: keep the flights already in DIR/rows.jsonl and fly only the rest")
     ap.add_argument("--from-rows", default=None, metavar="ROWS.jsonl",
                     help="fly nothing: the table (and with --out the files) of the rows a sweep wrote")
     return ap
@@ -358,6 +386,8 @@ def main(argv: list[str] | None = None) -> int:
             raise SweepError(f"--workers {a.workers}: at least 1")
         if a.duration_s is not None and not a.duration_s > 0:
             raise SweepError(f"--duration-s {a.duration_s:g}: must be above 0")
+        if a.resume and not a.out:
+            raise SweepError("--resume needs --out DIR (the sweep whose rows.jsonl it goes on with)")
     except SweepError as e:
         ap.error(str(e))
     plan = specs(scenarios, controllers, grid, seeds, a.duration_s, a.plant_change)
@@ -374,11 +404,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{i}/{n}] {r['scenario']} {r['controller']} seed {r['seed']} m_p {r['m_p_kg']:g} l_p {r['l_p_m']:g} "
               f"c_t {r['c_t']:g}: {what}{'  CRASHED' if r['crashed'] else ''}", file=sys.stderr, flush=True)
 
-    print(f"{len(plan)} flights on {a.workers} worker(s)", file=sys.stderr, flush=True)
+    done: dict = {}
+    if a.resume:
+        try:
+            done = resumed_rows(Path(a.out) / "rows.jsonl", plan)
+        except (OSError, ValueError) as e:
+            ap.error(f"--resume: {e}")
+    todo = [sp for sp in plan if row_key(sp) not in done]
+    print(f"{len(todo)} flights on {a.workers} worker(s)"
+          + (f" ({len(done)} already in {Path(a.out) / 'rows.jsonl'})" if a.resume else ""), file=sys.stderr, flush=True)
     log = None
     if a.out:
         Path(a.out).mkdir(parents=True, exist_ok=True)
-        log = open(Path(a.out) / "rows.jsonl", "w")     # as the flights end: a cut-short sweep keeps them
+        # as the flights end: a cut-short sweep keeps them (--resume appends to them)
+        log = open(Path(a.out) / "rows.jsonl", "a" if a.resume else "w")
 
     def report(i, n, r):
         progress(i, n, r)
@@ -387,10 +426,11 @@ def main(argv: list[str] | None = None) -> int:
             log.flush()
 
     try:
-        rows = run_all(plan, a.workers, report)
+        new = dict(zip(map(row_key, todo), run_all(todo, a.workers, report))) if todo else {}
     finally:
         if log is not None:
             log.close()
+    rows = [done.get(row_key(sp)) or new[row_key(sp)] for sp in plan]
     return _report(a, argv, rows, time.perf_counter() - t0)
 
 
