@@ -254,6 +254,36 @@ def _arm(v, result: dict, say, retry_s: float = ARM_RETRY_S) -> None:
         v.wait_sim_s(0.5)
 
 
+def _inject(v, relay, fault: str, k: int, fz) -> None:
+    """One fault, and its signs awaited (a ``TandemError`` when one does not come)."""
+    if fault == "gps_loss":
+        relay.say("gps_off 6")
+        v.wait_text("GPS lost", timeout_s=10)
+        v.wait_text("GPS regained", timeout_s=30)
+    elif fault == "gcs_loss":
+        v.gcs_heartbeat = False
+        v.wait_text("ground station lost", timeout_s=600, wall_timeout_s=30)
+        _read_for(v, 2.0)                    # silent 5 s in all: COM_GCS_TO 3 s, then 2 s more
+        v.gcs_heartbeat = True
+        v.wait_text("ground station regained", timeout_s=600, wall_timeout_s=30)
+    elif fault == "hil_loss":
+        relay.say("loss 0.2 3")
+        _read_for(v, 3.0)
+        v.wait_sim_s(1.0)
+    else:
+        gen = fz.Packets(seed=k)
+        h, p = v.client.address.rsplit(":", 1)
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        for _ in range(5000):
+            try:
+                s.sendto(gen.next() or b"\0", (h, int(p)))
+            except OSError:
+                pass
+        s.close()
+        v.wait_sim_s(2.0)
+
+
 def run(sim_hours: float = 1.0, seed: int = 0, wind: float = 1.0, out: str | None = None, say=print,
         faults: tuple = FAULTS) -> dict:
     from gcs_tools.client import Vehicle, local_port, open_connection
@@ -314,41 +344,26 @@ def run(sim_hours: float = 1.0, seed: int = 0, wind: float = 1.0, out: str | Non
             v.wait_sim_s(3.0)
             here = (v.seen.north_m, v.seen.alt_m)
             t_fault = v.seen.t_s
-            if fault == "gps_loss":
-                relay.say("gps_off 6")
-                v.wait_text("GPS lost", timeout_s=10)
-                v.wait_text("GPS regained", timeout_s=30)
-            elif fault == "gcs_loss":
-                v.gcs_heartbeat = False
-                v.wait_text("ground station lost", timeout_s=600, wall_timeout_s=30)
-                _read_for(v, 2.0)                    # silent 5 s in all: COM_GCS_TO 3 s, then 2 s more
-                v.gcs_heartbeat = True
-                v.wait_text("ground station regained", timeout_s=600, wall_timeout_s=30)
-            elif fault == "hil_loss":
-                relay.say("loss 0.2 3")
-                _read_for(v, 3.0)
-                v.wait_sim_s(1.0)
-            else:
-                gen = fz.Packets(seed=k)
-                h, p = v.client.address.rsplit(":", 1)
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                s.bind(("127.0.0.1", 0))
-                for _ in range(5000):
-                    try:
-                        s.sendto(gen.next() or b"\0", (h, int(p)))
-                    except OSError:
-                        pass
-                s.close()
-                v.wait_sim_s(2.0)
+            gps_dropped0 = relay.report()["gps_dropped"] if fault == "gps_loss" else None
+            signs = True
+            try:
+                _inject(v, relay, fault, k, fz)
+            except TandemError as e:     # the fault's signs did not come: a failure of this fault, and go on
+                why = str(e).splitlines()[0]
+                if gps_dropped0 is not None:
+                    why += f" (the relay dropped {relay.report()['gps_dropped'] - gps_dropped0} GPS messages)"
+                result["failures"].append(f"{fault} at sim time {t_fault:.0f} s: {why}")
+                say(f"soak: {fault} at sim time {t_fault:.0f} s: {why}")
+                signs = False
             v.wait_sim_s(2.0)
             s = v.seen
             dev = math.hypot(s.north_m - here[0], s.alt_m - here[1])
-            ok = s.armed and s.landed_state == "IN_AIR" and dev < 2.0 and sim.poll() is None and ap.poll() is None
+            ok = signs and s.armed and s.landed_state == "IN_AIR" and dev < 2.0 and sim.poll() is None and ap.poll() is None
             got = result["faults"].setdefault(fault, {"injected": 0, "survived": 0, "max_deviation_m": 0.0})
             got["injected"] += 1
             got["survived"] += int(ok)
             got["max_deviation_m"] = max(got["max_deviation_m"], round(dev, 3))
-            if not ok:
+            if not ok and signs:
                 result["failures"].append(f"{fault} at sim time {t_fault:.0f} s: {s.describe()}, {dev:.2f} m off")
             v.land()
             v.wait_disarmed(timeout_s=120)
