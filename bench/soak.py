@@ -427,6 +427,8 @@ def main(argv=None) -> int:
     faults = tuple(f for f in a.faults.split(",") if f)
     if not faults or not set(faults) <= set(FAULTS):
         ap.error(f"--faults {a.faults}: each one of {', '.join(FAULTS)}")
+    # SIGTERM (a CI job's timeout, say) unwinds as Ctrl-C does: run()'s cleanup stops both programs and the relay
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     r = run(a.sim_hours, a.seed, a.wind, a.out, faults=faults)
     r["load_average"] = os.getloadavg()
     if a.json:
