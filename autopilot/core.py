@@ -8,7 +8,10 @@ tick. Its clock is the frame's ``time_usec``; nothing here reads the wall clock.
 latest status, the parameter store), never the core.
 
 The adaptive loops' estimates of a tick reach the commander at the next one, as a
-``messages.PlantEstimate`` (the mission planner replans with them, ``PLN_REPLAN_EST``).
+``messages.PlantEstimate`` (the mission planner replans with them, ``PLN_REPLAN_EST``), and the
+status after the tick (``VehicleStatus.estimate``: the ground stations' ``NAMED_VALUE_FLOAT``;
+None before the first control tick, for a law without estimates, and after a change of law until
+the new one has run).
 
 Truth (``HIL_STATE_QUATERNION``) reaches the controller only with ``feedback="truth"``, the
 paper's own setting; by default the controller flies on the EKF's estimate.
@@ -150,6 +153,7 @@ class Autopilot:
             self.ctl = registry.make_controller(name)
             self.ctl_params = controller_params(name, self.ctl, self.store)
             self.ctl_state = self.ctl.init_state(self.ctl_params)
+            self._ctl_est = None          # the status's estimates are the law in use's (none until it runs)
         else:
             old = self.ctl_params
             self.ctl_params = controller_params(name, self.ctl, self.store)
@@ -290,7 +294,7 @@ class Autopilot:
                     self.ctl_state = st
                     left, right = out.T_L_d_N / self._tmax, out.T_R_d_N / self._tmax
                     if out.a_hat_out is not None and out.a_hat_in is not None:   # an adaptive law
-                        self._plant_est = PlantEstimate(out.a_hat_out, out.a_hat_in)
+                        self._plant_est = self._ctl_est = PlantEstimate(out.a_hat_out, out.a_hat_in, out.w_hat)
         self._faulting = faulted
         self.last = TickOutput(min(max(left, 0.0), 1.0), min(max(right, 0.0), 1.0), cmd.armed, ref, vs, out, cmd.mode)
         self._status = None
@@ -431,7 +435,7 @@ class Autopilot:
             last.left if last is not None else 0.0, last.right if last is not None else 0.0,
             c.mission_index, len(c.mission), c.mission_state, len(c.reached), health,
             self._pre_arm_failure(health), self._gps, self.faults, self.controller_name, tasked,
-            self.sensor_loss is None, self._fence_breached)
+            self.sensor_loss is None, self._fence_breached, self._ctl_est)
 
     # -- ground-station requests ----------------------------------------------------------------
     def pre_arm_failure(self) -> str | None:

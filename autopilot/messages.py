@@ -7,7 +7,8 @@
   ``COMMAND_ACK`` must go out now); an accepted one is handed to the next tick and carried out
   there. ``SetList`` and ``OffboardSetpoint`` are data, not actions: they take effect at once.
 - ``PlantEstimate`` goes from the core to the commander each tick: the adaptive loops' estimates
-  (the planner replans with them, ``PLN_REPLAN_EST``), never the controller's own objects.
+  (the planner replans with them, ``PLN_REPLAN_EST``), never the controller's own objects. The
+  ``VehicleStatus`` carries the same value (``estimate``) for the links (``NAMED_VALUE_FLOAT``).
 - ``TickResult`` comes out of every tick: the rotor command (``TickOutput``), the
   ``VehicleStatus`` the links and the log read, and the ``Event`` s of that tick only.
 
@@ -103,15 +104,19 @@ class VehicleStatus:
     tasked: bool                      # armed and given something to do (a flying mode)
     controlling: bool = True          # False: no sensor frames (the simulator silent): the rotors hold the last command
     fence_breached: bool = False      # the estimate is outside the fence's inclusion shape or inside an exclusion shape
+    estimate: PlantEstimate | None = None   # the controller's estimates of its latest tick; None: none yet, or a law without them
 
 
 @dataclass(frozen=True, slots=True)
 class PlantEstimate:
     """The adaptive loops' parameter estimates, as the controller used them in its latest tick
-    (``ControlOutput.a_hat_out`` / ``a_hat_in``): what the core hands the commander, so that the
-    mission planner may plan with the vehicle the loops have learned (``PLN_REPLAN_EST``)."""
+    (``ControlOutput.a_hat_out`` / ``a_hat_in``, and ``w_hat`` when the law has a wind estimate):
+    what the core hands the commander, so that the mission planner may plan with the vehicle the
+    loops have learned (``PLN_REPLAN_EST``), and what the status carries for the ground stations
+    (``NAMED_VALUE_FLOAT``, ``link/telemetry.py``)."""
     a_out: tuple                      # ((m + m_p)/c_t, c_d/c_t), kg and kg/m
     a_in: tuple                       # (I_yy/c_t, -m_p l_p g/c_t), kg m^2 and N m
+    w_hat: tuple | None = None        # the wind estimate (x force N, z force N, moment N m, before c_t), with CTL_WIND
 
     @property
     def mass_per_ct_kg(self) -> float:
