@@ -26,6 +26,10 @@ The standard-modes messages (not in pymavlink's common dialect either, declared 
 ``AVAILABLE_MODES`` (435) answers ``MAV_CMD_REQUEST_MESSAGE(435, index)``, every mode for index 0.
 Mode numbers and names: ``tandem_common/modes.py``.
 
+The controller's estimates go out as ``NAMED_VALUE_FLOAT`` (251) at 1 Hz: one message id, one
+message per value, all of them each period (``telemetry.py`` names them); its interval, as any
+streamed message's, is set per peer.
+
 Who may command the vehicle (docs/security.md): the socket binds 127.0.0.1 unless opened up. With
 a signing key (``--signing-key``, or ``SETUP_SIGNING`` unsigned while there is none) what goes out
 is signed, and every unsigned message that changes anything (``changes_something``) is refused;
@@ -326,14 +330,15 @@ class GcsLink:
         """A tick's events: sent at the next service call."""
         self._events.extend(events)
 
-    def _telemetry(self, mid: int, st):
-        msg = T.message(mid, st, self.home)
-        if mid == m.MAVLINK_MSG_ID_SYS_STATUS and msg is not None:
+    def _telemetry(self, mid: int, st) -> list:
+        """What ``mid`` has to say now (several ``NAMED_VALUE_FLOAT`` s a period, one of the rest)."""
+        msgs = T.messages(mid, st, self.home)
+        if mid == m.MAVLINK_MSG_ID_SYS_STATUS and msgs:
             # the link's own counts: dropped past its budget (errors_comm), refused for who sent
             # it (errors_count1: bad signatures, replays, unsigned, another system id)
-            msg.errors_comm = min(self.stats.dropped(), 65535)
-            msg.errors_count1 = min(self.stats.refused(), 65535)
-        return msg
+            msgs[0].errors_comm = min(self.stats.dropped(), 65535)
+            msgs[0].errors_count1 = min(self.stats.refused(), 65535)
+        return msgs
 
     def service(self, now_s: float | None = None) -> None:
         """Answer what came in, send what is due: call often (every tick, and while waiting)."""
@@ -357,8 +362,7 @@ class GcsLink:
                     peer.next[mid] = now + period
                     due.setdefault(mid, []).append(peer.addr)
         for mid, addrs in due.items():
-            msg = self._telemetry(mid, st)
-            if msg is not None:
+            for msg in self._telemetry(mid, st):
                 self._sendto(self._pack(msg), addrs)
         events, self._events = self._events, []
         for ev in events:
@@ -790,10 +794,10 @@ class GcsLink:
         elif mid == m.MAVLINK_MSG_ID_HOME_POSITION:
             self._after_ack.append(T.home_position(self.home))
         elif mid in DEFAULT_INTERVALS:
-            out = T.message(mid, self.vehicle.status, self.home)
-            if out is None:
+            out = T.messages(mid, self.vehicle.status, self.home)
+            if not out:
                 return m.MAV_RESULT_TEMPORARILY_REJECTED
-            self._after_ack.append(out)
+            self._after_ack.extend(out)
         else:
             return m.MAV_RESULT_UNSUPPORTED
         return m.MAV_RESULT_ACCEPTED

@@ -6,6 +6,14 @@ Streamed: ``HEARTBEAT``, ``SYS_STATUS``, ``EXTENDED_SYS_STATE``, ``ATTITUDE``,
 (``DEFAULT_INTERVALS``, seconds). ``AVAILABLE_MODES`` on request. The HEARTBEAT says
 ``MAV_AUTOPILOT_PX4``: why, in ``tandem_common/modes.py``.
 
+The controller's estimates go out as ``NAMED_VALUE_FLOAT`` (251, as ArduPilot streams its own
+named values), at 1 Hz, several a period: one message per value, all of them each period
+(``messages`` gives them; ``message`` gives one message per id). The names (``ESTIMATE_NAMES``):
+``AHAT_O1``, ``AHAT_O2`` (``a_hat_out`` = ((m+m_p)/c_t, c_d/c_t)), ``AHAT_I1``, ``AHAT_I2``
+(``a_hat_in`` = (I_yy/c_t, -m_p l_p g/c_t)) and, when the law has a wind estimate (``CTL_WIND``),
+``WHAT_FX``, ``WHAT_FZ``, ``WHAT_M`` (``w_hat``: x force N, z force N, moment N m, before c_t).
+Nothing for a law without estimates (pid, lqr), nor before the first control tick.
+
 No value can make an encoder raise: ``message`` rounds with ``to_int`` (NaN to 0, infinities
 to the largest integer) and clamps every field to its wire type with ``fit`` (an integer to its
 range, a float to float32's), so a state of 1e30 m goes out as the nearest value the field can
@@ -26,8 +34,12 @@ DEFAULT_INTERVALS = {
     m.MAVLINK_MSG_ID_ATTITUDE: 1 / 15, m.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.2,
     m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.2, m.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
     m.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0, m.MAVLINK_MSG_ID_GPS_RAW_INT: 0.2, m.MAVLINK_MSG_ID_VFR_HUD: 0.25,
-    MAVLINK_MSG_ID_CURRENT_MODE: 1.0,
+    MAVLINK_MSG_ID_CURRENT_MODE: 1.0, m.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 1.0,
 }
+A_OUT_NAMES = ("AHAT_O1", "AHAT_O2")          # a_hat_out[0], a_hat_out[1]
+A_IN_NAMES = ("AHAT_I1", "AHAT_I2")           # a_hat_in[0], a_hat_in[1]
+W_HAT_NAMES = ("WHAT_FX", "WHAT_FZ", "WHAT_M")   # w_hat: x force, z force, moment
+ESTIMATE_NAMES = A_OUT_NAMES + A_IN_NAMES + W_HAT_NAMES
 _LANDED = {LandedState.ON_GROUND: m.MAV_LANDED_STATE_ON_GROUND, LandedState.TAKEOFF: m.MAV_LANDED_STATE_TAKEOFF,
            LandedState.LANDING: m.MAV_LANDED_STATE_LANDING, LandedState.IN_AIR: m.MAV_LANDED_STATE_IN_AIR}
 _MISSION_STATE = {"none": m.MISSION_STATE_NO_MISSION, "ready": m.MISSION_STATE_NOT_STARTED,
@@ -123,10 +135,41 @@ def mission_current(st: VehicleStatus):
     return m.MAVLink_mission_current_message(seq, n, state, 0)
 
 
-def message(mid: int, st: VehicleStatus, home):
-    """The message ``mid`` now, or None when there is nothing to say yet; every field fits its type."""
+def named_estimates(st: VehicleStatus) -> list:
+    """The controller's latest estimates as ``NAMED_VALUE_FLOAT`` s, one per value (names: the
+    module docstring); [] without estimates (pid, lqr, no control tick yet)."""
+    est = st.estimate
+    if est is None:
+        return []
+    values = [*zip(A_OUT_NAMES, est.a_out), *zip(A_IN_NAMES, est.a_in)]
+    if est.w_hat is not None:
+        values += zip(W_HAT_NAMES, est.w_hat)
+    tb = time_boot_ms(st)
+    return [m.MAVLink_named_value_float_message(tb, name.encode(), _float(v)) for name, v in values]
+
+
+def _float(v) -> float:
+    """``v`` as a float (``fit`` then clamps it to float32's range); NaN for what is not a number."""
+    try:
+        return float(v)
+    except (TypeError, ValueError, OverflowError):
+        return math.nan
+
+
+def messages(mid: int, st: VehicleStatus, home) -> list:
+    """The messages ``mid`` has to say now (several for ``NAMED_VALUE_FLOAT``; [] when there is
+    nothing to say yet); every field fits its type."""
+    if mid == m.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+        return [fit(msg) for msg in named_estimates(st)]
     msg = _message(mid, st, home)
-    return fit(msg) if msg is not None else None
+    return [fit(msg)] if msg is not None else []
+
+
+def message(mid: int, st: VehicleStatus, home):
+    """The message ``mid`` now (for ``NAMED_VALUE_FLOAT`` the first of ``messages``), or None when
+    there is nothing to say yet; every field fits its type."""
+    got = messages(mid, st, home)
+    return got[0] if got else None
 
 
 def _message(mid: int, st: VehicleStatus, home):
