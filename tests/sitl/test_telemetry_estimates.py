@@ -38,6 +38,9 @@ def test_a_hover_streams_the_adaptive_estimates_and_the_interval_stops_them(tand
     a_out1 = last["AHAT_O1"].value
     assert abs(a_out1 - nominal) < 0.25 * nominal, (a_out1, nominal)        # started at 0.5 x nominal (CTL_INIT_SCALE)
     assert 0.0 < last["AHAT_I1"].value and last["AHAT_I2"].value < 0.0      # I_yy/c_t > 0; -m_p l_p g/c_t < 0 (l_p > 0)
+    # pymavlink keeps the latest of each name apart (NAMED_VALUE_FLOAT's instance field, which
+    # MAVProxy's "graph NAMED_VALUE_FLOAT[AHAT_O1].value" reads)
+    assert all(v.conn.messages[f"NAMED_VALUE_FLOAT[{n}]"].name == n for n in SLIDING_NAMES)
 
     assert v.client.set_interval(NVF, -1)[0] == 0                          # off (ACCEPTED)
     quiet = _named_values(v, 2.5)
