@@ -165,7 +165,10 @@ class Autopilot:
                                   if hasattr(self.ctl_params, "gamma_th") else self.ctl_params)
         # after a touch-down the ground carries the weight: the outer law must not learn that either
         # (it drove a_hat_out to its floor while LAND waited for the land detector)
-        self.ctl_params_landed = (replace(self.ctl_params_ground, gamma_x=0.0, gamma_z=0.0)
+        # and a pitch demand must not lift it off again: the mixer cuts the moment rather than add
+        # to the collective (per-rotor clipping raised the sum by what the moment asked for, and
+        # the soak saw landings bounce 0.6-1.5 m and one come down at 2.2 m/s)
+        self.ctl_params_landed = (replace(self.ctl_params_ground, gamma_x=0.0, gamma_z=0.0, collective_first=True)
                                   if hasattr(self.ctl_params, "gamma_x") else self.ctl_params_ground)
         self._tmax = self.store["VEH_TMAX"]
         self._params_version = self.store.version

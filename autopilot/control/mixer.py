@@ -56,6 +56,24 @@ def mix_and_clamp(
     return clamp_thrusts(half + dm, half - dm, T_max_N)
 
 
+def mix_collective_first(F_N: float, M_Nm: float, l_m: float, T_max_N: float) -> Tuple[float, float, bool]:
+    """Eqs. 34-35 where a rotor that would leave ``[0, T_max]`` gives up moment, never thrust to
+    the sum: the total stays within ``[0, F_N]`` (``F_N`` itself clipped to ``[0, 2 T_max]``), and
+    the moment is cut to what fits around it (PX4's mixer without airmode at the bottom: roll and
+    pitch are reduced to unsaturate). Per-rotor clipping instead raises the sum whenever a rotor
+    would go negative, by as much as the moment asks for. ``(T_L, T_R, saturated)``."""
+    F = 0.0 if F_N < 0.0 else (2.0 * T_max_N if F_N > 2.0 * T_max_N else F_N)
+    half = 0.5 * F
+    dm = M_Nm / l_m
+    room = half if half < T_max_N - half else T_max_N - half    # how far each rotor may move from half
+    sat = F != F_N
+    if dm > room:
+        dm, sat = room, True
+    elif dm < -room:
+        dm, sat = -room, True
+    return half + dm, half - dm, sat
+
+
 def mix_desaturate(
     F_N: float, M_Nm: float, l_m: float, T_max_N: float, airmode: bool = True
 ) -> Tuple[float, float, bool, int]:

@@ -56,6 +56,8 @@ Options beyond the literal law, all off by default:
 * ``k_D_x``, ``k_D_z``, ``k_D_th``: an extra ``- k_D s`` term in ``u1``, ``u2``, ``M_T,d``;
 * ``airmode``: when a rotor would leave ``[0, T_max]``, shift the collective so that the moment
   is delivered whole (PX4's airmode, ``mixer.mix_desaturate``) instead of clipping each rotor;
+* ``collective_first``: when a rotor would leave ``[0, T_max]``, cut the moment so that the sum
+  stays ``F_T,d`` (``mixer.mix_collective_first``); the core sets it on the ground in LAND;
 * ``k_th_balanced``: use ``k_th = lam_th Phi_th a_hat_in[0]`` (Slotine's balance condition
   ``k/Phi = lam I_hat``; the literal Table IV ``k_th = 0.05`` is then ignored while
   ``a_hat_in[0] > 0``).
@@ -126,7 +128,7 @@ from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Optional, Tuple
 
 from .command_filter import filter_step, wrap_pi
-from .mixer import clamp_thrusts, mix, mix_desaturate
+from .mixer import clamp_thrusts, mix, mix_collective_first, mix_desaturate
 from .interface import ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState, safe_output
 
 VARIANTS = ("full", "nonadaptive", "linear")
@@ -314,6 +316,7 @@ class SlidingParams:
     k_D_th: float = 0.0
     k_th_balanced: bool = False
     airmode: bool = False  # True: the mixer keeps the moment and shifts the collective (PX4 airmode)
+    collective_first: bool = False  # True: a rotor out of range cuts the moment, never adds to the sum (on the ground in LAND)
     u1_min: float = 0.0  # th_d = -atan2(u2, max(u1, u1_min)): bounds the tilt-command gain 1/u1
     f_align: bool = False  # below u1_min, F_T,d = the demand's component along th_d's thrust axis, >= 0
     # integral sliding surfaces s = e_dot + lam e + lam_I int e (Slotine and Li, sec. 7.1.3)
@@ -568,7 +571,9 @@ class SlidingController:
         # ---- clamp ----
         if not _isfinite(TL + TR + a1n + a2n + b1n + b2n + y_next + yd_next + ydd):
             return self._safe(st, p, "nonfinite_result")
-        if p.airmode:
+        if p.collective_first:
+            TL, TR, satd = mix_collective_first(F, M, veh.l_m, veh.T_max_N)
+        elif p.airmode:
             TL, TR, satd, _ = mix_desaturate(F, M, veh.l_m, veh.T_max_N, True)
         else:
             TL, TR, satd = clamp_thrusts(TL, TR, veh.T_max_N)

@@ -226,3 +226,38 @@ def test_after_a_touch_down_in_wind_the_estimated_pitch_is_the_skids(tmp_path):
     assert max(abs(r["flown"][2] - r["truth"][2]) for r in down) < 0.03
     assert not f.records[-1]["armed"] and f.autopilot.pre_arm_failure() is None
     assert f.autopilot.ekf.counters.ground_levels > 0
+
+
+def test_a_landing_after_a_flight_in_wind_touches_down_once():
+    """Take-off, three legs (seeded, up to 20 m out), back over home, LAND, in wind 1 with 1 kg of
+    payload and c_t 0.9 (the soak's plant): after the touch-down the vehicle stays down. With the
+    law's per-rotor clipping on the skids, the pitch demands of the touch-down raised the sum of the
+    thrusts by what the moment asked for: this flight lifted off again 0.54 m and came back down at
+    1.6 m/s (7 of 30 seeds bounced; the soak saw one come down at 2.2 m/s, a crash). On the ground
+    in LAND the mixer now cuts the moment instead (``mixer.mix_collective_first``)."""
+    import random
+    from autopilot import messages as C
+    rng = random.Random(0)
+    legs = [(rng.uniform(-20, 20), rng.uniform(3, 10)) for _ in range(3)] + [(0.0, 5.0)]
+    step = {"i": 0, "t": 0.0}
+
+    def script(t_s, v):
+        i = step["i"]
+        if i == 0 and v.status.pre_arm_failure is None:
+            assert v.submit(C.Arm()).accepted and v.submit(C.Takeoff(5.0)).accepted
+            step.update(i=1, t=t_s + 12.0)
+        elif 1 <= i <= len(legs) and t_s >= step["t"]:
+            assert v.submit(C.Goto(*legs[i - 1])).accepted
+            step.update(i=i + 1, t=t_s + 10.0)
+        elif i == len(legs) + 1 and t_s >= step["t"]:
+            assert v.submit(C.Land()).accepted
+            step.update(i=i + 1, t=t_s)
+
+    f = harness.fly("ground", 0, 77.0, script=script, record_every=1,
+                    sets=("wind.intensity=1.0", "plant.m_p_kg=1.0", "plant.c_t=0.9"))
+    assert step["i"] == len(legs) + 2
+    down = next(r["t_s"] for r in f.records if r["t_s"] > step["t"] and r["truth"][1] <= 0.01)
+    after = [r["truth"][1] for r in f.records if r["t_s"] >= down]
+    assert max(after) < 0.05, max(after)                      # it stays on the skids
+    landed = [e.t_s for e in f.events if e.kind == EventKind.LANDED]
+    assert len(landed) == 1 and down < landed[0] < down + 3.0 and not f.sim.crashed

@@ -18,7 +18,7 @@ from autopilot.control.interface import (
     VehicleState,
     hover_reference,
 )
-from autopilot.control.mixer import clamp_thrusts, mix, mix_and_clamp, unmix
+from autopilot.control.mixer import clamp_thrusts, mix, mix_and_clamp, mix_collective_first, unmix
 from autopilot.control.sliding import (
     SlidingParams,
     SlidingState,
@@ -205,6 +205,21 @@ def test_mixer_values():
     assert clamp_thrusts(10.0, 20.0, 80.0) == (10.0, 20.0, False)
     assert mix_and_clamp(150.0, 10.0, 0.5, 80.0) == (80.0, 55.0, True)  # 95 -> 80
     assert mix_and_clamp(10.0, 5.0, 0.5, 80.0) == (15.0, 0.0, True)  # -5 -> 0
+
+
+def test_the_collective_first_mixer_cuts_the_moment_and_never_adds_to_the_sum():
+    """On the ground in LAND: where per-rotor clipping turns (F 10, M 5) into 15 N in all, the
+    collective-first mixer keeps the sum at F and delivers what moment fits around it."""
+    assert mix_collective_first(50.0, 2.0, 0.5, 80.0) == (pytest.approx(29.0), pytest.approx(21.0), False)
+    TL, TR, sat = mix_collective_first(10.0, 5.0, 0.5, 80.0)        # eqs. 34-35: 15 and -5
+    assert sat and (TL, TR) == (10.0, 0.0) and TL + TR == 10.0
+    TL, TR, sat = mix_collective_first(10.0, -5.0, 0.5, 80.0)
+    assert sat and (TL, TR) == (0.0, 10.0)
+    TL, TR, sat = mix_collective_first(150.0, 10.0, 0.5, 80.0)      # near the top: the high rotor at T_max
+    assert sat and TL == 80.0 and TL + TR == 150.0
+    for F, M in ((-3.0, 1.0), (200.0, 0.0), (0.0, 7.0)):           # the sum within [0, 2 T_max], rotors in range
+        TL, TR, sat = mix_collective_first(F, M, 0.5, 80.0)
+        assert sat and 0.0 <= TL <= 80.0 and 0.0 <= TR <= 80.0 and TL + TR == min(max(F, 0.0), 160.0)
 
 
 def test_mixer_inverts_moment_definition():
