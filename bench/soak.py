@@ -71,8 +71,9 @@ def _time_usec(data: bytes, start: int, length: int) -> int:
 
 def relay_main(sim_port: int) -> int:
     """autopilot <-> this <-> simulator. Commands on stdin: ``gps_off S`` (no HIL_GPS for S
-    simulated seconds), ``loss P S`` (lose P of the datagrams each way for S wall seconds),
-    ``report`` (a JSON line: latency histogram, longest frame gap, counts)."""
+    simulated seconds), ``loss P S`` (lose P of the datagrams each way for S wall seconds), each
+    answered with a JSON line once taken, ``report`` (a JSON line: latency histogram, longest frame
+    gap, counts)."""
     sim = ("127.0.0.1", sim_port)
     down = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)      # the autopilot writes here
     down.bind(("127.0.0.1", 0))
@@ -96,8 +97,10 @@ def relay_main(sim_port: int) -> int:
             with lock:
                 if words[:1] == ["gps_off"]:
                     state["gps_off_until_us"] = state["t_us"] + int(float(words[1]) * 1e6)
+                    print(json.dumps({"ok": "gps_off", "t_us": state["t_us"]}), flush=True)
                 elif words[:1] == ["loss"]:
                     state["loss"], state["loss_until"] = float(words[1]), time.monotonic() + float(words[2])
+                    print(json.dumps({"ok": "loss", "t_us": state["t_us"]}), flush=True)
                 elif words[:1] == ["report"]:
                     print(json.dumps({"hist_50us": hist, "longest_frame_gap_s": longest_gap[0], **counts}), flush=True)
         os._exit(0)
@@ -158,6 +161,14 @@ class RelayProcess:
     def say(self, line: str) -> None:
         self.p.stdin.write(line + "\n")
         self.p.stdin.flush()
+
+    def do(self, line: str) -> dict:
+        """A fault command (``gps_off``, ``loss``), once the relay has taken it: its answer (the
+        frames' time then). Waiting for it keeps a busy relay thread from starting the outage after
+        the ground station has begun to wait for its signs (at 12x real time, 0.8 s late was 10 s
+        of simulated time: the soak's wait ran out before the GPS went)."""
+        self.say(line)
+        return json.loads(self.p.stdout.readline())
 
     def report(self) -> dict:
         self.say("report")
@@ -257,7 +268,7 @@ def _arm(v, result: dict, say, retry_s: float = ARM_RETRY_S) -> None:
 def _inject(v, relay, fault: str, k: int, fz) -> None:
     """One fault, and its signs awaited (a ``TandemError`` when one does not come)."""
     if fault == "gps_loss":
-        relay.say("gps_off 6")
+        relay.do("gps_off 6")
         v.wait_text("GPS lost", timeout_s=10)
         v.wait_text("GPS regained", timeout_s=30)
     elif fault == "gcs_loss":
@@ -267,7 +278,7 @@ def _inject(v, relay, fault: str, k: int, fz) -> None:
         v.gcs_heartbeat = True
         v.wait_text("ground station regained", timeout_s=600, wall_timeout_s=30)
     elif fault == "hil_loss":
-        relay.say("loss 0.2 3")
+        relay.do("loss 0.2 3")
         _read_for(v, 3.0)
         v.wait_sim_s(1.0)
     else:
