@@ -23,8 +23,9 @@ armed, within 2 m of where it was, after each), the resident memory of both proc
 first mission starts and at the end (target: growth under 10 %), the tick latency percentiles
 (wall time from a frame leaving the relay for the autopilot to its reply coming back: the
 autopilot's tick and two loopback hops), the longest wait for a frame (a stall: over 1 s), and
-whether the simulator saw a crash. A wait that runs out or a refused command (the vehicle did
-not land, would not arm) stops the soak there, with what was flown so far; a refused arming is
+whether the simulator saw a crash. A fault whose signs do not come (no "GPS lost", say) is
+counted as a failure of that fault, and the soak goes on. Any other wait that runs out or a refused
+command (the vehicle did not land, would not arm) stops the soak there, with what was flown so far; a refused arming is
 first tried again for 5 s of simulated time (as a user's script would), and every refusal is
 printed with its reason. ``--faults`` picks the faults injected in turn.
 """
