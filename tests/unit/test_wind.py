@@ -78,3 +78,29 @@ def test_force_and_moment_share_one_noise_source():
     r = cF @ P @ cM / np.sqrt((cF @ P @ cF) * (cM @ P @ cM))
     assert abs(r) > 0.2
     assert A_r == pytest.approx(r, abs=0.06)
+
+
+@pytest.mark.parametrize("force, moment", [(PAPER_FORCE_FILTERS, PAPER_MOMENT_FILTERS),
+                                           (((3.0, 0.0, 2.0),), ((1.5, 2.0, 3.0), (0.5, 0.0, 1.0)))])
+def test_frame_step_is_the_loops_to_the_last_bit(force, moment):
+    # the straight-line step (wind.frame_step) against the loops it replaced (Python 3.11's sum:
+    # from 0.0, left to right), on the wind's own coefficients, one and two-state filters,
+    # zero coefficients and zero noise included
+    def dot(pairs):
+        acc = 0.0
+        for a, v in pairs:
+            acc += a * v
+        return acc
+
+    w = Wind(np.random.default_rng(5), 0.004, 1.3, force, moment)
+    rng = np.random.default_rng(6)
+    state = list(w._w)
+    for k in range(2000):
+        e = (rng.standard_normal(w._n) * (0.0 if k % 97 == 0 else 1e-2)).tolist()
+        loops = [dot((a, state[j]) for j, a in row) + ei for row, ei in zip(w._Ad, e)]
+        F = dot(zip(w._cF, loops))
+        M = dot(zip(w._cM, loops))
+        got, gF, gM = w._advance(state, e)
+        assert [x.hex() for x in got] == [x.hex() for x in loops]
+        assert (gF.hex(), gM.hex()) == (F.hex(), M.hex())
+        state = loops
