@@ -21,6 +21,7 @@ from enum import StrEnum
 
 from tandem_common.events import EventKind  # noqa: F401 (the kinds are shared with the analysis)
 from tandem_common.modes import Mode
+from tandem_common.quickinit import quick_init
 
 from .control.interface import Reference, VehicleState
 
@@ -49,6 +50,7 @@ class GpsFix:
         return self.fix_type >= 3
 
 
+@quick_init
 @dataclass(frozen=True, slots=True)
 class SensorFrame:
     t_us: int
@@ -105,6 +107,7 @@ class VehicleStatus:
     fence_breached: bool = False      # the estimate is outside the fence's inclusion shape or inside an exclusion shape
 
 
+@quick_init
 @dataclass(frozen=True, slots=True)
 class PlantEstimate:
     """The adaptive loops' parameter estimates, as the controller used them in its latest tick

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tandem_common.geo import PlaneFrame
+from tandem_common.quickinit import quick_init
 
 class NormalStream:
     """Standard normal numbers from a seeded generator, drawn in blocks (numpy per draw is slow)."""
@@ -55,6 +56,7 @@ class SensorParams:
     baro_noise_m: float
 
 
+@quick_init
 @dataclass(frozen=True)
 class ImuSample:
     fx_mps2: float
@@ -73,6 +75,7 @@ class GpsFix:
     epv_m: float
 
 
+@quick_init
 @dataclass(frozen=True)
 class BaroSample:
     alt_m: float

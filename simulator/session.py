@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tandem_common.sections import home_frame
+from tandem_common.quickinit import quick_init
 
 from . import plant
 from .plant_changes import PlantChanges
@@ -21,6 +22,7 @@ from .sensors import BaroSample, GpsFix, ImuSample, SensorParams, Sensors
 from .wind import Wind
 
 
+@quick_init
 @dataclass(frozen=True)
 class Frame:
     t_us: int

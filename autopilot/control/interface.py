@@ -29,6 +29,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Optional, Protocol, Tuple, runtime_checkable
 
+from tandem_common.quickinit import quick_init
+
 NAN = float("nan")
 
 __all__ = [
@@ -44,6 +46,7 @@ __all__ = [
 ]
 
 
+@quick_init
 @dataclass(frozen=True, slots=True)
 class Reference:
     """Desired trajectory sample at this tick (SI units, ``z`` up)."""
@@ -63,6 +66,7 @@ def hover_reference(x_m: float, z_m: float) -> Reference:
     return Reference(x_m, 0.0, 0.0, z_m, 0.0, 0.0)
 
 
+@quick_init
 @dataclass(frozen=True, slots=True)
 class VehicleState:
     """What the estimator (or truth, in tests) gives the controller. ``z`` up, pitch nose-up."""
@@ -116,6 +120,7 @@ class PlantModel:
         return (self.I_yy_kgm2 / self.c_t, -self.m_p_kg * self.l_p_m * self.g_mps2 / self.c_t)
 
 
+@quick_init
 @dataclass(frozen=True, slots=True)
 class ControlOutput:
     """One tick of controller output, plus the internals the flight log records."""

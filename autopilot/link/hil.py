@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 from tandem_common.geo import PlaneFrame, pitch_from_quaternion
 from tandem_common.signing import now_timestamp
+from tandem_common.quickinit import quick_init
 
 from ..control.interface import VehicleState
 from ..messages import GpsFix, SensorFrame
@@ -30,6 +31,7 @@ _ID_SENSOR, _ID_TRUTH = mavlink.MAVLINK_MSG_ID_HIL_SENSOR, mavlink.MAVLINK_MSG_I
 _ID_GPS, _ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HIL_GPS, mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
 
+@quick_init
 @dataclass(frozen=True, slots=True)
 class HilInput:
     frame: SensorFrame | None         # None: the datagram carried no HIL_SENSOR
