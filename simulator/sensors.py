@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from itertools import chain
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,22 +22,13 @@ import numpy as np
 from tandem_common.geo import PlaneFrame
 from tandem_common.quickinit import quick_init
 
-class NormalStream:
-    """Standard normal numbers from a seeded generator, drawn in blocks (numpy per draw is slow)."""
-
-    def __init__(self, rng: np.random.Generator, block: int = 4096):
-        self._rng = rng
-        self._block = block
-        self._buf: list[float] = []
-        self._i = 0
-
-    def __call__(self) -> float:
-        if self._i >= len(self._buf):
-            self._buf = self._rng.standard_normal(self._block).tolist()
-            self._i = 0
-        v = self._buf[self._i]
-        self._i += 1
-        return v
+def normal_stream(rng: np.random.Generator, block: int = 4096):
+    """Standard normal numbers from a seeded generator, drawn in blocks (numpy per draw is slow):
+    a function of no arguments that gives the next number. The blocks are drawn as they are used
+    up (the next one at the draw after the last number of a block), each as a list, and chained:
+    a draw is one call into C."""
+    blocks = iter(lambda: rng.standard_normal(block).tolist(), None)   # (a list is never None)
+    return chain.from_iterable(blocks).__next__
 
 
 @dataclass(frozen=True)
@@ -99,9 +91,9 @@ class Sensors:
         self.p = p
         self.home = home
         imu_ss, gps_ss, baro_ss = seeds.spawn(3)
-        self._n_imu = NormalStream(np.random.default_rng(imu_ss))
-        self._n_gps = NormalStream(np.random.default_rng(gps_ss))
-        self._n_baro = NormalStream(np.random.default_rng(baro_ss))
+        self._n_imu = normal_stream(np.random.default_rng(imu_ss))
+        self._n_gps = normal_stream(np.random.default_rng(gps_ss))
+        self._n_baro = normal_stream(np.random.default_rng(baro_ss))
         dt = 1.0 / frame_rate_hz
         on = 0.0 if p.noiseless else 1.0
         rt = math.sqrt(frame_rate_hz)
