@@ -55,6 +55,7 @@ class HilCodec:
         self.stats = LinkStats()
         self.mav = new_parser(SIM_SYSTEM_ID, SIM_COMPONENT_ID)
         self._yaw = math.radians(heading_deg)
+        self._half_yaw_cs = (math.cos(0.5 * self._yaw), math.sin(0.5 * self._yaw))   # the attitude's yaw half
         self._cog_cdeg = int(round((heading_deg % 360.0) * 100.0))
         # precompiled packing of the three frame messages (the bytes pymavlink's encoder gives), and
         # the fast reading of the replies (pymavlink's parser for any datagram it cannot vouch for)
@@ -115,7 +116,7 @@ class HilCodec:
         """The frame's messages as (packer, field values in wire order)."""
         _, _, th, _, _, thd, _, _ = state
         # ground truth: attitude = yaw(heading) then pitch(th)
-        cy, sy = math.cos(0.5 * self._yaw), math.sin(0.5 * self._yaw)
+        cy, sy = self._half_yaw_cs
         cp, sp = math.cos(0.5 * th), math.sin(0.5 * th)
         lat, lon, alt = truth_global
         vn, ve, vd = truth_vel_ned

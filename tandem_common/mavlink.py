@@ -125,7 +125,7 @@ class FastDecoder:
                     segments.append((k, k + n, bool(L)))
                 k += n
             self._kinds[c.id] = (bytes((c.crc_extra,)), c.unpacker, c.unpacker.size, kind,
-                                 tuple(segments) if any(lengths) else None)
+                                 _builder(kind, segments) if any(lengths) else None)
 
     def decode(self, data: bytes) -> list | None:
         out = []
@@ -140,7 +140,7 @@ class FastDecoder:
             spec = kinds.get(data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16))
             if spec is None or end > n:
                 return None
-            extra, unpacker, size, kind, segments = spec
+            extra, unpacker, size, kind, build = spec
             body = data[i + 1:end - 2]
             if crc(body + extra, 0xFFFF) != data[end - 2] | (data[end - 1] << 8):
                 return None
@@ -148,19 +148,20 @@ class FastDecoder:
             if plen != size:
                 payload = payload + bytes(size - plen) if plen < size else payload[:size]
             vals = unpacker.unpack(payload)
-            out.append(kind(*vals) if segments is None else kind(*_grouped(vals, segments)))
+            out.append(kind(*vals) if build is None else build(vals))
             i = end
         return out
 
     def message(self, msg_id: int, vals: tuple):
         """The message ``decode`` gives for a packet of kind ``msg_id`` whose payload unpacks to
         ``vals`` (``Packer.carry``'s values: the same message, no bytes in between)."""
-        _, _, _, kind, segments = self._kinds[msg_id]
-        return kind(*vals) if segments is None else kind(*_grouped(vals, segments))
+        _, _, _, kind, build = self._kinds[msg_id]
+        return kind(*vals) if build is None else build(vals)
 
 
 def _grouped(vals: tuple, segments: tuple) -> list:
-    """Unpacked payload values with each array field gathered into a list."""
+    """Unpacked payload values with each array field gathered into a list (what ``_builder``'s
+    functions pass the message kind; the specification they are tested against)."""
     grouped = []
     for a, b, array in segments:
         if array:
@@ -168,3 +169,16 @@ def _grouped(vals: tuple, segments: tuple) -> list:
         else:
             grouped.extend(vals[a:b])
     return grouped
+
+
+def _builder(kind, segments):
+    """``vals -> kind(*_grouped(vals, segments))`` written out for this kind's layout: each
+    field's value taken by its index, each array's as a list of them (one call a message
+    instead of a loop over the segments; tests/unit/test_hil_codec.py compares the two)."""
+    args = []
+    for a, b, array in segments:
+        if array:
+            args.append("[" + ", ".join(f"v[{i}]" for i in range(a, b)) + "]")
+        else:
+            args.extend(f"v[{i}]" for i in range(a, b))
+    return eval(f"lambda v: kind({', '.join(args)})", {"kind": kind})   # noqa: S307 - our own source

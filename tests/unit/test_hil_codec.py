@@ -160,3 +160,18 @@ def test_carried_messages_are_what_the_bytes_decode_to():
     mav.signing.sign_outgoing = True
     with pytest.raises(ValueError, match="HIL_SENSOR"):
         Packer(mavlink.MAVLink_hil_sensor_message).carry(mav, *((0,) + (0.0,) * 13 + (0, 0)))
+
+
+def test_the_fast_decoders_builders_group_arrays_as_the_segments_say():
+    """``FastDecoder``'s per-kind builders (``_builder``) give the message ``kind(*_grouped(vals,
+    segments))`` gives, field for field, for every kind with an array field the links decode
+    (HIL_STATE_QUATERNION's quaternion in the middle, HIL_ACTUATOR_CONTROLS' controls)."""
+    from tandem_common.mavlink import _builder, _grouped
+    for cls, segments in ((mavlink.MAVLink_hil_state_quaternion_message, ((0, 1, False), (1, 5, True), (5, 19, False))),
+                          (mavlink.MAVLink_hil_actuator_controls_message, ((0, 2, False), (2, 18, True), (18, 19, False)))):
+        d = FastDecoder([cls])
+        kind = d._kinds[cls.id][3]
+        vals = tuple(float(i) + 0.25 for i in range(segments[-1][1]))
+        built = d.message(cls.id, vals)
+        assert built == kind(*_grouped(vals, segments)) == _builder(kind, segments)(vals)
+        assert type(built) is kind and [type(v) for v in built] == [type(v) for v in kind(*_grouped(vals, segments))]
