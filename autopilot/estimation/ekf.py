@@ -498,6 +498,13 @@ _GPS_IDX = (IX, IZ, IXD, IZD)
 _sum = np.add.reduce    # what ndarray.sum() calls (axis None: every entry), without its Python wrapper
 
 
+def _sum8(v: list) -> float:
+    """``np.add.reduce`` of 8 float64 values, in its order (numpy's pairwise sum: at 8 values, one
+    level of pairs), on floats: the same value to the bit, overflow included (tests/unit/test_ekf.py),
+    at a fifth of the cost of a numpy call."""
+    return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7]))
+
+
 class PlanarEkf:
     """IMU-driven EKF for the planar quadrotor.
 
@@ -729,13 +736,14 @@ class PlanarEkf:
         kf.P = np.dot(F, kf.P).dot(F.T) + kf.Q
         self._t = t_s
         # Non-finite guard: P.sum() is NaN/inf if any entry is (x checked the same way).
-        if not math.isfinite(float(_sum(kf.P, None)) + float(_sum(kf.x, None))):
+        xs = kf.x.tolist()
+        if not math.isfinite(float(_sum(kf.P, None)) + _sum8(xs)):
             self._recover("non-finite state after predict")
             return False
-        if not self._inside(kf.x):
+        if not self._inside_values(xs):
             self._recover("state outside its envelope after predict", envelope=True)
             return False
-        self._gyro_corr = gyro_y_radps - float(kf.x[IBG])
+        self._gyro_corr = gyro_y_radps - xs[IBG]
         self._hist_push()
         self.counters.imu_steps += 1
         # the averages for levelling on the ground (EMA with a cumulative-mean start)
@@ -850,10 +858,11 @@ class PlanarEkf:
         x_before = kf.x                 # update_selected makes a new x
         kf.update_selected(z, idx, S, R, y)
         kf.P = 0.5 * (kf.P + kf.P.T)
-        if not math.isfinite(float(_sum(kf.P, None)) + float(_sum(kf.x, None))):
+        xs = kf.x.tolist()
+        if not math.isfinite(float(_sum(kf.P, None)) + _sum8(xs)):
             self._recover(f"non-finite state after {sensor} update")
             return False
-        if not self._inside(kf.x):
+        if not self._inside_values(xs):
             self._recover(f"state outside its envelope after {sensor} update", envelope=True)
             return False
         # Shift the buffered trajectory by the same correction.
@@ -1014,7 +1023,11 @@ class PlanarEkf:
     def _inside(self, x: np.ndarray) -> bool:
         """The state is finite and inside its envelope (a loop over floats: a third of the numpy
         expression's cost at this size, the same answer)."""
-        for v, e in zip(x.tolist(), self._envelope_list):
+        return self._inside_values(x.tolist())
+
+    def _inside_values(self, xs: list) -> bool:
+        """``_inside`` of the state's values as a list."""
+        for v, e in zip(xs, self._envelope_list):
             if not -e <= v <= e:           # False for NaN
                 return False
         return True

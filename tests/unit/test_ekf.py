@@ -740,3 +740,22 @@ def test_the_selected_update_is_filterpys_update_bit_for_bit():
         b.update_selected(z, idx, S, R, z - x0[idx])
         assert np.array_equal(a.x, b.x) and np.array_equal(a.P, b.P), k
         assert np.array_equal(a.K, b.K) and np.array_equal(a.S, b.S) and np.array_equal(a.y, b.y), k
+
+
+def test_the_state_sum_on_floats_is_numpys_to_the_bit():
+    # ekf._sum8 (the non-finite guard's sum of x, on floats) against np.add.reduce, which it
+    # stands in for: magnitudes 1e-8 to 1e8 mixed (the order of the additions shows), values near
+    # overflow (whether the sum overflows depends on that order), infinities and NaN
+    from autopilot.estimation.ekf import _sum8
+    rng = np.random.default_rng(3)
+    for k in range(20_000):
+        x = rng.standard_normal(8) * 10.0 ** rng.integers(-8, 9, 8)
+        if k % 10 == 1:
+            x = rng.choice([-1.0, 1.0], 8) * 1.7e308 * rng.random(8)
+        if k % 100 == 2:
+            x[rng.integers(8)] = rng.choice([np.inf, -np.inf, np.nan])
+        with np.errstate(over="ignore", invalid="ignore"):
+            want = float(np.add.reduce(x, None))
+        got = _sum8(x.tolist())
+        assert got == want or (math.isnan(got) and math.isnan(want)), (x.tolist(), got, want)
+        assert math.isfinite(got) == math.isfinite(want)
