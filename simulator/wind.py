@@ -125,7 +125,7 @@ def frame_step(Ad_rows, cF, cM):
     The arithmetic is the loops' it replaces, term by term: each sum starts from 0.0 and adds its
     products left to right (what ``sum`` does on Python 3.11; 3.12's ``sum`` compensates its
     rounding, this does not), zero coefficients of ``c_F`` and ``c_M`` included, so the wind is
-    the same to the last bit; the interpreter's cost is a fifth of the loops'. The coefficients
+    the same to the last bit; the interpreter's cost is about a quarter of the loops'. The coefficients
     are written as ``repr`` of the floats, which reads back to the same doubles.
     """
     n = len(Ad_rows)
@@ -135,7 +135,7 @@ def frame_step(Ad_rows, cF, cM):
     def total(terms):
         return " + ".join(["0.0"] + [f"{a!r} * {v}" for a, v in terms])
 
-    lines = [f"def advance(w, e):", f"    {ws} = w", f"    {es} = e"]
+    lines = ["def advance(w, e):", f"    {ws} = w", f"    {es} = e"]
     lines += [f"    n{i} = {total([(a, f'w{j}') for j, a in row])} + e{i}" for i, row in enumerate(Ad_rows)]
     new = [f"n{i}" for i in range(n)]
     lines.append(f"    return [{', '.join(new)}], {total(zip(cF, new))}, {total(zip(cM, new))}")

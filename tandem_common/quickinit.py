@@ -18,9 +18,11 @@ never means less than the generated one.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 
 
 def quick_init(cls):
+    """Give the frozen dataclass ``cls`` the quick ``__init__`` (module docstring); returns ``cls``."""
     if not dataclasses.is_dataclass(cls) or not cls.__dataclass_params__.frozen:
         raise TypeError(f"quick_init: {cls.__name__} is not a frozen dataclass")
     if hasattr(cls, "__post_init__"):
@@ -28,11 +30,9 @@ def quick_init(cls):
     if any(dataclasses.is_dataclass(b) for b in cls.__mro__[1:]):
         raise TypeError(f"quick_init: {cls.__name__} inherits from a dataclass")
     fields = dataclasses.fields(cls)
-    declared = cls.__dict__.get("__dataclass_fields__", {})
-    if len(declared) != len(fields):     # ClassVar / InitVar pseudo-fields
-        extra = [n for n, f in declared.items() if f._field_type is not dataclasses._FIELD]
-        if any(declared[n]._field_type is dataclasses._FIELD_INITVAR for n in extra):
-            raise TypeError(f"quick_init: {cls.__name__} has an InitVar")
+    generated = list(inspect.signature(cls.__init__).parameters)[1:]
+    if generated != [f.name for f in fields]:       # an InitVar: a parameter that is not a field
+        raise TypeError(f"quick_init: {cls.__name__}: __init__ takes {generated}, not its fields (an InitVar?)")
     for f in fields:
         if not f.init or f.kw_only or f.default_factory is not dataclasses.MISSING:
             raise TypeError(f"quick_init: {cls.__name__}.{f.name}: only plain fields (init, positional, "

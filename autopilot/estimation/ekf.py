@@ -501,7 +501,7 @@ _sum = np.add.reduce    # what ndarray.sum() calls (axis None: every entry), wit
 def _sum8(v: list) -> float:
     """``np.add.reduce`` of 8 float64 values, in its order (numpy's pairwise sum: at 8 values, one
     level of pairs), on floats: the same value to the bit, overflow included (tests/unit/test_ekf.py),
-    at a fifth of the cost of a numpy call."""
+    without a numpy call's 1 us of overhead."""
     return ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7]))
 
 
