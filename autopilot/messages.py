@@ -22,6 +22,7 @@ from enum import StrEnum
 
 from tandem_common.events import EventKind  # noqa: F401 (the kinds are shared with the analysis)
 from tandem_common.modes import Mode
+from tandem_common.quickinit import quick_init
 
 from .control.interface import Reference, VehicleState
 
@@ -50,6 +51,7 @@ class GpsFix:
         return self.fix_type >= 3
 
 
+@quick_init
 @dataclass(frozen=True, slots=True)
 class SensorFrame:
     t_us: int
@@ -107,6 +109,7 @@ class VehicleStatus:
     estimate: PlantEstimate | None = None   # the controller's estimates of its latest tick; None: none yet, or a law without them
 
 
+@quick_init
 @dataclass(frozen=True, slots=True)
 class PlantEstimate:
     """The adaptive loops' parameter estimates, as the controller used them in its latest tick
