@@ -17,8 +17,9 @@ from autopilot.messages import SensorFrame
 NOT_GAINS = ("EKF_", "NAV_", "COM_", "MIS_", "MAV_", "PLN_")
 # parameter-dataclass fields that are deliberately not registry parameters
 UNMAPPED = {
-    # explicit estimate overrides; integrate: the autopilot's freeze of int e and w_hat on the ground
-    "full": {"variant", "vehicle", "plant", "a_hat_out0", "a_hat_in0", "integrate"},
+    # explicit estimate overrides; integrate: the autopilot's freeze of int e and w_hat on the ground;
+    # collective_first: its mixer after a touch-down in LAND
+    "full": {"variant", "vehicle", "plant", "a_hat_out0", "a_hat_in0", "integrate", "collective_first"},
     "pid": {"vehicle", "mass_nominal_kg"},   # the nominal mass only seeds the hover-thrust estimate
     "lqr": {"vehicle", "plant"},
 }
