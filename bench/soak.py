@@ -41,7 +41,6 @@ import random
 import selectors
 import signal
 import socket
-import struct
 import subprocess
 import sys
 import tempfile
@@ -55,26 +54,12 @@ MSG_HIL_ACTUATOR_CONTROLS, MSG_HIL_SENSOR, MSG_HIL_GPS = 93, 107, 113
 
 # -- the relay (its own process: ``--relay SIM_PORT``) ---------------------------------------------
 
-def _frames(data: bytes):
-    """(start, end, msgid) of the MAVLink 2 frames of a datagram, by their headers."""
-    i, n = 0, len(data)
-    while i + 10 <= n and data[i] == 0xFD:
-        end = i + 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
-        yield i, end, data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-        i = end
-
-
-def _time_usec(data: bytes, start: int, length: int) -> int:
-    """The first 8 payload bytes (time_usec, uint64, first on the wire), zero-padded (MAVLink 2
-    trims trailing zeros)."""
-    return struct.unpack("<Q", data[start + 10:start + 10 + min(length, 8)].ljust(8, b"\0"))[0]
-
-
 def relay_main(sim_port: int) -> int:
     """autopilot <-> this <-> simulator. Commands on stdin: ``gps_off S`` (no HIL_GPS for S
     simulated seconds), ``loss P S`` (lose P of the datagrams each way for S wall seconds), each
     answered with a JSON line once taken, ``report`` (a JSON line: latency histogram, longest frame
     gap, counts)."""
+    from tandem_common.mavlink import frame_spans, leading_u64
     sim = ("127.0.0.1", sim_port)
     down = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)      # the autopilot writes here
     down.bind(("127.0.0.1", 0))
@@ -125,9 +110,9 @@ def relay_main(sim_port: int) -> int:
                     continue
                 if key.data == "up":
                     client = addr
-                    for start, end, mid in _frames(data):
+                    for start, end, mid in frame_spans(data):
                         if mid == MSG_HIL_ACTUATOR_CONTROLS:
-                            t0 = sent_at.pop(_time_usec(data, start, data[start + 1]), None)
+                            t0 = sent_at.pop(leading_u64(data, start), None)
                             if t0 is not None:
                                 hist[min(int((now - t0) / 50e-6), len(hist) - 1)] += 1
                                 counts["replies"] += 1
@@ -136,9 +121,9 @@ def relay_main(sim_port: int) -> int:
                 if client is None:
                     continue
                 out = data
-                for start, end, mid in list(_frames(data)):
+                for start, end, mid in list(frame_spans(data)):
                     if mid == MSG_HIL_SENSOR:
-                        t_us = _time_usec(data, start, data[start + 1])
+                        t_us = leading_u64(data, start)
                         state["t_us"] = t_us
                         sent_at[t_us] = now
                         if len(sent_at) > 1000:

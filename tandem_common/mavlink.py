@@ -8,6 +8,7 @@ modules take the dialect from here.
 from __future__ import annotations
 
 import os
+import struct
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
@@ -182,3 +183,21 @@ def _builder(kind, segments):
         else:
             args.extend(f"v[{i}]" for i in range(a, b))
     return eval(f"lambda v: kind({', '.join(args)})", {"kind": kind})   # noqa: S307 - our own source
+
+
+def frame_spans(data: bytes):
+    """``(start, end, message id)`` of each MAVLink 2 frame of a datagram, read from the headers
+    alone (no CRC check): for relays and test taps that route, drop or rewrite whole frames. The
+    walk ends at the first byte that starts no MAVLink 2 frame."""
+    i, n = 0, len(data)
+    while i + 10 <= n and data[i] == 0xFD:
+        end = i + 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        yield i, end, data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+        i = end
+
+
+def leading_u64(data: bytes, start: int) -> int:
+    """The first 8 payload bytes of the frame at ``start`` as a uint64 (a ``time_usec`` sent
+    first), zero-padded: MAVLink 2 trims a payload's trailing zeros."""
+    length = data[start + 1]
+    return struct.unpack("<Q", data[start + 10:start + 10 + min(length, 8)].ljust(8, b"\0"))[0]

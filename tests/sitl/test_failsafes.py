@@ -8,7 +8,6 @@ health bits, the heartbeat's mode and state), and written to the flight log's
 from __future__ import annotations
 
 import os
-import struct
 import subprocess
 import sys
 import threading
@@ -23,21 +22,13 @@ from gcs_tools.client import Vehicle, local_port, open_connection  # noqa: E402
 from gcs_tools.logs import Log  # noqa: E402
 from gcs_tools.pytest_plugin import GroundStation  # noqa: E402
 from gcs_tools.relay import ImpairedRelay  # noqa: E402
+from tandem_common.mavlink import frame_spans, leading_u64  # noqa: E402
 
 pytestmark = pytest.mark.sitl
 
 HIL_SENSOR, HIL_GPS = m.MAVLINK_MSG_ID_HIL_SENSOR, m.MAVLINK_MSG_ID_HIL_GPS
 GPS_BIT, FENCE_BIT = m.MAV_SYS_STATUS_SENSOR_GPS, m.MAV_SYS_STATUS_GEOFENCE
 HOME_LAT, HOME_LON = 47.397742, 8.545594         # the ground scenario's home (x north)
-
-
-def _frames(data: bytes):
-    """(start, end, message id) of the MAVLink 2 frames of a datagram, by their headers."""
-    i = 0
-    while i + 10 <= len(data) and data[i] == 0xFD:
-        end = i + 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
-        yield i, end, data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-        i = end
 
 
 class Tap:
@@ -67,10 +58,10 @@ class Tap:
             return [data]
         out = []
         with self.lock:
-            for start, end, mid in _frames(data):
+            for start, end, mid in frame_spans(data):
                 frame = data[start:end]
                 if mid == HIL_SENSOR:
-                    self.t_us = struct.unpack("<Q", frame[10:10 + min(frame[1], 8)].ljust(8, b"\0"))[0]
+                    self.t_us = leading_u64(frame, 0)
                     if self.t_us < self.imu_until_us:
                         frame = self._rewrite(frame)
                 elif mid == HIL_GPS and self.t_us < self.gps_off_until_us:

@@ -175,3 +175,17 @@ def test_the_fast_decoders_builders_group_arrays_as_the_segments_say():
         built = d.message(cls.id, vals)
         assert built == kind(*_grouped(vals, segments)) == _builder(kind, segments)(vals)
         assert type(built) is kind and [type(v) for v in built] == [type(v) for v in kind(*_grouped(vals, segments))]
+
+
+def test_frame_spans_walk_a_datagram_by_its_headers_and_leading_u64_reads_a_trimmed_time():
+    """tandem_common.mavlink.frame_spans (the relays' and taps' walk over a datagram's frames) and
+    leading_u64 (a time_usec sent first, its trailing zero bytes trimmed by MAVLink 2)."""
+    from tandem_common.mavlink import frame_spans, leading_u64, mavlink, new_parser, pack
+    mav = new_parser(1, 1)
+    a = pack(mav, mavlink.MAVLink_system_time_message(256, 7))       # time_unix_usec 256: trimmed
+    b = pack(mav, mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+    spans = list(frame_spans(a + b))
+    assert spans == [(0, len(a), mavlink.MAVLINK_MSG_ID_SYSTEM_TIME),
+                     (len(a), len(a) + len(b), mavlink.MAVLINK_MSG_ID_HEARTBEAT)]
+    assert leading_u64(a, 0) == 256
+    assert list(frame_spans(b"\x00" + a)) == [] and list(frame_spans(a[:5])) == []
