@@ -145,15 +145,7 @@ def named_estimates(st: VehicleStatus) -> list:
     if est.w_hat is not None:
         values += zip(W_HAT_NAMES, est.w_hat)
     tb = time_boot_ms(st)
-    return [m.MAVLink_named_value_float_message(tb, name.encode(), _float(v)) for name, v in values]
-
-
-def _float(v) -> float:
-    """``v`` as a float (``fit`` then clamps it to float32's range); NaN for what is not a number."""
-    try:
-        return float(v)
-    except (TypeError, ValueError, OverflowError):
-        return math.nan
+    return [m.MAVLink_named_value_float_message(tb, name.encode(), float(v)) for name, v in values]
 
 
 def messages(mid: int, st: VehicleStatus, home) -> list:
