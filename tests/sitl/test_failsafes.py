@@ -33,15 +33,14 @@ HOME_LAT, HOME_LON = 47.397742, 8.545594         # the ground scenario's home (x
 
 class Tap:
     """The relay's tap on the frames to the autopilot: drops ``HIL_GPS`` while the frames' time is
-    before ``gps_off_until_us``, and sets a field of ``HIL_SENSOR`` (``imu_field``) to
-    ``imu_value`` while it is before ``imu_until_us`` (the frame packed again, CRC and all, by
-    pymavlink)."""
+    before ``gps_off_until_us``, and sets fields of ``HIL_SENSOR`` to values (``imu_fields``)
+    while it is before ``imu_until_us`` (the frame packed again, CRC and all, by pymavlink)."""
 
     def __init__(self):
         self.lock = threading.Lock()
         self.t_us = 0
         self.gps_off_until_us = -1
-        self.imu_until_us, self.imu_field, self.imu_value = -1, "xacc", 0.0
+        self.imu_until_us, self.imu_fields = -1, {}
         self.gps_dropped = self.imu_rewritten = 0
         self._mav = m.MAVLink(None)
 
@@ -49,9 +48,9 @@ class Tap:
         with self.lock:
             self.gps_off_until_us = self.t_us + int(s * 1e6)
 
-    def imu(self, field: str, value: float, s: float) -> None:
+    def imu(self, fields: dict, s: float) -> None:
         with self.lock:
-            self.imu_field, self.imu_value, self.imu_until_us = field, value, self.t_us + int(s * 1e6)
+            self.imu_fields, self.imu_until_us = dict(fields), self.t_us + int(s * 1e6)
 
     def __call__(self, way: str, data: bytes) -> list:
         if way != "down":
@@ -72,7 +71,8 @@ class Tap:
 
     def _rewrite(self, frame: bytes) -> bytes:
         msg = self._mav.decode(bytearray(frame))
-        setattr(msg, self.imu_field, self.imu_value)
+        for field, value in self.imu_fields.items():
+            setattr(msg, field, value)
         packer = m.MAVLink(None, srcSystem=msg.get_srcSystem(), srcComponent=msg.get_srcComponent())
         packer.seq = msg.get_seq()
         self.imu_rewritten += 1
@@ -197,18 +197,21 @@ def test_gps_lost_then_back_and_a_geofence_breach_over_the_two_programs(rig):
 
 
 def test_an_estimator_thrown_out_of_its_envelope_in_flight_lands_over_the_two_programs(rig):
-    """The GPS taken away in a 20 m hover and the accelerometer reading 155 m/s^2 forward (inside a
-    MEMS accelerometer's 16 g, so no sample is rejected) for up to 8 s: the estimated speed passes the
-    estimator's envelope (300 m/s), the estimator resets, and the failsafe announces it and lands;
-    the heartbeat says LAND, and the log has the event. (What the vehicle does meanwhile, flying on
-    an estimate that far off, is not this test's: the closed-loop tests fly the guards' figures.)"""
+    """The GPS taken away in a 20 m hover and, for 5 s, the accelerometer reading 155 m/s^2 forward
+    (inside a MEMS accelerometer's 16 g, so no sample is rejected) with the gyro reading 0: the
+    estimated pitch stays where it was, so the estimated speed grows by about 155 m/s each second
+    and passes the estimator's envelope (300 m/s) in about 2 s; the estimator resets, and the
+    failsafe announces it and lands; the heartbeat says LAND, and the log has the event. (With the
+    gyro left alone the vehicle tumbles on the estimate and the speed's growth depends on how: one
+    CI run took more than 10 s. What the vehicle does meanwhile is not this test's: the
+    closed-loop tests fly the guards' figures.)"""
     v, tap = rig.v, rig.tap
     _up(v, 20.0)
     tap.gps_off(12.0)
-    tap.imu("xacc", 155.0, 8.0)
-    text = _text(v, "estimator reset", timeout_s=10)
+    tap.imu({"xacc": 155.0, "ygyro": 0.0}, 5.0)
+    text = _text(v, "estimator reset", timeout_s=6)
     assert "envelope" in text and text.endswith(": land"), text
-    assert tap.imu_rewritten > 400
+    assert tap.imu_rewritten > 100
     v.wait_until(lambda s: s.mode == "LAND", "LAND", 2.0)
     rig.stop()
     fs = [(e["fields"]["trigger"], e["fields"]["action"]) for e in rig.failsafes()]
