@@ -93,6 +93,15 @@ def controller_params(name: str, ctl, store: P.ParamStore):
 MAX_CONTROL_DT_S = 0.05   # the control laws' longest step (the EKF clamps its IMU step the same)
 
 
+def _finite_state(vs: VehicleState) -> bool:
+    """Every component of ``vs`` finite: their sum is finite only if each is (a NaN or an infinity
+    carries into the sum), so one ``isfinite`` answers for a good state; a sum that overflows to
+    infinity from finite parts is told apart by the check of each."""
+    if math.isfinite(vs.x_m + vs.z_m + vs.th_rad + vs.xd_mps + vs.zd_mps + vs.thd_radps):
+        return True
+    return all(map(math.isfinite, (vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps)))
+
+
 @dataclass
 class Autopilot:
     store: P.ParamStore
@@ -241,7 +250,7 @@ class Autopilot:
                 self._fix_t_s = t_s
         est = self._estimate(f, t_s)
         vs = f.truth if self.feedback == "truth" else est
-        if vs is not None and not all(map(math.isfinite, (vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps))):
+        if vs is not None and not _finite_state(vs):
             self.faults += 1
             faulted = True
             if not self._faulting:          # one report per run of faulting ticks (all counted)
@@ -257,7 +266,10 @@ class Autopilot:
         if self._ekf_reset_t_s is not None and vs is not None:
             self._ekf_reset_t_s = None
             self._failsafe_land(t_s, vs, f"estimator reset ({self.ekf.last_reset_reason})", "estimator_reset")
-        regained = vs is not None and self._fix_t_s is not None and self._gps_watch(t_s, vs)
+        # (_gps_watch has nothing to do while no loss is on and the last fix is recent)
+        regained = (vs is not None and self._fix_t_s is not None
+                    and (self._gps_lost_t_s is not None or t_s - self._fix_t_s > GPS_LOSS_S)
+                    and self._gps_watch(t_s, vs))
         if vs is not None and (regained or self._gps_shift_m > GPS_JUMP_M):
             self._position_moved(t_s, vs, regained)
         if vs is not None and (cmd.fence or self._fence_breached) and t_s >= self._fence_next_t_s:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import struct
+from collections import Counter
 from itertools import chain
 from typing import BinaryIO
 
@@ -130,36 +131,38 @@ class _Writer(Writer):
             return
         head, op, head_len = _MESSAGE_HEAD.pack, Opcode.MESSAGE, _MESSAGE_HEAD_LEN
         counts, indices = st.channel_message_counts, cb.message_indices
-        n_st, st_start, st_end = st.message_count, st.message_start_time, st.message_end_time
-        n_cb, cb_start, cb_end = cb.num_messages, cb.message_start_time, cb.message_end_time
         rw = cb.record_writer
-        offset = rw.count
-        parts: list = []
-        last = len(held) - 1
-        for k, (channel_id, log_time, data, publish_time, sequence) in enumerate(held):
-            st_start = log_time if n_st == 0 else min(log_time, st_start)
-            st_end = max(log_time, st_end)
-            counts[channel_id] += 1
-            n_st += 1
-            cb_start = log_time if n_cb == 0 else min(cb_start, log_time)
-            cb_end = max(cb_end, log_time)
-            index = indices.get(channel_id)
-            if index is None:
-                index = indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
-            index.records.append((log_time, offset))
-            n_cb += 1
-            parts.append(head(op, 22 + len(data), channel_id, sequence, log_time, publish_time))
-            parts.append(data)
-            offset += head_len + len(data)
-            if offset > size or k == last:      # where mcap finishes a chunk (after the message that fills it)
-                rw.write(b"".join(parts))
-                parts = []
-                st.message_count, st.message_start_time, st.message_end_time = n_st, st_start, st_end
-                cb.num_messages, cb.message_start_time, cb.message_end_time = n_cb, cb_start, cb_end
-                finalize()
-                n_cb, cb_start, cb_end = cb.num_messages, cb.message_start_time, cb.message_end_time
-                rw = cb.record_writer
-                offset = rw.count
+        n, i = len(held), 0
+        while i < n:        # one pass a chunk: the messages up to the one that fills it, or the last
+            offset = rw.count
+            parts: list = []
+            for k in range(i, n):
+                channel_id, log_time, data, publish_time, sequence = held[k]
+                index = indices.get(channel_id)
+                if index is None:
+                    index = indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
+                index.records.append((log_time, offset))
+                parts.append(head(op, 22 + len(data), channel_id, sequence, log_time, publish_time))
+                parts.append(data)
+                offset += head_len + len(data)
+                if offset > size:      # where mcap finishes a chunk (after the message that fills it)
+                    break
+            seg = held[i:k + 1]
+            i = k + 1
+            rw.write(b"".join(parts))
+            # the bookkeeping mcap does message by message, for the pass at once (the same values:
+            # the first message's time, then the least and the greatest; counts in first-seen order)
+            times = [m[1] for m in seg]
+            lo, hi = min(times), max(times)
+            st.message_start_time = lo if st.message_count == 0 else min(lo, st.message_start_time)
+            st.message_end_time = max(hi, st.message_end_time)
+            st.message_count += len(seg)
+            for channel_id, c in Counter([m[0] for m in seg]).items():
+                counts[channel_id] += c
+            cb.message_start_time = lo if cb.num_messages == 0 else min(cb.message_start_time, lo)
+            cb.message_end_time = max(cb.message_end_time, hi)
+            cb.num_messages += len(seg)
+            finalize()
 
     # everything else is written after the messages held
     def add_attachment(self, *args, **kwargs):

@@ -77,6 +77,8 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.linalg import inv as _inv   # what filterpy's update inverts S with
 
+from tandem_common.quickinit import quick_init
+
 try:   # scipy.linalg.inv's own worker (scipy >= 1.16), without its argument checks
     from scipy.linalg._batched_linalg import _inv as _scipy_inv_core
 except ImportError:  # pragma: no cover - an older scipy: inv itself
@@ -257,6 +259,7 @@ class EkfCounters:
     envelope_resets: int = 0  # the state left its envelope: reset
 
 
+@quick_init
 @dataclass(frozen=True, slots=True)
 class Innovation:
     """One gated measurement, for logs: ``y = z - h(x(t_s))``, ``S``, NIS and the decision."""
@@ -488,13 +491,17 @@ class _ImuDrivenEKF(ExtendedKalmanFilter):
         self.y = y
         self.x = self.x + np.dot(self.K, y)
         I_KH = self._I.copy()
-        I_KH[:, idx] -= self.K
+        if len(idx) == 1:
+            I_KH[:, i:i + 1] -= self.K      # the column idx as a slice: the same values, no fancy indexing
+        else:
+            I_KH[:, idx] -= self.K
         self.P = np.dot(I_KH, P).dot(I_KH.T) + np.dot(self.K, R).dot(self.K.T)
         self.z = z
         self._log_likelihood = self._likelihood = self._mahalanobis = None
 
 
 _GPS_IDX = (IX, IZ, IXD, IZD)
+_ACCEPTED = {"gps": "gps_accepted", "baro": "baro_accepted"}   # the counters' names, made once
 _sum = np.add.reduce    # what ndarray.sum() calls (axis None: every entry), without its Python wrapper
 
 
@@ -529,6 +536,7 @@ class PlanarEkf:
         self._kf = _ImuDrivenEKF(p.gravity_mps2)
         self.counters = EkfCounters()
         self.last_innovation: dict[str, Innovation] = {}
+        self.innovations = 0   # how many have been gated (a log sees a new one without walking the dict)
         self.last_reset_reason: Optional[str] = None
         self.last_reset_t_s: Optional[float] = None
         self._initialised = False
@@ -808,12 +816,12 @@ class PlanarEkf:
         if self._t is None:  # initialised without a time and no IMU yet: adopt this time
             self._t = t_s
             self._hist_reset()
-        # Predicted measurement from the state at the sample time.
-        xs = self._state_at(t_s)
+        # Predicted measurement from the state at the sample time (the current one unless delayed).
+        kf = self._kf
+        xs = kf.x if t_s >= self._t else self._state_at(t_s)
         if xs is None:
             setattr(c, sensor + "_too_old", getattr(c, sensor + "_too_old") + 1)
             return False
-        kf = self._kf
         # H x and H P H' + R: H's rows are one-hot, the products select (the values they give)
         idx = self._measured[sensor]
         if len(idx) == 1:
@@ -835,6 +843,7 @@ class PlanarEkf:
         gate = self._gate[z.shape[0]]
         accepted = nis <= gate  # False for NaN
         self.last_innovation[sensor] = Innovation(sensor, t_s, y, S, nis, gate, accepted)
+        self.innovations += 1
         if not accepted:
             setattr(c, sensor + "_rejected", getattr(c, sensor + "_rejected") + 1)
             self._reject_streak[sensor] += 1
@@ -869,7 +878,8 @@ class PlanarEkf:
         self._hist_x += kf.x - x_before
         self._baro_run.clear()   # the state was corrected: earlier innovations no longer apply
         self._last_meas_t[sensor] = t_s
-        setattr(c, sensor + "_accepted", getattr(c, sensor + "_accepted") + 1)
+        name = _ACCEPTED[sensor]
+        setattr(c, name, getattr(c, name) + 1)
         return True
 
     def _reset_to_measurement(self, sensor: str, H: np.ndarray, R: np.ndarray, y: np.ndarray,

@@ -123,6 +123,7 @@ class FlightLog:
         self._next_us = 0
         self._next_status_us = 0
         self._innov_seen = {}
+        self._innov_n = 0        # the estimator's innovation count when last looked at
         self._params_version = None
 
     def _put(self, topic: str, t_ns: int, rec: dict) -> None:
@@ -143,8 +144,11 @@ class FlightLog:
                 "cylinders": [], "lines": [line_strip(ev.fields["path_xz"], _PLAN_COLOR)]}]})
 
     def tick(self, frame, result) -> None:
-        out, store = result.output, self._store
+        out, store, ekf = result.output, self._store, self._ekf
         t_us = frame.t_us
+        if (t_us < self._next_us and t_us < self._next_status_us and store.version == self._params_version
+                and not result.events and ekf.innovations == self._innov_n):
+            return        # (four frames in five: nothing to write)
         t_ns = t_us * 1000
         t_s = t_us / 1e6
         if store.version != self._params_version:   # the first tick, and after every accepted set
@@ -152,7 +156,7 @@ class FlightLog:
             self._put("/autopilot/params", t_ns, {"t_s": t_s, "params": store.as_dict()})
         for ev in result.events:     # this tick's events (rare)
             self.event(ev)
-        ekf = self._ekf
+        self._innov_n = ekf.innovations
         for sensor, inn in ekf.last_innovation.items():
             if self._innov_seen.get(sensor) is not inn:
                 self._innov_seen[sensor] = inn

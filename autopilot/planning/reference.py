@@ -33,13 +33,46 @@ class PaperCircle:
     radius_m: float = 10.0
     wobble_m: float = 0.2
 
+    def __post_init__(self):
+        # eq. 42's coefficients, each the product the expressions below spell out, in the same
+        # order (so the same bits): the sample is then two products a term
+        w1 = 2.0 * math.pi / self.T1_s
+        w2 = 2.0 * math.pi / self.T2_s
+        R, r = self.radius_m, self.wobble_m
+        object.__setattr__(self, "_k", (
+            w1, w2,
+            -R * w1, r * w2, R * w1,                 # -R w1, r w2, R w1
+            -R * w1 * w1, r * w2 * w2,               # -R w1^2, r w2^2
+            R * w1 ** 3, r * w2 ** 3, -R * w1 ** 3,  # R w1^3, r w2^3, -R w1^3
+        ))
+
     def sample(self, t_s: float) -> Reference:
+        t = t_s - self.t0_s
+        w1, w2, mRw1, rw2, Rw1, mRw1w1, rw2w2, Rw1_3, rw2_3, mRw1_3 = self._k
+        R, r = self.radius_m, self.wobble_m
+        c1, s1, c2, s2 = math.cos(w1 * t), math.sin(w1 * t), math.cos(w2 * t), math.sin(w2 * t)
+        # eq. 42 (note: both axes carry 0.2 cos(2 pi t/T2)); the fields in Reference's order: x_d,
+        # xd_d = -R w1 s1 - r w2 s2, xdd_d = -R w1^2 c1 - r w2^2 c2, z_d, zd_d = R w1 c1 - r w2 s2,
+        # zdd_d = -R w1^2 s1 - r w2^2 c2, xddd_d = R w1^3 s1 + r w2^3 s2, zddd_d = -R w1^3 c1 + r w2^3 s2
+        return Reference(
+            self.center_x_m + R * c1 + r * c2,
+            mRw1 * s1 - rw2 * s2,
+            mRw1w1 * c1 - rw2w2 * c2,
+            self.center_z_m + R * s1 + r * c2,
+            Rw1 * c1 - rw2 * s2,
+            mRw1w1 * s1 - rw2w2 * c2,
+            Rw1_3 * s1 + rw2_3 * s2,
+            mRw1_3 * c1 + rw2_3 * s2,
+        )
+
+    def sample_as_written(self, t_s: float) -> Reference:
+        """eq. 42 as the paper writes it, term by term (``sample`` is the same arithmetic with the
+        coefficients computed once: tests/unit/test_reference.py compares the two)."""
         t = t_s - self.t0_s
         w1 = 2.0 * math.pi / self.T1_s
         w2 = 2.0 * math.pi / self.T2_s
         R, r = self.radius_m, self.wobble_m
         c1, s1, c2, s2 = math.cos(w1 * t), math.sin(w1 * t), math.cos(w2 * t), math.sin(w2 * t)
-        # eq. 42 (note: both axes carry 0.2 cos(2 pi t/T2))
         return Reference(
             x_d_m=self.center_x_m + R * c1 + r * c2,
             xd_d_mps=-R * w1 * s1 - r * w2 * s2,
