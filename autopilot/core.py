@@ -222,7 +222,7 @@ class Autopilot:
             self._estimator_reset(t_s)
         if not ekf.initialised:
             return None
-        x, z, th, xd, zd = ekf.x.tolist()[:5]
+        x, z, th, xd, zd = ekf.x_list()[:5]
         return VehicleState(x, z, th, xd, zd, ekf.pitch_rate_radps)
 
     def _on_ground(self) -> bool:

@@ -597,6 +597,14 @@ class PlanarEkf:
         """Copy of the state ``[x, z, th, xd, zd, b_g, b_ax, b_az]``."""
         return self._kf.x.copy()
 
+    def x_list(self) -> list:
+        """The state as a list of floats (``x.tolist()`` without the copy of the array)."""
+        return self._kf.x.tolist()
+
+    def P_diag_list(self) -> list:
+        """``P``'s diagonal as a list of floats (``P_diag.tolist()`` without the copy)."""
+        return self._kf.P.diagonal().tolist()
+
     @property
     def P(self) -> np.ndarray:
         """Copy of the state covariance."""

@@ -172,7 +172,7 @@ class FlightLog:
             return
         self._next_us = t_us + self._period_us
         w, ch = self._w, self._ch
-        xs, ps = ekf.x.tolist(), ekf.P_diag.tolist()
+        xs, ps = ekf.x_list(), ekf.P_diag_list()
         if math.isfinite(sum(xs) + sum(ps) + ekf.pitch_rate_radps):
             w.add_message(ch["/autopilot/estimate"], t_ns, (_EST_FMT % (
                 t_s, *xs, *ps, ekf.pitch_rate_radps, "true" if ekf.initialised else "false")).encode(), t_ns)
