@@ -470,6 +470,7 @@ class GroundStation:
         t0 = self.seen.t_s
         late = None                  # (wall time, messages heard) when the simulated time ran out
         while True:
+            _raise_signalled()
             if cond(self.seen):
                 return self.seen
             if t0 is None:
@@ -677,15 +678,37 @@ def pytest_addoption(parser):
                 help="where --tandem-keep-logs keeps them (default: tandem-logs, from where pytest runs)")
 
 
-def _sigterm(signum, frame):
+_SIGNALLED: list[int] = []       # Ctrl-C or SIGTERM, not yet raised by a wait (see _interrupt)
+
+
+def _interrupt(signum, frame):
+    """Ctrl-C or SIGTERM: KeyboardInterrupt, so pytest's teardown runs and stops the vehicles.
+    Also remembered: a KeyboardInterrupt raised while a finaliser (``__del__``) runs is printed and
+    dropped by Python, and the test would go on flying; the waits raise it again (``_raise_signalled``)."""
+    _SIGNALLED.append(signum)
     raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _raise_signalled() -> None:
+    if _SIGNALLED:
+        signum = _SIGNALLED.pop()
+        _SIGNALLED.clear()
+        raise KeyboardInterrupt(f"signal {signum}")
 
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "tandem(**kwargs): the arguments of tandem_sitl for the tandem_vehicle fixture")
-    # SIGTERM (a CI job cancelled) as Ctrl-C: pytest's teardown runs and stops the vehicles
-    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
-        signal.signal(signal.SIGTERM, _sigterm)
+    # SIGTERM (a CI job cancelled) as Ctrl-C; both remembered (_interrupt). Only where the handlers
+    # are Python's own (a user's or another plugin's handler stays).
+    if threading.current_thread() is threading.main_thread():
+        if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+            signal.signal(signal.SIGTERM, _interrupt)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, _interrupt)
+
+
+def pytest_keyboard_interrupt(excinfo):
+    _SIGNALLED.clear()               # pytest has it: the session ends
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -176,6 +176,9 @@ def test_without_keep_logs_the_failure_names_the_temporary_folder(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_mid_flight_leaves_no_process_and_no_port(tmp_path, sig):
+    stacks = tmp_path / "stacks.txt"        # SIGUSR1: the user session's threads' stacks (if it hangs)
+    (tmp_path / "conftest.py").write_text("import faulthandler, signal\n"
+                                          f"faulthandler.register(signal.SIGUSR1, open({str(stacks)!r}, 'w'))\n")
     p = _pytest(tmp_path, "-s", "-k", "interrupted", "--basetemp", str(tmp_path / "bt"))
     lines: queue.Queue = queue.Queue()
     reader = threading.Thread(target=lambda: [lines.put(ln) for ln in p.stdout] + [lines.put(None)], daemon=True)
@@ -200,7 +203,13 @@ def test_interrupted_mid_flight_leaves_no_process_and_no_port(tmp_path, sig):
         assert len(ports) >= 3, ports
         time.sleep(0.5)                                                # mid-flight (hovering)
         p.send_signal(sig)
-        p.wait(timeout=120)
+        try:
+            p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.send_signal(signal.SIGUSR1)
+            time.sleep(1.0)
+            pytest.fail(f"still running 60 s after signal {sig}; its stacks:\n{stacks.read_text()}\n"
+                        + "".join(seen))
     finally:
         stop_children(p, sig=signal.SIGINT, wait_s=60)                 # (this test failed: leave nothing either)
     reader.join(10)
