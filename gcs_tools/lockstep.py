@@ -41,7 +41,7 @@ from autopilot.commander import mission as MI
 from autopilot.link.hil import HilCodec as AutopilotCodec
 from simulator import scenario as scn
 from simulator.actuators import RotorCommand
-from simulator.app import frame_fields, link_frame
+from simulator.app import link_frame
 from simulator.link import HilCodec as SimCodec
 from simulator.session import Simulation
 from tandem_common.controllers import CONTROLLERS
@@ -196,19 +196,38 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         log.frame(frame, cmd, counters)
     if wire_bytes:
         def frame_to_autopilot(fr):
-            return ap_codec.decode_datagram(link_frame(sim_codec, sim, fr))
+            got = ap_codec.decode_datagram(link_frame(sim_codec, sim, fr))
+            return got.frame if not got.gps else replace(got.frame, gps=tuple(got.gps))
 
         def reply_to_sim(t_us, left, right, armed):
-            return sim_codec.replies(ap_codec.actuators(t_us, left, right, armed))
+            for t, controls, mode in sim_codec.replies(ap_codec.actuators(t_us, left, right, armed)):
+                if t == frame.t_us:
+                    cmd.set_from(controls, mode)
     else:
+        truth_always = ap.feedback == "truth"
+        log_period_us = int(round(1e6 / autopilot_log_rate_hz)) if ap_log is not None and autopilot_log_rate_hz > 0 else 0
+        next_log_us = 0
+        home = sim.home
+
         def frame_to_autopilot(fr):
-            return ap_codec.decode_wire(sim_codec.frame_wire(*frame_fields(sim, fr)))
+            # HIL_STATE_QUATERNION is handed across only on the frames the autopilot reads it: truth
+            # feedback, and the samples of its log (FlightLog.tick's rule: the first frame at or after
+            # the next sample time, which is then that frame's time plus the period)
+            nonlocal next_log_us
+            t_us = fr.t_us
+            truth = truth_always
+            if log_period_us and t_us >= next_log_us:
+                next_log_us = t_us + log_period_us
+                truth = True
+            return ap_codec.decode_carried(sim_codec.frame_carried(t_us, fr.state, fr.f_body, fr.imu, fr.baro,
+                                                                   fr.gps, home, truth))
 
         def reply_to_sim(t_us, left, right, armed):
-            return sim_codec.replies_wire(ap_codec.actuators_wire(t_us, left, right, armed))
+            t, controls, mode = ap_codec.actuators_carried(t_us, left, right, armed)
+            if t == frame.t_us:
+                cmd.set_from(controls, mode)
     while True:
-        got = frame_to_autopilot(frame if tamper is None else tamper(frame))
-        f = got.frame if not got.gps else replace(got.frame, gps=tuple(got.gps))
+        f = frame_to_autopilot(frame if tamper is None else tamper(frame))
         if script is not None:
             script(f.t_us / 1e6, vehicle)
         result = ap.tick(f, vehicle.take())
@@ -232,9 +251,7 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         end_session = end_on_disarm and was_armed and not out.armed and ap.store["COM_END_DISARM"]
         if ap_log is not None:
             ap_log.tick(f, result)
-        for t_us, controls, mode in reply_to_sim(f.t_us, out.left, out.right, out.armed):
-            if t_us == frame.t_us:
-                cmd.set_from(controls, mode)
+        reply_to_sim(f.t_us, out.left, out.right, out.armed)
         frame = sim.advance(*cmd.fractions())
         flight.frames += 1
         counters["frames"] += 1

@@ -62,6 +62,9 @@ class HilCodec:
         self._p_truth = Packer(mavlink.MAVLink_hil_state_quaternion_message)
         self._p_gps = Packer(mavlink.MAVLink_hil_gps_message)
         self._p_sensor = Packer(mavlink.MAVLink_hil_sensor_message)
+        self._st_truth, self._st_gps, self._st_sensor = (
+            mavlink.MAVLink_hil_state_quaternion_message.unpacker, mavlink.MAVLink_hil_gps_message.unpacker,
+            mavlink.MAVLink_hil_sensor_message.unpacker)   # frame_carried's layouts (the packers')
         self._baro = (0.0, 0.0, 0.0)   # HIL_SENSOR's baro fields keep the last reading between readings
         self._fast = FastDecoder([mavlink.MAVLink_hil_actuator_controls_message, mavlink.MAVLink_heartbeat_message])
 
@@ -114,34 +117,70 @@ class HilCodec:
 
     def _frame_values(self, t_us, state, f_body, imu, baro, gps, truth_global, truth_vel_ned) -> list:
         """The frame's messages as (packer, field values in wire order)."""
-        _, _, th, _, _, thd, _, _ = state
-        # ground truth: attitude = yaw(heading) then pitch(th)
+        parts = [(self._p_truth, self._truth_values(t_us, state, f_body, truth_global, truth_vel_ned))]
+        if gps is not None:
+            parts.append((self._p_gps, self._gps_values(gps)))
+        parts.append((self._p_sensor, self._sensor_values(t_us, imu, baro)))
+        return parts
+
+    def frame_carried(self, t_us: int, state: tuple, f_body: tuple[float, float], imu: ImuSample,
+                      baro: BaroSample | None, gps: GpsFix | None, home, truth: bool = True) -> tuple:
+        """The in-process lockstep's frame: ``frame_wire``'s messages as ``(truth, gps, sensor)``,
+        each the tuple of values the receiver unpacks (one ``struct`` pack and unpack a message,
+        through the message's own layout: float32, integer ranges checked), None for a message
+        not in the frame. ``home``: the ``PlaneFrame`` the truth's position and velocity go out
+        in (``frame_fields``' geodesy). ``truth=False`` leaves ``HIL_STATE_QUATERNION`` out, and
+        its geodesy: for a receiver that does not read it on this frame (the autopilot reads it for
+        its log's samples and for truth feedback only). ``mav.seq`` advances as for the datagram
+        ``encode_frame`` would send (the messages left out counted)."""
+        mav = self.mav
+        mav.seq = (mav.seq + (2 if gps is None else 3)) % 256
+        tv = gv = None
+        if truth:
+            st = self._st_truth
+            tv = st.unpack(st.pack(*self._truth_values(t_us, state, f_body, home.to_global(state[0], state[1]),
+                                                       home.vel_to_ned(state[3], state[4], 0.0))))
+        if gps is not None:
+            st = self._st_gps
+            gv = st.unpack(st.pack(*self._gps_values(gps)))
+        st = self._st_sensor
+        return tv, gv, st.unpack(st.pack(*self._sensor_values(t_us, imu, baro)))
+
+    def _truth_values(self, t_us, state, f_body, truth_global, truth_vel_ned) -> tuple:
+        """``HIL_STATE_QUATERNION``'s field values in wire order: ground truth, the attitude
+        yaw(heading) then pitch(th)."""
+        th, thd = state[2], state[5]
         cy, sy = self._half_yaw_cs
         cp, sp = math.cos(0.5 * th), math.sin(0.5 * th)
         lat, lon, alt = truth_global
         vn, ve, vd = truth_vel_ned
         airspeed = min(int(math.sqrt(vn * vn + ve * ve + vd * vd) * 100.0), 65535)
-        parts = [(self._p_truth, (t_us, cy * cp, -sy * sp, cy * sp, sy * cp, 0.0, thd, 0.0,
-                                  int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
-                                  _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), airspeed, airspeed,
-                                  _i16(f_body[0] * GRAVITY_MG), 0, _i16(f_body[1] * GRAVITY_MG)))]
-        if gps is not None:
-            vn, ve, vd = gps.vel_ned_mps
-            gs = math.hypot(vn, ve)
-            cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0)) % 36000 if gs > 0.2 else self._cog_cdeg
-            parts.append((self._p_gps, (gps.sample_time_us, int(round(gps.lat_deg * 1e7)),
-                                        int(round(gps.lon_deg * 1e7)), int(round(gps.alt_m * 1000.0)),
-                                        min(int(round(gps.eph_m * 100.0)), 65534),
-                                        min(int(round(gps.epv_m * 100.0)), 65534), min(int(round(gs * 100.0)), 65534),
-                                        _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), cog, 3, 10, 0, 0)))
+        return (t_us, cy * cp, -sy * sp, cy * sp, sy * cp, 0.0, thd, 0.0,
+                int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+                _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), airspeed, airspeed,
+                _i16(f_body[0] * GRAVITY_MG), 0, _i16(f_body[1] * GRAVITY_MG))
+
+    def _gps_values(self, gps: GpsFix) -> tuple:
+        """``HIL_GPS``'s field values in wire order."""
+        vn, ve, vd = gps.vel_ned_mps
+        gs = math.hypot(vn, ve)
+        cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0)) % 36000 if gs > 0.2 else self._cog_cdeg
+        return (gps.sample_time_us, int(round(gps.lat_deg * 1e7)),
+                int(round(gps.lon_deg * 1e7)), int(round(gps.alt_m * 1000.0)),
+                min(int(round(gps.eph_m * 100.0)), 65534),
+                min(int(round(gps.epv_m * 100.0)), 65534), min(int(round(gs * 100.0)), 65534),
+                _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), cog, 3, 10, 0, 0)
+
+    def _sensor_values(self, t_us, imu: ImuSample, baro: BaroSample | None) -> tuple:
+        """``HIL_SENSOR``'s field values in wire order; the baro fields keep the last reading
+        between readings (``fields_updated`` says when they are new)."""
         fields = FIELDS_IMU
         if baro is not None:
             self._baro = (baro.pressure_hpa, baro.alt_m, baro.temperature_degc)
             fields |= FIELDS_BARO
         abs_pressure, pressure_alt, temperature = self._baro
-        parts.append((self._p_sensor, (t_us, imu.fx_mps2, 0.0, imu.fz_mps2, 0.0, imu.gyro_y_radps, 0.0,
-                                       0.0, 0.0, 0.0, abs_pressure, 0.0, pressure_alt, temperature, fields, 0)))
-        return parts
+        return (t_us, imu.fx_mps2, 0.0, imu.fz_mps2, 0.0, imu.gyro_y_radps, 0.0,
+                0.0, 0.0, 0.0, abs_pressure, 0.0, pressure_alt, temperature, fields, 0)
 
 
 class HilServer(HilCodec):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import select
 import socket
+import struct
 import time
 from dataclasses import dataclass
 
@@ -41,6 +42,7 @@ class HilInput:
 
 NOTHING = HilInput(None)
 _NO_CONTROLS = (0.0,) * 14   # HIL_ACTUATOR_CONTROLS controls[2:16]
+_REPLY = struct.Struct("<Q2fB")   # HIL_ACTUATOR_CONTROLS' time_usec, controls[0:2], mode: their codes in "<QQ16fB"
 
 
 def decode(msgs: list, home: PlaneFrame) -> HilInput:
@@ -56,22 +58,46 @@ def decode(msgs: list, home: PlaneFrame) -> HilInput:
         elif mid == _ID_TRUTH:
             truth = m
         elif mid == _ID_GPS:
-            x, _, z = home.to_plane(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
-            xd, _, zd = home.vel_to_plane(m.vn * 0.01, m.ve * 0.01, m.vd * 0.01)
-            gps.append(GpsFix(m.time_usec, x, z, xd, zd, m.fix_type, m.lat, m.lon, m.alt, m.eph, m.epv, m.vel,
-                              m.cog, m.satellites_visible))
+            gps.append(gps_fix(home, m.time_usec, m.lat, m.lon, m.alt, m.eph, m.epv, m.vel, m.vn, m.ve, m.vd,
+                               m.cog, m.fix_type, m.satellites_visible))
         elif mid == _ID_HEARTBEAT and m.system_status == mavlink.MAV_STATE_POWEROFF:
             end = True
     if sensor is None:
         return HilInput(None, tuple(gps), end)
     vs = None
     if truth is not None:
-        x, _, z = home.to_plane(truth.lat * 1e-7, truth.lon * 1e-7, truth.alt * 1e-3)
-        xd, _, zd = home.vel_to_plane(truth.vx * 0.01, truth.vy * 0.01, truth.vz * 0.01)
-        q = truth.attitude_quaternion
-        vs = VehicleState(x, z, pitch_from_quaternion(*q), xd, zd, truth.pitchspeed)
+        vs = truth_state(home, truth.lat, truth.lon, truth.alt, truth.vx, truth.vy, truth.vz,
+                         truth.attitude_quaternion, truth.pitchspeed)
     baro = sensor.pressure_alt - home.alt_m if sensor.fields_updated & _FIELDS_BARO_ALT else None
     return HilInput(SensorFrame(sensor.time_usec, sensor.ygyro, sensor.xacc, sensor.zacc, baro, (), vs), tuple(gps), end)
+
+
+def gps_fix(home: PlaneFrame, time_usec, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, fix_type, sats) -> GpsFix:
+    """A ``HIL_GPS``'s fields as a ``GpsFix``: in the flight plane, and as sent."""
+    x, _, z = home.to_plane(lat * 1e-7, lon * 1e-7, alt * 1e-3)
+    xd, _, zd = home.vel_to_plane(vn * 0.01, ve * 0.01, vd * 0.01)
+    return GpsFix(time_usec, x, z, xd, zd, fix_type, lat, lon, alt, eph, epv, vel, cog, sats)
+
+
+def truth_state(home: PlaneFrame, lat, lon, alt, vx, vy, vz, q, pitchspeed) -> VehicleState:
+    """A ``HIL_STATE_QUATERNION``'s ground truth as a ``VehicleState`` in the flight plane."""
+    x, _, z = home.to_plane(lat * 1e-7, lon * 1e-7, alt * 1e-3)
+    xd, _, zd = home.vel_to_plane(vx * 0.01, vy * 0.01, vz * 0.01)
+    return VehicleState(x, z, pitch_from_quaternion(*q), xd, zd, pitchspeed)
+
+
+def decode_carried(carried: tuple, home: PlaneFrame) -> SensorFrame:
+    """``decode`` of a frame handed across in-process (``simulator.link.HilCodec.frame_carried``:
+    ``(truth, gps, sensor)``, each message's values in wire order or None): the ``SensorFrame``
+    with its GPS fix, if any, already in (what the lockstep's ``replace`` of ``decode``'s frame
+    gave), read by index instead of through message objects; the same arithmetic (``gps_fix``,
+    ``truth_state``), the same values (tests/unit/test_hil_codec.py)."""
+    tv, gv, sv = carried
+    vs = None if tv is None else truth_state(home, tv[8], tv[9], tv[10], tv[11], tv[12], tv[13], tv[1:5], tv[6])
+    baro = sv[12] - home.alt_m if sv[14] & _FIELDS_BARO_ALT else None
+    gps = () if gv is None else (gps_fix(home, gv[0], gv[1], gv[2], gv[3], gv[4], gv[5], gv[6], gv[7], gv[8],
+                                         gv[9], gv[10], gv[11], gv[12]),)
+    return SensorFrame(sv[0], sv[5], sv[1], sv[3], baro, gps, vs)
 
 
 @dataclass
@@ -125,6 +151,21 @@ class HilCodec:
         """``actuators`` as the receiver unpacks it, ``[(id, values)]``, without the bytes."""
         return [self._act.carry(self.mav, time_usec, 0, left, right, *_NO_CONTROLS,
                                 mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)]
+
+    def decode_carried(self, carried: tuple) -> SensorFrame:
+        """``decode_wire`` of an in-process frame (``decode_carried``), counted as a datagram."""
+        self.stats.datagrams_in += 1
+        return decode_carried(carried, self.home)
+
+    def actuators_carried(self, time_usec: int, left: float, right: float, armed: bool) -> tuple:
+        """The in-process lockstep's reply: ``(time_usec, (controls[0], controls[1]), mode)`` as the
+        simulator unpacks them from ``actuators``' message (float32 through the fields' struct
+        codes; the zero fields are left out, which cannot fail to pack); ``mav.seq`` advances."""
+        mav = self.mav
+        mav.seq = (mav.seq + 1) % 256
+        t, left, right, mode = _REPLY.unpack(_REPLY.pack(time_usec, left, right,
+                                                         mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
+        return t, (left, right), mode
 
 
 class HilClient(HilCodec):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+from dataclasses import replace
 
 import pytest
 
@@ -160,6 +161,48 @@ def test_carried_messages_are_what_the_bytes_decode_to():
     mav.signing.sign_outgoing = True
     with pytest.raises(ValueError, match="HIL_SENSOR"):
         Packer(mavlink.MAVLink_hil_sensor_message).carry(mav, *((0,) + (0.0,) * 13 + (0, 0)))
+
+
+def test_frames_and_replies_carried_in_process_are_what_the_bytes_decode_to():
+    """The in-process lockstep's fused hand-over (``frame_carried`` -> ``decode_carried``, and
+    ``actuators_carried``) gives the ``SensorFrame`` (its GPS fix in) and the reply that packing the
+    datagram and decoding it give, to the last bit (compared by ``repr``: the sign of a zero
+    counts), with or without GPS, baro and out-of-range fields; without the truth message the same
+    frame less its ``truth``; the sequence numbers and counters as the byte path leaves them."""
+    rng = random.Random(13)
+    home = PlaneFrame(47.39, 8.54, 488.0, 37.5)
+    sim, sim_bytes = SimCodec(37.5), SimCodec(37.5)
+    ap, ap_bytes = AutopilotCodec(home, 7), AutopilotCodec(home, 7)
+    for k in range(400):
+        u = rng.uniform
+        big = 1e3 if k % 7 == 0 else 1.0
+        state = (u(-50, 50) * big, u(0, 30), u(-1, 1), u(-9, 9) * big, u(-9, 9), 0.0 if k % 13 == 0 else u(-3, 3),
+                 5.0, 5.0)
+        imu = ImuSample(u(-20, 20) * big, -0.0 if k % 17 == 0 else u(-30, 10), 0.0 if k % 9 == 0 else u(-3, 3))
+        baro = BaroSample(u(400, 600), u(900, 1100), u(-20, 40)) if k % 5 == 0 else None
+        gps = (GpsFix(k * 4000 - 1000, 47.39 + u(-1e-3, 1e-3), 8.54 + u(-1e-3, 1e-3), u(400, 600),
+                      (u(-15, 15) * big, u(-15, 15), u(-3, 3)), u(0.3, 900.0), u(0.5, 900.0)) if k % 10 == 3 else None)
+        f_body = (u(-20, 20) * big, u(-30, 10))
+        truth = k % 4 != 1
+        data = sim_bytes.encode_frame(k * 4000, state, f_body, imu, baro, gps, home.to_global(state[0], state[1]),
+                                      home.vel_to_ned(state[3], state[4], 0.0))
+        got = ap_bytes.decode_datagram(data)
+        want = got.frame if not got.gps else replace(got.frame, gps=tuple(got.gps))
+        if not truth:
+            want = replace(want, truth=None)
+        assert want.gps == (() if gps is None else want.gps) and (want.truth is not None) == truth
+        carried = ap.decode_carried(sim.frame_carried(k * 4000, state, f_body, imu, baro, gps, home, truth))
+        assert repr(carried) == repr(want), k
+        left, right = (0.0, -0.0) if k % 11 == 0 else (u(-0.5, 1.5), u(0, 1) * big)
+        armed = k % 3 != 0
+        [(t, controls, mode)] = sim_bytes.replies(ap_bytes.actuators(k * 4000, left, right, armed))
+        assert repr(ap.actuators_carried(k * 4000, left, right, armed)) == repr((t, tuple(controls[:2]), mode)), k
+    assert sim.mav.seq == sim_bytes.mav.seq and ap.mav.seq == ap_bytes.mav.seq
+    assert ap.stats == ap_bytes.stats
+    with pytest.raises(OverflowError):                       # beyond float32: both paths refuse it
+        ap_bytes.actuators(0, 1e39, 0.0, True)
+    with pytest.raises(OverflowError):
+        ap.actuators_carried(0, 1e39, 0.0, True)
 
 
 def test_the_fast_decoders_builders_group_arrays_as_the_segments_say():
