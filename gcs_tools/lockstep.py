@@ -2,11 +2,15 @@
 
 Each frame takes the path it takes over UDP, less the socket and the bytes: the simulator's
 ``HilCodec`` makes its messages (``HIL_STATE_QUATERNION``, ``HIL_GPS``, ``HIL_SENSOR``) and hands
-their field values across as the autopilot would unpack them from the datagram (float32 and
-integer fields: ``Packer.carry``), the autopilot's ``HilCodec`` decodes them into a ``SensorFrame``
-(latitude and longitude to the plane), ``Autopilot.tick`` runs, and the reply goes back as
-``HIL_ACTUATOR_CONTROLS`` through the simulator's codec and ``RotorCommand``; ``fly(...,
-wire_bytes=True)`` packs and parses the real datagrams instead, to the same flight. The
+their field values across as the autopilot would unpack them from the datagram (``frame_carried``:
+one ``struct`` pack and unpack a message, float32 and integer fields), the autopilot's
+``HilCodec`` reads them into a ``SensorFrame`` (``decode_carried``: latitude and longitude to the
+plane, the arithmetic of its datagram decoder), ``Autopilot.tick`` runs, and the reply goes back as
+``HIL_ACTUATOR_CONTROLS``' two float32 controls and mode (``actuators_carried``) to
+``RotorCommand``. The ground truth (``HIL_STATE_QUATERNION``), which the autopilot only logs (or
+flies on with ``--feedback truth``), is handed across on the frames its log samples and not on
+the others. ``fly(..., wire_bytes=True)`` packs and parses the real datagrams instead, to the same
+flight (tests/closed_loop/test_wire.py; tests/unit/test_hil_codec.py compares the frames). The
 autopilot is configured from the scenario as ``tandem-autopilot --scenario`` configures it
 (``autopilot.app._configure``), and GPS fixes join the frame they came with, as in ``app.run``.
 
@@ -130,8 +134,8 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
     ``tamper(frame)``: a faulty sensor or link, the simulator's ``Frame`` as the autopilot is sent it
     (the simulator's own state is untouched). ``wire_bytes``: each frame and reply is packed into
     its MAVLink bytes and decoded from them, as over UDP; by default (False) the messages' values
-    go across as the receiver would unpack them (``Packer.carry``: float32, integer fields), the
-    same messages without the bytes (tests/closed_loop/test_wire.py flies both). ``keep_logs``: the
+    go across as the receiver would unpack them (float32, integer fields; the module docstring),
+    the same frames without the bytes (tests/closed_loop/test_wire.py flies both). ``keep_logs``: the
     logs written are also kept in memory, ``Flight.logs`` (``gcs_tools.logs.MemoryLog``: the records
     reading the files back gives).
     Raises ``LockstepError`` (a ``ValueError``) on a bad scenario, override or parameter."""

@@ -27,6 +27,22 @@ def test_the_messages_carried_across_fly_what_the_bytes_fly(tmp_path):
     assert logs[True] == logs[False]
 
 
+def test_truth_feedback_and_an_odd_log_rate_fly_what_the_bytes_fly(tmp_path):
+    """The ground truth goes across in-process only where the autopilot reads it: every frame
+    when it flies on it (``feedback="truth"``), and its log's samples at a rate whose period is not
+    a whole number of frames (30 Hz: 33,333 us against 4,000 a frame, a sample every 9 frames)."""
+    logs = {}
+    for wire_bytes in (True, False):
+        d = tmp_path / str(wire_bytes)
+        d.mkdir()
+        f = harness.fly("paper-appendix-robust", 1, 3.0, record_every=1, wire_bytes=wire_bytes, feedback="truth",
+                        autopilot_log=str(d / "autopilot.mcap"), autopilot_log_rate_hz=30.0)
+        logs[wire_bytes] = (f.records, _records(d / "autopilot.mcap"))
+    truth = [r for r in logs[True][1] if r[0] == "/autopilot/truth"]
+    assert 80 <= len(truth) <= 90 and logs[True][0][-1]["t_s"] > 2.9
+    assert logs[True] == logs[False]
+
+
 def test_the_summary_from_the_records_kept_is_the_summary_from_the_files(tmp_path):
     """``fly_summary`` summarises the records its logs were written with (kept in memory), not the
     files read back: the same figures to the last bit, from a flight with a mission and a fence."""
