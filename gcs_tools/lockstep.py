@@ -230,13 +230,15 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
             t, controls, mode = ap_codec.actuators_carried(t_us, left, right, armed)
             if t == frame.t_us:
                 cmd.set_from(controls, mode)
+    end_us = sim.end_us
     while True:
         f = frame_to_autopilot(frame if tamper is None else tamper(frame))
         if script is not None:
             script(f.t_us / 1e6, vehicle)
         result = ap.tick(f, vehicle.take())
         out = result.output
-        flight.events.extend(result.events)
+        if result.events:
+            flight.events.extend(result.events)
         if flight.frames % record_every == 0:
             vs = out.state
             r = out.reference
@@ -261,7 +263,7 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         counters["frames"] += 1
         if log is not None:
             log.frame(frame, cmd, counters)
-        if sim.finished:
+        if end_us is not None and frame.t_us >= end_us:     # sim.finished
             break
         if end_session:
             flight.outcome = "the autopilot ended the session"
