@@ -2,11 +2,15 @@
 
 Each frame takes the path it takes over UDP, less the socket and the bytes: the simulator's
 ``HilCodec`` makes its messages (``HIL_STATE_QUATERNION``, ``HIL_GPS``, ``HIL_SENSOR``) and hands
-their field values across as the autopilot would unpack them from the datagram (float32 and
-integer fields: ``Packer.carry``), the autopilot's ``HilCodec`` decodes them into a ``SensorFrame``
-(latitude and longitude to the plane), ``Autopilot.tick`` runs, and the reply goes back as
-``HIL_ACTUATOR_CONTROLS`` through the simulator's codec and ``RotorCommand``; ``fly(...,
-wire_bytes=True)`` packs and parses the real datagrams instead, to the same flight. The
+their field values across as the autopilot would unpack them from the datagram (``frame_carried``:
+one ``struct`` pack and unpack a message, float32 and integer fields), the autopilot's
+``HilCodec`` reads them into a ``SensorFrame`` (``decode_carried``: latitude and longitude to the
+plane, the arithmetic of its datagram decoder), ``Autopilot.tick`` runs, and the reply goes back as
+``HIL_ACTUATOR_CONTROLS``' two float32 controls and mode (``actuators_carried``) to
+``RotorCommand``. The ground truth (``HIL_STATE_QUATERNION``), which the autopilot only logs (or
+flies on with ``--feedback truth``), is handed across on the frames its log samples and not on
+the others. ``fly(..., wire_bytes=True)`` packs and parses the real datagrams instead, to the same
+flight (tests/closed_loop/test_wire.py; tests/unit/test_hil_codec.py compares the frames). The
 autopilot is configured from the scenario as ``tandem-autopilot --scenario`` configures it
 (``autopilot.app._configure``), and GPS fixes join the frame they came with, as in ``app.run``.
 
@@ -41,7 +45,7 @@ from autopilot.commander import mission as MI
 from autopilot.link.hil import HilCodec as AutopilotCodec
 from simulator import scenario as scn
 from simulator.actuators import RotorCommand
-from simulator.app import frame_fields, link_frame
+from simulator.app import link_frame
 from simulator.link import HilCodec as SimCodec
 from simulator.session import Simulation
 from tandem_common.controllers import CONTROLLERS
@@ -130,8 +134,8 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
     ``tamper(frame)``: a faulty sensor or link, the simulator's ``Frame`` as the autopilot is sent it
     (the simulator's own state is untouched). ``wire_bytes``: each frame and reply is packed into
     its MAVLink bytes and decoded from them, as over UDP; by default (False) the messages' values
-    go across as the receiver would unpack them (``Packer.carry``: float32, integer fields), the
-    same messages without the bytes (tests/closed_loop/test_wire.py flies both). ``keep_logs``: the
+    go across as the receiver would unpack them (float32, integer fields; the module docstring),
+    the same frames without the bytes (tests/closed_loop/test_wire.py flies both). ``keep_logs``: the
     logs written are also kept in memory, ``Flight.logs`` (``gcs_tools.logs.MemoryLog``: the records
     reading the files back gives).
     Raises ``LockstepError`` (a ``ValueError``) on a bad scenario, override or parameter."""
@@ -196,24 +200,45 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         log.frame(frame, cmd, counters)
     if wire_bytes:
         def frame_to_autopilot(fr):
-            return ap_codec.decode_datagram(link_frame(sim_codec, sim, fr))
+            got = ap_codec.decode_datagram(link_frame(sim_codec, sim, fr))
+            return got.frame if not got.gps else replace(got.frame, gps=tuple(got.gps))
 
         def reply_to_sim(t_us, left, right, armed):
-            return sim_codec.replies(ap_codec.actuators(t_us, left, right, armed))
+            for t, controls, mode in sim_codec.replies(ap_codec.actuators(t_us, left, right, armed)):
+                if t == frame.t_us:
+                    cmd.set_from(controls, mode)
     else:
+        truth_always = ap.feedback == "truth"
+        log_period_us = int(round(1e6 / autopilot_log_rate_hz)) if ap_log is not None and autopilot_log_rate_hz > 0 else 0
+        next_log_us = 0
+        home = sim.home
+
         def frame_to_autopilot(fr):
-            return ap_codec.decode_wire(sim_codec.frame_wire(*frame_fields(sim, fr)))
+            # HIL_STATE_QUATERNION is handed across only on the frames the autopilot reads it: truth
+            # feedback, and the samples of its log (FlightLog.tick's rule: the first frame at or after
+            # the next sample time, which is then that frame's time plus the period)
+            nonlocal next_log_us
+            t_us = fr.t_us
+            truth = truth_always
+            if log_period_us and t_us >= next_log_us:
+                next_log_us = t_us + log_period_us
+                truth = True
+            return ap_codec.decode_carried(sim_codec.frame_carried(t_us, fr.state, fr.f_body, fr.imu, fr.baro,
+                                                                   fr.gps, home, truth))
 
         def reply_to_sim(t_us, left, right, armed):
-            return sim_codec.replies_wire(ap_codec.actuators_wire(t_us, left, right, armed))
+            t, controls, mode = ap_codec.actuators_carried(t_us, left, right, armed)
+            if t == frame.t_us:
+                cmd.set_from(controls, mode)
+    end_us = sim.end_us
     while True:
-        got = frame_to_autopilot(frame if tamper is None else tamper(frame))
-        f = got.frame if not got.gps else replace(got.frame, gps=tuple(got.gps))
+        f = frame_to_autopilot(frame if tamper is None else tamper(frame))
         if script is not None:
             script(f.t_us / 1e6, vehicle)
         result = ap.tick(f, vehicle.take())
         out = result.output
-        flight.events.extend(result.events)
+        if result.events:
+            flight.events.extend(result.events)
         if flight.frames % record_every == 0:
             vs = out.state
             r = out.reference
@@ -232,15 +257,13 @@ def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tup
         end_session = end_on_disarm and was_armed and not out.armed and ap.store["COM_END_DISARM"]
         if ap_log is not None:
             ap_log.tick(f, result)
-        for t_us, controls, mode in reply_to_sim(f.t_us, out.left, out.right, out.armed):
-            if t_us == frame.t_us:
-                cmd.set_from(controls, mode)
+        reply_to_sim(f.t_us, out.left, out.right, out.armed)
         frame = sim.advance(*cmd.fractions())
         flight.frames += 1
         counters["frames"] += 1
         if log is not None:
             log.frame(frame, cmd, counters)
-        if sim.finished:
+        if end_us is not None and frame.t_us >= end_us:     # sim.finished
             break
         if end_session:
             flight.outcome = "the autopilot ended the session"
