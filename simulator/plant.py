@@ -17,11 +17,18 @@ rotor R at -x (rear), so ``M = (T_L - T_R) l/2`` is positive nose-up.
 filtered-white-noise wind of eqs. 8-9, held over a frame. Plain floats and no numpy: this
 runs 1000 times a simulated second and numpy's per-call cost on six numbers is larger than
 the arithmetic.
+
+The hot path (``rk4_step``, ``step_frame``, ``specific_force_body``, ``ground_contact``) is
+written as kernels of ``tandem_common.jit`` on the constants packed once per parameter set
+(``Derived.packed``): compiled by numba when it is installed, the same code as Python otherwise
+(tests/unit/test_jit.py checks that both give the same bits).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from tandem_common.jit import kernel
 
 STATE_NAMES = ("x_m", "z_m", "th_rad", "xd_mps", "zd_mps", "thd_radps", "T_L_N", "T_R_N")
 
@@ -69,6 +76,14 @@ class Derived:
     T_max: float
     wind_x: float
     wind_z: float
+    # the constants above as one tuple, in the kernels' order (``_rk4``'s ``k``)
+    packed: tuple = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "packed", (
+            float(self.inv_mass), float(self.inv_I), float(self.half_l), float(self.payload_moment),
+            float(self.c_d), float(self.g), float(self.inv_tau), float(self.c_t), float(self.T_max),
+            float(self.wind_x), float(self.wind_z)))
 
 
 def derive(p: PlantParams, steady_wind_x_mps: float = 0.0, steady_wind_z_mps: float = 0.0) -> Derived:
@@ -117,14 +132,19 @@ def derivatives(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, d: D
 
 
 def rk4_step(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, d: Derived, h: float) -> tuple:
-    """One classical Runge-Kutta step of length h with the inputs held.
+    """One classical Runge-Kutta step of length h with the inputs held (``_rk4``)."""
+    return _rk4(s, Tc_L, Tc_R, F_W, M_W, d.packed, h)
+
+
+@kernel
+def _rk4(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, k: tuple, h: float) -> tuple:
+    """``rk4_step`` on the packed constants ``k`` (``Derived.packed``).
 
     ``derivatives`` written out four times: the same arithmetic as calling it, at less than half
     the interpreter's cost (a test checks that both agree).
     """
     sin, cos = math.sin, math.cos
-    inv_m, inv_I, hl, pm = d.inv_mass, d.inv_I, d.half_l, d.payload_moment
-    cd, g, it, wx, wz = d.c_d, d.g, d.inv_tau, d.wind_x, d.wind_z
+    inv_m, inv_I, hl, pm, cd, g, it, _, _, wx, wz = k
     x, z, th, xd, zd, thd, TL, TR = s
     hh = 0.5 * h
     # k1
@@ -187,8 +207,15 @@ def ground_contact(s: tuple) -> tuple[tuple, float | None]:
     speed at impact (positive, m/s); None when it was not moving into the ground. On the
     ground the skids hold it: no vertical or horizontal motion and the body is levelled.
     """
+    s, impact = _ground(s)
+    return s, (None if impact < 0.0 else impact)
+
+
+@kernel
+def _ground(s: tuple) -> tuple:
+    """``ground_contact`` with -1.0 for "not moving into the ground" (a kernel returns floats)."""
     if s[1] > 0.0 or (s[1] == 0.0 and s[4] > 0.0):
-        return s, None
+        return s, -1.0
     impact = -s[4] if s[4] < 0.0 else 0.0
     return (s[0], 0.0, 0.0, 0.0, 0.0, 0.0, s[6], s[7]), impact
 
@@ -199,12 +226,21 @@ def step_frame(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, d: De
 
     Returns the new state and the largest touch-down speed seen in the frame (0.0 if none).
     """
+    if n <= 0:
+        return s, 0.0
+    return _step_frame(s, Tc_L, Tc_R, F_W, M_W, d.packed, h, n, ground)
+
+
+@kernel
+def _step_frame(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, k: tuple,
+                h: float, n: int, ground: bool) -> tuple:
+    """``step_frame`` on the packed constants: a frame's steps and ground checks in one call."""
     impact_max = 0.0
     for _ in range(n):
-        s = rk4_step(s, Tc_L, Tc_R, F_W, M_W, d, h)
+        s = _rk4(s, Tc_L, Tc_R, F_W, M_W, k, h)
         if ground and s[1] <= 0.0:
-            s, impact = ground_contact(s)
-            if impact is not None and impact > impact_max:
+            s, impact = _ground(s)
+            if impact > impact_max:
                 impact_max = impact
     return s, impact_max
 
@@ -262,14 +298,21 @@ def specific_force_body(s: tuple, F_W: float, d: Derived) -> tuple[float, float]
     Thrust and wind force act along body up, drag along the air velocity. At hover the
     reading is (0, -g).
     """
+    return _specific_force_body(s, F_W, d.packed)
+
+
+@kernel
+def _specific_force_body(s: tuple, F_W: float, k: tuple) -> tuple:
+    """``specific_force_body`` on the packed constants."""
+    inv_m, _, _, _, cd, g, _, _, _, wx, wz = k
     _, z, th, xd, zd, _, T_L, T_R = s
     sn, cs = math.sin(th), math.cos(th)
-    vx = xd - d.wind_x
-    vz = zd - d.wind_z
-    fx_w = (-(T_L + T_R + F_W) * sn - d.c_d * abs(vx) * vx) * d.inv_mass
-    fz_w = ((T_L + T_R + F_W) * cs - d.c_d * abs(vz) * vz) * d.inv_mass
-    if z <= 0.0 and fz_w < d.g and zd <= 0.0:
+    vx = xd - wx
+    vz = zd - wz
+    fx_w = (-(T_L + T_R + F_W) * sn - cd * abs(vx) * vx) * inv_m
+    fz_w = ((T_L + T_R + F_W) * cs - cd * abs(vz) * vz) * inv_m
+    if z <= 0.0 and fz_w < g and zd <= 0.0:
         # resting on the ground: the ground's normal force makes up the weight
-        fx_w, fz_w = 0.0, d.g
+        fx_w, fz_w = 0.0, g
     # world -> body: forward = (cos th, sin th), down = (sin th, -cos th)
     return fx_w * cs + fz_w * sn, fx_w * sn - fz_w * cs
