@@ -59,13 +59,14 @@ def compile_all() -> None:
         _pending.clear()
 
 
-def kernel(fn: Callable) -> Callable:
+def kernel(fn: Callable, name: str | None = None) -> Callable:
     """``numba.njit(cache=True)`` when ``ENABLED`` (lazily, see the module's docstring), else
-    ``fn`` itself. The function must be a module-level function of its module."""
+    ``fn`` itself. The kernel must be bound to ``name`` (``fn.__name__`` by default) in the
+    namespace of ``fn``'s module, where the compiled kernel replaces it."""
     if not ENABLED:
         return fn
     namespace = sys.modules[fn.__module__].__dict__
-    name = fn.__name__
+    name = name or fn.__name__
 
     @functools.wraps(fn)
     def first_call(*args):

@@ -77,6 +77,9 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from scipy.linalg import inv as _inv   # what filterpy's update inverts S with
 
+from tandem_common import jit
+from tandem_common.jit import kernel
+
 try:   # scipy.linalg.inv's own worker (scipy >= 1.16), without its argument checks
     from scipy.linalg._batched_linalg import _inv as _scipy_inv_core
 except ImportError:  # pragma: no cover - an older scipy: inv itself
@@ -290,15 +293,7 @@ class EkfHealth:
 # --------------------------------------------------------------------------------------------
 
 
-# The entries of F that ``propagate_inplace`` writes, as flat (row-major) indices, in its order.
-_F_ENTRIES = np.array([r * NX + c for r, c in (
-    (IX, IXD), (IZ, IZD), (ITH, IBG),
-    (IXD, ITH), (IXD, IBG), (IXD, IBAX), (IXD, IBAZ),
-    (IZD, ITH), (IZD, IBG), (IZD, IBAX), (IZD, IBAZ),
-    (IX, ITH), (IX, IBG), (IX, IBAX), (IX, IBAZ),
-    (IZ, ITH), (IZ, IBG), (IZ, IBAX), (IZ, IBAZ))], dtype=np.intp)
-
-
+@kernel
 def propagate_inplace(
     x: np.ndarray,
     F: np.ndarray,
@@ -311,9 +306,9 @@ def propagate_inplace(
     """One IMU step in place: ``x <- f(x, u, dt)`` and ``F <- df/dx`` evaluated at the old ``x``.
 
     ``F`` must already hold the identity on its diagonal and zeros elsewhere except the entries
-    written here (the same entries are overwritten on every call).
+    written here (the same entries are overwritten on every call). A kernel (``tandem_common.jit``).
     """
-    px, pz, th, vx, vz, bg, bax, baz = x.tolist()
+    px, pz, th, vx, vz, bg, bax, baz = x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7]
     # Bias-corrected IMU.
     w = gyro_y_radps - bg
     fx = accel_x_mps2 - bax
@@ -333,20 +328,81 @@ def propagate_inplace(
         th_new -= _TWO_PI
     elif th_new < -math.pi:
         th_new += _TWO_PI
-    x[:5] = (px + vx * dt_s + ax * hdt2, pz + vz * dt_s + az * hdt2, th_new, vx + ax * dt_s, vz + az * dt_s)
+    x[0] = px + vx * dt_s + ax * hdt2
+    x[1] = pz + vz * dt_s + az * hdt2
+    x[2] = th_new
+    x[3] = vx + ax * dt_s
+    x[4] = vz + az * dt_s
     # Jacobian: d(ax, az)/d(thm) = (-(az + g), ax); d thm/d th = 1, d thm/d bg = -dt/2;
-    # d(ax, az)/d(bax, baz) = -(c, s), -(s, -c). Written in one call (``_F_ENTRIES``' order).
+    # d(ax, az)/d(bax, baz) = -(c, s), -(s, -c).
     dax_th = -az_g
     daz_th = ax
     dax_bg = -dax_th * hdt
     daz_bg = -daz_th * hdt
-    F.put(_F_ENTRIES, (
-        dt_s, dt_s, -dt_s,
-        dax_th * dt_s, dax_bg * dt_s, -c * dt_s, -s * dt_s,
-        daz_th * dt_s, daz_bg * dt_s, -s * dt_s, c * dt_s,
-        dax_th * hdt2, dax_bg * hdt2, -c * hdt2, -s * hdt2,
-        daz_th * hdt2, daz_bg * hdt2, -s * hdt2, c * hdt2,
-    ))
+    F[IX, IXD] = dt_s
+    F[IZ, IZD] = dt_s
+    F[ITH, IBG] = -dt_s
+    F[IXD, ITH] = dax_th * dt_s
+    F[IXD, IBG] = dax_bg * dt_s
+    F[IXD, IBAX] = -c * dt_s
+    F[IXD, IBAZ] = -s * dt_s
+    F[IZD, ITH] = daz_th * dt_s
+    F[IZD, IBG] = daz_bg * dt_s
+    F[IZD, IBAX] = -s * dt_s
+    F[IZD, IBAZ] = c * dt_s
+    F[IX, ITH] = dax_th * hdt2
+    F[IX, IBG] = dax_bg * hdt2
+    F[IX, IBAX] = -c * hdt2
+    F[IX, IBAZ] = -s * hdt2
+    F[IZ, ITH] = daz_th * hdt2
+    F[IZ, IBG] = daz_bg * hdt2
+    F[IZ, IBAX] = -s * hdt2
+    F[IZ, IBAZ] = c * hdt2
+
+
+def _sum64(P: np.ndarray) -> float:
+    """``np.add.reduce(P, None)`` of an 8 x 8 C-ordered ``P`` in numpy's order (its pairwise sum:
+    eight running sums down the columns, then one level of pairs), to the bit, overflow included
+    (tests/unit/test_jit.py). For the compiled predict (``_sum_P``); the Python one calls numpy."""
+    r0, r1, r2, r3, r4, r5, r6, r7 = P[0, 0], P[0, 1], P[0, 2], P[0, 3], P[0, 4], P[0, 5], P[0, 6], P[0, 7]
+    for i in range(1, 8):
+        r0 += P[i, 0]
+        r1 += P[i, 1]
+        r2 += P[i, 2]
+        r3 += P[i, 3]
+        r4 += P[i, 4]
+        r5 += P[i, 5]
+        r6 += P[i, 6]
+        r7 += P[i, 7]
+    return ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+
+
+# P's sum in the predict's guard: _sum64 compiled, or numpy's own call in the Python predict
+_sum_P = kernel(_sum64, "_sum_P") if jit.ENABLED else (lambda P: float(np.add.reduce(P, None)))
+
+PREDICT_OK, PREDICT_NONFINITE, PREDICT_OUTSIDE = 0, 1, 2
+
+
+@kernel
+def predict_step(x: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray, gyro_y_radps: float,
+                 accel_x_mps2: float, accel_z_mps2: float, dt_s: float, g_mps2: float,
+                 envelope: np.ndarray) -> tuple:
+    """The prediction's arithmetic, a kernel: ``propagate_inplace`` (``x`` and ``F`` in place), then
+    ``P = F P F' + Q`` (``np.dot``: numpy's products, or numba's call of the same BLAS routine), and
+    the guards. Returns the new ``P`` and ``PREDICT_OK``, ``PREDICT_NONFINITE`` (``P`` or ``x`` not
+    finite: ``P``'s sum plus ``x``'s in numpy's order is not), or ``PREDICT_OUTSIDE`` (``x`` outside
+    ``envelope``, the bound of each state)."""
+    propagate_inplace(x, F, gyro_y_radps, accel_x_mps2, accel_z_mps2, dt_s, g_mps2)
+    P_new = np.dot(np.dot(F, P), F.T) + Q
+    # x's sum as _sum8's (np.add.reduce's order at 8 values)
+    sx = ((x[0] + x[1]) + (x[2] + x[3])) + ((x[4] + x[5]) + (x[6] + x[7]))
+    if not math.isfinite(_sum_P(P_new) + sx):
+        return P_new, PREDICT_NONFINITE
+    for i in range(NX):
+        e = envelope[i]
+        if not -e <= x[i] <= e:            # False for NaN
+            return P_new, PREDICT_OUTSIDE
+    return P_new, PREDICT_OK
 
 
 def transition(x: Sequence[float], imu: Tuple[float, float, float], dt_s: float,
@@ -730,20 +786,18 @@ class PlanarEkf:
             self._q_dt = dt
             self._kf.Q = process_noise(p, dt)
         kf = self._kf
-        # filterpy's predict (``_ImuDrivenEKF.predict``: the model's step, then P = F P F' + Q), inline
-        propagate_inplace(kf.x, kf.F, gyro_y_radps, accel_x_mps2, accel_z_mps2, dt, kf.g_mps2)
-        F = kf.F
-        kf.P = np.dot(F, kf.P).dot(F.T) + kf.Q
+        # filterpy's predict (``_ImuDrivenEKF.predict``: the model's step, then P = F P F' + Q) and
+        # the guards, in one kernel: P.sum() is NaN/inf if any entry is (x checked the same way)
+        kf.P, status = predict_step(kf.x, kf.F, kf.P, kf.Q, gyro_y_radps, accel_x_mps2, accel_z_mps2, dt,
+                                    kf.g_mps2, self._envelope)
         self._t = t_s
-        # Non-finite guard: P.sum() is NaN/inf if any entry is (x checked the same way).
-        xs = kf.x.tolist()
-        if not math.isfinite(float(_sum(kf.P, None)) + _sum8(xs)):
-            self._recover("non-finite state after predict")
+        if status:
+            if status == PREDICT_NONFINITE:
+                self._recover("non-finite state after predict")
+            else:
+                self._recover("state outside its envelope after predict", envelope=True)
             return False
-        if not self._inside_values(xs):
-            self._recover("state outside its envelope after predict", envelope=True)
-            return False
-        self._gyro_corr = gyro_y_radps - xs[IBG]
+        self._gyro_corr = gyro_y_radps - kf.x.item(IBG)
         self._hist_push()
         self.counters.imu_steps += 1
         # the averages for levelling on the ground (EMA with a cumulative-mean start)
