@@ -127,6 +127,11 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Optional, Tuple
 
+import numpy as np
+
+from tandem_common import jit
+from tandem_common.jit import kernel
+
 from .command_filter import filter_step, wrap_pi
 from .mixer import clamp_thrusts, mix, mix_collective_first, mix_desaturate
 from .interface import ControlOutput, PlantModel, Reference, VehicleConstants, VehicleState, safe_output
@@ -343,6 +348,8 @@ class SlidingParams:
     # derived in __post_init__
     adapt: bool = field(init=False, default=True)
     linear: bool = field(init=False, default=False)
+    # the law's parameters as the compiled law takes them (``_pack``), None when it cannot
+    packed: Optional[tuple] = field(init=False, default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -352,6 +359,7 @@ class SlidingParams:
                 raise ValueError(f"{name} must be > 0")
         object.__setattr__(self, "adapt", self.variant != "nonadaptive")
         object.__setattr__(self, "linear", self.variant == "linear")
+        object.__setattr__(self, "packed", _pack(self))
 
     def with_(self, **changes) -> "SlidingParams":
         """A copy with some fields changed (``dataclasses.replace``)."""
@@ -468,6 +476,37 @@ class SlidingController:
         p: SlidingParams,
         dt_s: float,
     ) -> Tuple[ControlOutput, SlidingState]:
+        """One tick of the law: the compiled ``_law`` when it can take ``p`` (``p.packed``),
+        else ``step_python``; both give the same bits (tests/unit/test_jit.py)."""
+        k = p.packed
+        if k is None:
+            return self.step_python(st, vs, ref, p, dt_s)
+        (status, TL, TR, F, M, y, yd, ydd, s_x, s_z, s_th, s_dx, s_dz, s_dth, u1, u2, satd, th_cmd,
+         a1n, a2n, b1n, b2n, y_next, yd_next, ei_x, ei_z, ei_th, w_xn, w_zn, w_thn) = _law(
+            st, vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps, ref.x_d_m, ref.xd_d_mps,
+            ref.xdd_d_mps2, ref.z_d_m, ref.zd_d_mps, ref.zdd_d_mps2, dt_s, k)
+        if status:
+            return self._safe(st, p, _FAULTS[status])
+        out = ControlOutput(
+            TL, TR, F, M, y, yd, ydd,
+            (s_x, s_z, s_th), (s_dx, s_dz, s_dth),
+            (st.a_out1, st.a_out2), (st.a_in1, st.a_in2),
+            u1, u2, satd, None, th_cmd,
+            (st.w_x, st.w_z, st.w_th) if p.wind and p.adapt else None,
+        )
+        return out, SlidingState(a1n, a2n, b1n, b2n, y_next, yd_next, True, st.t_s + dt_s,
+                                 ei_x, ei_z, ei_th, w_xn, w_zn, w_thn)
+
+    def step_python(
+        self,
+        st: SlidingState,
+        vs: VehicleState,
+        ref: Reference,
+        p: SlidingParams,
+        dt_s: float,
+    ) -> Tuple[ControlOutput, SlidingState]:
+        """The law as Python: the specification ``_law`` is tested against, and the step for the
+        options ``_law`` does not hold (``aw_adapt``)."""
         x = vs.x_m
         z = vs.z_m
         th = vs.th_rad
@@ -608,3 +647,258 @@ class SlidingController:
         )
         return out, SlidingState(a1n, a2n, b1n, b2n, y_next, yd_next, True, st.t_s + dt_s,
                                  ei_x, ei_z, ei_th, w_xn, w_zn, w_thn)
+
+
+# ------------------------------------------------------------------ the compiled law
+_FAULTS = (None, "nonfinite_input", "negative_dt", "nonfinite_result")
+
+_PACKED_FLOATS = ("lam_z", "lam_x", "Phi_z", "Phi_x", "lam_I_z", "lam_I_x", "k_z", "k_D_z", "k_x", "k_D_x",
+                  "u1_min", "cmd_wn_radps", "lam_th", "Phi_th", "lam_I_th", "k_th", "k_D_th", "gamma_th",
+                  "gamma_z", "gamma_x", "e_int_max_x", "e_int_max_z", "e_int_max_th", "gamma_w_x", "gamma_w_z",
+                  "gamma_w_th", "w_max_x", "w_max_z", "w_max_th")
+
+
+def _pack(p: SlidingParams) -> Optional[tuple]:
+    """``p`` as the tuple of floats ``_law`` takes (flags as 1.0 / 0.0), once per parameter set; None
+    when the law runs as Python: kernels off (``tandem_common.jit``), ``aw_adapt`` set (its
+    projections stay Python), or a parameter that is not a float (an int bound clips to an int in
+    Python, which the kernel's floats would not reproduce)."""
+    if not jit.ENABLED or p.aw_adapt:
+        return None
+    v = p.vehicle
+    values = ([v.g_mps2, v.l_m, v.T_max_N] + [getattr(p, n) for n in _PACKED_FLOATS]
+              + list(p.a_out_min) + list(p.a_out_max) + list(p.a_in_min) + list(p.a_in_max))
+    if not all(type(x) is float for x in values) or len(values) != 3 + len(_PACKED_FLOATS) + 8:
+        return None
+    flags = (p.integral, p.wind and p.adapt, p.linear, p.f_align, p.k_th_balanced, p.adapt, p.projection,
+             p.collective_first, p.airmode, p.integrate)
+    return tuple(values) + tuple(1.0 if f else 0.0 for f in flags)
+
+
+@kernel
+def _law(st, x, z, th, xd, zd, thd, x_d, xd_d, xdd_d, z_d, zd_d, zdd_d, dt_s, k):
+    """``SlidingController.step_python``'s arithmetic on floats (``k``: ``_pack``'s tuple), in its
+    order, with ``thrust_command``, ``filter_step``, ``inner_law``, the mixers and ``wrap_pi``
+    written in: ``(status, T_L, T_R, F, M, th_d, thd_d, thdd_d, s_x, s_z, s_th, s_dx, s_dz, s_dth,
+    u1, u2, saturated, th_d_cmd, then the next state's a_out1, a_out2, a_in1, a_in2, th_f, thd_f,
+    ei_x, ei_z, ei_th, w_x, w_z, w_th)``; ``status`` indexes ``_FAULTS`` (0: healthy)."""
+    (g, l_m, T_max, lz, lx, Pz, Px, lIz, lIx, k_z, k_D_z, k_x, k_D_x, u1_min, wn, lam, Phi, lI, k_th,
+     k_D_th, gamma_th, gamma_z, gamma_x, ei_max_x, ei_max_z, ei_max_th, gw_x, gw_z, gw_th, w_max_x, w_max_z,
+     w_max_th, ao_lo0, ao_lo1, ao_hi0, ao_hi1, ai_lo0, ai_lo1, ai_hi0, ai_hi1,
+     f_integral, f_wind, f_linear, f_align, f_bal, f_adapt, f_proj, f_cfirst, f_air, f_integrate) = k
+    nan = math.nan
+    if not math.isfinite(x + z + th + xd + zd + thd + dt_s + x_d + xd_d + xdd_d + z_d + zd_d + zdd_d):
+        return (1, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, False, nan,
+                nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan)
+    if dt_s < 0.0:
+        return (2, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, False, nan,
+                nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan)
+    integral = f_integral != 0.0
+    linear = f_linear != 0.0
+    wind = f_wind != 0.0
+    PI = math.pi
+    TWO_PI = 2.0 * math.pi
+
+    # ---- outer loop (eqs. 19-27) ----
+    ztd = zd - zd_d
+    xtd = xd - xd_d
+    zt = z - z_d
+    xt = x - x_d
+    s_z = ztd + lz * zt
+    s_x = xtd + lx * xt
+    zdd_r = zdd_d - lz * ztd
+    xdd_r = xdd_d - lx * xtd
+    if integral:
+        s_z += lIz * st.ei_z
+        s_x += lIx * st.ei_x
+        zdd_r -= lIz * zt
+        xdd_r -= lIx * xt
+    w_x = st.w_x if wind else 0.0
+    w_z = st.w_z if wind else 0.0
+    w_th = st.w_th if wind else 0.0
+    if linear:
+        Yz1, Yz2, Yx1, Yx2 = zdd_r + g, 0.0, xdd_r, 0.0
+    else:
+        Yz1, Yz2, Yx1, Yx2 = zdd_r + g, abs(zd) * zd, xdd_r, abs(xd) * xd
+    a1 = st.a_out1
+    a2 = st.a_out2
+    q = s_z / Pz
+    sz = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
+    s_dz = s_z - Pz * sz
+    q = s_x / Px
+    sx = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
+    s_dx = s_x - Px * sx
+    u1 = Yz1 * a1 + Yz2 * a2 - w_z - k_z * sz - k_D_z * s_z
+    u2 = Yx1 * a1 + Yx2 * a2 - w_x - k_x * sx - k_D_x * s_x
+    # thrust_command
+    if u1 >= u1_min:
+        th_cmd, F = -math.atan2(u2, u1), math.sqrt(u1 * u1 + u2 * u2)
+    else:
+        th_cmd = -math.atan2(u2, u1_min)
+        if f_align == 0.0:
+            F = math.sqrt(u1 * u1 + u2 * u2)
+        else:
+            n = math.sqrt(u2 * u2 + u1_min * u1_min)
+            Fa = (u2 * u2 + u1 * u1_min) / n if n > 0.0 else 0.0
+            F = Fa if Fa > 0.0 else 0.0
+
+    # ---- command filter (filter_step) ----
+    if st.filt_ready:
+        fy, fyd = st.th_f, st.thd_f
+    else:
+        fy, fyd = th_cmd, 0.0
+    e = fy - th_cmd
+    if e > PI or e <= -PI:
+        e = _wrap_pi(e)
+    B = fyd + wn * e
+    E = math.exp(-wn * dt_s)
+    e1 = (e + B * dt_s) * E
+    yd_next = (fyd - wn * B * dt_s) * E
+    if dt_s > 0.0:
+        ydd = (yd_next - fyd) / dt_s
+    else:
+        ydd = -wn * wn * e - 2.0 * wn * fyd
+    y_next = fy + (e1 - e)
+    if y_next > PI or y_next <= -PI:
+        y_next = _wrap_pi(y_next)
+    y, yd = fy, fyd
+
+    # ---- inner loop (inner_law) ----
+    b1 = st.a_in1
+    b2 = st.a_in2
+    tht = _wrap_pi(th - y)
+    thtd = thd - yd
+    if integral:
+        s_th = thtd + lam * tht + lI * st.ei_th
+        thdd_r = ydd - lam * thtd - lI * tht
+    else:
+        s_th = thtd + lam * tht
+        thdd_r = ydd - lam * thtd
+    Yt2 = th if linear else math.sin(th)
+    if f_bal != 0.0 and b1 > 0.0:
+        kk = lam * Phi * b1
+    else:
+        kk = k_th
+    q = s_th / Phi
+    sq = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
+    s_dth = s_th - Phi * sq
+    M = thdd_r * b1 + Yt2 * b2 - w_th - kk * sq - k_D_th * s_th
+    Yt1 = thdd_r
+
+    # ---- mixer (mix) ----
+    half = 0.5 * F
+    dm = M / l_m
+    TL, TR = half + dm, half - dm
+
+    # ---- adaptation, explicit Euler over dt ----
+    if f_adapt != 0.0:
+        gz = gamma_z * s_dz * dt_s
+        gx = gamma_x * s_dx * dt_s
+        a1n = a1 - (Yz1 * gz + Yx1 * gx)
+        a2n = 0.0 if linear else a2 - (Yz2 * gz + Yx2 * gx)
+        gt = gamma_th * s_dth * dt_s
+        b1n = b1 - Yt1 * gt
+        b2n = b2 - Yt2 * gt
+        if f_proj != 0.0:               # min(max(v, lo), hi) as Python's min and max decide
+            a1n = _min_max(a1n, ao_lo0, ao_hi0)
+            if not linear:
+                a2n = _min_max(a2n, ao_lo1, ao_hi1)
+            b1n = _min_max(b1n, ai_lo0, ai_hi0)
+            b2n = _min_max(b2n, ai_lo1, ai_hi1)
+    else:
+        a1n = a1
+        a2n = a2
+        b1n = b1
+        b2n = b2
+
+    # ---- clamp ----
+    if not math.isfinite(TL + TR + a1n + a2n + b1n + b2n + y_next + yd_next + ydd):
+        return (3, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, False, nan,
+                nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan)
+    if f_cfirst != 0.0:                 # mix_collective_first
+        Fc = 0.0 if F < 0.0 else (2.0 * T_max if F > 2.0 * T_max else F)
+        half = 0.5 * Fc
+        dm = M / l_m
+        room = half if half < T_max - half else T_max - half
+        satd = Fc != F
+        if dm > room:
+            dm, satd = room, True
+        elif dm < -room:
+            dm, satd = -room, True
+        TL, TR = half + dm, half - dm
+    elif f_air != 0.0:                  # mix_desaturate(..., airmode=True)
+        half = 0.5 * F
+        dm = M / l_m
+        TL = half + dm
+        TR = half - dm
+        if 0.0 <= TL <= T_max and 0.0 <= TR <= T_max:
+            satd = False
+        else:
+            adm = abs(dm)
+            if 2.0 * adm > T_max:
+                adm = 0.5 * T_max
+                dm = adm if dm > 0.0 else -adm
+                half = adm
+            elif half < adm:
+                half = adm
+            elif half > T_max - adm:
+                half = T_max - adm
+            TL = half + dm
+            TR = half - dm
+            satd = True
+    else:                               # clamp_thrusts
+        satd = False
+        if TL < 0.0:
+            TL, satd = 0.0, True
+        elif TL > T_max:
+            TL, satd = T_max, True
+        if TR < 0.0:
+            TR, satd = 0.0, True
+        elif TR > T_max:
+            TR, satd = T_max, True
+
+    # ---- integral action and wind estimate: anti-windup, bounds by projection ----
+    ei_x, ei_z, ei_th = st.ei_x, st.ei_z, st.ei_th
+    w_xn, w_zn, w_thn = w_x, w_z, w_th
+    if f_integrate != 0.0 and not satd:
+        low = u1 < u1_min
+        if integral:
+            if not low:
+                ei_x = _clip_k(ei_x + xt * dt_s, ei_max_x)
+            if not (low and zt > 0.0):
+                ei_z = _clip_k(ei_z + zt * dt_s, ei_max_z)
+            ei_th = _clip_k(ei_th + _wrap_pi(th - y) * dt_s, ei_max_th)
+        if wind:
+            if not low:
+                w_xn = _clip_k(w_x + gw_x * s_x * dt_s, w_max_x)
+            if not (low and s_z > 0.0):
+                w_zn = _clip_k(w_z + gw_z * s_z * dt_s, w_max_z)
+            w_thn = _clip_k(w_th + gw_th * s_th * dt_s, w_max_th)
+    return (0, TL, TR, F, M, y, yd, ydd, s_x, s_z, s_th, s_dx, s_dz, s_dth, u1, u2, satd, th_cmd,
+            a1n, a2n, b1n, b2n, y_next, yd_next, ei_x, ei_z, ei_th, w_xn, w_zn, w_thn)
+
+
+@kernel
+def _wrap_pi(a: float) -> float:
+    """``command_filter.wrap_pi`` for the kernel (``np.fmod``: numba has no ``math.fmod``; both
+    are C's ``fmod``, exact)."""
+    if -math.pi < a <= math.pi:
+        return a
+    a = np.fmod(a + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
+@kernel
+def _clip_k(x: float, bound: float) -> float:
+    """``_clip`` for the kernel."""
+    return bound if x > bound else (-bound if x < -bound else x)
+
+
+@kernel
+def _min_max(v: float, lo: float, hi: float) -> float:
+    """``min(max(v, lo), hi)`` as Python's builtins choose (the first argument unless the other is
+    strictly larger / smaller: NaN and signed zeros as they do)."""
+    m = lo if lo > v else v
+    return hi if hi < m else m

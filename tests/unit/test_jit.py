@@ -1,0 +1,259 @@
+"""The compiled kernels (``tandem_common.jit``) give the Python's bits.
+
+Each kernel's outputs on many random inputs (and on states a flight reaches) are computed here, in
+this process (compiled when numba is installed), and in a subprocess with ``TANDEM_JIT=0`` (the
+same code as Python), and compared to the last bit (the float64 values' bit patterns, so NaN,
+infinities and signed zeros count). The sliding law's compiled ``_law`` is also compared in
+process with ``SlidingController.step_python``, which is plain Python in both modes.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tandem_common import jit
+
+HERE = Path(__file__).resolve().parent
+needs_numba = pytest.mark.skipif(not jit.ENABLED, reason="numba not installed (or TANDEM_JIT=0): nothing compiled")
+
+
+def _bits(values) -> np.ndarray:
+    return np.asarray(values, dtype=np.float64).view(np.uint64)
+
+
+# ------------------------------------------------------------------ the cases, deterministic
+def _plant_outputs(n: int = 3000) -> dict:
+    from simulator import plant
+    rng = np.random.default_rng(13)
+    d = plant.derive(plant.PlantParams(0.5, 3.0, 2.0, 0.4, 1.0, 1.57, 0.05, 80.0, 9.81), 0.3, -0.1)
+    out = {"rk4": [], "frame": [], "force": [], "ground": []}
+    for i in range(n):
+        s = tuple(float(v) for v in rng.standard_normal(8) * (5, 0.3, 1.0, 4, 4, 3, 15, 15) + (0, 0.1, 0, 0, 0, 0, 25, 25))
+        if i % 7 == 0:
+            s = (s[0], 0.0) + s[2:]                    # on the ground
+        Tc_L, Tc_R, F_W, M_W = (float(v) for v in rng.standard_normal(4) * (20, 20, 3, 0.5) + (25, 25, 0, 0))
+        out["rk4"].append(plant.rk4_step(s, Tc_L, Tc_R, F_W, M_W, d, 0.001))
+        st, impact = plant.step_frame(s, Tc_L, Tc_R, F_W, M_W, d, 0.001, 4, i % 5 != 0)
+        out["frame"].append(st + (impact,))
+        out["force"].append(plant.specific_force_body(s, F_W, d) + plant.specific_force_body(st, F_W, d))
+        g, imp = plant.ground_contact(s)
+        out["ground"].append(g + (-1.0 if imp is None else imp,))
+    s = (0.0, 0.5, 0.05, 1.0, -0.5, 0.0, 24.5, 24.5)       # a flight: climb, descend, touch down
+    flight = []
+    for i in range(5000):
+        c = 30.0 if i < 1000 else (15.0 if i < 3000 else 24.0)
+        s, impact = plant.step_frame(s, c, c + 0.05 * math.sin(i * 0.01), 0.5, 0.01, d, 0.001, 4, True)
+        flight.append(s + (impact,) + plant.specific_force_body(s, 0.5, d))
+    out["flight"] = flight
+    return {k: _bits(v) for k, v in out.items()}
+
+
+def _ekf_outputs(n: int = 3000) -> dict:
+    from autopilot import params as P
+    from autopilot.core import ekf_params
+    from autopilot.estimation import ekf as E
+    rng = np.random.default_rng(14)
+    out = {"x": [], "F": [], "P": [], "status": []}
+    env = np.array(E.EkfParams().envelope, dtype=float)
+    Q = E.process_noise(E.EkfParams(), 0.004)
+    for i in range(n):
+        x = rng.standard_normal(E.NX) * (50, 20, 3.5, 30, 30, 0.5, 3, 3)
+        if i % 11 == 0:
+            x[3] = 299.999                              # at the envelope
+        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-6, 3, (E.NX, E.NX))
+        Pm = A @ A.T
+        if i % 13 == 0:
+            Pm[2, 3] = Pm[3, 2] = 1.5e308               # the sum overflows
+        if i % 17 == 0:
+            Pm[1, 1] = np.nan
+        F = np.eye(E.NX)
+        w, ax, az = (float(v) for v in rng.standard_normal(3) * (2, 5, 5) + (0, 0, -9.81))
+        dt = float(rng.uniform(0.001, 0.02))
+        Pn, status = E.predict_step(x, F, Pm, Q, w, ax, az, dt, 9.81, env)
+        out["x"].append(x)
+        out["F"].append(F.ravel())
+        out["P"].append(Pn.ravel())
+        out["status"].append(float(status))
+    e = E.PlanarEkf(ekf_params(P.ParamStore()))         # a filter's run: predictions and updates
+    e.initialise(0.0, [0.0, 1.0, 0.01, 0.1, 0.0, 0.0, 0.0, 0.0], e.initial_covariance())
+    run = []
+    for i in range(1, 3001):
+        t = i * 0.004
+        w, ax, az = (float(v) for v in rng.standard_normal(3) * (0.02, 0.2, 0.2) + (0.0, 0.1, -9.81))
+        e.predict_imu(t, w, ax, az)
+        if i % 5 == 0:
+            e.update_baro(t, 1.0 + 0.01 * math.sin(t))
+        if i % 50 == 0:
+            e.update_gps(t - 0.1, 0.1 * t, 1.0, 0.1, 0.0)
+        run.append(np.concatenate([e.x, e.P.ravel()]))
+    out["run"] = run
+    out["counters"] = [[float(getattr(e.counters, f)) for f in ("imu_steps", "nonfinite_resets", "envelope_resets")]]
+    return {k: _bits(v) for k, v in out.items()}
+
+
+def _control_cases():
+    from autopilot.control import sliding as S
+    flags = ("integral", "wind", "projection", "k_th_balanced", "airmode", "collective_first", "f_align", "integrate")
+    variants = []
+    for variant in S.VARIANTS:
+        for on in itertools.product((False, True), repeat=len(flags)):
+            kw = dict(zip(flags, on))
+            if kw["airmode"] and kw["collective_first"]:
+                continue
+            variants.append(S.SlidingParams(variant=variant, u1_min=20.0 if kw["f_align"] else 0.0, **kw))
+    return variants
+
+
+def _control_outputs(per: int = 12) -> dict:
+    from autopilot.control import sliding as S
+    from autopilot.control.interface import Reference, VehicleState
+    rng = np.random.default_rng(15)
+    ctl = S.SlidingController()
+    rows = []
+    for p in _control_cases():
+        st = ctl.init_state(p)
+        for i in range(per):
+            v = rng.standard_normal(6) * (3, 3, 0.6, 4, 4, 3) + (0, 5, 0, 0, 0, 0)
+            r = rng.standard_normal(6) * (3, 2, 3, 3, 2, 3) + (0, 0, 0, 5, 0, 0)
+            if i == per - 1:
+                v[2] = 4.0                                # a wrap of the pitch error
+            if i == per - 2:
+                r[2] = 1e3                                # a saturating demand
+            vs = VehicleState(*(float(a) for a in v))
+            ref = Reference(*(float(a) for a in r))
+            dt = 0.004 if i != 3 else 0.0
+            out, st = ctl.step(st, vs, ref, p, dt)
+            rows.append(_control_row(out, st))
+        for bad in ((math.nan, 0.004), (0.0, -0.004)):     # the faults
+            vs = VehicleState(bad[0], 1.0, 0.0, 0.0, 0.0, 0.0)
+            out, st2 = ctl.step(st, vs, Reference(0.0, 0.0, 0.0, 1.0, 0.0, 0.0), p, bad[1])
+            rows.append(_control_row(out, st2))
+    return {"law": _bits(rows)}
+
+
+def _control_row(out, st) -> list:
+    from autopilot.control.sliding import SlidingState
+    vals = [out.T_L_d_N, out.T_R_d_N, out.F_T_d_N, out.M_T_d_Nm, out.th_d_rad, out.thd_d_radps, out.thdd_d_radps2,
+            *out.s, *out.s_delta, *(out.a_hat_out or (7.0, 7.0)), *(out.a_hat_in or (7.0, 7.0)), out.u1, out.u2,
+            float(out.saturated), out.th_d_cmd_rad, *(out.w_hat or (7.0, 7.0, 7.0)),
+            float((None, "nonfinite_input", "negative_dt", "nonfinite_result").index(out.fault))]
+    vals += [float(getattr(st, f)) for f in SlidingState._fields]
+    return vals
+
+
+def _all_outputs() -> dict:
+    out = {}
+    for name, fn in (("plant", _plant_outputs), ("ekf", _ekf_outputs), ("control", _control_outputs)):
+        out.update({f"{name}.{k}": v for k, v in fn().items()})
+    return out
+
+
+def _python_outputs(tmp_path) -> dict:
+    """The same cases computed with ``TANDEM_JIT=0`` in a subprocess."""
+    path = tmp_path / "python.npz"
+    env = dict(os.environ, TANDEM_JIT="0", PYTHONPATH=str(HERE))
+    code = ("import numpy as np, test_jit as t; from tandem_common import jit; assert not jit.ENABLED; "
+            f"np.savez({str(path)!r}, **t._all_outputs())")
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, cwd=str(HERE.parent.parent), timeout=600)
+    with np.load(path) as f:
+        return dict(f)
+
+
+@pytest.fixture(scope="module")
+def both(tmp_path_factory):
+    py = _python_outputs(tmp_path_factory.mktemp("jit"))
+    return py, _all_outputs()
+
+
+# ------------------------------------------------------------------ the tests
+@needs_numba
+@pytest.mark.parametrize("key", ["plant.rk4", "plant.frame", "plant.force", "plant.ground", "plant.flight"])
+def test_the_plant_kernels_give_the_pythons_bits(both, key):
+    py, nb = both
+    assert py[key].shape == nb[key].shape and py[key].size > 1000
+    assert np.array_equal(py[key], nb[key])
+
+
+@needs_numba
+@pytest.mark.parametrize("key", ["ekf.x", "ekf.F", "ekf.P", "ekf.status", "ekf.run", "ekf.counters"])
+def test_the_ekf_predict_kernel_gives_the_pythons_bits(both, key):
+    py, nb = both
+    assert py[key].shape == nb[key].shape
+    assert np.array_equal(py[key], nb[key])
+
+
+@needs_numba
+def test_the_ekf_cases_reach_every_status(both):
+    status = both[1]["ekf.status"].view(np.float64)
+    assert set(status.tolist()) == {0.0, 1.0, 2.0}
+
+
+@needs_numba
+def test_the_sliding_kernel_gives_the_pythons_bits(both):
+    py, nb = both
+    assert py["control.law"].shape == nb["control.law"].shape and py["control.law"].shape[0] > 5000
+    assert np.array_equal(py["control.law"], nb["control.law"])
+
+
+@needs_numba
+def test_the_sliding_kernel_against_step_python_in_process():
+    """``step`` (the compiled ``_law``) against ``step_python`` along the same runs, every option
+    the kernel holds; the step is taken from ``step_python``'s state so the runs stay together."""
+    from autopilot.control import sliding as S
+    from autopilot.control.interface import Reference, VehicleState
+    rng = np.random.default_rng(16)
+    ctl = S.SlidingController()
+    n = 0
+    for p in _control_cases():
+        assert p.packed is not None
+        st = ctl.init_state(p)
+        for i in range(10):
+            vs = VehicleState(*(float(a) for a in rng.standard_normal(6) * (3, 3, 0.6, 4, 4, 3) + (0, 5, 0, 0, 0, 0)))
+            ref = Reference(*(float(a) for a in rng.standard_normal(6) * (3, 2, 3, 3, 2, 3) + (0, 0, 0, 5, 0, 0)))
+            a, sa = ctl.step(st, vs, ref, p, 0.004)
+            b, sb = ctl.step_python(st, vs, ref, p, 0.004)
+            assert _bits(_control_row(a, sa)).tolist() == _bits(_control_row(b, sb)).tolist(), (p, i)
+            assert (a.fault, a.saturated) == (b.fault, b.saturated)
+            st = sb
+            n += 1
+    assert n > 3000
+
+
+def test_the_law_runs_as_python_for_what_the_kernel_does_not_hold():
+    from autopilot.control import sliding as S
+    assert S.SlidingParams(aw_adapt=5).packed is None
+    assert S.SlidingParams(a_out_min=(1, 0.0)).packed is None          # an int bound: Python's ints
+    assert (S.SlidingParams().packed is None) == (not jit.ENABLED)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-300, 1e150, 1e307])
+def test_the_pairwise_sum_of_P_is_numpys(scale):
+    from autopilot.estimation import ekf as E
+    rng = np.random.default_rng(17)
+    py = jit.python_of(E._sum64)
+    for _ in range(300):
+        P = rng.standard_normal((8, 8)) * scale * 10.0 ** rng.integers(-8, 8, (8, 8))
+        with np.errstate(over="ignore", invalid="ignore"):
+            want = float(np.add.reduce(P, None))
+        for f in (py, E._sum_P):
+            with np.errstate(over="ignore", invalid="ignore"):
+                got = f(P)
+            assert np.array_equal(_bits(got), _bits(want)) or (math.isnan(got) and math.isnan(want))
+
+
+def test_the_jit_switch(tmp_path):
+    """``TANDEM_JIT=0`` turns the kernels off; a value other than 0 or 1 is reported, not a traceback."""
+    code = "from tandem_common import jit; print(jit.ENABLED)"
+    env = dict(os.environ, PYTHONPATH=str(HERE.parent.parent))
+    off = subprocess.run([sys.executable, "-c", code], env=dict(env, TANDEM_JIT="0"), capture_output=True, text=True)
+    assert off.stdout.strip() == "False" and not off.stderr
+    odd = subprocess.run([sys.executable, "-c", code], env=dict(env, TANDEM_JIT="yes"), capture_output=True, text=True)
+    assert odd.returncode == 0 and odd.stdout.strip() == str(jit.ENABLED)
+    assert "TANDEM_JIT='yes' is not 0 or 1" in odd.stderr
