@@ -28,6 +28,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from tandem_common import jit
 from tandem_common.jit import kernel
 
 STATE_NAMES = ("x_m", "z_m", "th_rad", "xd_mps", "zd_mps", "thd_radps", "T_L_N", "T_R_N")
@@ -76,14 +79,17 @@ class Derived:
     T_max: float
     wind_x: float
     wind_z: float
-    # the constants above as one tuple, in the kernels' order (``_rk4``'s ``k``)
+    # the constants above in the kernels' order (``_rk4``'s ``k``): a tuple, an array when compiled
     packed: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "packed", (
-            float(self.inv_mass), float(self.inv_I), float(self.half_l), float(self.payload_moment),
-            float(self.c_d), float(self.g), float(self.inv_tau), float(self.c_t), float(self.T_max),
-            float(self.wind_x), float(self.wind_z)))
+        k = (float(self.inv_mass), float(self.inv_I), float(self.half_l), float(self.payload_moment),
+             float(self.c_d), float(self.g), float(self.inv_tau), float(self.c_t), float(self.T_max),
+             float(self.wind_x), float(self.wind_z))
+        if jit.ENABLED:     # the compiled kernels take an array (unboxed faster than a tuple)
+            k = np.array(k, dtype=np.float64)
+            k.flags.writeable = False
+        object.__setattr__(self, "packed", k)
 
 
 def derive(p: PlantParams, steady_wind_x_mps: float = 0.0, steady_wind_z_mps: float = 0.0) -> Derived:

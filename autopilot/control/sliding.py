@@ -349,7 +349,7 @@ class SlidingParams:
     adapt: bool = field(init=False, default=True)
     linear: bool = field(init=False, default=False)
     # the law's parameters as the compiled law takes them (``_pack``), None when it cannot
-    packed: Optional[tuple] = field(init=False, default=None, repr=False, compare=False)
+    packed: Optional[np.ndarray] = field(init=False, default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -483,7 +483,7 @@ class SlidingController:
             return self.step_python(st, vs, ref, p, dt_s)
         (status, TL, TR, F, M, y, yd, ydd, s_x, s_z, s_th, s_dx, s_dz, s_dth, u1, u2, satd, th_cmd,
          a1n, a2n, b1n, b2n, y_next, yd_next, ei_x, ei_z, ei_th, w_xn, w_zn, w_thn) = _law(
-            st, vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps, ref.x_d_m, ref.xd_d_mps,
+            *st, vs.x_m, vs.z_m, vs.th_rad, vs.xd_mps, vs.zd_mps, vs.thd_radps, ref.x_d_m, ref.xd_d_mps,
             ref.xdd_d_mps2, ref.z_d_m, ref.zd_d_mps, ref.zdd_d_mps2, dt_s, k)
         if status:
             return self._safe(st, p, _FAULTS[status])
@@ -659,7 +659,7 @@ _PACKED_FLOATS = ("lam_z", "lam_x", "Phi_z", "Phi_x", "lam_I_z", "lam_I_x", "k_z
 
 
 def _pack(p: SlidingParams) -> Optional[tuple]:
-    """``p`` as the tuple of floats ``_law`` takes (flags as 1.0 / 0.0), once per parameter set; None
+    """``p`` as the floats ``_law`` takes (flags as 1.0 / 0.0), once per parameter set; None
     when the law runs as Python: kernels off (``tandem_common.jit``), ``aw_adapt`` set (its
     projections stay Python), or a parameter that is not a float (an int bound clips to an int in
     Python, which the kernel's floats would not reproduce)."""
@@ -672,12 +672,16 @@ def _pack(p: SlidingParams) -> Optional[tuple]:
         return None
     flags = (p.integral, p.wind and p.adapt, p.linear, p.f_align, p.k_th_balanced, p.adapt, p.projection,
              p.collective_first, p.airmode, p.integrate)
-    return tuple(values) + tuple(1.0 if f else 0.0 for f in flags)
+    k = np.array(values + [1.0 if f else 0.0 for f in flags], dtype=np.float64)
+    k.flags.writeable = False           # an array: numba unboxes it in a fraction of a tuple's time
+    return k
 
 
 @kernel
-def _law(st, x, z, th, xd, zd, thd, x_d, xd_d, xdd_d, z_d, zd_d, zdd_d, dt_s, k):
-    """``SlidingController.step_python``'s arithmetic on floats (``k``: ``_pack``'s tuple), in its
+def _law(a1, a2, b1, b2, th_f, thd_f, filt_ready, t_s, ei_x0, ei_z0, ei_th0, w_x0, w_z0, w_th0,
+         x, z, th, xd, zd, thd, x_d, xd_d, xdd_d, z_d, zd_d, zdd_d, dt_s, k):
+    """``SlidingController.step_python``'s arithmetic on floats (the state's fields, the vehicle's
+    state, the reference, ``dt``; ``k``: ``_pack``'s array), in its
     order, with ``thrust_command``, ``filter_step``, ``inner_law``, the mixers and ``wrap_pi``
     written in: ``(status, T_L, T_R, F, M, th_d, thd_d, thdd_d, s_x, s_z, s_th, s_dx, s_dz, s_dth,
     u1, u2, saturated, th_d_cmd, then the next state's a_out1, a_out2, a_in1, a_in2, th_f, thd_f,
@@ -709,19 +713,17 @@ def _law(st, x, z, th, xd, zd, thd, x_d, xd_d, xdd_d, z_d, zd_d, zdd_d, dt_s, k)
     zdd_r = zdd_d - lz * ztd
     xdd_r = xdd_d - lx * xtd
     if integral:
-        s_z += lIz * st.ei_z
-        s_x += lIx * st.ei_x
+        s_z += lIz * ei_z0
+        s_x += lIx * ei_x0
         zdd_r -= lIz * zt
         xdd_r -= lIx * xt
-    w_x = st.w_x if wind else 0.0
-    w_z = st.w_z if wind else 0.0
-    w_th = st.w_th if wind else 0.0
+    w_x = w_x0 if wind else 0.0
+    w_z = w_z0 if wind else 0.0
+    w_th = w_th0 if wind else 0.0
     if linear:
         Yz1, Yz2, Yx1, Yx2 = zdd_r + g, 0.0, xdd_r, 0.0
     else:
         Yz1, Yz2, Yx1, Yx2 = zdd_r + g, abs(zd) * zd, xdd_r, abs(xd) * xd
-    a1 = st.a_out1
-    a2 = st.a_out2
     q = s_z / Pz
     sz = 1.0 if q > 1.0 else (-1.0 if q < -1.0 else q)
     s_dz = s_z - Pz * sz
@@ -743,8 +745,8 @@ def _law(st, x, z, th, xd, zd, thd, x_d, xd_d, xdd_d, z_d, zd_d, zdd_d, dt_s, k)
             F = Fa if Fa > 0.0 else 0.0
 
     # ---- command filter (filter_step) ----
-    if st.filt_ready:
-        fy, fyd = st.th_f, st.thd_f
+    if filt_ready:
+        fy, fyd = th_f, thd_f
     else:
         fy, fyd = th_cmd, 0.0
     e = fy - th_cmd
@@ -764,12 +766,10 @@ def _law(st, x, z, th, xd, zd, thd, x_d, xd_d, xdd_d, z_d, zd_d, zdd_d, dt_s, k)
     y, yd = fy, fyd
 
     # ---- inner loop (inner_law) ----
-    b1 = st.a_in1
-    b2 = st.a_in2
     tht = _wrap_pi(th - y)
     thtd = thd - yd
     if integral:
-        s_th = thtd + lam * tht + lI * st.ei_th
+        s_th = thtd + lam * tht + lI * ei_th0
         thdd_r = ydd - lam * thtd - lI * tht
     else:
         s_th = thtd + lam * tht
@@ -858,7 +858,7 @@ def _law(st, x, z, th, xd, zd, thd, x_d, xd_d, xdd_d, z_d, zd_d, zdd_d, dt_s, k)
             TR, satd = T_max, True
 
     # ---- integral action and wind estimate: anti-windup, bounds by projection ----
-    ei_x, ei_z, ei_th = st.ei_x, st.ei_z, st.ei_th
+    ei_x, ei_z, ei_th = ei_x0, ei_z0, ei_th0
     w_xn, w_zn, w_thn = w_x, w_z, w_th
     if f_integrate != 0.0 and not satd:
         low = u1 < u1_min

@@ -239,7 +239,8 @@ def test_the_pairwise_sum_of_P_is_numpys(scale):
     rng = np.random.default_rng(17)
     py = jit.python_of(E._sum64)
     for _ in range(300):
-        P = rng.standard_normal((8, 8)) * scale * 10.0 ** rng.integers(-8, 8, (8, 8))
+        with np.errstate(over="ignore"):
+            P = rng.standard_normal((8, 8)) * scale * 10.0 ** rng.integers(-8, 8, (8, 8))
         with np.errstate(over="ignore", invalid="ignore"):
             want = float(np.add.reduce(P, None))
         for f in (py, E._sum_P):
