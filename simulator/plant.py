@@ -18,7 +18,7 @@ filtered-white-noise wind of eqs. 8-9, held over a frame. Plain floats and no nu
 runs 1000 times a simulated second and numpy's per-call cost on six numbers is larger than
 the arithmetic.
 
-The hot path (``rk4_step``, ``step_frame``, ``specific_force_body``, ``ground_contact``) is
+The hot path (``rk4_step``, ``step_frame``, ``ground_contact``) is
 written as kernels of ``tandem_common.jit`` on the constants packed once per parameter set
 (``Derived.packed``): compiled by numba when it is installed, the same code as Python otherwise
 (tests/unit/test_jit.py checks that both give the same bits).
@@ -302,23 +302,17 @@ def specific_force_body(s: tuple, F_W: float, d: Derived) -> tuple[float, float]
     """Accelerometer reading without errors: (acceleration - gravity) in body FRD (x fwd, z down).
 
     Thrust and wind force act along body up, drag along the air velocity. At hover the
-    reading is (0, -g).
+    reading is (0, -g). Plain Python, not a kernel: once a frame, a compiled call's own cost
+    (0.44 us) is more than this arithmetic's (0.39 us).
     """
-    return _specific_force_body(s, F_W, d.packed)
-
-
-@kernel
-def _specific_force_body(s: tuple, F_W: float, k: tuple) -> tuple:
-    """``specific_force_body`` on the packed constants."""
-    inv_m, _, _, _, cd, g, _, _, _, wx, wz = k
     _, z, th, xd, zd, _, T_L, T_R = s
     sn, cs = math.sin(th), math.cos(th)
-    vx = xd - wx
-    vz = zd - wz
-    fx_w = (-(T_L + T_R + F_W) * sn - cd * abs(vx) * vx) * inv_m
-    fz_w = ((T_L + T_R + F_W) * cs - cd * abs(vz) * vz) * inv_m
-    if z <= 0.0 and fz_w < g and zd <= 0.0:
+    vx = xd - d.wind_x
+    vz = zd - d.wind_z
+    fx_w = (-(T_L + T_R + F_W) * sn - d.c_d * abs(vx) * vx) * d.inv_mass
+    fz_w = ((T_L + T_R + F_W) * cs - d.c_d * abs(vz) * vz) * d.inv_mass
+    if z <= 0.0 and fz_w < d.g and zd <= 0.0:
         # resting on the ground: the ground's normal force makes up the weight
-        fx_w, fz_w = 0.0, g
+        fx_w, fz_w = 0.0, d.g
     # world -> body: forward = (cos th, sin th), down = (sin th, -cos th)
     return fx_w * cs + fz_w * sn, fx_w * sn - fz_w * cs

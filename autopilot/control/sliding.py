@@ -701,7 +701,6 @@ def _law(a1, a2, b1, b2, th_f, thd_f, filt_ready, t_s, ei_x0, ei_z0, ei_th0, w_x
     linear = f_linear != 0.0
     wind = f_wind != 0.0
     PI = math.pi
-    TWO_PI = 2.0 * math.pi
 
     # ---- outer loop (eqs. 19-27) ----
     ztd = zd - zd_d

@@ -33,7 +33,7 @@ def _plant_outputs(n: int = 3000) -> dict:
     from simulator import plant
     rng = np.random.default_rng(13)
     d = plant.derive(plant.PlantParams(0.5, 3.0, 2.0, 0.4, 1.0, 1.57, 0.05, 80.0, 9.81), 0.3, -0.1)
-    out = {"rk4": [], "frame": [], "force": [], "ground": []}
+    out = {"rk4": [], "frame": [], "ground": []}
     for i in range(n):
         s = tuple(float(v) for v in rng.standard_normal(8) * (5, 0.3, 1.0, 4, 4, 3, 15, 15) + (0, 0.1, 0, 0, 0, 0, 25, 25))
         if i % 7 == 0:
@@ -42,7 +42,6 @@ def _plant_outputs(n: int = 3000) -> dict:
         out["rk4"].append(plant.rk4_step(s, Tc_L, Tc_R, F_W, M_W, d, 0.001))
         st, impact = plant.step_frame(s, Tc_L, Tc_R, F_W, M_W, d, 0.001, 4, i % 5 != 0)
         out["frame"].append(st + (impact,))
-        out["force"].append(plant.specific_force_body(s, F_W, d) + plant.specific_force_body(st, F_W, d))
         g, imp = plant.ground_contact(s)
         out["ground"].append(g + (-1.0 if imp is None else imp,))
     s = (0.0, 0.5, 0.05, 1.0, -0.5, 0.0, 24.5, 24.5)       # a flight: climb, descend, touch down
@@ -50,7 +49,7 @@ def _plant_outputs(n: int = 3000) -> dict:
     for i in range(5000):
         c = 30.0 if i < 1000 else (15.0 if i < 3000 else 24.0)
         s, impact = plant.step_frame(s, c, c + 0.05 * math.sin(i * 0.01), 0.5, 0.01, d, 0.001, 4, True)
-        flight.append(s + (impact,) + plant.specific_force_body(s, 0.5, d))
+        flight.append(s + (impact,))
     out["flight"] = flight
     return {k: _bits(v) for k, v in out.items()}
 
@@ -174,7 +173,7 @@ def both(tmp_path_factory):
 
 # ------------------------------------------------------------------ the tests
 @needs_numba
-@pytest.mark.parametrize("key", ["plant.rk4", "plant.frame", "plant.force", "plant.ground", "plant.flight"])
+@pytest.mark.parametrize("key", ["plant.rk4", "plant.frame", "plant.ground", "plant.flight"])
 def test_the_plant_kernels_give_the_pythons_bits(both, key):
     py, nb = both
     assert py[key].shape == nb[key].shape and py[key].size > 1000
