@@ -106,7 +106,9 @@ def _control_cases():
             kw = dict(zip(flags, on))
             if kw["airmode"] and kw["collective_first"]:
                 continue
-            variants.append(S.SlidingParams(variant=variant, u1_min=20.0 if kw["f_align"] else 0.0, **kw))
+            kD = 0.3 * (len(variants) % 2)                     # the derivative terms in every other case
+            variants.append(S.SlidingParams(variant=variant, u1_min=20.0 if kw["f_align"] else 0.0,
+                                            k_D_x=kD, k_D_z=kD, k_D_th=0.5 * kD, **kw))
     return variants
 
 
