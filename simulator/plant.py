@@ -93,6 +93,23 @@ class Derived:
 
 
 def derive(p: PlantParams, steady_wind_x_mps: float = 0.0, steady_wind_z_mps: float = 0.0) -> Derived:
+    """The constants of ``p`` for the hot path (and, the first time in a process, the kernels
+    loaded or compiled: ``_warm_up``)."""
+    d = _derive(p, steady_wind_x_mps, steady_wind_z_mps)
+    _warm_up(d)
+    return d
+
+
+@jit.warm_up
+def _warm_up(d: Derived) -> None:
+    """The kernels' first calls, on the flight's types, before its first frame (``tandem_common.jit``)."""
+    s = (0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)
+    _step_frame(s, 1.0, 1.0, 0.0, 0.0, d.packed, 0.001, 1, True)
+    _rk4(s, 1.0, 1.0, 0.0, 0.0, d.packed, 0.001)
+    _ground(s)
+
+
+def _derive(p: PlantParams, steady_wind_x_mps: float, steady_wind_z_mps: float) -> Derived:
     return Derived(
         inv_mass=1.0 / p.mass_kg,
         inv_I=1.0 / p.I_yy_kgm2,

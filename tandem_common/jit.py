@@ -15,6 +15,12 @@ compiled ones); each compiles at its own first call. The machine code is cached 
 sources (``__pycache__``, numba's ``cache=True``: written atomically, so processes that compile
 at once do not clash); a process with a warm cache loads it instead of compiling.
 
+Not at the first frame, though: the two-process SITL counts wall time between frames (the
+autopilot's sensor-frame watchdog, the simulator's resends), and a frame that waits for numba's
+import and the cache (0.4 s or more; a compile takes seconds) is a sensor fault. So the objects
+a flight is built from call their module's ``@warm_up`` function as they are made (the plant's
+constants, the EKF, the law's parameters): the kernels load, or compile, before the first frame.
+
 ``TANDEM_JIT``: ``0`` runs the Python; unset or ``1`` compiles when numba imports. Any other value
 is reported on stderr once and taken as ``1``.
 """
@@ -75,6 +81,20 @@ def kernel(fn: Callable, name: str | None = None) -> Callable:
 
     _pending.append((namespace, name, fn))
     return first_call
+
+
+def warm_up(fn: Callable) -> Callable:
+    """A module's warm-up (calls of its kernels on arguments of the flight's types): the decorated
+    function runs at its first call in a process when ``ENABLED``, and is a no-op otherwise."""
+    done: list = []
+
+    @functools.wraps(fn)
+    def run(*args) -> None:
+        if ENABLED and not done:
+            done.append(True)
+            fn(*args)
+
+    return run
 
 
 def python_of(f: Callable) -> Callable:

@@ -674,7 +674,16 @@ def _pack(p: SlidingParams) -> Optional[tuple]:
              p.collective_first, p.airmode, p.integrate)
     k = np.array(values + [1.0 if f else 0.0 for f in flags], dtype=np.float64)
     k.flags.writeable = False           # an array: numba unboxes it in a fraction of a tuple's time
+    _warm_up(k)
     return k
+
+
+@jit.warm_up
+def _warm_up(k: np.ndarray) -> None:
+    """``_law``'s first call, on the flight's types, as the first parameters are packed (not at the
+    first tick: ``tandem_common.jit``)."""
+    _law(1.0, 0.1, 1.0, 0.1, 0.0, 0.0, False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+         0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.004, k)
 
 
 @kernel

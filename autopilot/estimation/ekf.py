@@ -383,6 +383,14 @@ _sum_P = kernel(_sum64, "_sum_P") if jit.ENABLED else (lambda P: float(np.add.re
 PREDICT_OK, PREDICT_NONFINITE, PREDICT_OUTSIDE = 0, 1, 2
 
 
+@jit.warm_up
+def _warm_up() -> None:
+    """``predict_step``'s first call, on the filter's types, as the first filter is made (not at the
+    first frame: ``tandem_common.jit``)."""
+    predict_step(np.zeros(NX), np.eye(NX), np.eye(NX), np.eye(NX), 0.0, 0.0, -9.81, 0.004, 9.81,
+                 np.ones(NX))
+
+
 @kernel
 def predict_step(x: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray, gyro_y_radps: float,
                  accel_x_mps2: float, accel_z_mps2: float, dt_s: float, g_mps2: float,
@@ -605,6 +613,7 @@ class PlanarEkf:
         self._baro_run: list[Tuple[float, float]] = []
         self._envelope = np.array(p.envelope, dtype=float)
         self._envelope_list = self._envelope.tolist()
+        _warm_up()                      # the predict's kernel, before the first IMU sample
         self._last_meas_t = {"gps": -math.inf, "baro": -math.inf}
         # Process noise cache (Q depends only on dt).
         self._q_dt = p.nominal_imu_dt_s
