@@ -259,3 +259,27 @@ def test_the_jit_switch(tmp_path):
     odd = subprocess.run([sys.executable, "-c", code], env=dict(env, TANDEM_JIT="yes"), capture_output=True, text=True)
     assert odd.returncode == 0 and odd.stdout.strip() == str(jit.ENABLED)
     assert "TANDEM_JIT='yes' is not 0 or 1" in odd.stderr
+
+
+@needs_numba
+def test_the_kernels_are_ready_before_the_first_frame():
+    """Making the flight's objects (the plant's constants, the EKF, the law's parameters) loads or
+    compiles the kernels, so that the first frame of a two-process flight does not wait for them
+    (its wall-clock watchdog would call that a sensor fault)."""
+    code = """
+from autopilot import params as P
+from autopilot.control import sliding as S
+from autopilot.core import ekf_params
+from autopilot.estimation import ekf as E
+from simulator import plant
+kernels = lambda: [E.predict_step, S._law, plant._step_frame, plant._rk4, plant._ground]
+assert not any(getattr(k, "signatures", None) for k in kernels())
+plant.derive(plant.PlantParams(0.5, 3.0, 2.0, 0.4, 1.0, 1.57, 0.05, 80.0, 9.81))
+E.PlanarEkf(ekf_params(P.ParamStore()))
+S.SlidingParams()
+print([len(k.signatures) for k in kernels()])
+"""
+    r = subprocess.run([sys.executable, "-c", code], cwd=str(HERE.parent.parent), capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[1, 1, 1, 1, 1]"
