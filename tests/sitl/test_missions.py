@@ -194,6 +194,7 @@ def test_pause_continue_change_speed_and_flight_termination(vehicle, tmp_path):
     assert gs.command(m.MAV_CMD_DO_CHANGE_SPEED, 1, 3.0)[0] == m.MAV_RESULT_ACCEPTED
     gs.wait_until(lambda s: 1 in s.reached, "mission item 1 reached", timeout_s=60)
     assert abs(gs.wait_message("LOCAL_POSITION_NED").x - 14.0) < 1.0
+    n_texts = len(gs.texts)
     assert gs.command(m.MAV_CMD_DO_FLIGHTTERMINATION, 1)[0] == m.MAV_RESULT_ACCEPTED
     gs.wait_until(lambda s: not s.armed, "disarmed by the termination", timeout_s=10)
-    assert any("flight termination" in t for t in v.texts)
+    gs.wait_text("flight termination", timeout_s=5, since=n_texts)    # (may come after the heartbeat)

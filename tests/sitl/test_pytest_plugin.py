@@ -88,12 +88,20 @@ def test_flies_until_interrupted(tandem_vehicle):
 '''
 
 
+def _ctrl_c_as_in_a_terminal() -> None:
+    """In the child, before exec: Ctrl-C not ignored. A process inherits an ignored SIGINT, and this
+    suite's own may have one (a pytest-xdist worker, a job started in the background by a shell):
+    the user's session would then never see the Ctrl-C this test sends it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _pytest(tmp_path: Path, *args: str, **kw) -> subprocess.Popen:
     (tmp_path / "test_user.py").write_text(textwrap.dedent(USER_TESTS))
     (tmp_path / "pytest.ini").write_text("[pytest]\n")             # its own rootdir, not the project's
     return subprocess.Popen([sys.executable, "-m", "pytest", "-p", "tandem", "-p", "no:cacheprovider",
                              "--rootdir", str(tmp_path), str(tmp_path / "test_user.py"), *args],
-                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kw)
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=_ctrl_c_as_in_a_terminal, **kw)
 
 
 def _pids_of(log_dir: str) -> list[int]:

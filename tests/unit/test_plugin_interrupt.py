@@ -25,9 +25,25 @@ def test_a_ctrl_c_dropped_in_a_finaliser_is_raised_by_the_next_wait():
     P._raise_signalled()                         # raised once: nothing left
 
 
-def test_this_session_has_the_handlers_and_pytest_catching_it_clears_it():
-    # the plugin comes in through its entry point here too; Python's own handlers were in place
-    assert signal.getsignal(signal.SIGINT) is P._interrupt and signal.getsignal(signal.SIGTERM) is P._interrupt
+class _Config:
+    def addinivalue_line(self, name, line):
+        pass
+
+
+def test_the_handlers_go_in_where_pythons_own_are_and_an_ignored_ctrl_c_stays_ignored():
+    old = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    try:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        P.pytest_configure(_Config())
+        assert signal.getsignal(signal.SIGINT) is P._interrupt and signal.getsignal(signal.SIGTERM) is P._interrupt
+        signal.signal(signal.SIGINT, signal.SIG_IGN)        # nohup, a background job, an xdist worker
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        P.pytest_configure(_Config())
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN and signal.getsignal(signal.SIGTERM) is P._interrupt
+    finally:
+        signal.signal(signal.SIGINT, old[0])
+        signal.signal(signal.SIGTERM, old[1])
     P._SIGNALLED.clear()
     with pytest.raises(KeyboardInterrupt):
         P._interrupt(signal.SIGTERM, None)
