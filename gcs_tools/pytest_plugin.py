@@ -94,6 +94,7 @@ class Seen:
 
     def __init__(self):
         self.t_s: float | None = None          # simulated time (time_boot_ms)
+        self.n_timed = 0                        # messages heard that carried it
         self.mode = "?"
         self.armed = False
         self.ready = False                     # SYS_STATUS: pre-arm checks pass
@@ -110,6 +111,7 @@ class Seen:
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None:
             self.t_s = tb / 1000.0
+            self.n_timed += 1
         if kind == "HEARTBEAT":
             from .client import mode_name
             self.armed = bool(msg.base_mode & 128)
@@ -467,13 +469,18 @@ class GroundStation:
         n_texts = len(self.texts)
         if catch_up:                 # the waits on the vehicle's state (which read and drop other messages anyway)
             self._catch_up()
-        t0 = self.seen.t_s
+        # The simulated time is counted from the first report heard in this wait, not from the last
+        # one read before it: that one can be old. A vehicle left unread runs on in lockstep while
+        # its socket keeps the oldest reports; once those are read, the next report can be a minute
+        # of simulated time later, and counted from the old one the wait would fail at once
+        # (seen in a test's take-off: the ACK came, then a report 58 s on, in 0.02 s of wall time).
+        n0, t0 = self.seen.n_timed, None
         late = None                  # (wall time, messages heard) when the simulated time ran out
         while True:
             _raise_signalled()
             if cond(self.seen):
                 return self.seen
-            if t0 is None:
+            if t0 is None and self.seen.n_timed > n0:
                 t0 = self.seen.t_s
             if late is None and t0 is not None and self.seen.t_s is not None and self.seen.t_s - t0 >= timeout_s:
                 late = (time.monotonic(), dict(self._heard))
@@ -530,12 +537,12 @@ class GroundStation:
     def wait_sim_s(self, dt_s: float) -> float:
         """Let ``dt_s`` of simulated time pass (reading telemetry); the simulated time now."""
         __tracebackhide__ = True
-        t0 = [None]
+        t0, n0 = [None], self.seen.n_timed
 
-        def cond(seen):
-            if t0[0] is None:
+        def cond(seen):              # counted from the first report heard in it (see wait_until)
+            if t0[0] is None and seen.n_timed > n0:
                 t0[0] = seen.t_s
-            return seen.t_s is not None and t0[0] is not None and seen.t_s - t0[0] >= dt_s
+            return t0[0] is not None and seen.t_s - t0[0] >= dt_s
         self.wait_until(cond, f"{dt_s:g} s of simulated time to pass", dt_s + 5.0, fresh=[])
         return self.seen.t_s
 
