@@ -32,6 +32,7 @@ why): it composes both programs in one process, as ``tandem fly`` composes them 
 """
 from __future__ import annotations
 
+import gc
 import math
 import struct
 import tempfile
@@ -122,11 +123,25 @@ def _ground_station_setup(vehicle, plan) -> dict:
     return {"params_set": len(plan.params), "uploaded": uploaded}
 
 
-def fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tuple = (), params: tuple = (),
-        controller: str | None = None, feedback: str = "estimate", record_every: int = 25, script=None,
-        truth_log: str | None = None, truth_log_rate_hz: float = 50.0, autopilot_log: str | None = None,
-        autopilot_log_rate_hz: float = 50.0, ground_station: bool = False, tamper=None,
-        wire_bytes: bool = False, keep_logs: bool = False) -> Flight:
+def fly(*args, **kwargs) -> Flight:
+    """``_fly``, with what the process holds before the flight (the imports' objects, the last
+    flight's garbage) set aside from the garbage collector's passes (``gc.freeze``) while it flies:
+    the collector's full passes, a few a flight, walked all of it each time (117 ms each in a 300 s
+    flight). Given back at the end, unless something else had frozen objects before."""
+    frozen_before = gc.get_freeze_count()
+    gc.freeze()
+    try:
+        return _fly(*args, **kwargs)
+    finally:
+        if not frozen_before:
+            gc.unfreeze()
+
+
+def _fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tuple = (), params: tuple = (),
+         controller: str | None = None, feedback: str = "estimate", record_every: int = 25, script=None,
+         truth_log: str | None = None, truth_log_rate_hz: float = 50.0, autopilot_log: str | None = None,
+         autopilot_log_rate_hz: float = 50.0, ground_station: bool = False, tamper=None,
+         wire_bytes: bool = False, keep_logs: bool = False) -> Flight:
     """Fly ``scenario`` (a name or a file) in lockstep until its duration (or ``duration_s``).
     ``sets``: ``SECTION.KEY=VALUE`` for both sides (as ``tandem fly --set``); ``params``:
     ``NAME=VALUE`` autopilot parameters; ``truth_log`` / ``autopilot_log``: write the simulator's /
