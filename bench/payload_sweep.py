@@ -72,7 +72,7 @@ CONTROLLERS_DEFAULT = tuple(SPEC.controllers)
 GRID = {k: tuple(float(v) for v in SPEC.grid[key]) for k, (key, _, _) in GRID_KEYS.items()}
 QUICK_GRID = {"m_p": (0.0, 3.0), "l_p": (0.3,), "c_t": (0.8, 1.2)}
 REFERENCE = "full"          # the controller the share compares with its peers
-ROW_FIELDS = ("scenario", "controller", "seed", "m_p_kg", "l_p_m", "c_t", "plant_change", "skip_s", "rms_m",
+ROW_FIELDS = ("scenario", "controller", "seed", "m_p_kg", "l_p_m", "c_t", "plant_change", "skip_s", "duration_s", "rms_m",
               "peak_m", "rms_flight_m", "peak_flight_m", "crashed", "items_reached", "mission_items",
               "sim_time_s", "wall_time_s", "cpu_time_s", "error")
 
@@ -132,7 +132,8 @@ def sweep_row(spec: RunSpec, r: dict) -> dict:
     """A campaign row as this sweep's flat row (``error``: why it could not be flown, the figures then None)."""
     row = {k: None for k in ROW_FIELDS}
     row.update(scenario=spec.scenario, controller=spec.controller, seed=spec.seed, m_p_kg=spec.m_p_kg,
-               l_p_m=spec.l_p_m, c_t=spec.c_t, plant_change=spec.plant_change, skip_s=spec.skip_s)
+               l_p_m=spec.l_p_m, c_t=spec.c_t, plant_change=spec.plant_change, skip_s=spec.skip_s,
+               duration_s=spec.duration_s)
     if r["status"] in ("failed", "timeout"):
         row["error"] = r["reason"]
         return row
@@ -142,10 +143,12 @@ def sweep_row(spec: RunSpec, r: dict) -> dict:
 
 
 def row_key(r) -> tuple:
-    """What names a flight of the sweep, from a spec or from its row."""
+    """What names a flight of the sweep, from a spec or from its row: its plant, and its length
+    (``--duration-s``; a row without one, written before rows had it, is a whole flight)."""
     get = (lambda k: getattr(r, k)) if isinstance(r, RunSpec) else r.__getitem__
+    duration_s = r.duration_s if isinstance(r, RunSpec) else r.get("duration_s")
     return (get("scenario"), get("controller"), int(get("seed")), float(get("m_p_kg")), float(get("l_p_m")),
-            float(get("c_t")), get("plant_change"))
+            float(get("c_t")), get("plant_change"), None if duration_s is None else float(duration_s))
 
 
 def resumed_rows(path: Path, plan: list[RunSpec]) -> dict:

@@ -2,6 +2,7 @@
 5 s left out, two workers): the rows it returns and the aggregate it prints; the aggregate's
 counting on hand-made rows."""
 import importlib.util
+import json
 import math
 import sys
 from pathlib import Path
@@ -130,3 +131,21 @@ def test_the_command_line_prints_a_json_object_per_flight_and_writes_its_files(t
     assert len((tmp_path / "rows.jsonl").read_text().splitlines()) == 2
     assert "| paper-main | pid | 1 (1) |" in (tmp_path / "summary.md").read_text()
     assert (tmp_path / "rms_per_plant.png").stat().st_size > 10_000
+
+
+def test_resume_takes_only_the_rows_of_flights_of_the_same_length(tmp_path):
+    """``--resume`` keys a row on its plant and its ``--duration-s``: rows of shortened flights are
+    not taken for whole ones, nor the other way; rows written before rows had a length are whole."""
+    whole = ps.specs(["paper-main"], ["full"], {"m_p": [1.0], "l_p": [0.3], "c_t": [1.0]}, [0])
+    short = ps.specs(["paper-main"], ["full"], {"m_p": [1.0], "l_p": [0.3], "c_t": [1.0]}, [0], duration_s=20.0)
+    row = {k: None for k in ps.ROW_FIELDS}
+    row.update(scenario="paper-main", controller="full", seed=0, m_p_kg=1.0, l_p_m=0.3, c_t=1.0, plant_change="drop",
+               rms_m=0.1)
+    old = {k: v for k, v in row.items() if k != "duration_s"}
+    path = tmp_path / "rows.jsonl"
+    path.write_text(json.dumps({**row, "duration_s": 20.0}) + "\n")
+    assert list(ps.resumed_rows(path, short)) == [ps.row_key(short[0])]
+    assert ps.resumed_rows(path, whole) == {}
+    path.write_text(json.dumps(old) + "\n")
+    assert list(ps.resumed_rows(path, whole)) == [ps.row_key(whole[0])]
+    assert ps.resumed_rows(path, short) == {}
