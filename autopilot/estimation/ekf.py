@@ -391,6 +391,7 @@ def _warm_up() -> None:
     first frame: ``tandem_common.jit``)."""
     predict_step(np.zeros(NX), np.eye(NX), np.eye(NX), np.eye(NX), 0.0, 0.0, -9.81, 0.004, 9.81,
                  np.ones(NX))
+    scalar_update(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0)
 
 
 @kernel
@@ -413,6 +414,39 @@ def predict_step(x: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray, gyr
         if not -e <= x[i] <= e:            # False for NaN
             return P_new, PREDICT_OUTSIDE
     return P_new, PREDICT_OK
+
+
+UPDATE_REJECTED, UPDATE_FUSED, UPDATE_IN_PYTHON = 0, 1, 2
+
+
+@kernel
+def scalar_update(x: np.ndarray, xs: np.ndarray, P: np.ndarray, i: int, z: np.ndarray, R: np.ndarray,
+                  gate: float, two: float) -> tuple:
+    """A measurement of the one state ``i`` (the baro's height: ``H`` one-hot), gated and fused, a
+    kernel: ``y = z - x_s[i]`` (``xs``: the state at the sample time), ``S = P[i, i] + R``, the NIS
+    ``y^2 / S`` against ``gate``; if it passes, ``update_selected``'s arithmetic (``K = P[:, i] /
+    S``, ``x + K y``, the Joseph form with ``np.dot``) and ``P``'s symmetrisation ``(P + P') / 2``.
+    Returns ``(x, P, y, S, nis, status)``: ``UPDATE_FUSED`` with the new ``x`` and ``P``,
+    ``UPDATE_REJECTED`` (``x`` and ``P`` as given), or ``UPDATE_IN_PYTHON`` for a passing ``S``
+    that is not finite (which scipy's inverse must answer: the caller fuses it in Python).
+
+    ``two`` is the NIS's exponent, passed by the caller (numba compiles a default as a constant)
+    so that ``y ** two`` stays libm's ``pow``, as Python's ``float ** 2`` is: a constant 2 is
+    compiled to ``y * y``, which differs from ``pow`` in the last bit about once in a thousand."""
+    y = z - xs[i:i + 1]
+    S = P[i:i + 1, i:i + 1] + R
+    s00 = S[0, 0]
+    nis = float(y[0]) ** two / float(s00) if s00 > 0.0 else math.inf
+    if not nis <= gate:                # False for NaN
+        return x, P, y, S, nis, UPDATE_REJECTED
+    if not math.isfinite(s00):
+        return x, P, y, S, nis, UPDATE_IN_PYTHON
+    K = P[:, i:i + 1] * (1.0 / S)
+    x_new = x + np.dot(K, y)
+    I_KH = np.eye(NX)
+    I_KH[:, i:i + 1] -= K
+    P_new = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
+    return x_new, 0.5 * (P_new + P_new.T), y, S, nis, UPDATE_FUSED
 
 
 def transition(x: Sequence[float], imu: Tuple[float, float, float], dt_s: float,
@@ -894,24 +928,22 @@ class PlanarEkf:
             return False
         # H x and H P H' + R: H's rows are one-hot, the products select (the values they give)
         idx = self._measured[sensor]
+        gate = self._gate[z.shape[0]]
         if len(idx) == 1:
-            i = idx[0]
-            y = z - xs[i:i + 1]
-            S = kf.P[i:i + 1, i:i + 1] + R
+            # the gate and the update in one kernel call (scalar_update)
+            x_new, P_new, y, S, nis, status = scalar_update(kf.x, xs, kf.P, idx[0], z, R, gate, 2.0)
+            nis = float(nis)
+            accepted = status != UPDATE_REJECTED
         else:
+            status = UPDATE_IN_PYTHON
             y = z - xs[idx]
             S = kf.P[self._block[sensor]] + R
-        # Chi-square gate on the NIS.
-        if y.shape[0] == 1:
-            s00 = float(S[0, 0])
-            nis = float(y[0]) ** 2 / s00 if s00 > 0.0 else math.inf
-        else:
+            # Chi-square gate on the NIS.
             try:
                 nis = float(y @ np.linalg.solve(S, y))
             except np.linalg.LinAlgError:
                 nis = math.inf
-        gate = self._gate[z.shape[0]]
-        accepted = nis <= gate  # False for NaN
+            accepted = nis <= gate  # False for NaN
         self.last_innovation[sensor] = Innovation(sensor, t_s, y, S, nis, gate, accepted)
         self.innovations += 1
         if not accepted:
@@ -935,8 +967,11 @@ class PlanarEkf:
         self._reject_streak[sensor] = 0
         # filterpy EKF update (Joseph form) with the delay-compensated innovation y = z - H x(t_s).
         x_before = kf.x                 # update_selected makes a new x
-        kf.update_selected(z, idx, S, R, y)
-        kf.P = 0.5 * (kf.P + kf.P.T)
+        if status == UPDATE_FUSED:      # the kernel's update (update_selected's arithmetic)
+            kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
+        else:
+            kf.update_selected(z, idx, S, R, y)
+            kf.P = 0.5 * (kf.P + kf.P.T)
         xs = kf.x.tolist()
         if not math.isfinite(float(_sum(kf.P, None)) + _sum8(xs)):
             self._recover(f"non-finite state after {sensor} update")
