@@ -80,6 +80,29 @@ def _ekf_outputs(n: int = 3000) -> dict:
         out["F"].append(F.ravel())
         out["P"].append(Pn.ravel())
         out["status"].append(float(status))
+    upd = {"x": [], "P": [], "yS": [], "nis": [], "status": []}  # the baro's gate and update
+    for i in range(n):
+        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-6, 3, (E.NX, E.NX))
+        Pm = A @ A.T
+        if i % 7 == 0:
+            Pm[:, 3] = Pm[3, :] = 0.0                   # a decorrelated state: zeros in K
+        if i % 11 == 0:
+            Pm[E.IZ, :] = Pm[:, E.IZ] = -0.0
+            Pm[E.IZ, E.IZ] = 1e-3
+        if i % 19 == 0:
+            Pm[E.IZ, E.IZ] = (-1.0, 0.0, np.inf, np.nan)[(i // 19) % 4]   # rejected, or left to Python
+        x = rng.standard_normal(E.NX) * 10.0
+        x[i % E.NX] = -0.0
+        xs = x + rng.standard_normal(E.NX) * 0.01       # the state at a delayed sample's time
+        z = np.array([xs[E.IZ] + rng.standard_normal() * 10.0 ** rng.integers(-3, 2)])
+        R = np.array([[rng.uniform(1e-4, 1.0)]])
+        xn, Pn, y, S, nis, status = E.scalar_update(x, xs, Pm, E.IZ, z, R, 10.83, 2.0)
+        upd["x"].append(xn)
+        upd["P"].append(Pn.ravel())
+        upd["yS"].append([y[0], S[0, 0]])
+        upd["nis"].append(nis)
+        upd["status"].append(float(status))
+    out.update({"upd_" + k: v for k, v in upd.items()})
     e = E.PlanarEkf(ekf_params(P.ParamStore()))         # a filter's run: predictions and updates
     e.initialise(0.0, [0.0, 1.0, 0.01, 0.1, 0.0, 0.0, 0.0, 0.0], e.initial_covariance())
     run = []
@@ -191,6 +214,46 @@ def test_the_ekf_predict_kernel_gives_the_pythons_bits(both, key):
 
 
 @needs_numba
+@pytest.mark.parametrize("key", ["ekf.upd_x", "ekf.upd_P", "ekf.upd_yS", "ekf.upd_nis", "ekf.upd_status"])
+def test_the_ekf_baro_update_kernel_gives_the_pythons_bits(both, key):
+    py, nb = both
+    assert py[key].shape == nb[key].shape
+    assert np.array_equal(py[key], nb[key])
+
+
+@needs_numba
+def test_the_baro_update_cases_reach_every_status(both):
+    status = both[1]["ekf.upd_status"].view(np.float64)
+    assert set(status.tolist()) == {0.0, 1.0, 2.0}
+
+
+@needs_numba
+def test_the_baro_update_kernel_is_the_filters_python_update(both):
+    """The kernel fuses what ``update_selected`` and the symmetrisation fused before it, to the bit,
+    in process: the same inputs through ``_ImuDrivenEKF.update_selected`` (plain Python)."""
+    from autopilot.estimation import ekf as E
+    rng = np.random.default_rng(18)
+    fused = 0
+    for i in range(2000):
+        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-4, 1)
+        Pm = A @ A.T + np.diag(rng.uniform(1e-6, 1.0, E.NX))
+        x = rng.standard_normal(E.NX) * 10.0
+        z = np.array([x[E.IZ] + rng.standard_normal() * 0.1])
+        R = np.array([[rng.uniform(1e-3, 1.0)]])
+        xn, Pn, y, S, nis, status = E.scalar_update(x, x, Pm, E.IZ, z, R, 10.83, 2.0)
+        s00 = float(S[0, 0])
+        assert _bits(nis) == _bits(float(z[0] - x[E.IZ]) ** 2 / s00)
+        if status != E.UPDATE_FUSED:
+            continue
+        f = E._ImuDrivenEKF(9.81)
+        f.x, f.P = x.copy(), Pm.copy()
+        f.update_selected(z, [E.IZ], S, R, y)
+        assert np.array_equal(_bits(f.x), _bits(xn)) and np.array_equal(_bits(0.5 * (f.P + f.P.T)), _bits(Pn)), i
+        fused += 1
+    assert fused > 1000
+
+
+@needs_numba
 def test_the_ekf_cases_reach_every_status(both):
     status = both[1]["ekf.status"].view(np.float64)
     assert set(status.tolist()) == {0.0, 1.0, 2.0}
@@ -272,7 +335,7 @@ from autopilot.control import sliding as S
 from autopilot.core import ekf_params
 from autopilot.estimation import ekf as E
 from simulator import plant
-kernels = lambda: [E.predict_step, S._law, plant._step_frame, plant._rk4, plant._ground]
+kernels = lambda: [E.predict_step, E.scalar_update, S._law, plant._step_frame, plant._rk4, plant._ground]
 assert not any(getattr(k, "signatures", None) for k in kernels())
 plant.derive(plant.PlantParams(0.5, 3.0, 2.0, 0.4, 1.0, 1.57, 0.05, 80.0, 9.81))
 E.PlanarEkf(ekf_params(P.ParamStore()))
@@ -282,4 +345,4 @@ print([len(k.signatures) for k in kernels()])
     r = subprocess.run([sys.executable, "-c", code], cwd=str(HERE.parent.parent), capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[1, 1, 1, 1, 1]"
+    assert r.stdout.strip() == "[1, 1, 1, 1, 1, 1]"
