@@ -391,7 +391,8 @@ def _warm_up() -> None:
     first frame: ``tandem_common.jit``)."""
     predict_step(np.zeros(NX), np.eye(NX), np.eye(NX), np.eye(NX), 0.0, 0.0, -9.81, 0.004, 9.81,
                  np.ones(NX))
-    scalar_update(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0)
+    scalar_update(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0,
+                  np.ones(NX), np.zeros((2, NX)))
 
 
 @kernel
@@ -416,19 +417,23 @@ def predict_step(x: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray, gyr
     return P_new, PREDICT_OK
 
 
-UPDATE_REJECTED, UPDATE_FUSED, UPDATE_IN_PYTHON = 0, 1, 2
+UPDATE_REJECTED, UPDATE_FUSED, UPDATE_IN_PYTHON, UPDATE_NONFINITE, UPDATE_OUTSIDE = 0, 1, 2, 3, 4
 
 
 @kernel
 def scalar_update(x: np.ndarray, xs: np.ndarray, P: np.ndarray, i: int, z: np.ndarray, R: np.ndarray,
-                  gate: float, two: float) -> tuple:
+                  gate: float, two: float, envelope: np.ndarray, hist_x: np.ndarray) -> tuple:
     """A measurement of the one state ``i`` (the baro's height: ``H`` one-hot), gated and fused, a
     kernel: ``y = z - x_s[i]`` (``xs``: the state at the sample time), ``S = P[i, i] + R``, the NIS
     ``y^2 / S`` against ``gate``; if it passes, ``update_selected``'s arithmetic (``K = P[:, i] /
-    S``, ``x + K y``, the Joseph form with ``np.dot``) and ``P``'s symmetrisation ``(P + P') / 2``.
-    Returns ``(x, P, y, S, nis, status)``: ``UPDATE_FUSED`` with the new ``x`` and ``P``,
-    ``UPDATE_REJECTED`` (``x`` and ``P`` as given), or ``UPDATE_IN_PYTHON`` for a passing ``S``
-    that is not finite (which scipy's inverse must answer: the caller fuses it in Python).
+    S``, ``x + K y``, the Joseph form with ``np.dot``), ``P``'s symmetrisation ``(P + P') / 2``,
+    the guards of ``PlanarEkf._fuse`` (``predict_step``'s: the sums of ``P`` and ``x`` finite, ``x``
+    inside ``envelope``) and, past them, the buffered states ``hist_x`` shifted by the correction
+    (in place). Returns ``(x, P, y, S, nis, status)``: ``UPDATE_FUSED`` with the new ``x`` and
+    ``P``; ``UPDATE_NONFINITE`` or ``UPDATE_OUTSIDE`` with them (the caller recovers, ``hist_x``
+    untouched); ``UPDATE_REJECTED`` (``x`` and ``P`` as given); or ``UPDATE_IN_PYTHON`` for a
+    passing ``S`` that is not finite (which scipy's inverse must answer: the caller fuses it in
+    Python).
 
     ``two`` is the NIS's exponent, passed by the caller (numba compiles a default as a constant)
     so that ``y ** two`` stays libm's ``pow``, as Python's ``float ** 2`` is: a constant 2 is
@@ -446,7 +451,17 @@ def scalar_update(x: np.ndarray, xs: np.ndarray, P: np.ndarray, i: int, z: np.nd
     I_KH = np.eye(NX)
     I_KH[:, i:i + 1] -= K
     P_new = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
-    return x_new, 0.5 * (P_new + P_new.T), y, S, nis, UPDATE_FUSED
+    P_new = 0.5 * (P_new + P_new.T)
+    # x's sum as _sum8's (np.add.reduce's order at 8 values)
+    sx = ((x_new[0] + x_new[1]) + (x_new[2] + x_new[3])) + ((x_new[4] + x_new[5]) + (x_new[6] + x_new[7]))
+    if not math.isfinite(_sum_P(P_new) + sx):
+        return x_new, P_new, y, S, nis, UPDATE_NONFINITE
+    for k in range(NX):
+        e = envelope[k]
+        if not -e <= x_new[k] <= e:        # False for NaN
+            return x_new, P_new, y, S, nis, UPDATE_OUTSIDE
+    hist_x += x_new - x
+    return x_new, P_new, y, S, nis, UPDATE_FUSED
 
 
 def transition(x: Sequence[float], imu: Tuple[float, float, float], dt_s: float,
@@ -931,7 +946,8 @@ class PlanarEkf:
         gate = self._gate[z.shape[0]]
         if len(idx) == 1:
             # the gate and the update in one kernel call (scalar_update)
-            x_new, P_new, y, S, nis, status = scalar_update(kf.x, xs, kf.P, idx[0], z, R, gate, 2.0)
+            x_new, P_new, y, S, nis, status = scalar_update(kf.x, xs, kf.P, idx[0], z, R, gate, 2.0,
+                                                            self._envelope, self._hist_x)
             nis = float(nis)
             accepted = status != UPDATE_REJECTED
         else:
@@ -966,21 +982,26 @@ class PlanarEkf:
             return False
         self._reject_streak[sensor] = 0
         # filterpy EKF update (Joseph form) with the delay-compensated innovation y = z - H x(t_s).
-        x_before = kf.x                 # update_selected makes a new x
-        if status == UPDATE_FUSED:      # the kernel's update (update_selected's arithmetic)
-            kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
-        else:
+        if status == UPDATE_IN_PYTHON:
+            x_before = kf.x                 # update_selected makes a new x
             kf.update_selected(z, idx, S, R, y)
             kf.P = 0.5 * (kf.P + kf.P.T)
-        xs = kf.x.tolist()
-        if not math.isfinite(float(_sum(kf.P, None)) + _sum8(xs)):
+            xs = kf.x.tolist()
+            if not math.isfinite(float(_sum(kf.P, None)) + _sum8(xs)):
+                status = UPDATE_NONFINITE
+            elif not self._inside_values(xs):
+                status = UPDATE_OUTSIDE
+            else:
+                # Shift the buffered trajectory by the same correction.
+                self._hist_x += kf.x - x_before
+        else:                               # the kernel's update, guards and shift (scalar_update)
+            kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
+        if status == UPDATE_NONFINITE:
             self._recover(f"non-finite state after {sensor} update")
             return False
-        if not self._inside_values(xs):
+        if status == UPDATE_OUTSIDE:
             self._recover(f"state outside its envelope after {sensor} update", envelope=True)
             return False
-        # Shift the buffered trajectory by the same correction.
-        self._hist_x += kf.x - x_before
         self._baro_run.clear()   # the state was corrected: earlier innovations no longer apply
         self._last_meas_t[sensor] = t_s
         name = _ACCEPTED[sensor]

@@ -80,7 +80,7 @@ def _ekf_outputs(n: int = 3000) -> dict:
         out["F"].append(F.ravel())
         out["P"].append(Pn.ravel())
         out["status"].append(float(status))
-    upd = {"x": [], "P": [], "yS": [], "nis": [], "status": []}  # the baro's gate and update
+    upd = {"x": [], "P": [], "yS": [], "nis": [], "status": [], "hist": []}  # the baro's gate and update
     for i in range(n):
         A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-6, 3, (E.NX, E.NX))
         Pm = A @ A.T
@@ -91,12 +91,18 @@ def _ekf_outputs(n: int = 3000) -> dict:
             Pm[E.IZ, E.IZ] = 1e-3
         if i % 19 == 0:
             Pm[E.IZ, E.IZ] = (-1.0, 0.0, np.inf, np.nan)[(i // 19) % 4]   # rejected, or left to Python
+        if i % 13 == 0:
+            Pm[2, 3] = Pm[3, 2] = 1.5e308               # P's sum overflows
         x = rng.standard_normal(E.NX) * 10.0
         x[i % E.NX] = -0.0
+        if i % 5 == 0:
+            x[4] = 299.99 * np.sign(Pm[4, E.IZ])        # at the envelope: the correction may leave it
         xs = x + rng.standard_normal(E.NX) * 0.01       # the state at a delayed sample's time
         z = np.array([xs[E.IZ] + rng.standard_normal() * 10.0 ** rng.integers(-3, 2)])
         R = np.array([[rng.uniform(1e-4, 1.0)]])
-        xn, Pn, y, S, nis, status = E.scalar_update(x, xs, Pm, E.IZ, z, R, 10.83, 2.0)
+        hist = rng.standard_normal((3, E.NX))
+        xn, Pn, y, S, nis, status = E.scalar_update(x, xs, Pm, E.IZ, z, R, 10.83, 2.0, env, hist)
+        upd["hist"].append(hist.ravel())
         upd["x"].append(xn)
         upd["P"].append(Pn.ravel())
         upd["yS"].append([y[0], S[0, 0]])
@@ -214,7 +220,8 @@ def test_the_ekf_predict_kernel_gives_the_pythons_bits(both, key):
 
 
 @needs_numba
-@pytest.mark.parametrize("key", ["ekf.upd_x", "ekf.upd_P", "ekf.upd_yS", "ekf.upd_nis", "ekf.upd_status"])
+@pytest.mark.parametrize("key", ["ekf.upd_x", "ekf.upd_P", "ekf.upd_yS", "ekf.upd_nis", "ekf.upd_status",
+                                 "ekf.upd_hist"])
 def test_the_ekf_baro_update_kernel_gives_the_pythons_bits(both, key):
     py, nb = both
     assert py[key].shape == nb[key].shape
@@ -224,7 +231,7 @@ def test_the_ekf_baro_update_kernel_gives_the_pythons_bits(both, key):
 @needs_numba
 def test_the_baro_update_cases_reach_every_status(both):
     status = both[1]["ekf.upd_status"].view(np.float64)
-    assert set(status.tolist()) == {0.0, 1.0, 2.0}
+    assert set(status.tolist()) == {0.0, 1.0, 2.0, 3.0, 4.0}
 
 
 @needs_numba
@@ -240,7 +247,10 @@ def test_the_baro_update_kernel_is_the_filters_python_update(both):
         x = rng.standard_normal(E.NX) * 10.0
         z = np.array([x[E.IZ] + rng.standard_normal() * 0.1])
         R = np.array([[rng.uniform(1e-3, 1.0)]])
-        xn, Pn, y, S, nis, status = E.scalar_update(x, x, Pm, E.IZ, z, R, 10.83, 2.0)
+        hist = rng.standard_normal((3, E.NX))
+        hist_before = hist.copy()
+        env = np.full(E.NX, 1e6)
+        xn, Pn, y, S, nis, status = E.scalar_update(x, x, Pm, E.IZ, z, R, 10.83, 2.0, env, hist)
         s00 = float(S[0, 0])
         assert _bits(nis) == _bits(float(z[0] - x[E.IZ]) ** 2 / s00)
         if status != E.UPDATE_FUSED:
@@ -249,6 +259,8 @@ def test_the_baro_update_kernel_is_the_filters_python_update(both):
         f.x, f.P = x.copy(), Pm.copy()
         f.update_selected(z, [E.IZ], S, R, y)
         assert np.array_equal(_bits(f.x), _bits(xn)) and np.array_equal(_bits(0.5 * (f.P + f.P.T)), _bits(Pn)), i
+        hist_before += f.x - x
+        assert np.array_equal(_bits(hist_before), _bits(hist)), i
         fused += 1
     assert fused > 1000
 
