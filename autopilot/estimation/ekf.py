@@ -393,6 +393,9 @@ def _warm_up() -> None:
                  np.ones(NX))
     scalar_update(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0,
                   np.ones(NX), np.zeros((2, NX)))
+    gps = np.array(_GPS_IDX, dtype=np.intp)
+    gain_update(np.zeros(NX), np.eye(NX), gps, np.zeros(4), _inv_as_scipy(2.0 * np.eye(4)), np.eye(4),
+                np.ones(NX), np.zeros((2, NX)))
 
 
 @kernel
@@ -452,16 +455,47 @@ def scalar_update(x: np.ndarray, xs: np.ndarray, P: np.ndarray, i: int, z: np.nd
     I_KH[:, i:i + 1] -= K
     P_new = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
     P_new = 0.5 * (P_new + P_new.T)
+    return x_new, P_new, y, S, nis, _guard_and_shift(x, x_new, P_new, envelope, hist_x)
+
+
+@kernel
+def gain_update(x: np.ndarray, P: np.ndarray, idx: np.ndarray, y: np.ndarray, SI: np.ndarray,
+                R: np.ndarray, envelope: np.ndarray, hist_x: np.ndarray) -> tuple:
+    """``update_selected``'s arithmetic for a measurement of the states ``idx`` (the GPS), from the
+    innovation ``y`` and ``SI = S^-1`` (scipy's inverse, which the caller takes: it picks its
+    factorisation from ``S``'s structure), with the symmetrisation, the guards and the shift of
+    ``scalar_update``: ``K = P[:, idx] SI``, ``x + K y``, the Joseph form with ``np.dot``. Returns
+    ``(x, P, status)`` as ``scalar_update`` does."""
+    m = idx.shape[0]
+    PHT = np.empty((NX, m))
+    for c in range(m):
+        PHT[:, c] = P[:, idx[c]]
+    K = np.dot(PHT, SI)
+    x_new = x + np.dot(K, y)
+    I_KH = np.eye(NX)
+    for c in range(m):
+        I_KH[:, idx[c]] -= K[:, c]
+    P_new = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
+    P_new = 0.5 * (P_new + P_new.T)
+    return x_new, P_new, _guard_and_shift(x, x_new, P_new, envelope, hist_x)
+
+
+@kernel
+def _guard_and_shift(x: np.ndarray, x_new: np.ndarray, P_new: np.ndarray, envelope: np.ndarray,
+                     hist_x: np.ndarray) -> int:
+    """An update's guards (``predict_step``'s: the sums of ``P`` and ``x`` finite, ``x`` inside
+    ``envelope``), and past them the buffered states ``hist_x`` shifted by the correction
+    ``x_new - x`` (in place). Returns ``UPDATE_FUSED``, ``UPDATE_NONFINITE`` or ``UPDATE_OUTSIDE``."""
     # x's sum as _sum8's (np.add.reduce's order at 8 values)
     sx = ((x_new[0] + x_new[1]) + (x_new[2] + x_new[3])) + ((x_new[4] + x_new[5]) + (x_new[6] + x_new[7]))
     if not math.isfinite(_sum_P(P_new) + sx):
-        return x_new, P_new, y, S, nis, UPDATE_NONFINITE
+        return UPDATE_NONFINITE
     for k in range(NX):
         e = envelope[k]
         if not -e <= x_new[k] <= e:        # False for NaN
-            return x_new, P_new, y, S, nis, UPDATE_OUTSIDE
+            return UPDATE_OUTSIDE
     hist_x += x_new - x
-    return x_new, P_new, y, S, nis, UPDATE_FUSED
+    return UPDATE_FUSED
 
 
 def transition(x: Sequence[float], imu: Tuple[float, float, float], dt_s: float,
@@ -982,7 +1016,11 @@ class PlanarEkf:
             return False
         self._reject_streak[sensor] = 0
         # filterpy EKF update (Joseph form) with the delay-compensated innovation y = z - H x(t_s).
-        if status == UPDATE_IN_PYTHON:
+        if sensor == "gps":                 # scipy's inverse, then the rest in one kernel call
+            x_new, P_new, status = gain_update(kf.x, kf.P, idx, y, _inv_as_scipy(S), R, self._envelope,
+                                               self._hist_x)
+            kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
+        elif status == UPDATE_IN_PYTHON:
             x_before = kf.x                 # update_selected makes a new x
             kf.update_selected(z, idx, S, R, y)
             kf.P = 0.5 * (kf.P + kf.P.T)

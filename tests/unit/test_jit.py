@@ -109,6 +109,31 @@ def _ekf_outputs(n: int = 3000) -> dict:
         upd["nis"].append(nis)
         upd["status"].append(float(status))
     out.update({"upd_" + k: v for k, v in upd.items()})
+    gps = {"x": [], "P": [], "status": [], "hist": []}   # the GPS's update after scipy's inverse
+    idx = np.array(E._GPS_IDX, dtype=np.intp)
+    for i in range(n):
+        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-4, 1, (E.NX, E.NX))
+        Pm = A @ A.T
+        if i % 3 == 0:
+            Pm = np.dot(np.dot(A, Pm), A.T) * 1e-2      # symmetric to rounding only: scipy's LU
+        if i % 7 == 0:
+            Pm[:, 3] = Pm[3, :] = 0.0
+        if i % 13 == 0:
+            Pm[2, 5] = Pm[5, 2] = 1.5e308               # P's sum overflows
+        x = rng.standard_normal(E.NX) * 10.0
+        x[i % E.NX] = -0.0
+        if i % 5 == 0:
+            x[3] = 299.99                               # at the envelope
+        y = rng.standard_normal(4) * 10.0 ** rng.integers(-3, 1)
+        R = np.diag(rng.uniform(1e-3, 1.0, 4))
+        SI = E._inv_as_scipy(Pm[np.ix_(idx, idx)] + R)
+        hist = rng.standard_normal((3, E.NX))
+        xn, Pn, status = E.gain_update(x, Pm, idx, y, SI, R, env, hist)
+        gps["x"].append(xn)
+        gps["P"].append(Pn.ravel())
+        gps["status"].append(float(status))
+        gps["hist"].append(hist.ravel())
+    out.update({"gps_" + k: v for k, v in gps.items()})
     e = E.PlanarEkf(ekf_params(P.ParamStore()))         # a filter's run: predictions and updates
     e.initialise(0.0, [0.0, 1.0, 0.01, 0.1, 0.0, 0.0, 0.0, 0.0], e.initial_covariance())
     run = []
@@ -226,6 +251,46 @@ def test_the_ekf_baro_update_kernel_gives_the_pythons_bits(both, key):
     py, nb = both
     assert py[key].shape == nb[key].shape
     assert np.array_equal(py[key], nb[key])
+
+
+@needs_numba
+@pytest.mark.parametrize("key", ["ekf.gps_x", "ekf.gps_P", "ekf.gps_status", "ekf.gps_hist"])
+def test_the_ekf_gps_update_kernel_gives_the_pythons_bits(both, key):
+    py, nb = both
+    assert py[key].shape == nb[key].shape
+    assert np.array_equal(py[key], nb[key])
+    if key == "ekf.gps_status":
+        assert set(nb[key].view(np.float64).tolist()) == {1.0, 3.0, 4.0}
+
+
+@needs_numba
+def test_the_gps_update_kernel_is_the_filters_python_update():
+    """``gain_update`` fuses what ``update_selected`` with scipy's inverse and the symmetrisation
+    fused before it, to the bit, in process."""
+    from autopilot.estimation import ekf as E
+    rng = np.random.default_rng(19)
+    idx = np.array(E._GPS_IDX, dtype=np.intp)
+    env = np.full(E.NX, 1e6)
+    for i in range(2000):
+        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-4, 1)
+        Pm = A @ A.T + np.diag(rng.uniform(1e-6, 1.0, E.NX))
+        if i % 2:
+            Pm = np.dot(np.dot(np.eye(E.NX) + 0.01 * A, Pm), (np.eye(E.NX) + 0.01 * A).T)
+        x = rng.standard_normal(E.NX) * 10.0
+        R = np.diag(rng.uniform(1e-3, 1.0, 4))
+        z = x[idx] + rng.standard_normal(4) * 0.1
+        y = z - x[idx]
+        S = Pm[np.ix_(idx, idx)] + R
+        hist = rng.standard_normal((3, E.NX))
+        hist_before = hist.copy()
+        xn, Pn, status = E.gain_update(x, Pm, idx, y, E._inv_as_scipy(S), R, env, hist)
+        assert status == E.UPDATE_FUSED
+        f = E._ImuDrivenEKF(9.81)
+        f.x, f.P = x.copy(), Pm.copy()
+        f.update_selected(z, idx, S, R, y)
+        assert np.array_equal(_bits(f.x), _bits(xn)) and np.array_equal(_bits(0.5 * (f.P + f.P.T)), _bits(Pn)), i
+        hist_before += f.x - x
+        assert np.array_equal(_bits(hist_before), _bits(hist)), i
 
 
 @needs_numba
@@ -347,7 +412,8 @@ from autopilot.control import sliding as S
 from autopilot.core import ekf_params
 from autopilot.estimation import ekf as E
 from simulator import plant
-kernels = lambda: [E.predict_step, E.scalar_update, S._law, plant._step_frame, plant._rk4, plant._ground]
+kernels = lambda: [E.predict_step, E.scalar_update, E.gain_update, S._law, plant._step_frame, plant._rk4,
+                   plant._ground]
 assert not any(getattr(k, "signatures", None) for k in kernels())
 plant.derive(plant.PlantParams(0.5, 3.0, 2.0, 0.4, 1.0, 1.57, 0.05, 80.0, 9.81))
 E.PlanarEkf(ekf_params(P.ParamStore()))
@@ -357,4 +423,4 @@ print([len(k.signatures) for k in kernels()])
     r = subprocess.run([sys.executable, "-c", code], cwd=str(HERE.parent.parent), capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[1, 1, 1, 1, 1, 1]"
+    assert r.stdout.strip() == "[1, 1, 1, 1, 1, 1, 1]"
