@@ -25,7 +25,9 @@ position, pitch, velocity, gyro bias and accelerometer biases on body x and z.  
   random walks; it is cached per ``dt``.
 * Updates: GPS position + velocity (linear ``H``) and barometric altitude, through filterpy's
   ``ExtendedKalmanFilter.update`` (Joseph form), after a chi-square gate on the normalised
-  innovation squared (NIS).  Rejected samples are counted per sensor; after a long streak of
+  innovation squared (NIS); the arithmetic in compiled kernels (``scalar_update`` for the baro,
+  ``gain_update`` for the GPS after scipy's inverse of ``S``), tested to the bit against the
+  Python.  Rejected samples are counted per sensor; after a long streak of
   rejections the measured components are reset to the measurement (so a filter that lost
   track cannot lock itself out); a GPS reset whose horizontal innovation failed also re-opens
   the pitch and ``b_ax`` covariance (``_reopen_attitude``) in the air, and on the ground (the
