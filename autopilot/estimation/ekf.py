@@ -25,7 +25,9 @@ position, pitch, velocity, gyro bias and accelerometer biases on body x and z.  
   random walks; it is cached per ``dt``.
 * Updates: GPS position + velocity (linear ``H``) and barometric altitude, through filterpy's
   ``ExtendedKalmanFilter.update`` (Joseph form), after a chi-square gate on the normalised
-  innovation squared (NIS).  Rejected samples are counted per sensor; after a long streak of
+  innovation squared (NIS); the arithmetic in compiled kernels (``scalar_update`` for the baro,
+  ``gain_update`` for the GPS after scipy's inverse of ``S``), tested to the bit against the
+  Python.  Rejected samples are counted per sensor; after a long streak of
   rejections the measured components are reset to the measurement (so a filter that lost
   track cannot lock itself out); a GPS reset whose horizontal innovation failed also re-opens
   the pitch and ``b_ax`` covariance (``_reopen_attitude``) in the air, and on the ground (the
@@ -391,6 +393,11 @@ def _warm_up() -> None:
     first frame: ``tandem_common.jit``)."""
     predict_step(np.zeros(NX), np.eye(NX), np.eye(NX), np.eye(NX), 0.0, 0.0, -9.81, 0.004, 9.81,
                  np.ones(NX))
+    scalar_update(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0,
+                  np.ones(NX), np.zeros((2, NX)))
+    gps = np.array(_GPS_IDX, dtype=np.intp)
+    gain_update(np.zeros(NX), np.eye(NX), gps, np.zeros(4), _inv_as_scipy(2.0 * np.eye(4)), np.eye(4),
+                np.ones(NX), np.zeros((2, NX)))
 
 
 @kernel
@@ -413,6 +420,84 @@ def predict_step(x: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray, gyr
         if not -e <= x[i] <= e:            # False for NaN
             return P_new, PREDICT_OUTSIDE
     return P_new, PREDICT_OK
+
+
+UPDATE_REJECTED, UPDATE_FUSED, UPDATE_IN_PYTHON, UPDATE_NONFINITE, UPDATE_OUTSIDE = 0, 1, 2, 3, 4
+
+
+@kernel
+def scalar_update(x: np.ndarray, xs: np.ndarray, P: np.ndarray, i: int, z: np.ndarray, R: np.ndarray,
+                  gate: float, two: float, envelope: np.ndarray, hist_x: np.ndarray) -> tuple:
+    """A measurement of the one state ``i`` (the baro's height: ``H`` one-hot), gated and fused, a
+    kernel: ``y = z - x_s[i]`` (``xs``: the state at the sample time), ``S = P[i, i] + R``, the NIS
+    ``y^2 / S`` against ``gate``; if it passes, ``update_selected``'s arithmetic (``K = P[:, i] /
+    S``, ``x + K y``, the Joseph form with ``np.dot``), ``P``'s symmetrisation ``(P + P') / 2``,
+    the guards of ``PlanarEkf._fuse`` (``predict_step``'s: the sums of ``P`` and ``x`` finite, ``x``
+    inside ``envelope``) and, past them, the buffered states ``hist_x`` shifted by the correction
+    (in place). Returns ``(x, P, y, S, nis, status)``: ``UPDATE_FUSED`` with the new ``x`` and
+    ``P``; ``UPDATE_NONFINITE`` or ``UPDATE_OUTSIDE`` with them (the caller recovers, ``hist_x``
+    untouched); ``UPDATE_REJECTED`` (``x`` and ``P`` as given); or ``UPDATE_IN_PYTHON`` for a
+    passing ``S`` that is not finite (which scipy's inverse must answer: the caller fuses it in
+    Python).
+
+    ``two`` is the NIS's exponent, passed by the caller (numba compiles a default as a constant)
+    so that ``y ** two`` stays libm's ``pow``, as Python's ``float ** 2`` is: a constant 2 is
+    compiled to ``y * y``, which differs from ``pow`` in the last bit about once in a thousand."""
+    y = z - xs[i:i + 1]
+    S = P[i:i + 1, i:i + 1] + R
+    s00 = S[0, 0]
+    nis = float(y[0]) ** two / float(s00) if s00 > 0.0 else math.inf
+    if not nis <= gate:                # False for NaN
+        return x, P, y, S, nis, UPDATE_REJECTED
+    if not math.isfinite(s00):
+        return x, P, y, S, nis, UPDATE_IN_PYTHON
+    K = P[:, i:i + 1] * (1.0 / S)
+    x_new = x + np.dot(K, y)
+    I_KH = np.eye(NX)
+    I_KH[:, i:i + 1] -= K
+    P_new = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
+    P_new = 0.5 * (P_new + P_new.T)
+    return x_new, P_new, y, S, nis, _guard_and_shift(x, x_new, P_new, envelope, hist_x)
+
+
+@kernel
+def gain_update(x: np.ndarray, P: np.ndarray, idx: np.ndarray, y: np.ndarray, SI: np.ndarray,
+                R: np.ndarray, envelope: np.ndarray, hist_x: np.ndarray) -> tuple:
+    """``update_selected``'s arithmetic for a measurement of the states ``idx`` (the GPS), from the
+    innovation ``y`` and ``SI = S^-1`` (scipy's inverse, which the caller takes: it picks its
+    factorisation from ``S``'s structure), with the symmetrisation, the guards and the shift of
+    ``scalar_update``: ``K = P[:, idx] SI``, ``x + K y``, the Joseph form with ``np.dot``. Returns
+    ``(x, P, status)`` as ``scalar_update`` does."""
+    m = idx.shape[0]
+    PHT = np.empty((NX, m))
+    for c in range(m):
+        PHT[:, c] = P[:, idx[c]]
+    K = np.dot(PHT, SI)
+    x_new = x + np.dot(K, y)
+    I_KH = np.eye(NX)
+    for c in range(m):
+        I_KH[:, idx[c]] -= K[:, c]
+    P_new = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
+    P_new = 0.5 * (P_new + P_new.T)
+    return x_new, P_new, _guard_and_shift(x, x_new, P_new, envelope, hist_x)
+
+
+@kernel
+def _guard_and_shift(x: np.ndarray, x_new: np.ndarray, P_new: np.ndarray, envelope: np.ndarray,
+                     hist_x: np.ndarray) -> int:
+    """An update's guards (``predict_step``'s: the sums of ``P`` and ``x`` finite, ``x`` inside
+    ``envelope``), and past them the buffered states ``hist_x`` shifted by the correction
+    ``x_new - x`` (in place). Returns ``UPDATE_FUSED``, ``UPDATE_NONFINITE`` or ``UPDATE_OUTSIDE``."""
+    # x's sum as _sum8's (np.add.reduce's order at 8 values)
+    sx = ((x_new[0] + x_new[1]) + (x_new[2] + x_new[3])) + ((x_new[4] + x_new[5]) + (x_new[6] + x_new[7]))
+    if not math.isfinite(_sum_P(P_new) + sx):
+        return UPDATE_NONFINITE
+    for k in range(NX):
+        e = envelope[k]
+        if not -e <= x_new[k] <= e:        # False for NaN
+            return UPDATE_OUTSIDE
+    hist_x += x_new - x
+    return UPDATE_FUSED
 
 
 def transition(x: Sequence[float], imu: Tuple[float, float, float], dt_s: float,
@@ -894,24 +979,23 @@ class PlanarEkf:
             return False
         # H x and H P H' + R: H's rows are one-hot, the products select (the values they give)
         idx = self._measured[sensor]
+        gate = self._gate[z.shape[0]]
         if len(idx) == 1:
-            i = idx[0]
-            y = z - xs[i:i + 1]
-            S = kf.P[i:i + 1, i:i + 1] + R
+            # the gate and the update in one kernel call (scalar_update)
+            x_new, P_new, y, S, nis, status = scalar_update(kf.x, xs, kf.P, idx[0], z, R, gate, 2.0,
+                                                            self._envelope, self._hist_x)
+            nis = float(nis)
+            accepted = status != UPDATE_REJECTED
         else:
+            status = UPDATE_IN_PYTHON
             y = z - xs[idx]
             S = kf.P[self._block[sensor]] + R
-        # Chi-square gate on the NIS.
-        if y.shape[0] == 1:
-            s00 = float(S[0, 0])
-            nis = float(y[0]) ** 2 / s00 if s00 > 0.0 else math.inf
-        else:
+            # Chi-square gate on the NIS.
             try:
                 nis = float(y @ np.linalg.solve(S, y))
             except np.linalg.LinAlgError:
                 nis = math.inf
-        gate = self._gate[z.shape[0]]
-        accepted = nis <= gate  # False for NaN
+            accepted = nis <= gate  # False for NaN
         self.last_innovation[sensor] = Innovation(sensor, t_s, y, S, nis, gate, accepted)
         self.innovations += 1
         if not accepted:
@@ -934,18 +1018,30 @@ class PlanarEkf:
             return False
         self._reject_streak[sensor] = 0
         # filterpy EKF update (Joseph form) with the delay-compensated innovation y = z - H x(t_s).
-        x_before = kf.x                 # update_selected makes a new x
-        kf.update_selected(z, idx, S, R, y)
-        kf.P = 0.5 * (kf.P + kf.P.T)
-        xs = kf.x.tolist()
-        if not math.isfinite(float(_sum(kf.P, None)) + _sum8(xs)):
+        if sensor == "gps":                 # scipy's inverse, then the rest in one kernel call
+            x_new, P_new, status = gain_update(kf.x, kf.P, idx, y, _inv_as_scipy(S), R, self._envelope,
+                                               self._hist_x)
+            kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
+        elif status == UPDATE_IN_PYTHON:
+            x_before = kf.x                 # update_selected makes a new x
+            kf.update_selected(z, idx, S, R, y)
+            kf.P = 0.5 * (kf.P + kf.P.T)
+            xs = kf.x.tolist()
+            if not math.isfinite(float(_sum(kf.P, None)) + _sum8(xs)):
+                status = UPDATE_NONFINITE
+            elif not self._inside_values(xs):
+                status = UPDATE_OUTSIDE
+            else:
+                # Shift the buffered trajectory by the same correction.
+                self._hist_x += kf.x - x_before
+        else:                               # the kernel's update, guards and shift (scalar_update)
+            kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
+        if status == UPDATE_NONFINITE:
             self._recover(f"non-finite state after {sensor} update")
             return False
-        if not self._inside_values(xs):
+        if status == UPDATE_OUTSIDE:
             self._recover(f"state outside its envelope after {sensor} update", envelope=True)
             return False
-        # Shift the buffered trajectory by the same correction.
-        self._hist_x += kf.x - x_before
         self._baro_run.clear()   # the state was corrected: earlier innovations no longer apply
         self._last_meas_t[sensor] = t_s
         name = _ACCEPTED[sensor]
