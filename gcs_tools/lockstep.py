@@ -224,20 +224,13 @@ def _fly(scenario: str, seed: int = 0, duration_s: float | None = None, sets: tu
                     cmd.set_from(controls, mode)
     else:
         truth_always = ap.feedback == "truth"
-        log_period_us = int(round(1e6 / autopilot_log_rate_hz)) if ap_log is not None and autopilot_log_rate_hz > 0 else 0
-        next_log_us = 0
         home = sim.home
 
         def frame_to_autopilot(fr):
             # HIL_STATE_QUATERNION is handed across only on the frames the autopilot reads it: truth
-            # feedback, and the samples of its log (FlightLog.tick's rule: the first frame at or after
-            # the next sample time, which is then that frame's time plus the period)
-            nonlocal next_log_us
+            # feedback, and the samples of its log (asked of the log: its tick comes after)
             t_us = fr.t_us
-            truth = truth_always
-            if log_period_us and t_us >= next_log_us:
-                next_log_us = t_us + log_period_us
-                truth = True
+            truth = truth_always or (ap_log is not None and ap_log.samples_at(t_us))
             return ap_codec.decode_carried(sim_codec.frame_carried(t_us, fr.state, fr.f_body, fr.imu, fr.baro,
                                                                    fr.gps, home, truth))
 

@@ -143,6 +143,12 @@ class FlightLog:
                 "id": f"plan-leg-{ev.fields.get('leg')}", "lifetime": zero, "frame_locked": True,
                 "cylinders": [], "lines": [line_strip(ev.fields["path_xz"], _PLAN_COLOR)]}]})
 
+    def samples_at(self, t_us: int) -> bool:
+        """Whether ``tick`` at a frame of time ``t_us`` writes the rate-limited records (the first
+        frame at or after the next sample time; the next is then that frame's time plus the
+        period). The in-process lockstep asks it to hand the truth message across only then."""
+        return bool(self._period_us) and t_us >= self._next_us
+
     def tick(self, frame, result) -> None:
         out, store, ekf = result.output, self._store, self._ekf
         t_us = frame.t_us
@@ -168,7 +174,7 @@ class FlightLog:
                                                   "faults": status.faults, "ekf": asdict(ekf.counters),
                                                   "link": self._link.as_dict() if self._link else {}})
             self._w.flush()   # a chunk a simulated second: what a SIGKILL can cost
-        if not self._period_us or t_us < self._next_us:
+        if not self.samples_at(t_us):
             return
         self._next_us = t_us + self._period_us
         w, ch = self._w, self._ch
