@@ -201,10 +201,8 @@ def _timed(acc: dict, owner, name: str, part: str) -> None:
 
 SPLIT = (   # (module, owner, function, part); a part inside another is indented under it
     ("simulator.link", "HilCodec", "encode_frame", "simulator: encoding the frame (HIL messages)"),
-    ("simulator.link", "HilCodec", "frame_wire", "simulator: encoding the frame (HIL messages)"),
     ("simulator.link", "HilCodec", "frame_carried", "simulator: encoding the frame (HIL messages)"),
     ("autopilot.link.hil", "HilCodec", "decode_datagram", "autopilot: decoding the frame"),
-    ("autopilot.link.hil", "HilCodec", "decode_wire", "autopilot: decoding the frame"),
     ("autopilot.link.hil", "HilCodec", "decode_carried", "autopilot: decoding the frame"),
     ("autopilot.core", "Autopilot", "tick", "autopilot: tick"),
     ("autopilot.estimation.ekf", "PlanarEkf", "predict_imu", "  EKF predict"),
@@ -214,10 +212,8 @@ SPLIT = (   # (module, owner, function, part); a part inside another is indented
     ("autopilot.control.sliding", "SlidingController", "step", "  control law"),
     ("autopilot.log.flight_log", "FlightLog", "tick", "autopilot: 50 Hz log"),
     ("autopilot.link.hil", "HilCodec", "actuators", "the reply (encoding, decoding)"),
-    ("autopilot.link.hil", "HilCodec", "actuators_wire", "the reply (encoding, decoding)"),
     ("autopilot.link.hil", "HilCodec", "actuators_carried", "the reply (encoding, decoding)"),
     ("simulator.link", "HilCodec", "replies", "the reply (encoding, decoding)"),
-    ("simulator.link", "HilCodec", "replies_wire", "the reply (encoding, decoding)"),
     ("simulator.session", "Simulation", "advance", "simulator: physics, wind, sensors"),
     ("simulator.log", "TruthLog", "frame", "simulator: 50 Hz log"),
     ("gcs_tools.logs", "Log", "__init__", "summary (reading logs back, metrics)"),

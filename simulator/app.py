@@ -295,7 +295,7 @@ def link_frame(link: HilServer, sim: Simulation, frame) -> bytes:
 
 
 def frame_fields(sim: Simulation, frame) -> tuple:
-    """The arguments of ``HilCodec.encode_frame`` (and ``frame_wire``) for this frame."""
+    """The arguments of ``HilCodec.encode_frame`` for this frame."""
     s = frame.state
     return (frame.t_us, s, frame.f_body, frame.imu, frame.baro, frame.gps,
             sim.home.to_global(s[0], s[1]), sim.home.vel_to_ned(s[3], s[4], 0.0))

@@ -79,12 +79,6 @@ class HilCodec:
         msgs = self._fast.decode(data)
         return self._replies_of(self._parse(data) if msgs is None else msgs)
 
-    def replies_wire(self, wire: list[tuple[int, tuple]]) -> list[tuple[int, list, int]]:
-        """``replies`` of a datagram given as its messages' ``(id, values)`` (``Packer.carry``):
-        the in-process lockstep's reply, the same replies without the bytes."""
-        message = self._fast.message
-        return self._replies_of([message(i, v) for i, v in wire])
-
     def _replies_of(self, msgs: list) -> list[tuple[int, list, int]]:
         out = []
         for msg in msgs:
@@ -106,15 +100,6 @@ class HilCodec:
         return b"".join([p.pack(mav, *v) for p, v in self._frame_values(
             t_us, state, f_body, imu, baro, gps, truth_global, truth_vel_ned)])
 
-    def frame_wire(self, t_us: int, state: tuple, f_body: tuple[float, float], imu: ImuSample,
-                   baro: BaroSample | None, gps: GpsFix | None, truth_global: tuple[float, float, float],
-                   truth_vel_ned: tuple[float, float, float]) -> list[tuple[int, tuple]]:
-        """``encode_frame``'s messages as the receiver unpacks them, ``(id, values)`` each
-        (``Packer.carry``), without the bytes: the in-process lockstep's frame."""
-        mav = self.mav
-        return [p.carry(mav, *v) for p, v in self._frame_values(
-            t_us, state, f_body, imu, baro, gps, truth_global, truth_vel_ned)]
-
     def _frame_values(self, t_us, state, f_body, imu, baro, gps, truth_global, truth_vel_ned) -> list:
         """The frame's messages as (packer, field values in wire order)."""
         parts = [(self._p_truth, self._truth_values(t_us, state, f_body, truth_global, truth_vel_ned))]
@@ -125,7 +110,7 @@ class HilCodec:
 
     def frame_carried(self, t_us: int, state: tuple, f_body: tuple[float, float], imu: ImuSample,
                       baro: BaroSample | None, gps: GpsFix | None, home, truth: bool = True) -> tuple:
-        """The in-process lockstep's frame: ``frame_wire``'s messages as ``(truth, gps, sensor)``,
+        """The in-process lockstep's frame: ``encode_frame``'s messages as ``(truth, gps, sensor)``,
         each the tuple of values the receiver unpacks (one ``struct`` pack and unpack a message,
         through the message's own layout: float32, integer ranges checked), None for a message
         not in the frame. ``home``: the ``PlaneFrame`` the truth's position and velocity go out

@@ -83,20 +83,6 @@ class Packer:
         c = _crc16(body + self._extra, 0xFFFF)
         return b"\xfd" + body + bytes((c & 0xFF, c >> 8))
 
-    def carry(self, mav, *values) -> tuple[int, tuple]:
-        """What ``pack`` would put on the wire, as the receiver unpacks it, without the bytes:
-        ``(message id, values)``, the values in wire order through the message's struct layout
-        (floats rounded to float32, integers range-checked as ``pack`` does); ``mav.seq`` advances
-        as with ``pack``. The in-process lockstep hands frames across this way
-        (``FastDecoder.message`` makes them the messages ``decode`` would give)."""
-        if mav.signing.sign_outgoing:
-            raise ValueError(f"{self.cls.msgname}: a signed link is packed by pymavlink, not by Packer")
-        st = self._st
-        vals = st.unpack(st.pack(*values))
-        mav.seq = (mav.seq + 1) % 256
-        return self.id, vals
-
-
 class FastDecoder:
     """A quick path for the few message kinds that arrive 250 times a simulated second.
 
@@ -152,13 +138,6 @@ class FastDecoder:
             out.append(kind(*vals) if build is None else build(vals))
             i = end
         return out
-
-    def message(self, msg_id: int, vals: tuple):
-        """The message ``decode`` gives for a packet of kind ``msg_id`` whose payload unpacks to
-        ``vals`` (``Packer.carry``'s values: the same message, no bytes in between)."""
-        _, _, _, kind, build = self._kinds[msg_id]
-        return kind(*vals) if build is None else build(vals)
-
 
 def _grouped(vals: tuple, segments: tuple) -> list:
     """Unpacked payload values with each array field gathered into a list (what ``_builder``'s

@@ -135,25 +135,13 @@ class HilCodec:
             self.stats.bad_packets += bad
         return decode(msgs, self.home)
 
-    def decode_wire(self, wire: list[tuple[int, tuple]]) -> HilInput:
-        """``decode_datagram`` of a datagram given as its messages' ``(id, values)`` as unpacked
-        from the wire (``Packer.carry``: the in-process lockstep's frames), the same ``HilInput``."""
-        self.stats.datagrams_in += 1
-        message = self._fast.message
-        return decode([message(i, v) for i, v in wire], self.home)
-
     def actuators(self, time_usec: int, left: float, right: float, armed: bool) -> bytes:
         # wire order: time_usec, flags, controls[16], mode
         return self._act.pack(self.mav, time_usec, 0, left, right, *_NO_CONTROLS,
                               mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
 
-    def actuators_wire(self, time_usec: int, left: float, right: float, armed: bool) -> list[tuple[int, tuple]]:
-        """``actuators`` as the receiver unpacks it, ``[(id, values)]``, without the bytes."""
-        return [self._act.carry(self.mav, time_usec, 0, left, right, *_NO_CONTROLS,
-                                mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)]
-
     def decode_carried(self, carried: tuple) -> SensorFrame:
-        """``decode_wire`` of an in-process frame (``decode_carried``), counted as a datagram."""
+        """``decode_datagram`` of an in-process frame (``decode_carried``), counted as a datagram."""
         self.stats.datagrams_in += 1
         return decode_carried(carried, self.home)
 

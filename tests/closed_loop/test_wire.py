@@ -1,5 +1,5 @@
 """The in-process lockstep hands each frame and reply across as the messages' unpacked values
-(``Packer.carry``), not as bytes: it flies what the byte path (``wire_bytes=True``: pack, parse)
+(``HilCodec.frame_carried`` / ``actuators_carried``), not as bytes: it flies what the byte path (``wire_bytes=True``: pack, parse)
 flies, record for record, byte for byte in both logs (GPS, baro, a plant change and wind in the
 flight; tests/sitl/test_harness_equals_sitl.py compares the default path with the two processes)."""
 from mcap.reader import make_reader

@@ -129,40 +129,6 @@ def test_the_simulators_replies_fall_back_to_pymavlink_for_what_the_fast_path_ca
     assert d.decode(reply[:-1]) is None and d.decode(b"\xfe" + reply[1:]) is None    # truncated, MAVLink 1
 
 
-def test_carried_messages_are_what_the_bytes_decode_to():
-    """``Packer.carry`` (the in-process lockstep's hand-over) gives the messages the receiver's fast
-    decoder reads from ``Packer.pack``'s bytes, field for field (float32, clamped and trimmed
-    fields included), and advances the sequence number as packing does; both links' codecs."""
-    rng = random.Random(11)
-    sim, sim_bytes = SimCodec(37.5), SimCodec(37.5)
-    home = PlaneFrame(47.39, 8.54, 488.0, 37.5)
-    ap, ap_bytes = AutopilotCodec(home, 7), AutopilotCodec(home, 7)
-    for k in range(300):
-        u = rng.uniform
-        big = 1e3 if k % 7 == 0 else 1.0
-        state = (u(-50, 50), u(0, 30), u(-1, 1), u(-9, 9), u(-9, 9), u(-3, 3), 5.0, 5.0)
-        imu = ImuSample(u(-20, 20) * big, u(-30, 10), 0.0 if k % 9 == 0 else u(-3, 3))
-        baro = BaroSample(u(900, 1100), u(-10, 600), u(-20, 40)) if k % 5 == 0 else None
-        gps = (GpsFix(k * 4000 - 1000, 47.39 + u(-1e-3, 1e-3), 8.54 + u(-1e-3, 1e-3), u(400, 600),
-                      (u(-15, 15), u(-15, 15), u(-3, 3)), u(0.3, 900.0), u(0.5, 900.0)) if k % 10 == 3 else None)
-        args = (k * 4000, state, (u(-20, 20) * big, u(-30, 10)), imu, baro, gps,
-                (47.39 + u(-1e-3, 1e-3), 8.54 + u(-1e-3, 1e-3), u(400, 600)), (u(-15, 15) * big, u(-15, 15), u(-5, 5)))
-        wire = sim.frame_wire(*args)
-        data = sim_bytes.encode_frame(*args)
-        assert [ap._fast.message(i, v) for i, v in wire] == ap_bytes._fast.decode(data), k
-        assert ap.decode_wire(wire) == ap_bytes.decode_datagram(data), k
-        left, right = (0.0, 0.0) if k % 11 == 0 else (u(-0.5, 1.5), u(0, 1))
-        armed = k % 3 != 0
-        assert (sim.replies_wire(ap.actuators_wire(k * 4000, left, right, armed))
-                == sim_bytes.replies(ap_bytes.actuators(k * 4000, left, right, armed))), k
-    assert sim.mav.seq == sim_bytes.mav.seq and ap.mav.seq == ap_bytes.mav.seq
-    assert ap.stats == ap_bytes.stats
-    mav = new_parser(1, 1)
-    mav.signing.sign_outgoing = True
-    with pytest.raises(ValueError, match="HIL_SENSOR"):
-        Packer(mavlink.MAVLink_hil_sensor_message).carry(mav, *((0,) + (0.0,) * 13 + (0, 0)))
-
-
 def test_frames_and_replies_carried_in_process_are_what_the_bytes_decode_to():
     """The in-process lockstep's fused hand-over (``frame_carried`` -> ``decode_carried``, and
     ``actuators_carried``) gives the ``SensorFrame`` (its GPS fix in) and the reply that packing the
@@ -215,7 +181,7 @@ def test_the_fast_decoders_builders_group_arrays_as_the_segments_say():
         d = FastDecoder([cls])
         kind = d._kinds[cls.id][3]
         vals = tuple(float(i) + 0.25 for i in range(segments[-1][1]))
-        built = d.message(cls.id, vals)
+        built = d._kinds[cls.id][4](vals)               # the builder decode uses for this kind
         assert built == kind(*_grouped(vals, segments)) == _builder(kind, segments)(vals)
         assert type(built) is kind and [type(v) for v in built] == [type(v) for v in kind(*_grouped(vals, segments))]
 
