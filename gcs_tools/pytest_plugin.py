@@ -68,6 +68,7 @@ STATE = ["HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "LOCAL_POSITION_NED", 
 STATE_HZ = 50.0
 GRACE_WALL_S = 3.0
 
+_FAILED = pytest.StashKey[bool]()   # a test (or a test of the module) failed: its vehicles' logs are kept
 _ACTIVE: list["SitlRun"] = []     # the runs alive in this process (teardown, atexit, failure reports)
 
 
@@ -722,6 +723,10 @@ def pytest_keyboard_interrupt(excinfo):
 def pytest_runtest_makereport(item, call):
     outcome = yield
     rep = outcome.get_result()
+    if rep.failed:
+        for node in (item, item.getparent(pytest.Module)):    # (a module's vehicles too)
+            if node is not None:
+                node.stash[_FAILED] = True
     if rep.failed and _ACTIVE:
         keep = item.config.getoption("tandem_keep_logs")
         for run in _ACTIVE:
@@ -735,6 +740,7 @@ class _Factory:
     def __init__(self, request, root: Path, name: str):
         self.request, self.root, self.name = request, root, name
         self.started: list = []
+        self.unstarted: list[Path] = []      # the folders of vehicles that failed to start
 
     def __call__(self, scenario: str = "ground", seed: int = 0, params: dict | None = None, lockstep: str = "max",
                  speed: float = 1.0, upload: bool = True, connect: bool = True, gcs_heartbeat: bool = True,
@@ -743,7 +749,11 @@ class _Factory:
         d = self.root / self.name / f"{Path(str(scenario)).stem}-s{seed}-{n}"
         if d.exists():
             shutil.rmtree(d)
-        got = start(scenario, seed, params, lockstep, speed, upload, connect, gcs_heartbeat, d, state_hz)
+        try:
+            got = start(scenario, seed, params, lockstep, speed, upload, connect, gcs_heartbeat, d, state_hz)
+        except BaseException:
+            self.unstarted.append(d)         # kept only if the test fails (a test may expect this)
+            raise
         self.started.append(got)
         return got
 
@@ -758,9 +768,13 @@ class _Factory:
                 run.failed = True
             if not run.failed:
                 shutil.rmtree(run.log_dir, ignore_errors=True)
-        for got in self.started:        # the test's folder, when nothing is left in it
+        if not self.request.node.stash.get(_FAILED, False):
+            for d in self.unstarted:
+                shutil.rmtree(d, ignore_errors=True)
+        dirs = [(got.run if isinstance(got, GroundStation) else got).log_dir for got in self.started] + self.unstarted
+        for d in dirs:                  # the test's folder, when nothing is left in it
             try:
-                (got.run if isinstance(got, GroundStation) else got).log_dir.parent.rmdir()
+                d.parent.rmdir()
             except OSError:
                 pass
         if errors:

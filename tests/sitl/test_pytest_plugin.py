@@ -77,6 +77,13 @@ def test_expects_too_much(tandem_vehicle):
     v.takeoff(3.0)
     v.wait_altitude(50.0, timeout_s=15)
 
+def test_expects_a_bad_scenario(tandem_sitl):
+    with pytest.raises(AssertionError, match="exited with code 2"):
+        tandem_sitl("nope")
+
+def test_starts_a_bad_scenario(tandem_sitl):
+    tandem_sitl("nope")
+
 @pytest.mark.tandem(params={"COM_DISARM_PRFLT": -1})
 def test_flies_until_interrupted(tandem_vehicle):
     v = tandem_vehicle
@@ -155,11 +162,12 @@ def test_a_failing_user_test_says_what_it_expected_what_it_saw_and_where_the_log
     for name in ("a", "b"):
         d = tmp_path / name
         d.mkdir()
-        runs.append((d, _pytest(d, "-k", "passes or too_much", "--tandem-keep-logs", "--tandem-log-dir", "kept")))
+        runs.append((d, _pytest(d, "-k", "passes or too_much or bad_scenario", "--tandem-keep-logs",
+                                "--tandem-log-dir", "kept")))
     for d, p in runs:
         out, _ = p.communicate(timeout=300)
-        assert p.returncode == 1, out                                   # one test failed
-        assert "1 failed, 1 passed" in out, out
+        assert p.returncode == 1, out                                   # two tests failed
+        assert "2 failed, 2 passed" in out, out
         line = next(ln for ln in out.splitlines() if ln.startswith("E ") and "TandemError" in ln)
         assert "expected altitude 50 m (within 0.3 m): not within 15 s of simulated time" in line
         assert "last seen at sim time" in line and "mode HOLD, armed" in line, line
@@ -169,6 +177,11 @@ def test_a_failing_user_test_says_what_it_expected_what_it_saw_and_where_the_log
         assert f"vehicle logs: {logs}" in out                          # the report's own section
         assert (logs / "sim.mcap").stat().st_size > 0 and (logs / "autopilot.mcap").stat().st_size > 0
         assert not (d / "kept" / "test_user.py_test_passes").exists()  # a passing test's logs: removed
+        # a vehicle that did not start: its folder (its tandem sitl output) kept when the test
+        # failed, removed when the test expected it and passed
+        assert "no such scenario" in (d / "kept" / "test_user.py_test_starts_a_bad_scenario" / "nope-s0-1"
+                                      / "tandem-sitl.log").read_text()
+        assert not (d / "kept" / "test_user.py_test_expects_a_bad_scenario").exists()
         assert _pids_of(str(d / "kept")) == []
 
 
