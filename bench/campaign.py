@@ -2,7 +2,7 @@
 
     python bench/campaign.py [--only throughput,overhead,rtf,profile,split,big] [--flights 1000]
                              [--duration-s 60] [--throughput-flights 8] [--throughput-duration-s 60]
-                             [--sitl]
+                             [--rtf-flights 3] [--sitl]
 
 - ``throughput``: the same flights (``paper-appendix-robust``, Monte Carlo draws of wind intensity
   and payload) on a LocalCluster of 1 worker, then of 2 workers, in one run: flights per hour of
@@ -12,7 +12,9 @@
   the runs' own wall time, per run, against a 300 s flight's run time (target: under 5 %); and a
   Dask round trip of an empty task.
 - ``rtf``: the in-process real-time factor of ``paper-appendix-robust`` (300 s) on one core
-  (target 60x or better), wall and CPU.
+  (target 60x or better), wall and CPU: ``--rtf-flights`` (3) flights after the process's
+  start-up (the compiled kernels' load, printed on its own), as a campaign's worker flies; the
+  target is judged on their median per CPU second, logs and summary included.
 - ``profile``: where the time of an in-process frame goes (cProfile of a 60 s flight on the
   process's CPU clock, its own time per function summed by part of the code, microseconds per
   250 Hz frame; a built-in's time goes to the part that called it; the profiler's own cost
@@ -32,6 +34,7 @@ import argparse
 import cProfile
 import os
 import pstats
+import statistics
 import sys
 import tempfile
 import time
@@ -129,13 +132,32 @@ def overhead(tmp: Path, a) -> None:
 
 
 def rtf(tmp: Path, a) -> None:
+    """The start-up once (a 0.1 s flight in this fresh process: the compiled kernels loaded from
+    their cache, what every process pays once), then ``--rtf-flights`` flights of 300 s as
+    ``fly_summary`` flies them (both logs, the summary), as a campaign's worker flies its runs:
+    each flight's real-time factor in wall time, and per CPU second with its logs and summary; the
+    target is judged on the median of the latter."""
     from gcs_tools.lockstep import fly_summary
     t0, c0 = time.perf_counter(), time.process_time()
-    s = fly_summary(SCENARIO, 0)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    print(f"rtf: {SCENARIO} {s['sim_time_s']:.0f} s in-process: flight {s['wall_time_s']:.1f} s wall = "
-          f"{s['real_time_factor']:.1f}x real time; with the summary {wall:.1f} s wall, {cpu:.1f} s CPU "
-          f"({s['sim_time_s'] / cpu:.1f}x per CPU second) (target >= 60x); load average {os.getloadavg()[0]:.1f}")
+    fly_summary(SCENARIO, 0, duration_s=0.1)
+    start_wall, start_cpu = time.perf_counter() - t0, time.process_time() - c0
+    flights, per_cpu = [], []
+    for _ in range(a.rtf_flights):
+        t0, c0 = time.perf_counter(), time.process_time()
+        s = fly_summary(SCENARIO, 0)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        flights.append(s["real_time_factor"])
+        per_cpu.append(s["sim_time_s"] / cpu)
+        print(f"rtf: {SCENARIO} {s['sim_time_s']:.0f} s in-process: flight {s['wall_time_s']:.2f} s wall = "
+              f"{s['real_time_factor']:.1f}x real time; with its logs and summary {wall:.2f} s wall, {cpu:.2f} s CPU "
+              f"({per_cpu[-1]:.1f}x per CPU second); load average {os.getloadavg()[0]:.1f}")
+        sys.stdout.flush()
+    med = statistics.median(per_cpu)
+    first = s["sim_time_s"] / (start_cpu + s["sim_time_s"] / med)
+    print(f"rtf: median of {len(per_cpu)}: {statistics.median(flights):.1f}x real time in wall time, "
+          f"{med:.1f}x per CPU second with the logs and summary (target >= 60x: {'met' if med >= 60.0 else 'missed'}); "
+          f"start-up once a process {start_cpu:.2f} s CPU ({start_wall:.2f} s wall): a process's first flight "
+          f"with it {first:.1f}x per CPU second")
 
 
 PARTS = (   # the first match of the function's file names its part
@@ -266,6 +288,7 @@ def main(argv=None) -> int:
     ap.add_argument("--flights", type=int, default=1000)
     ap.add_argument("--duration-s", type=float, default=60.0)
     ap.add_argument("--throughput-flights", type=int, default=8)
+    ap.add_argument("--rtf-flights", type=int, default=3, help="rtf: 300 s flights after the start-up")
     ap.add_argument("--throughput-duration-s", type=float, default=60.0)
     ap.add_argument("--sitl", action="store_true", help="two-process SITL runs instead of in-process")
     ap.add_argument("--keep", default=None, metavar="DIR", help="keep the campaigns' folders here")
