@@ -32,8 +32,12 @@ class RotorCommand:
 
     def set_from(self, controls, mode: int) -> None:
         self.armed = bool(mode & MAV_MODE_FLAG_SAFETY_ARMED)
-        self.left = self._clean(controls[0])
-        self.right = self._clean(controls[1])
+        u, v = controls[0], controls[1]
+        if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0:   # taken as they are (NaN fails the comparison)
+            self.left, self.right = u, v
+        else:
+            self.left = self._clean(u)
+            self.right = self._clean(v)
 
     def _clean(self, u: float) -> float:
         if not math.isfinite(u):

@@ -105,6 +105,7 @@ def _warm_up(d: Derived) -> None:
     """The kernels' first calls, on the flight's types, before its first frame (``tandem_common.jit``)."""
     s = (0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)
     _step_frame(s, 1.0, 1.0, 0.0, 0.0, d.packed, 0.001, 1, True)
+    _frame_sensed(s, 0.5, 0.5, 0.0, 0.0, 0.0, d.packed, 0.001, 1, True)
     _rk4(s, 1.0, 1.0, 0.0, 0.0, d.packed, 0.001)
     _ground(s)
 
@@ -266,6 +267,52 @@ def _step_frame(s: tuple, Tc_L: float, Tc_R: float, F_W: float, M_W: float, k: t
             if impact > impact_max:
                 impact_max = impact
     return s, impact_max
+
+
+def frame_sensed(s: tuple, u_L: float, u_R: float, F_W: float, M_W: float, F_W_next: float, d: Derived,
+                 h: float, n: int, ground: bool = True) -> tuple[tuple, float, float, float]:
+    """A frame as the session flies it among no obstacles, in one call: the rotor commands
+    ``u_L``, ``u_R`` (fractions of T_max) as ``commanded_thrust_N``'s thrusts, ``step_frame``
+    with them, and ``specific_force_body`` of the new state under ``F_W_next``, the wind force
+    of the frame that begins there. Returns the new state, the touch-down speed
+    (``step_frame``'s) and the specific force's (x, z) in body FRD: the same arithmetic as the
+    three calls, to the bit (tests/unit/test_plant.py, tests/unit/test_jit.py)."""
+    return _frame_sensed(s, u_L, u_R, F_W, M_W, F_W_next, d.packed, h, n, ground)
+
+
+@kernel
+def _frame_sensed(s: tuple, u_L: float, u_R: float, F_W: float, M_W: float, F_W_next: float, k: tuple,
+                  h: float, n: int, ground: bool) -> tuple:
+    """``frame_sensed`` on the packed constants."""
+    ct, T_max = k[7], k[8]
+    Tc_L = ct * u_L * T_max                         # commanded_thrust_N
+    if Tc_L < 0.0:
+        Tc_L = 0.0
+    elif Tc_L > T_max:
+        Tc_L = T_max
+    Tc_R = ct * u_R * T_max
+    if Tc_R < 0.0:
+        Tc_R = 0.0
+    elif Tc_R > T_max:
+        Tc_R = T_max
+    s, impact = _step_frame(s, Tc_L, Tc_R, F_W, M_W, k, h, n, ground)
+    fx, fz = _force(s, F_W_next, k)
+    return s, impact, fx, fz
+
+
+@kernel
+def _force(s: tuple, F_W: float, k: tuple) -> tuple:
+    """``specific_force_body`` on the packed constants (its arithmetic, line for line)."""
+    inv_m, cd, g, wx, wz = k[0], k[4], k[5], k[9], k[10]
+    z, th, xd, zd, T_L, T_R = s[1], s[2], s[3], s[4], s[6], s[7]
+    sn, cs = math.sin(th), math.cos(th)
+    vx = xd - wx
+    vz = zd - wz
+    fx_w = (-(T_L + T_R + F_W) * sn - cd * abs(vx) * vx) * inv_m
+    fz_w = ((T_L + T_R + F_W) * cs - cd * abs(vz) * vz) * inv_m
+    if z <= 0.0 and fz_w < g and zd <= 0.0:
+        fx_w, fz_w = 0.0, g
+    return fx_w * cs + fz_w * sn, fx_w * sn - fz_w * cs
 
 
 NEIGHBOURHOOD_M = 1.0   # step_frame_among: how far the centre may move in a frame on one choice of shapes

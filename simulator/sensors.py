@@ -131,10 +131,25 @@ class Sensors:
 
     def sample(self, t_us: int, x: float, z: float, xd: float, zd: float, fx: float, fz: float, thd: float
                ) -> tuple[ImuSample, BaroSample | None, GpsFix | None]:
-        """The frame's IMU sample, and a barometer sample and a delivered GPS fix when due."""
+        """The frame's IMU sample, and a barometer sample and a delivered GPS fix when due.
+
+        The IMU's draws and sums are ``imu``'s, written out here (the same numbers in the same
+        order: the bias walks, then the white noise, x, z, pitch rate)."""
         k = self._frame
-        self._frame += 1
-        imu = self.imu(fx, fz, thd)
+        self._frame = k + 1
+        n = self._n_imu
+        if self._acc_rw:
+            b = self.accel_bias_mps2
+            rw = self._acc_rw
+            b[0] += rw * n()
+            b[1] += rw * n()
+            self.gyro_bias_radps += self._gyr_rw * n()
+        b0, b1 = self.accel_bias_mps2
+        if self._acc_sd:
+            sd = self._acc_sd
+            imu = ImuSample(fx + b0 + sd * n(), fz + b1 + sd * n(), thd + self.gyro_bias_radps + self._gyr_sd * n())
+        else:
+            imu = ImuSample(fx + b0, fz + b1, thd + self.gyro_bias_radps)
         baro = None
         if self._baro_every and k % self._baro_every == 0:
             alt = self.home.alt_m + z + self._baro_sd * self._n_baro()
@@ -146,8 +161,7 @@ class Sensors:
             vn, ve, vd = self.home.vel_to_ned(xd + vsd * n(), zd + vsd * n(), vsd * n())
             self._gps_queue.append(GpsFix(t_us, lat, lon, alt, (vn, ve, vd),
                                           max(self._gps_sd, 0.01), max(self._gps_sd, 0.01)))
-        gps = None
         q = self._gps_queue
         if q and q[0].sample_time_us + self._gps_delay_us <= t_us:
-            gps = q.popleft()
-        return imu, baro, gps
+            return imu, baro, q.popleft()
+        return imu, baro, None

@@ -75,7 +75,8 @@ class Simulation:
         if self.obstacles and self.obstacles.arm_contact(*self.state[:3], self._d.half_l) is not None:
             self._clear = False         # started inside an obstacle: a crash at the first frame, free to leave
         self._apply_changes()
-        self.wind.step()
+        self._FM = self.wind.step()     # the wind force and moment held over the frame that begins
+        self._sample_sensors = self.sensors.sample
         self.frame = self._sample()
 
     @property
@@ -90,35 +91,51 @@ class Simulation:
     def crashed(self) -> bool:
         return any(e["event"] == "crash" for e in self.events)
 
-    def _apply_changes(self) -> None:
+    def _apply_changes(self) -> bool:
+        """The plant changes whose time has come (True when one was applied)."""
         new = self.changes.due(self.t_us, self.params)
-        if new is not None:
-            self.params = new
-            self._d = plant.derive(new, *self._steady)
-            if self.obstacles:          # a longer arm may now touch: the obstacle does not hold it there
-                self._clear = self.obstacles.arm_contact(*self.state[:3], self._d.half_l) is None
-            self.events.append({"event": "plant_change", "t_s": self.t_s, **self.changes.applied[-1][1],
-                                "I_yy_kgm2": new.I_yy_kgm2})
+        if new is None:
+            return False
+        self.params = new
+        self._d = plant.derive(new, *self._steady)
+        if self.obstacles:          # a longer arm may now touch: the obstacle does not hold it there
+            self._clear = self.obstacles.arm_contact(*self.state[:3], self._d.half_l) is None
+        self.events.append({"event": "plant_change", "t_s": self.t_s, **self.changes.applied[-1][1],
+                            "I_yy_kgm2": new.I_yy_kgm2})
+        return True
 
-    def _sample(self) -> Frame:
+    def _sample(self, f_body: tuple | None = None) -> Frame:
+        """The frame at the present time (``f_body``: the specific force, when already known)."""
         s = self.state
-        F_W, M_W = self.wind.F_W_N, self.wind.M_W_Nm
-        f_body = plant.specific_force_body(s, F_W, self._d)
-        imu, baro, gps = self.sensors.sample(self.t_us, s[0], s[1], s[3], s[4], f_body[0], f_body[1], s[5])
+        F_W, M_W = self._FM
+        if f_body is None:
+            f_body = plant.specific_force_body(s, F_W, self._d)
+        imu, baro, gps = self._sample_sensors(self.t_us, s[0], s[1], s[3], s[4], f_body[0], f_body[1], s[5])
         return Frame(self.t_us, s, f_body, F_W, M_W, imu, baro, gps)
 
     def advance(self, left: float, right: float) -> Frame:
-        """Hold rotor commands (fractions of T_max, already cleaned) for one frame; the next frame."""
+        """Hold rotor commands (fractions of T_max, already cleaned) for one frame; the next frame.
+
+        The wind of the next frame is drawn first (its own stream: the order among the streams
+        does not matter), so that among no obstacles one compiled call (``plant.frame_sensed``)
+        takes the frame's steps and gives the specific force at the new state under the next
+        frame's wind; a plant change at the new time makes it again with the new constants."""
         d = self._d
-        airborne = self.state[1] > 0.0
-        args = (self.state, plant.commanded_thrust_N(left, d), plant.commanded_thrust_N(right, d),
-                self.wind.F_W_N, self.wind.M_W_Nm, d, self.h_s, self.substeps, self.ground)
+        s = self.state
+        airborne = s[1] > 0.0
+        F_W, M_W = self._FM
+        self._FM = FM = self.wind.step()
         if self.obstacles:
+            args = (s, plant.commanded_thrust_N(left, d), plant.commanded_thrust_N(right, d),
+                    F_W, M_W, d, self.h_s, self.substeps, self.ground)
             self.state, impact, contact, self._clear = plant.step_frame_among(*args, self.obstacles, self._clear)
+            f_body = None
         else:
-            self.state, impact = plant.step_frame(*args)
+            self.state, impact, fx, fz = plant._frame_sensed(s, left, right, F_W, M_W, FM[0], d.packed, self.h_s,
+                                                             self.substeps, self.ground)
+            f_body = (fx, fz)
             contact = None
-        self.t_us += self.frame_us
+        self.t_us = t_us = self.t_us + self.frame_us
         if airborne and impact > 0.0:
             kind = "crash" if impact > self.crash_speed_mps else "touchdown"
             self.events.append({"event": kind, "t_s": self.t_s, "speed_mps": impact})
@@ -126,7 +143,12 @@ class Simulation:
             self._struck.add(contact[0])                                 # crash: the first one is reported
             self.events.append({"event": "crash", "t_s": self.t_s, "speed_mps": contact[1],
                                 "obstacle": self.obstacles.names[contact[0]]})
-        self._apply_changes()
-        self.wind.step()
-        self.frame = self._sample()
-        return self.frame
+        if self._apply_changes():
+            f_body = None           # the new state's specific force with the new constants
+        s = self.state
+        F_W, M_W = FM
+        if f_body is None:
+            f_body = plant.specific_force_body(s, F_W, self._d)
+        imu, baro, gps = self._sample_sensors(t_us, s[0], s[1], s[3], s[4], f_body[0], f_body[1], s[5])
+        self.frame = frame = Frame(t_us, s, f_body, F_W, M_W, imu, baro, gps)
+        return frame

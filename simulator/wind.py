@@ -14,9 +14,13 @@ The force and moment are held over a frame (the filters' bandwidth is below 1 ra
 from __future__ import annotations
 
 import math
+from itertools import chain
 
 import numpy as np
 from scipy.linalg import expm, solve_continuous_lyapunov
+
+from tandem_common import jit
+from tandem_common.jit import kernel
 
 # eq. 40: F_W = nu [15/(6s^2+5s+1) - 40/(16s^2+8s+1)];  eq. 41: M_W = nu 2/(4s^2+4s+1)
 PAPER_FORCE_FILTERS = ((15.0, 6.0, 5.0), (-40.0, 16.0, 8.0))
@@ -95,8 +99,17 @@ class Wind:
         self._advance = frame_step(self._Ad, self._cF, self._cM)
         P = solve_continuous_lyapunov(A, -q)
         self._w = (_psd_factor(P) @ rng.standard_normal(n)).tolist()
-        self._noise: list = []
-        self._i = 0
+        if jit.ENABLED:     # the block kernel's operands: Ad's rows padded, with their lengths
+            m = max(len(row) for row in self._Ad)
+            self._rows_j = np.zeros((n, m), dtype=np.int64)
+            self._rows_a = np.zeros((n, m))
+            for i, row in enumerate(self._Ad):
+                for t, (j, a) in enumerate(row):
+                    self._rows_j[i, t], self._rows_a[i, t] = j, a
+            self._row_n = np.array([len(row) for row in self._Ad], dtype=np.int64)
+            self._cF_a, self._cM_a = np.array(self._cF), np.array(self._cM)
+        # one block of frames at a time (``_block``), handed out a frame a call: one call into C
+        self._next = chain.from_iterable(iter(self._block, None)).__next__
         self._output()
 
     def _output(self) -> None:
@@ -108,13 +121,61 @@ class Wind:
         """Advance one frame; returns (F_W_N, M_W_Nm) to hold over the next frame."""
         if not self.enabled:
             return 0.0, 0.0
-        if self._i >= len(self._noise):
-            self._noise = (self._rng.standard_normal((_BLOCK, self._n)) @ self._L.T).tolist()
-            self._i = 0
-        e = self._noise[self._i]
-        self._i += 1
-        self._w, self.F_W_N, self.M_W_Nm = self._advance(self._w, e)
-        return self.F_W_N, self.M_W_Nm
+        fm = self._next()
+        self.F_W_N, self.M_W_Nm = fm
+        return fm
+
+    def _block(self):
+        """The next ``_BLOCK`` frames' (F_W_N, M_W_Nm), as an iterator, and the filters' state
+        ``_w`` after them: the block's noise drawn as one array (each frame's ``e``, the same
+        numbers in the same order as a draw a frame), the filters stepped through the block by
+        ``_wind_block`` when kernels are compiled, else by ``frame_step``'s ``advance`` a frame
+        at a time; both are the same arithmetic in the same order, to the last bit
+        (tests/unit/test_wind.py)."""
+        E = self._rng.standard_normal((_BLOCK, self._n)) @ self._L.T
+        if jit.ENABLED:
+            w, F, M = _wind_block(np.array(self._w), E, self._rows_j, self._rows_a, self._row_n,
+                                  self._cF_a, self._cM_a)
+            self._w = w.tolist()
+            return zip(F.tolist(), M.tolist())
+        advance, w, F, M = self._advance, self._w, [], []
+        for e in E.tolist():
+            w, f, m = advance(w, e)
+            F.append(f)
+            M.append(m)
+        self._w = w
+        return zip(F, M)
+
+
+@kernel
+def _wind_block(w, E, rows_j, rows_a, row_n, cF, cM):
+    """``frame_step``'s ``advance`` over the frames of ``E`` (one row of noise a frame) from the
+    state ``w``: the state after them and each frame's force and moment. The same sums as the
+    straight-line code, term by term: each row of ``Ad`` from 0.0 over its non-zero entries in
+    order (``rows_j``, ``rows_a``, the first ``row_n`` of each row), then its noise; ``c_F w'``
+    and ``c_M w'`` from 0.0 over every entry, zeros included."""
+    frames, n = E.shape
+    F = np.empty(frames)
+    M = np.empty(frames)
+    w = w.copy()
+    new = np.empty(n)
+    for k in range(frames):
+        for i in range(n):
+            acc = 0.0
+            for t in range(row_n[i]):
+                acc = acc + rows_a[i, t] * w[rows_j[i, t]]
+            new[i] = acc + E[k, i]
+        f = 0.0
+        m = 0.0
+        for i in range(n):
+            f = f + cF[i] * new[i]
+        for i in range(n):
+            m = m + cM[i] * new[i]
+        F[k] = f
+        M[k] = m
+        for i in range(n):
+            w[i] = new[i]
+    return w, F, M
 
 
 def frame_step(Ad_rows, cF, cM):
