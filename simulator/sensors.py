@@ -56,6 +56,7 @@ class ImuSample:
     gyro_y_radps: float
 
 
+@quick_init
 @dataclass(frozen=True)
 class GpsFix:
     sample_time_us: int
@@ -138,18 +139,20 @@ class Sensors:
         k = self._frame
         self._frame = k + 1
         n = self._n_imu
+        b = self.accel_bias_mps2
         if self._acc_rw:
-            b = self.accel_bias_mps2
             rw = self._acc_rw
-            b[0] += rw * n()
-            b[1] += rw * n()
-            self.gyro_bias_radps += self._gyr_rw * n()
-        b0, b1 = self.accel_bias_mps2
+            b[0] = b0 = b[0] + rw * n()
+            b[1] = b1 = b[1] + rw * n()
+            self.gyro_bias_radps = g = self.gyro_bias_radps + self._gyr_rw * n()
+        else:
+            b0, b1 = b
+            g = self.gyro_bias_radps
         if self._acc_sd:
             sd = self._acc_sd
-            imu = ImuSample(fx + b0 + sd * n(), fz + b1 + sd * n(), thd + self.gyro_bias_radps + self._gyr_sd * n())
+            imu = ImuSample(fx + b0 + sd * n(), fz + b1 + sd * n(), thd + g + self._gyr_sd * n())
         else:
-            imu = ImuSample(fx + b0, fz + b1, thd + self.gyro_bias_radps)
+            imu = ImuSample(fx + b0, fz + b1, thd + g)
         baro = None
         if self._baro_every and k % self._baro_every == 0:
             alt = self.home.alt_m + z + self._baro_sd * self._n_baro()

@@ -9,7 +9,7 @@ import pytest
 from autopilot.control.interface import ControlOutput, Reference, VehicleState
 from autopilot.link.hil import HilInput
 from autopilot.messages import PlantEstimate, SensorFrame
-from simulator.sensors import BaroSample, ImuSample
+from simulator.sensors import BaroSample, GpsFix, ImuSample
 from simulator.session import Frame
 from tandem_common.quickinit import quick_init
 
@@ -24,7 +24,7 @@ def _twin(cls):
 
 
 @pytest.mark.parametrize("cls", [VehicleState, Reference, ControlOutput, SensorFrame, PlantEstimate, HilInput,
-                                 Frame, ImuSample, BaroSample])
+                                 Frame, ImuSample, BaroSample, GpsFix])
 def test_the_frames_types_construct_as_their_generated_init_does(cls):
     assert cls.__init__.__qualname__ == f"{cls.__qualname__}.__init__"
     twin = _twin(cls)
