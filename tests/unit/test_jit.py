@@ -33,7 +33,7 @@ def _plant_outputs(n: int = 3000) -> dict:
     from simulator import plant
     rng = np.random.default_rng(13)
     d = plant.derive(plant.PlantParams(0.5, 3.0, 2.0, 0.4, 1.0, 1.57, 0.05, 80.0, 9.81), 0.3, -0.1)
-    out = {"rk4": [], "frame": [], "ground": []}
+    out = {"rk4": [], "frame": [], "ground": [], "sensed": []}
     for i in range(n):
         s = tuple(float(v) for v in rng.standard_normal(8) * (5, 0.3, 1.0, 4, 4, 3, 15, 15) + (0, 0.1, 0, 0, 0, 0, 25, 25))
         if i % 7 == 0:
@@ -44,6 +44,8 @@ def _plant_outputs(n: int = 3000) -> dict:
         out["frame"].append(st + (impact,))
         g, imp = plant.ground_contact(s)
         out["ground"].append(g + (-1.0 if imp is None else imp,))
+        st, impact, fx, fz = plant.frame_sensed(s, Tc_L / 80.0, Tc_R / 80.0, F_W, M_W, -F_W, d, 0.001, 4, i % 5 != 0)
+        out["sensed"].append(st + (impact, fx, fz))
     s = (0.0, 0.5, 0.05, 1.0, -0.5, 0.0, 24.5, 24.5)       # a flight: climb, descend, touch down
     flight = []
     for i in range(5000):
@@ -51,6 +53,11 @@ def _plant_outputs(n: int = 3000) -> dict:
         s, impact = plant.step_frame(s, c, c + 0.05 * math.sin(i * 0.01), 0.5, 0.01, d, 0.001, 4, True)
         flight.append(s + (impact,))
     out["flight"] = flight
+    from simulator.wind import Wind              # the wind's blocks (_wind_block), three of them
+    for name, force, moment in (("wind", ((15.0, 6.0, 5.0), (-40.0, 16.0, 8.0)), ((2.0, 4.0, 4.0),)),
+                                ("wind_mixed", ((3.0, 0.0, 2.0),), ((1.5, 2.0, 3.0), (0.5, 0.0, 1.0)))):
+        w = Wind(np.random.default_rng(17), 0.004, 1.3, force, moment)
+        out[name] = [v for _ in range(3 * 2048) for v in w.step()] + w._w
     return {k: _bits(v) for k, v in out.items()}
 
 
@@ -229,7 +236,8 @@ def both(tmp_path_factory):
 
 # ------------------------------------------------------------------ the tests
 @needs_numba
-@pytest.mark.parametrize("key", ["plant.rk4", "plant.frame", "plant.ground", "plant.flight"])
+@pytest.mark.parametrize("key", ["plant.rk4", "plant.frame", "plant.ground", "plant.flight", "plant.sensed",
+                                 "plant.wind", "plant.wind_mixed"])
 def test_the_plant_kernels_give_the_pythons_bits(both, key):
     py, nb = both
     assert py[key].shape == nb[key].shape and py[key].size > 1000
@@ -413,7 +421,7 @@ from autopilot.core import ekf_params
 from autopilot.estimation import ekf as E
 from simulator import plant
 kernels = lambda: [E.predict_step, E.scalar_update, E.gain_update, S._law, plant._step_frame, plant._rk4,
-                   plant._ground]
+                   plant._ground, plant._frame_sensed]
 assert not any(getattr(k, "signatures", None) for k in kernels())
 plant.derive(plant.PlantParams(0.5, 3.0, 2.0, 0.4, 1.0, 1.57, 0.05, 80.0, 9.81))
 E.PlanarEkf(ekf_params(P.ParamStore()))
@@ -423,4 +431,4 @@ print([len(k.signatures) for k in kernels()])
     r = subprocess.run([sys.executable, "-c", code], cwd=str(HERE.parent.parent), capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[1, 1, 1, 1, 1, 1, 1]"
+    assert r.stdout.strip() == "[1, 1, 1, 1, 1, 1, 1, 1]"

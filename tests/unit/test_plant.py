@@ -175,3 +175,26 @@ def test_plant_change_applies_at_its_time_and_recomputes_inertia():
     for _ in range(250):
         sim.advance(u, u)
     assert sim.state[6] == pytest.approx(0.92 * u * 80.0, rel=1e-6)
+
+
+def test_frame_sensed_is_the_thrusts_the_frame_and_the_specific_force_to_the_last_bit():
+    """plant.frame_sensed (the session's one call a frame among no obstacles) against the three
+    calls it fuses: commanded_thrust_N of each command, step_frame, specific_force_body of the new
+    state under the next frame's wind force; out-of-range commands, the ground and touch-downs in."""
+    import numpy as np
+    rng = np.random.default_rng(21)
+    d = plant.derive(TABLE_I, 0.3, -0.1)
+    for i in range(3000):
+        s = tuple(float(v) for v in rng.standard_normal(8) * (5, 0.05, 1.0, 4, 4, 3, 15, 15) + (0, 0.02, 0, 0, -1, 0, 25, 25))
+        if i % 7 == 0:
+            s = (s[0], 0.0) + s[2:]
+        u_L, u_R = (float(v) for v in rng.uniform(-0.3, 1.3, 2))
+        if i % 11 == 0:
+            u_L, u_R = -0.0, 1.0
+        F_W, M_W, F_W1 = (float(v) for v in rng.standard_normal(3) * (3, 0.5, 3))
+        ground = i % 5 != 0
+        st, impact = plant.step_frame(s, plant.commanded_thrust_N(u_L, d), plant.commanded_thrust_N(u_R, d),
+                                      F_W, M_W, d, 0.001, 4, ground)
+        want = st + (impact,) + plant.specific_force_body(st, F_W1, d)
+        got = plant.frame_sensed(s, u_L, u_R, F_W, M_W, F_W1, d, 0.001, 4, ground)
+        assert [x.hex() for x in got[0] + got[1:]] == [x.hex() for x in want], i

@@ -82,3 +82,17 @@ def test_barometer_pressure_is_isa():
     alts = np.array([f.baro.alt_m for f in frames if f.baro])
     assert len(alts) == 100 and alts.std() == pytest.approx(0.1, rel=0.25)
     assert alts.mean() == pytest.approx(508.0, abs=0.05)
+
+
+def test_the_frames_imu_is_the_imu_models_draws_to_the_last_bit():
+    # Sensors.sample writes the IMU's draws and sums out: against Sensors.imu on the same stream
+    # (bias walks and white noise on; the baro and GPS streams are their own)
+    a, b = _hover_sim().sensors, _hover_sim().sensors
+    rng = np.random.default_rng(3)
+    for k in range(3000):
+        fx, fz, thd = (float(v) for v in rng.standard_normal(3) * (2, 2, 0.5) + (0, -9.81, 0))
+        imu, _, _ = a.sample(k * 4000, 0.0, 20.0, 0.0, 0.0, fx, fz, thd)
+        want = b.imu(fx, fz, thd)
+        assert (imu.fx_mps2.hex(), imu.fz_mps2.hex(), imu.gyro_y_radps.hex()) == (
+            want.fx_mps2.hex(), want.fz_mps2.hex(), want.gyro_y_radps.hex())
+    assert a.accel_bias_mps2 == b.accel_bias_mps2 and a.gyro_bias_radps == b.gyro_bias_radps

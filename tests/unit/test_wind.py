@@ -104,3 +104,26 @@ def test_frame_step_is_the_loops_to_the_last_bit(force, moment):
         assert [x.hex() for x in got] == [x.hex() for x in loops]
         assert (gF.hex(), gM.hex()) == (F.hex(), M.hex())
         state = loops
+
+
+@pytest.mark.parametrize("force, moment", [(PAPER_FORCE_FILTERS, PAPER_MOMENT_FILTERS),
+                                           (((3.0, 0.0, 2.0),), ((1.5, 2.0, 3.0), (0.5, 0.0, 1.0)))])
+def test_the_blocks_are_frame_step_a_frame_at_a_time_to_the_last_bit(force, moment):
+    # Wind.step hands out a block of frames at a time (the compiled _wind_block when kernels are
+    # compiled, frame_step's advance in a loop otherwise): against the straight-line step taken a
+    # frame at a time on the same noise (each block's draw as Wind draws it), over three blocks
+    from simulator.wind import _BLOCK
+    w = Wind(np.random.default_rng(9), 0.004, 1.7, force, moment)
+    ref = Wind(np.random.default_rng(9), 0.004, 1.7, force, moment)
+    state, want = list(ref._w), []
+    for _ in range(3):
+        for e in (ref._rng.standard_normal((_BLOCK, ref._n)) @ ref._L.T).tolist():
+            state, F, M = ref._advance(state, e)
+            want.append((F.hex(), M.hex()))
+    got = []
+    for _ in range(3 * _BLOCK):
+        F, M = w.step()
+        assert (w.F_W_N, w.M_W_Nm) == (F, M)
+        got.append((F.hex(), M.hex()))
+    assert got == want
+    assert [x.hex() for x in w._w] == [x.hex() for x in state]      # the state after the last block
