@@ -52,6 +52,7 @@ _TRUTH_FMT = ('{"t_s":%.6f,"x_m":%.6f,"z_m":%.6f,"th_rad":%.7f,"xd_mps":%.6f,"zd
 _POSE_FMT = ('{"timestamp":{"sec":%d,"nsec":%d},"parent_frame_id":"world","child_frame_id":"vehicle",'
              '"translation":{"x":%.6f,"y":0.0,"z":%.6f},"rotation":{"x":0.0,"y":%.8f,"z":0.0,"w":%.8f}}')
 POSE_MAX_HZ = 50.0   # the 3D view needs no more, whatever the truth rate
+_isfinite, _sin, _cos = math.isfinite, math.sin, math.cos
 
 
 class TruthLog:
@@ -73,6 +74,8 @@ class TruthLog:
         self._pose_period_us = max(self._period_us, int(round(1e6 / POSE_MAX_HZ)))
         self._next_link_us = 0
         self._events = 0
+        self._add = self._w.add_message
+        self._ch_truth, self._ch_pose = self._ch["/sim/truth"], self._ch["/sim/pose"]
         self.plant(0)
         self._scene(sc.foreign.get("fence", {}))
 
@@ -152,8 +155,8 @@ class TruthLog:
         t_s = t_us / 1e6
         vals = (t_s, *s, uL, uR, frame.F_W_N, frame.M_W_Nm)
         t_ns = t_us * 1000
-        if math.isfinite(sum(vals)):
-            self._w.add_message(self._ch["/sim/truth"], t_ns, (_TRUTH_FMT % (
+        if _isfinite(sum(vals)):
+            self._add(self._ch_truth, t_ns, (_TRUTH_FMT % (
                 t_s, s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], uL, uR, "true" if cmd.armed else "false",
                 frame.F_W_N, frame.M_W_Nm)).encode(), t_ns)
         else:
@@ -165,8 +168,8 @@ class TruthLog:
             return
         self._next_pose_us = t_us + self._pose_period_us
         h = -0.5 * s[2]   # nose-up pitch is a negative rotation about the left-pointing y axis
-        self._w.add_message(self._ch["/sim/pose"], t_ns, (_POSE_FMT % (
-            t_ns // 10**9, t_ns % 10**9, s[0], s[1], math.sin(h), math.cos(h))).encode(), t_ns)
+        self._add(self._ch_pose, t_ns, (_POSE_FMT % (
+            t_ns // 10**9, t_ns % 10**9, s[0], s[1], _sin(h), _cos(h))).encode(), t_ns)
 
     def close(self, summary: dict) -> None:
         self._w.add_metadata("summary", {k: json.dumps(v) for k, v in summary.items()})

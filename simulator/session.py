@@ -76,7 +76,8 @@ class Simulation:
         if self.obstacles and self.obstacles.arm_contact(*self.state[:3], self._d.half_l) is not None:
             self._clear = False         # started inside an obstacle: a crash at the first frame, free to leave
         self._apply_changes()
-        self._FM = self.wind.step()     # the wind force and moment held over the frame that begins
+        self._wind_next = self.wind.next_frame
+        self._FM = self._wind_next()    # the wind force and moment held over the frame that begins
         self._sample_sensors = self.sensors.sample
         self.frame = self._sample()
 
@@ -125,7 +126,7 @@ class Simulation:
         s = self.state
         airborne = s[1] > 0.0
         F_W, M_W = self._FM
-        self._FM = FM = self.wind.step()
+        self._FM = FM = self._wind_next()
         if self.obstacles:
             args = (s, plant.commanded_thrust_N(left, d), plant.commanded_thrust_N(right, d),
                     F_W, M_W, d, self.h_s, self.substeps, self.ground)

@@ -14,7 +14,7 @@ The force and moment are held over a frame (the filters' bandwidth is below 1 ra
 from __future__ import annotations
 
 import math
-from itertools import chain
+from itertools import chain, repeat
 
 import numpy as np
 from scipy.linalg import expm, solve_continuous_lyapunov
@@ -76,6 +76,9 @@ class Wind:
         self.enabled = intensity > 0.0 and (len(force_filters) + len(moment_filters)) > 0
         self.F_W_N = 0.0
         self.M_W_Nm = 0.0
+        #: ``step`` without setting ``F_W_N`` and ``M_W_Nm``: the next frame's pair, one call into C
+        #: (a caller that keeps the pair itself, the session)
+        self.next_frame = repeat((0.0, 0.0)).__next__
         if not self.enabled:
             return
         A, b, cF, cM = state_space(force_filters, moment_filters)
@@ -109,7 +112,7 @@ class Wind:
             self._row_n = np.array([len(row) for row in self._Ad], dtype=np.int64)
             self._cF_a, self._cM_a = np.array(self._cF), np.array(self._cM)
         # one block of frames at a time (``_block``), handed out a frame a call: one call into C
-        self._next = chain.from_iterable(iter(self._block, None)).__next__
+        self._next = self.next_frame = chain.from_iterable(iter(self._block, None)).__next__
         self._output()
 
     def _output(self) -> None:

@@ -60,6 +60,7 @@ def test_intensity_scales_the_standard_deviation_by_its_square_root():
 def test_calm_air_and_seeds():
     w = Wind(np.random.default_rng(0), 0.004, 0.0)
     assert [w.step() for _ in range(10)] == [(0.0, 0.0)] * 10
+    assert [w.next_frame() for _ in range(10)] == [(0.0, 0.0)] * 10
     a, _ = _sample(0.004, 1000, seed=7)
     b, _ = _sample(0.004, 1000, seed=7)
     c, _ = _sample(0.004, 1000, seed=8)
@@ -126,4 +127,8 @@ def test_the_blocks_are_frame_step_a_frame_at_a_time_to_the_last_bit(force, mome
         assert (w.F_W_N, w.M_W_Nm) == (F, M)
         got.append((F.hex(), M.hex()))
     assert got == want
+    quiet = Wind(np.random.default_rng(9), 0.004, 1.7, force, moment)     # next_frame: step's pairs
+    before = (quiet.F_W_N, quiet.M_W_Nm)
+    assert [tuple(v.hex() for v in quiet.next_frame()) for _ in range(3 * _BLOCK)] == want
+    assert (quiet.F_W_N, quiet.M_W_Nm) == before                           # (the attributes left alone)
     assert [x.hex() for x in w._w] == [x.hex() for x in state]      # the state after the last block
