@@ -14,13 +14,16 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from itertools import chain
+from itertools import chain, repeat
 from dataclasses import dataclass
 
 import numpy as np
 
 from tandem_common.geo import PlaneFrame
 from tandem_common.quickinit import quick_init
+
+_IMU_BLOCK = 2048   # frames of IMU terms made at a time (Sensors._imu_block)
+
 
 def normal_stream(rng: np.random.Generator, block: int = 4096):
     """Standard normal numbers from a seeded generator, drawn in blocks (numpy per draw is slow):
@@ -92,7 +95,7 @@ class Sensors:
         self.p = p
         self.home = home
         imu_ss, gps_ss, baro_ss = seeds.spawn(3)
-        self._n_imu = normal_stream(np.random.default_rng(imu_ss))
+        imu_rng = np.random.default_rng(imu_ss)
         self._n_gps = normal_stream(np.random.default_rng(gps_ss))
         self._n_baro = normal_stream(np.random.default_rng(baro_ss))
         dt = 1.0 / frame_rate_hz
@@ -102,9 +105,13 @@ class Sensors:
         self._gyr_sd = on * p.gyro_noise_density_radps_rthz * rt
         self._acc_rw = on * p.accel_bias_rw_mps3_rthz * math.sqrt(dt)
         self._gyr_rw = on * p.gyro_bias_rw_radps2_rthz * math.sqrt(dt)
-        n = self._n_imu
-        self.accel_bias_mps2 = [on * p.accel_turn_on_bias_mps2 * n(), on * p.accel_turn_on_bias_mps2 * n()]
-        self.gyro_bias_radps = on * p.gyro_turn_on_bias_radps * n()
+        n = iter(imu_rng.standard_normal(3).tolist()).__next__     # the IMU stream's first three
+        bias = (on * p.accel_turn_on_bias_mps2 * n(), on * p.accel_turn_on_bias_mps2 * n(),
+                on * p.gyro_turn_on_bias_radps * n())
+        self._imu_rng = imu_rng
+        self._imu_end = bias            # the biases after the last frame made (``_imu_block``)
+        self._imu_now = bias            # the last frame's IMU terms: its biases first
+        self._imu_next = chain.from_iterable(iter(self._imu_block, None)).__next__
         self._gps_sd = on * p.gps_pos_noise_m
         self._gps_vsd = on * p.gps_vel_noise_mps
         self._baro_sd = on * p.baro_noise_m
@@ -118,40 +125,63 @@ class Sensors:
     def _every(frame_rate_hz: int, rate_hz: float) -> int:
         return 0 if rate_hz <= 0.0 else max(1, int(round(frame_rate_hz / rate_hz)))
 
+    @property
+    def accel_bias_mps2(self) -> list[float]:
+        """The accelerometers' biases (x, z) at the last frame: the turn-on bias and its walk."""
+        t = self._imu_now
+        return [t[0], t[1]]
+
+    @property
+    def gyro_bias_radps(self) -> float:
+        """The gyro's bias at the last frame."""
+        return self._imu_now[2]
+
+    def _imu_block(self):
+        """The next ``_IMU_BLOCK`` frames' IMU terms, an iterator of tuples: the biases after the
+        frame's walk ``(b_x, b_z, b_gyro)``, then with white noise on, the frame's noise ``(e_x,
+        e_z, e_gyro)``. The IMU's stream gives a frame its walk's three numbers (while
+        ``_acc_rw`` is not zero), then its noise's three (while ``_acc_sd`` is not zero), drawn
+        here for the whole block at once (one stream of standard normals whatever the calls'
+        sizes); each walk is its sum from the bias before, a frame at a time (``np.cumsum``: the
+        additions in order, not pairwise), each noise its standard deviation times the number:
+        the draws, products and sums a frame at a time would make (tests/unit/test_sensors.py)."""
+        walk, noise = bool(self._acc_rw), bool(self._acc_sd)
+        b0, b1, g = self._imu_end
+        if not walk and not noise:
+            return repeat((b0, b1, g))
+        X = self._imu_rng.standard_normal((_IMU_BLOCK, 3 * walk + 3 * noise))
+        if walk:
+            terms = [np.cumsum(np.concatenate(([b], rw * X[:, i])))[1:].tolist()
+                     for i, (b, rw) in enumerate(((b0, self._acc_rw), (b1, self._acc_rw), (g, self._gyr_rw)))]
+            self._imu_end = (terms[0][-1], terms[1][-1], terms[2][-1])
+        else:
+            terms = [repeat(b0), repeat(b1), repeat(g)]
+        if noise:
+            j = 3 * walk
+            terms += [(sd * X[:, j + i]).tolist() for i, sd in enumerate((self._acc_sd, self._acc_sd, self._gyr_sd))]
+        return zip(*terms)
+
     def imu(self, fx: float, fz: float, thd: float) -> ImuSample:
-        n = self._n_imu
-        b = self.accel_bias_mps2
-        if self._acc_rw:
-            b[0] += self._acc_rw * n()
-            b[1] += self._acc_rw * n()
-            self.gyro_bias_radps += self._gyr_rw * n()
+        """The next frame's IMU sample (``sample`` makes it so, within the rest of the frame's)."""
+        t = self._imu_now = self._imu_next()
         if self._acc_sd:
-            return ImuSample(fx + b[0] + self._acc_sd * n(), fz + b[1] + self._acc_sd * n(),
-                             thd + self.gyro_bias_radps + self._gyr_sd * n())
-        return ImuSample(fx + b[0], fz + b[1], thd + self.gyro_bias_radps)
+            b0, b1, g, e0, e1, e2 = t
+            return ImuSample(fx + b0 + e0, fz + b1 + e1, thd + g + e2)
+        b0, b1, g = t
+        return ImuSample(fx + b0, fz + b1, thd + g)
 
     def sample(self, t_us: int, x: float, z: float, xd: float, zd: float, fx: float, fz: float, thd: float
                ) -> tuple[ImuSample, BaroSample | None, GpsFix | None]:
-        """The frame's IMU sample, and a barometer sample and a delivered GPS fix when due.
-
-        The IMU's draws and sums are ``imu``'s, written out here (the same numbers in the same
-        order: the bias walks, then the white noise, x, z, pitch rate)."""
+        """The frame's IMU sample, and a barometer sample and a delivered GPS fix when due
+        (the IMU's is ``imu``'s, written out here)."""
         k = self._frame
         self._frame = k + 1
-        n = self._n_imu
-        b = self.accel_bias_mps2
-        if self._acc_rw:
-            rw = self._acc_rw
-            b[0] = b0 = b[0] + rw * n()
-            b[1] = b1 = b[1] + rw * n()
-            self.gyro_bias_radps = g = self.gyro_bias_radps + self._gyr_rw * n()
-        else:
-            b0, b1 = b
-            g = self.gyro_bias_radps
+        t = self._imu_now = self._imu_next()
         if self._acc_sd:
-            sd = self._acc_sd
-            imu = ImuSample(fx + b0 + sd * n(), fz + b1 + sd * n(), thd + g + self._gyr_sd * n())
+            b0, b1, g, e0, e1, e2 = t
+            imu = ImuSample(fx + b0 + e0, fz + b1 + e1, thd + g + e2)
         else:
+            b0, b1, g = t
             imu = ImuSample(fx + b0, fz + b1, thd + g)
         baro = None
         if self._baro_every and k % self._baro_every == 0:

@@ -84,15 +84,50 @@ def test_barometer_pressure_is_isa():
     assert alts.mean() == pytest.approx(508.0, abs=0.05)
 
 
-def test_the_frames_imu_is_the_imu_models_draws_to_the_last_bit():
-    # Sensors.sample writes the IMU's draws and sums out: against Sensors.imu on the same stream
-    # (bias walks and white noise on; the baro and GPS streams are their own)
-    a, b = _hover_sim().sensors, _hover_sim().sensors
+def _imu_as_first_written(p, frame_rate_hz, seeds):
+    """The IMU model a frame at a time, every number one draw on the IMU's stream (the
+    specification ``Sensors``' blocks of IMU terms are held to): a function of the frame's true
+    (fx, fz, thd) giving the sample's three values and the biases after the frame."""
+    from simulator.sensors import normal_stream
+    n = normal_stream(np.random.default_rng(seeds.spawn(3)[0]))
+    on = 0.0 if p.noiseless else 1.0
+    rt, dt = math.sqrt(frame_rate_hz), 1.0 / frame_rate_hz
+    acc_sd, gyr_sd = on * p.accel_noise_density_mps2_rthz * rt, on * p.gyro_noise_density_radps_rthz * rt
+    acc_rw, gyr_rw = on * p.accel_bias_rw_mps3_rthz * math.sqrt(dt), on * p.gyro_bias_rw_radps2_rthz * math.sqrt(dt)
+    b = [on * p.accel_turn_on_bias_mps2 * n(), on * p.accel_turn_on_bias_mps2 * n(), on * p.gyro_turn_on_bias_radps * n()]
+
+    def frame(fx, fz, thd):
+        if acc_rw:
+            b[0] += acc_rw * n()
+            b[1] += acc_rw * n()
+            b[2] += gyr_rw * n()
+        if acc_sd:
+            return (fx + b[0] + acc_sd * n(), fz + b[1] + acc_sd * n(), thd + b[2] + gyr_sd * n()), tuple(b)
+        return (fx + b[0], fz + b[1], thd + b[2]), tuple(b)
+    return frame
+
+
+@pytest.mark.parametrize("overrides", [(), ("sensors.accel_bias_rw_mps3_rthz=0",),
+                                       ("sensors.accel_noise_density_mps2_rthz=0",),
+                                       ("sensors.accel_bias_rw_mps3_rthz=0", "sensors.accel_noise_density_mps2_rthz=0"),
+                                       ("sensors.noiseless=true",)])
+def test_the_imu_is_its_model_a_draw_at_a_time_to_the_last_bit(overrides):
+    # Sensors makes its IMU terms a block of frames at a time: against the model drawn a number at
+    # a time, over three blocks, with the walk or the white noise or both off
+    from simulator.sensors import SensorParams, Sensors
+    sc = load("hover", ["initial.z_m=20", *overrides])
+    p = SensorParams(**sc.values["sensors"])
+    home = _hover_sim().home
+    a, b = Sensors(p, home, 250, np.random.SeedSequence(4)), Sensors(p, home, 250, np.random.SeedSequence(4))
+    ref = _imu_as_first_written(p, 250, np.random.SeedSequence(4))
     rng = np.random.default_rng(3)
-    for k in range(3000):
+    for k in range(5000):
         fx, fz, thd = (float(v) for v in rng.standard_normal(3) * (2, 2, 0.5) + (0, -9.81, 0))
+        if k % 101 == 0:
+            fx, fz, thd = -0.0, 0.0, -0.0
         imu, _, _ = a.sample(k * 4000, 0.0, 20.0, 0.0, 0.0, fx, fz, thd)
-        want = b.imu(fx, fz, thd)
-        assert (imu.fx_mps2.hex(), imu.fz_mps2.hex(), imu.gyro_y_radps.hex()) == (
-            want.fx_mps2.hex(), want.fz_mps2.hex(), want.gyro_y_radps.hex())
-    assert a.accel_bias_mps2 == b.accel_bias_mps2 and a.gyro_bias_radps == b.gyro_bias_radps
+        other = b.imu(fx, fz, thd)
+        want, bias = ref(fx, fz, thd)
+        for got in (imu, other):
+            assert [v.hex() for v in (got.fx_mps2, got.fz_mps2, got.gyro_y_radps)] == [v.hex() for v in want], k
+        assert [v.hex() for v in (*a.accel_bias_mps2, a.gyro_bias_radps)] == [v.hex() for v in bias], k
