@@ -31,7 +31,7 @@ class RotorCommand:
     stats: CommandStats = field(default_factory=CommandStats)
 
     def set_from(self, controls, mode: int) -> None:
-        self.armed = bool(mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        self.armed = (mode & MAV_MODE_FLAG_SAFETY_ARMED) != 0
         u, v = controls[0], controls[1]
         if 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0:   # taken as they are (NaN fails the comparison)
             self.left, self.right = u, v
