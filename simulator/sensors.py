@@ -162,7 +162,7 @@ class Sensors:
         return zip(*terms)
 
     def imu(self, fx: float, fz: float, thd: float) -> ImuSample:
-        """The next frame's IMU sample (``sample`` makes it so, within the rest of the frame's)."""
+        """The next frame's IMU sample alone (``sample`` makes the same among the frame's others)."""
         t = self._imu_now = self._imu_next()
         if self._acc_sd:
             b0, b1, g, e0, e1, e2 = t

@@ -106,12 +106,11 @@ class Simulation:
                             "I_yy_kgm2": new.I_yy_kgm2})
         return True
 
-    def _sample(self, f_body: tuple | None = None) -> Frame:
-        """The frame at the present time (``f_body``: the specific force, when already known)."""
+    def _sample(self) -> Frame:
+        """The frame at the present time (``advance`` makes its own the same way)."""
         s = self.state
         F_W, M_W = self._FM
-        if f_body is None:
-            f_body = plant.specific_force_body(s, F_W, self._d)
+        f_body = plant.specific_force_body(s, F_W, self._d)
         imu, baro, gps = self._sample_sensors(self.t_us, s[0], s[1], s[3], s[4], f_body[0], f_body[1], s[5])
         return Frame(self.t_us, s, f_body, F_W, M_W, imu, baro, gps)
 

@@ -171,6 +171,25 @@ def test_frames_and_replies_carried_in_process_are_what_the_bytes_decode_to():
         ap.actuators_carried(0, 1e39, 0.0, True)
 
 
+def test_the_carried_sensor_message_keeps_the_last_baro_whichever_path_took_it():
+    """``frame_carried`` builds HIL_SENSOR from float32 copies of the baro fields, kept between
+    readings: on a codec that also packed a datagram (``encode_frame`` took the last reading), the
+    next carried frame without a reading still sends that reading, as the datagram would."""
+    home = PlaneFrame(47.39, 8.54, 488.0, 0.0)
+    state, f_body = (1.0, 20.0, 0.1, 0.5, -0.2, 0.01, 24.0, 24.0), (0.3, -9.7)
+    imu = ImuSample(0.123456789, -9.87654321, 0.0123456789)
+    tg, tv = home.to_global(state[0], state[1]), home.vel_to_ned(state[3], state[4], 0.0)
+    st = mavlink.MAVLink_hil_sensor_message.unpacker
+    mixed = SimCodec(0.0)
+    for k, baro in enumerate((BaroSample(508.123456789, 954.987654321, 11.6969), None,
+                              BaroSample(509.5, 953.25, 11.5), None)):
+        want = st.unpack(st.pack(*SimCodec._sensor_values(mixed, k * 4000, imu, baro)))   # (state kept)
+        if k % 2 == 0:      # the datagram's path takes the reading, the carried path sends it on
+            mixed.encode_frame(k * 4000, state, f_body, imu, baro, None, tg, tv)
+        else:
+            assert repr(mixed.frame_carried(k * 4000, state, f_body, imu, baro, None, home, False)[2]) == repr(want)
+
+
 def test_the_fast_decoders_builders_group_arrays_as_the_segments_say():
     """``FastDecoder``'s per-kind builders (``_builder``) give the message ``kind(*_grouped(vals,
     segments))`` gives, field for field, for every kind with an array field the links decode
