@@ -18,7 +18,7 @@ filtered-white-noise wind of eqs. 8-9, held over a frame. Plain floats and no nu
 runs 1000 times a simulated second and numpy's per-call cost on six numbers is larger than
 the arithmetic.
 
-The hot path (``rk4_step``, ``step_frame``, ``ground_contact``) is
+The hot path (``rk4_step``, ``step_frame``, ``ground_contact``, ``frame_sensed``) is
 written as kernels of ``tandem_common.jit`` on the constants packed once per parameter set
 (``Derived.packed``): compiled by numba when it is installed, the same code as Python otherwise
 (tests/unit/test_jit.py checks that both give the same bits).
@@ -366,8 +366,10 @@ def specific_force_body(s: tuple, F_W: float, d: Derived) -> tuple[float, float]
     """Accelerometer reading without errors: (acceleration - gravity) in body FRD (x fwd, z down).
 
     Thrust and wind force act along body up, drag along the air velocity. At hover the
-    reading is (0, -g). Plain Python, not a kernel: once a frame, a compiled call's own cost
-    (0.44 us) is more than this arithmetic's (0.39 us).
+    reading is (0, -g). Plain Python: the session's frames among no obstacles have it from
+    ``frame_sensed``'s compiled call, which holds this arithmetic (``_force``); this is the
+    first frame's, and the frame's after a plant change or among obstacles (alone, a compiled
+    call's own cost, 0.44 us, is more than this arithmetic's, 0.39 us).
     """
     _, z, th, xd, zd, _, T_L, T_R = s
     sn, cs = math.sin(th), math.cos(th)
