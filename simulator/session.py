@@ -59,7 +59,6 @@ class Simulation:
                          w["force_filters"], w["moment_filters"])
         self.sensors = Sensors(SensorParams(**v["sensors"]), self.home, self.frame_rate_hz, sensor_ss)
         self.changes = PlantChanges(scenario.plant_changes)
-        self._pending_changes = self.changes._pending   # its list of (time, change) not yet applied, in order
         self.obstacles = scenario.obstacles
         self._struck: set[int] = set()  # obstacles the arm has touched (each is one crash event)
         self._clear = True              # the arm touches no obstacle (see plant.step_frame_among)
@@ -144,8 +143,8 @@ class Simulation:
             self._struck.add(contact[0])                                 # crash: the first one is reported
             self.events.append({"event": "crash", "t_s": self.t_s, "speed_mps": contact[1],
                                 "obstacle": self.obstacles.names[contact[0]]})
-        pending = self._pending_changes
-        if pending and pending[0][0] <= t_us and self._apply_changes():   # (due's own test, asked first)
+        pending = self.changes._pending     # (time, change) not yet applied: due's own test, asked first
+        if pending and pending[0][0] <= t_us and self._apply_changes():
             f_body = None           # the new state's specific force with the new constants
         s = self.state
         F_W, M_W = FM
