@@ -411,9 +411,10 @@ def test_the_jit_switch(tmp_path):
 
 @needs_numba
 def test_the_kernels_are_ready_before_the_first_frame():
-    """Making the flight's objects (the plant's constants, the EKF, the law's parameters) loads or
-    compiles the kernels, so that the first frame of a two-process flight does not wait for them
-    (its wall-clock watchdog would call that a sensor fault)."""
+    """Making the flight's objects (the plant's constants, the EKF, the law's parameters, the
+    simulation and its wind) loads or compiles the kernels, so that the first frame of a
+    two-process flight does not wait for them (its wall-clock watchdog would call that a sensor
+    fault)."""
     code = """
 from autopilot import params as P
 from autopilot.control import sliding as S
@@ -427,8 +428,14 @@ plant.derive(plant.PlantParams(0.5, 3.0, 2.0, 0.4, 1.0, 1.57, 0.05, 80.0, 9.81))
 E.PlanarEkf(ekf_params(P.ParamStore()))
 S.SlidingParams()
 print([len(k.signatures) for k in kernels()])
+from simulator import wind
+from simulator.scenario import load
+from simulator.session import Simulation
+assert not getattr(wind._wind_block, "signatures", None)
+Simulation(load("paper-appendix-robust"), 0)      # its first frame's wind: the first block, compiled
+print(len(wind._wind_block.signatures))
 """
     r = subprocess.run([sys.executable, "-c", code], cwd=str(HERE.parent.parent), capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[1, 1, 1, 1, 1, 1, 1, 1]"
+    assert r.stdout.split() == ["[1,", "1,", "1,", "1,", "1,", "1,", "1,", "1]", "1"]
