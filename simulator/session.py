@@ -143,8 +143,7 @@ class Simulation:
             self._struck.add(contact[0])                                 # crash: the first one is reported
             self.events.append({"event": "crash", "t_s": self.t_s, "speed_mps": contact[1],
                                 "obstacle": self.obstacles.names[contact[0]]})
-        pending = self.changes._pending     # (time, change) not yet applied: due's own test, asked first
-        if pending and pending[0][0] <= t_us and self._apply_changes():
+        if t_us >= self.changes.next_us and self._apply_changes():   # (due's own test, asked first)
             f_body = None           # the new state's specific force with the new constants
         s = self.state
         F_W, M_W = FM
