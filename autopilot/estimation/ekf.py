@@ -393,6 +393,9 @@ def _warm_up() -> None:
     first frame: ``tandem_common.jit``)."""
     predict_step(np.zeros(NX), np.eye(NX), np.eye(NX), np.eye(NX), 0.0, 0.0, -9.81, 0.004, 9.81,
                  np.ones(NX))
+    predict_frame(np.zeros(NX), np.eye(NX), np.eye(NX), np.eye(NX), 0.0, 0.004, 0.0, 0.0, -9.81,
+                  np.array([35.0, 157.0, 0.05, 9.81, 0.25]), np.ones(NX), np.zeros(2), np.zeros((2, NX)), 0,
+                  np.array([0.004, 0.0, 0.0, 0.0, 0.0]))
     scalar_update(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0,
                   np.ones(NX), np.zeros((2, NX)))
     gps = np.array(_GPS_IDX, dtype=np.intp)
@@ -420,6 +423,58 @@ def predict_step(x: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray, gyr
         if not -e <= x[i] <= e:            # False for NaN
             return P_new, PREDICT_OUTSIDE
     return P_new, PREDICT_OK
+
+
+# predict_frame's further answers: the sample past the IMU's full scale, a time not after the last,
+# Q stale for this dt (nothing done: the caller makes Q and calls again); and a flag added to the
+# answer when dt was clamped to the longest step
+PREDICT_OUT_OF_RANGE, PREDICT_BAD_DT, PREDICT_NEW_Q, PREDICT_CLAMPED = 3, 4, 5, 8
+# predict_frame's limits (``PlanarEkf._limits``) and its filter state (``PlanarEkf._pstate``), by index
+LIM_GYRO, LIM_ACCEL, LIM_MAX_DT, LIM_G, LIM_REST_TAU = range(5)
+PS_Q_DT, PS_REST_N, PS_REST_FX, PS_REST_FZ, PS_REST_GYRO = range(5)
+
+
+@kernel
+def predict_frame(x: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray, t_prev_s: float, t_s: float,
+                  gyro_y_radps: float, accel_x_mps2: float, accel_z_mps2: float, limits: np.ndarray,
+                  envelope: np.ndarray, hist_t: np.ndarray, hist_x: np.ndarray, hist_i: int,
+                  state: np.ndarray) -> int:
+    """``PlanarEkf.predict_imu`` of an initialised filter with a time, past its non-finite check, in
+    one call: the IMU's full scale (``limits``: ``LIM_*``), ``dt = t_s - t_prev_s`` (not positive:
+    ``PREDICT_BAD_DT``; past the longest step: clamped, ``PREDICT_CLAMPED`` added to the answer),
+    ``Q``'s staleness for this ``dt`` (``state[PS_Q_DT]``: ``PREDICT_NEW_Q``, nothing changed), then
+    ``predict_step`` (``x`` and ``F`` in place, the new ``P`` written into ``P``) and its guards; past
+    them, the history's push at ``hist_i`` (``t_s`` and ``x``) and the averages for levelling on the
+    ground (``state[PS_REST_*]``: an EMA with a cumulative-mean start). Returns ``PREDICT_OK``,
+    ``PREDICT_NONFINITE`` or ``PREDICT_OUTSIDE`` (plus ``PREDICT_CLAMPED``), or one of the
+    answers above that changed nothing."""
+    if (abs(gyro_y_radps) > limits[LIM_GYRO] or abs(accel_x_mps2) > limits[LIM_ACCEL]
+            or abs(accel_z_mps2) > limits[LIM_ACCEL]):
+        return PREDICT_OUT_OF_RANGE
+    dt = t_s - t_prev_s
+    if dt <= 0.0:
+        return PREDICT_BAD_DT
+    clamped = 0
+    if dt > limits[LIM_MAX_DT]:
+        clamped = PREDICT_CLAMPED
+        dt = limits[LIM_MAX_DT]
+    q_dt = state[PS_Q_DT]
+    if abs(dt - q_dt) > 1e-3 * q_dt:
+        return PREDICT_NEW_Q
+    P_new, status = predict_step(x, F, P, Q, gyro_y_radps, accel_x_mps2, accel_z_mps2, dt, limits[LIM_G],
+                                 envelope)
+    P[:, :] = P_new
+    if status:
+        return status + clamped
+    hist_t[hist_i] = t_s
+    hist_x[hist_i, :] = x
+    n = state[PS_REST_N] + 1.0
+    state[PS_REST_N] = n
+    a = max(1.0 / n, min(1.0, dt / limits[LIM_REST_TAU]))
+    state[PS_REST_FX] += a * (accel_x_mps2 - state[PS_REST_FX])
+    state[PS_REST_FZ] += a * (accel_z_mps2 - state[PS_REST_FZ])
+    state[PS_REST_GYRO] += a * (gyro_y_radps - state[PS_REST_GYRO])
+    return clamped
 
 
 UPDATE_REJECTED, UPDATE_FUSED, UPDATE_IN_PYTHON, UPDATE_NONFINITE, UPDATE_OUTSIDE = 0, 1, 2, 3, 4
@@ -708,13 +763,17 @@ class PlanarEkf:
         _warm_up()                      # the predict's kernel, before the first IMU sample
         self._last_meas_t = {"gps": -math.inf, "baro": -math.inf}
         # Process noise cache (Q depends only on dt).
-        self._q_dt = p.nominal_imu_dt_s
-        self._kf.Q = process_noise(p, self._q_dt)
+        self._kf.Q = process_noise(p, p.nominal_imu_dt_s)
+        # predict_frame's limits and its state (PS_*: the dt Q is made for, the levelling averages)
+        self._limits = np.array([p.gyro_range_radps, p.accel_range_mps2, p.max_imu_dt_s, p.gravity_mps2,
+                                 p.rest_average_tau_s])
+        self._pstate = np.array([p.nominal_imu_dt_s, 0.0, 0.0, 0.0, 0.0])
         # Ring buffer of (t, x) for delayed measurements.
         n = max(2, int(math.ceil(p.history_length_s / p.nominal_imu_dt_s)) + 1)
         self._hist_t = np.full(n, np.nan)
         self._hist_x = np.zeros((n, NX))
         self._hist_i = 0
+        self._hist_n = n
         # Pre-initialisation IMU averages (levelling and gyro bias at rest).
         self._avg_n = 0
         self._avg_acc = [0.0, 0.0]
@@ -722,10 +781,7 @@ class PlanarEkf:
         self._avg_t: Optional[float] = None
         self._last_baro: Optional[Tuple[float, float]] = None  # (t, alt) before init
         # IMU averages after initialisation (time constant rest_average_tau_s), for levelling on
-        # the ground (``level_at_rest``): specific force (body x, z) and gyro.
-        self._rest_n = 0
-        self._rest_acc = [0.0, 0.0]
-        self._rest_gyro = 0.0
+        # the ground (``level_at_rest``): specific force (body x, z) and gyro, in ``_pstate``.
         if x0 is not None:
             self.initialise(0.0 if t0_s is None else t0_s, x0, P0)
             if t0_s is None:
@@ -871,6 +927,48 @@ class PlanarEkf:
                 and math.isfinite(accel_x_mps2) and math.isfinite(accel_z_mps2)):
             self.counters.imu_nonfinite += 1
             return False
+        if self._initialised and self._t is not None:
+            # the filter's step in one kernel call (predict_frame): the full scale, dt, filterpy's
+            # predict (``_ImuDrivenEKF.predict``: the model's step, then P = F P F' + Q), its guards
+            # (P.sum() is NaN/inf if any entry is; x checked the same way), the history's push and
+            # the averages for levelling on the ground
+            kf = self._kf
+            i = self._hist_i
+            status = predict_frame(kf.x, kf.F, kf.P, kf.Q, self._t, t_s, gyro_y_radps, accel_x_mps2, accel_z_mps2,
+                                   self._limits, self._envelope, self._hist_t, self._hist_x, i, self._pstate)
+            if status == PREDICT_NEW_Q:     # Q cached per dt (jitter below 0.1 % does not make a new one)
+                dt = min(t_s - self._t, self.params.max_imu_dt_s)
+                self._pstate[PS_Q_DT] = dt
+                kf.Q = process_noise(self.params, dt)
+                status = predict_frame(kf.x, kf.F, kf.P, kf.Q, self._t, t_s, gyro_y_radps, accel_x_mps2,
+                                       accel_z_mps2, self._limits, self._envelope, self._hist_t, self._hist_x, i,
+                                       self._pstate)
+            if status == 0:
+                self._t = t_s
+                self._gyro_corr = gyro_y_radps - kf.x.item(IBG)
+                self._hist_i = (i + 1) % self._hist_n
+                self.counters.imu_steps += 1
+                return True
+            if status == PREDICT_OUT_OF_RANGE:
+                self.counters.imu_out_of_range += 1
+                return False
+            if status == PREDICT_BAD_DT:
+                self.counters.imu_bad_dt += 1
+                return False
+            self._t = t_s
+            if status >= PREDICT_CLAMPED:   # dt past max_imu_dt_s: integrated as that (and counted)
+                self.counters.imu_bad_dt += 1
+                status -= PREDICT_CLAMPED
+            if status == 0:
+                self._gyro_corr = gyro_y_radps - kf.x.item(IBG)
+                self._hist_i = (i + 1) % self._hist_n
+                self.counters.imu_steps += 1
+                return True
+            if status == PREDICT_NONFINITE:
+                self._recover("non-finite state after predict")
+            else:
+                self._recover("state outside its envelope after predict", envelope=True)
+            return False
         p = self.params
         if (abs(gyro_y_radps) > p.gyro_range_radps or abs(accel_x_mps2) > p.accel_range_mps2
                 or abs(accel_z_mps2) > p.accel_range_mps2):
@@ -879,44 +977,10 @@ class PlanarEkf:
         if not self._initialised:
             self._accumulate_rest(t_s, gyro_y_radps, accel_x_mps2, accel_z_mps2)
             return False
-        if self._t is None:  # first sample after a time-less initialisation
-            self._t = t_s
-            self._hist_reset()
-            return False
-        dt = t_s - self._t
-        if dt <= 0.0:
-            self.counters.imu_bad_dt += 1
-            return False
-        if dt > p.max_imu_dt_s:
-            self.counters.imu_bad_dt += 1
-            dt = p.max_imu_dt_s
-        # Q cached per dt (timestamp jitter below 0.1 % does not trigger a recompute).
-        if abs(dt - self._q_dt) > 1e-3 * self._q_dt:
-            self._q_dt = dt
-            self._kf.Q = process_noise(p, dt)
-        kf = self._kf
-        # filterpy's predict (``_ImuDrivenEKF.predict``: the model's step, then P = F P F' + Q) and
-        # the guards, in one kernel: P.sum() is NaN/inf if any entry is (x checked the same way)
-        kf.P, status = predict_step(kf.x, kf.F, kf.P, kf.Q, gyro_y_radps, accel_x_mps2, accel_z_mps2, dt,
-                                    kf.g_mps2, self._envelope)
+        # first sample after a time-less initialisation
         self._t = t_s
-        if status:
-            if status == PREDICT_NONFINITE:
-                self._recover("non-finite state after predict")
-            else:
-                self._recover("state outside its envelope after predict", envelope=True)
-            return False
-        self._gyro_corr = gyro_y_radps - kf.x.item(IBG)
-        self._hist_push()
-        self.counters.imu_steps += 1
-        # the averages for levelling on the ground (EMA with a cumulative-mean start)
-        self._rest_n += 1
-        a = max(1.0 / self._rest_n, min(1.0, dt / p.rest_average_tau_s))
-        ra = self._rest_acc
-        ra[0] += a * (accel_x_mps2 - ra[0])
-        ra[1] += a * (accel_z_mps2 - ra[1])
-        self._rest_gyro += a * (gyro_y_radps - self._rest_gyro)
-        return True
+        self._hist_reset()
+        return False
 
     def _accumulate_rest(self, t_s: float, w: float, fx: float, fz: float) -> None:
         # Running averages for levelling (EMA with a cumulative-mean start).
@@ -1123,11 +1187,11 @@ class PlanarEkf:
         initialisation's tolerances): nothing is changed.
         """
         p = self.params
-        if not self._initialised or self._rest_n == 0:
+        _, rest_n, fx, fz, rest_gyro = self._pstate.tolist()
+        if not self._initialised or rest_n == 0.0:
             return False
-        fx, fz = self._rest_acc
         if not (abs(math.hypot(fx, fz) - p.gravity_mps2) < p.init_rest_accel_tol_mps2
-                and abs(self._rest_gyro) < p.init_rest_gyro_tol_radps):
+                and abs(rest_gyro) < p.init_rest_gyro_tol_radps):
             return False
         kf = self._kf
         x = kf.x.copy()
