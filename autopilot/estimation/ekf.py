@@ -399,6 +399,7 @@ def _warm_up() -> None:
     scalar_update(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0,
                   np.ones(NX), np.zeros((2, NX)))
     gps = np.array(_GPS_IDX, dtype=np.intp)
+    gps_innovation(np.zeros(NX), np.eye(NX), np.zeros(2), np.zeros((2, NX)), 0.0, True, gps, np.zeros(4), np.eye(4))
     gain_update(np.zeros(NX), np.eye(NX), gps, np.zeros(4), _inv_as_scipy(2.0 * np.eye(4)), np.eye(4),
                 np.ones(NX), np.zeros((2, NX)))
 
@@ -553,6 +554,60 @@ def _guard_and_shift(x: np.ndarray, x_new: np.ndarray, P_new: np.ndarray, envelo
             return UPDATE_OUTSIDE
     hist_x += x_new - x
     return UPDATE_FUSED
+
+
+GATE_SOLVED, GATE_IN_PYTHON, GATE_TOO_OLD = 0, 1, 2
+
+
+@kernel
+def gps_innovation(x: np.ndarray, P: np.ndarray, hist_t: np.ndarray, hist_x: np.ndarray, t_s: float,
+                   delayed: bool, idx: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple:
+    """The GPS gate's arithmetic up to the NIS, a kernel: the state at the sample time (``delayed``:
+    ``PlanarEkf._state_at``'s look-up in the history, else ``x``), ``y = z - x_s[idx]``, ``S = P[idx,
+    idx] + R`` and, when every entry of ``S`` and ``y`` is finite, the NIS ``y . solve(S, y)`` (numba's
+    ``solve``, numpy's bits). Nothing is changed. Returns ``(y, S, nis, status)``: ``GATE_SOLVED``;
+    ``GATE_IN_PYTHON`` (a non-finite entry, which numba's ``solve`` refuses where numpy's answers:
+    the caller solves); ``GATE_TOO_OLD`` (no buffered state at or before ``t_s``). A singular ``S``
+    raises ``LinAlgError``, as numpy's ``solve`` does."""
+    m = idx.shape[0]
+    xs = x
+    if delayed:
+        n = hist_t.shape[0]
+        # np.argmax(np.where(hist_t <= t_s, hist_t, -inf)): the first of the largest
+        found = False
+        j = 0
+        best = -math.inf
+        for c in range(n):
+            v = hist_t[c]
+            if v <= t_s:                   # False for NaN (an empty slot)
+                found = True
+            else:
+                v = -math.inf
+            if c == 0 or v > best:
+                best = v
+                j = c
+        if not found:
+            return np.empty(0), np.empty((0, 0)), math.inf, GATE_TOO_OLD
+        k = (j + 1) % n                    # the next write after j: its successor in time
+        tj = hist_t[j]
+        tk = hist_t[k]
+        if not (tk > tj):                  # j is the newest entry (cannot happen when t_s < t_now)
+            xs = hist_x[j]
+        else:
+            w = (t_s - tj) / (tk - tj)
+            xs = hist_x[j] + w * (hist_x[k] - hist_x[j])
+    y = np.empty(m)
+    S = np.empty((m, m))
+    finite = True
+    for a in range(m):
+        y[a] = z[a] - xs[idx[a]]
+        finite = finite and math.isfinite(y[a])
+        for b in range(m):
+            S[a, b] = P[idx[a], idx[b]] + R[a, b]
+            finite = finite and math.isfinite(S[a, b])
+    if not finite:
+        return y, S, math.inf, GATE_IN_PYTHON
+    return y, S, y @ np.linalg.solve(S, y), GATE_SOLVED
 
 
 def transition(x: Sequence[float], imu: Tuple[float, float, float], dt_s: float,
@@ -1002,7 +1057,9 @@ class PlanarEkf:
         the air it re-opens the pitch and ``b_ax`` covariance (``_reopen_attitude``); on the
         ground the pitch is set from the gravity direction at rest (``level_at_rest``)."""
         zg = np.array([x_m, z_m, xd_mps, zd_mps], dtype=float)
-        if not (math.isfinite(t_sample_s) and np.all(np.isfinite(zg))):
+        v0, v1, v2, v3 = zg.tolist()
+        if not (math.isfinite(t_sample_s) and math.isfinite(v0) and math.isfinite(v1) and math.isfinite(v2)
+                and math.isfinite(v3)):
             self.counters.gps_nonfinite += 1
             return False
         p = self.params
@@ -1037,14 +1094,14 @@ class PlanarEkf:
             self._hist_reset()
         # Predicted measurement from the state at the sample time (the current one unless delayed).
         kf = self._kf
-        xs = kf.x if t_s >= self._t else self._state_at(t_s)
-        if xs is None:
-            setattr(c, sensor + "_too_old", getattr(c, sensor + "_too_old") + 1)
-            return False
         # H x and H P H' + R: H's rows are one-hot, the products select (the values they give)
         idx = self._measured[sensor]
         gate = self._gate[z.shape[0]]
         if len(idx) == 1:
+            xs = kf.x if t_s >= self._t else self._state_at(t_s)
+            if xs is None:
+                setattr(c, sensor + "_too_old", getattr(c, sensor + "_too_old") + 1)
+                return False
             # the gate and the update in one kernel call (scalar_update)
             x_new, P_new, y, S, nis, status = scalar_update(kf.x, xs, kf.P, idx[0], z, R, gate, 2.0,
                                                             self._envelope, self._hist_x)
@@ -1052,13 +1109,19 @@ class PlanarEkf:
             accepted = status != UPDATE_REJECTED
         else:
             status = UPDATE_IN_PYTHON
-            y = z - xs[idx]
-            S = kf.P[self._block[sensor]] + R
-            # Chi-square gate on the NIS.
+            # the state at the sample time, y, S and the NIS in one kernel call (gps_innovation)
             try:
-                nis = float(y @ np.linalg.solve(S, y))
-            except np.linalg.LinAlgError:
-                nis = math.inf
+                y, S, nis, gated = gps_innovation(kf.x, kf.P, self._hist_t, self._hist_x, t_s,
+                                                  t_s < self._t and self.params.delay_compensation, idx, z, R)
+            except np.linalg.LinAlgError:   # a singular S: numpy's solve raises too
+                gated = GATE_IN_PYTHON
+            if gated == GATE_TOO_OLD:
+                setattr(c, sensor + "_too_old", getattr(c, sensor + "_too_old") + 1)
+                return False
+            if gated == GATE_IN_PYTHON:
+                y, S, nis = self._gate_in_python(sensor, t_s, z, R)
+            else:
+                nis = float(nis)
             accepted = nis <= gate  # False for NaN
         self.last_innovation[sensor] = Innovation(sensor, t_s, y, S, nis, gate, accepted)
         self.innovations += 1
@@ -1111,6 +1174,20 @@ class PlanarEkf:
         name = _ACCEPTED[sensor]
         setattr(c, name, getattr(c, name) + 1)
         return True
+
+    def _gate_in_python(self, sensor: str, t_s: float, z: np.ndarray, R: np.ndarray) -> tuple:
+        """``gps_innovation``'s ``(y, S, nis)`` with numpy's ``solve`` (a singular ``S``: NIS inf), for
+        the entries it leaves to Python (not finite) and a singular ``S``."""
+        kf = self._kf
+        xs = kf.x if t_s >= self._t else self._state_at(t_s)
+        y = z - xs[self._measured[sensor]]
+        S = kf.P[self._block[sensor]] + R
+        # Chi-square gate on the NIS.
+        try:
+            nis = float(y @ np.linalg.solve(S, y))
+        except np.linalg.LinAlgError:
+            nis = math.inf
+        return y, S, nis
 
     def _reset_to_measurement(self, sensor: str, H: np.ndarray, R: np.ndarray, y: np.ndarray,
                               airborne: bool = True) -> None:
