@@ -398,6 +398,8 @@ def _warm_up() -> None:
                   np.array([0.004, 0.0, 0.0, 0.0, 0.0]))
     scalar_update(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0,
                   np.ones(NX), np.zeros((2, NX)))
+    scalar_fuse(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0,
+                np.ones(NX), np.zeros((2, NX)))
     gps = np.array(_GPS_IDX, dtype=np.intp)
     gps_innovation(np.zeros(NX), np.eye(NX), np.zeros(2), np.zeros((2, NX)), 0.0, True, gps, np.zeros(4), np.eye(4))
     gain_update(np.zeros(NX), np.eye(NX), gps, np.zeros(4), _inv_as_scipy(2.0 * np.eye(4)), np.eye(4),
@@ -514,6 +516,19 @@ def scalar_update(x: np.ndarray, xs: np.ndarray, P: np.ndarray, i: int, z: np.nd
     P_new = np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
     P_new = 0.5 * (P_new + P_new.T)
     return x_new, P_new, y, S, nis, _guard_and_shift(x, x_new, P_new, envelope, hist_x)
+
+
+@kernel
+def scalar_fuse(x: np.ndarray, xs: np.ndarray, P: np.ndarray, i: int, z: np.ndarray, R: np.ndarray,
+                gate: float, two: float, envelope: np.ndarray, hist_x: np.ndarray) -> tuple:
+    """``scalar_update`` with the new ``x`` and ``P`` written into ``x`` and ``P`` (in place) when it
+    fused, or gave them to the caller's recovery (``UPDATE_FUSED``, ``UPDATE_NONFINITE``,
+    ``UPDATE_OUTSIDE``). Returns ``(y, S, nis, status)``."""
+    x_new, P_new, y, S, nis, status = scalar_update(x, xs, P, i, z, R, gate, two, envelope, hist_x)
+    if status != UPDATE_REJECTED and status != UPDATE_IN_PYTHON:
+        x[:] = x_new
+        P[:, :] = P_new
+    return y, S, nis, status
 
 
 @kernel
@@ -1102,9 +1117,9 @@ class PlanarEkf:
             if xs is None:
                 setattr(c, sensor + "_too_old", getattr(c, sensor + "_too_old") + 1)
                 return False
-            # the gate and the update in one kernel call (scalar_update)
-            x_new, P_new, y, S, nis, status = scalar_update(kf.x, xs, kf.P, idx[0], z, R, gate, 2.0,
-                                                            self._envelope, self._hist_x)
+            # the gate and the update in one kernel call (scalar_fuse: scalar_update, x and P in place)
+            y, S, nis, status = scalar_fuse(kf.x, xs, kf.P, idx[0], z, R, gate, 2.0, self._envelope,
+                                            self._hist_x)
             nis = float(nis)
             accepted = status != UPDATE_REJECTED
         else:
@@ -1161,8 +1176,8 @@ class PlanarEkf:
             else:
                 # Shift the buffered trajectory by the same correction.
                 self._hist_x += kf.x - x_before
-        else:                               # the kernel's update, guards and shift (scalar_update)
-            kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
+        else:                               # the kernel's update, guards and shift (scalar_fuse)
+            kf.S, kf.y, kf.z = S, y, z
         if status == UPDATE_NONFINITE:
             self._recover(f"non-finite state after {sensor} update")
             return False
