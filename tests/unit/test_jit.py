@@ -134,6 +134,71 @@ def _ekf_outputs(n: int = 3000) -> dict:
         gps["status"].append(float(status))
         gps["hist"].append(hist.ravel())
     out.update({"gps_" + k: v for k, v in gps.items()})
+    pf = {"status": [], "x": [], "F": [], "P": [], "hist": [], "state": []}   # the whole predict step
+    limits = np.array([35.0, 157.0, 0.05, 9.81, 0.25])
+    for i in range(n):
+        x = rng.standard_normal(E.NX) * (50, 20, 3.5, 30, 30, 0.5, 3, 3)
+        if i % 11 == 0:
+            x[3] = 299.999                              # at the envelope
+        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-6, 3, (E.NX, E.NX))
+        Pm = A @ A.T
+        if i % 13 == 0:
+            Pm[2, 3] = Pm[3, 2] = 1.5e308               # the sum overflows
+        if i % 17 == 0:
+            Pm[1, 1] = np.nan
+        F = np.eye(E.NX)
+        w, ax, az = (float(v) for v in rng.standard_normal(3) * (2, 5, 5) + (0, 0, -9.81))
+        if i % 23 == 0:
+            (w, ax, az) = ((40.0, ax, az), (w, -160.0, az), (w, ax, 158.0))[(i // 23) % 3]   # past full scale
+        t_prev = float(rng.uniform(0.0, 100.0))
+        dt = (0.004, 0.004 * (1 + 1e-4), 0.0045, 0.08, 0.0, -0.004)[i % 6]       # jitter, new Q, clamped, bad
+        state = np.array([0.004 if i % 6 != 3 else 0.05, float(i % 4), 0.1, -9.8, 0.01])
+        hist_t = np.full(4, np.nan)
+        hist_x = rng.standard_normal((4, E.NX))
+        status = E.predict_frame(x, F, Pm, Q, t_prev, t_prev + dt, w, ax, az, limits, env, hist_t, hist_x, i % 4,
+                                 state)
+        pf["status"].append(float(status))
+        pf["x"].append(x)
+        pf["F"].append(F.ravel())
+        pf["P"].append(Pm.ravel())
+        pf["hist"].append(np.concatenate([hist_t, hist_x.ravel()]))
+        pf["state"].append(state)
+    out.update({"pf_" + k: v for k, v in pf.items()})
+    gi = {"y": [], "S": [], "nis": [], "status": []}   # the GPS gate up to its NIS
+    for i in range(n):
+        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-4, 1, (E.NX, E.NX))
+        Pm = A @ A.T
+        if i % 3 == 0:
+            Pm = np.dot(np.dot(A, Pm), A.T) * 1e-2
+        if i % 17 == 0:
+            Pm[3, 3] = (np.nan, np.inf, 1.5e308)[(i // 17) % 3]
+        if i % 29 == 0:
+            Pm[:, 1] = Pm[1, :] = 0.0                   # with R's entry 0 below: a singular S
+        x = rng.standard_normal(E.NX) * 10.0
+        m = 6
+        ht = np.sort(rng.uniform(0.0, 1.0, m))
+        hist_t = np.roll(ht, i % m)                     # a ring: the oldest at the write index
+        if i % 5 == 0:
+            hist_t[(i % m + rng.integers(0, m)) % m] = np.nan   # an empty slot
+        if i % 7 == 0:
+            hist_t[(i + 1) % m] = hist_t[i % m]         # two samples at one time
+        hist_x = rng.standard_normal((m, E.NX)) * 10.0
+        t_s = float((rng.uniform(-0.2, 1.2), ht[i % m], 2.0, -1.0)[i % 4])
+        z = x[idx] + rng.standard_normal(4) * 10.0 ** rng.integers(-3, 1)
+        if i % 31 == 0:
+            z[2] = np.nan
+        R = np.diag(rng.uniform(1e-3, 1.0, 4))
+        if i % 29 == 0:
+            R[1, 1] = 0.0
+        try:
+            y, S, nis, status = E.gps_innovation(x, Pm, hist_t, hist_x, t_s, i % 9 != 0, idx, z, R)
+        except np.linalg.LinAlgError:
+            y, S, nis, status = np.zeros(0), np.zeros((0, 0)), -1.0, 9.0
+        gi["y"].append(np.concatenate([y, np.full(4 - y.shape[0], 7.0)]))
+        gi["S"].append(np.concatenate([S.ravel(), np.full(16 - S.size, 7.0)]))
+        gi["nis"].append(float(nis))
+        gi["status"].append(float(status))
+    out.update({"gi_" + k: v for k, v in gi.items()})
     e = E.PlanarEkf(ekf_params(P.ParamStore()))         # a filter's run: predictions and updates
     e.initialise(0.0, [0.0, 1.0, 0.01, 0.1, 0.0, 0.0, 0.0, 0.0], e.initial_covariance())
     run = []
@@ -145,9 +210,13 @@ def _ekf_outputs(n: int = 3000) -> dict:
             e.update_baro(t, 1.0 + 0.01 * math.sin(t))
         if i % 50 == 0:
             e.update_gps(t - 0.1, 0.1 * t, 1.0, 0.1, 0.0)
-        run.append(np.concatenate([e.x, e.P.ravel()]))
+        if i % 50 == 25:
+            e.update_gps(t - 0.0013 * (i % 7), 0.1 * t + (5.0 if i % 400 == 25 else 0.0), 1.0, 0.1, 0.0)
+        run.append(np.concatenate([e.x, e.P.ravel(), e._hist_x.ravel(), e._pstate,
+                                   [e.last_innovation["gps"].nis if "gps" in e.last_innovation else 7.0]]))
     out["run"] = run
-    out["counters"] = [[float(getattr(e.counters, f)) for f in ("imu_steps", "nonfinite_resets", "envelope_resets")]]
+    out["counters"] = [[float(getattr(e.counters, f)) for f in ("imu_steps", "nonfinite_resets", "envelope_resets",
+                                                                 "gps_accepted", "gps_rejected")]]
     return {k: _bits(v) for k, v in out.items()}
 
 
@@ -261,6 +330,170 @@ def test_the_ekf_gps_update_kernel_gives_the_pythons_bits(both, key):
     assert np.array_equal(py[key], nb[key])
     if key == "ekf.gps_status":
         assert set(nb[key].view(np.float64).tolist()) == {1.0, 3.0, 4.0}
+
+
+@needs_numba
+@pytest.mark.parametrize("key", ["ekf.pf_status", "ekf.pf_x", "ekf.pf_F", "ekf.pf_P", "ekf.pf_hist", "ekf.pf_state"])
+def test_the_ekf_predict_frame_kernel_gives_the_pythons_bits(both, key):
+    py, nb = both
+    assert py[key].shape == nb[key].shape
+    assert np.array_equal(py[key], nb[key])
+    if key == "ekf.pf_status":      # every answer, with and without the clamp
+        assert set(nb[key].view(np.float64).tolist()) == {0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 8.0, 9.0, 10.0}
+
+
+@needs_numba
+@pytest.mark.parametrize("key", ["ekf.gi_y", "ekf.gi_S", "ekf.gi_nis", "ekf.gi_status"])
+def test_the_gps_gate_kernel_gives_the_pythons_bits(both, key):
+    py, nb = both
+    assert py[key].shape == nb[key].shape
+    assert np.array_equal(py[key], nb[key])
+    if key == "ekf.gi_status":      # solved, left to Python, too old, singular
+        assert set(nb[key].view(np.float64).tolist()) == {0.0, 1.0, 2.0, 9.0}
+
+
+def _gate_as_before(x, Pm, hist_t, hist_x, t_s, delayed, idx, z, R):
+    """The GPS gate as ``PlanarEkf._fuse`` computed it before ``gps_innovation``: ``_state_at``'s
+    look-up (``np.argmax`` over the history), numpy's selections and ``solve``."""
+    xs = x
+    if delayed:
+        older = hist_t <= t_s
+        if not older.any():
+            return None
+        j = int(np.argmax(np.where(older, hist_t, -np.inf)))
+        k = (j + 1) % hist_t.shape[0]
+        tj, tk = hist_t[j], hist_t[k]
+        xs = hist_x[j] if not (tk > tj) else hist_x[j] + (t_s - tj) / (tk - tj) * (hist_x[k] - hist_x[j])
+    y = z - xs[idx]
+    S = Pm[np.ix_(idx, idx)] + R
+    try:
+        nis = float(y @ np.linalg.solve(S, y))
+    except np.linalg.LinAlgError:
+        nis = math.inf
+    return y, S, nis
+
+
+@needs_numba
+def test_the_gps_gate_kernel_is_the_filters_python_gate():
+    """``gps_innovation`` gives what ``_fuse`` computed in Python before it (the delayed state by
+    ``np.argmax``, ``y``, ``S``, numpy's ``solve``), to the bit, in process, on random inputs and on
+    the gates of a filter's run."""
+    from autopilot import params as P
+    from autopilot.core import ekf_params
+    from autopilot.estimation import ekf as E
+    rng = np.random.default_rng(20)
+    idx = np.array(E._GPS_IDX, dtype=np.intp)
+    cases = []
+    for i in range(3000):
+        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-4, 1, (E.NX, E.NX))
+        Pm = A @ A.T + np.diag(rng.uniform(1e-6, 1.0, E.NX))
+        m = 126
+        t0 = float(rng.uniform(0.0, 300.0))
+        ht = t0 + 0.004 * np.arange(m) + rng.standard_normal(m) * 1e-6
+        hist_t = np.roll(ht, i % m)
+        if i % 4 == 0:
+            hist_t[i % m:] = np.nan                     # a history not yet full
+        hist_x = rng.standard_normal((m, E.NX)) * 10.0
+        t_s = float(t0 + rng.uniform(-0.05, 0.55))
+        x = rng.standard_normal(E.NX) * 10.0
+        cases.append((x, Pm, hist_t, hist_x, t_s, True, idx, x[idx] + rng.standard_normal(4) * 0.3,
+                      np.diag(rng.uniform(1e-3, 1.0, 4))))
+    e = E.PlanarEkf(ekf_params(P.ParamStore()))         # and a filter's own gates
+    e.initialise(0.0, [0.0, 1.0, 0.01, 0.1, 0.0, 0.0, 0.0, 0.0], e.initial_covariance())
+    for i in range(1, 5001):
+        t = i * 0.004
+        w, ax, az = (float(v) for v in rng.standard_normal(3) * (0.02, 0.2, 0.2) + (0.0, 0.1, -9.81))
+        e.predict_imu(t, w, ax, az)
+        if i % 25 == 0:
+            t_s = t - 0.004 * (i % 31)
+            z = np.array([0.1 * t_s, 1.0, 0.1, 0.0])
+            cases.append((e._kf.x.copy(), e._kf.P.copy(), e._hist_t.copy(), e._hist_x.copy(), t_s, t_s < e.t_s, idx,
+                          z, e._R_gps))
+            e.update_gps(t_s, *z)
+    solved = 0
+    for i, c in enumerate(cases):
+        y, S, nis, status = E.gps_innovation(*c)
+        before = _gate_as_before(*c)
+        if before is None:
+            assert status == E.GATE_TOO_OLD, i
+            continue
+        assert status == E.GATE_SOLVED, i
+        assert np.array_equal(_bits(y), _bits(before[0])) and np.array_equal(_bits(S), _bits(before[1])), i
+        assert _bits(float(nis)) == _bits(before[2]), i
+        solved += 1
+    assert solved > 2500
+
+
+@needs_numba
+def test_the_predict_frame_kernel_is_the_filters_python_predict():
+    """``predict_frame`` does what ``predict_imu`` did in Python around ``predict_step`` before it
+    (the full scale, dt and its clamp, the history's push, the levelling averages), to the bit, in
+    process."""
+    from autopilot.estimation import ekf as E
+    rng = np.random.default_rng(21)
+    env = np.array(E.EkfParams().envelope, dtype=float)
+    Q = E.process_noise(E.EkfParams(), 0.004)
+    limits = np.array([35.0, 157.0, 0.05, 9.81, 0.25])
+    x = np.array([0.0, 1.0, 0.01, 0.1, 0.0, 0.0, 0.0, 0.0])
+    Pm = np.diag(rng.uniform(1e-3, 1.0, E.NX))
+    hist_t, hist_x = np.full(126, np.nan), np.zeros((126, E.NX))
+    state = np.array([0.004, 0.0, 0.0, 0.0, 0.0])
+    F = np.eye(E.NX)
+    x0, P0, F0, hx0, ht0 = x.copy(), Pm.copy(), F.copy(), hist_x.copy(), hist_t.copy()
+    n_rest, rest = 0, [0.0, 0.0, 0.0]
+    t = 0.0
+    for i in range(5000):
+        t_new = t + 0.004 + rng.standard_normal() * 1e-7
+        dt = t_new - t
+        w, ax, az = (float(v) for v in rng.standard_normal(3) * (0.05, 0.5, 0.5) + (0.0, 0.1, -9.81))
+        status = E.predict_frame(x, F, Pm, Q, t, t_new, w, ax, az, limits, env, hist_t, hist_x, i % 126, state)
+        assert status == E.PREDICT_OK, i
+        P_new, st = E.predict_step(x0, F0, P0, Q, w, ax, az, dt, 9.81, env)
+        assert st == E.PREDICT_OK
+        P0 = P_new
+        ht0[i % 126] = t_new
+        hx0[i % 126] = x0
+        n_rest += 1
+        a = max(1.0 / n_rest, min(1.0, dt / 0.25))
+        rest = [rest[0] + a * (ax - rest[0]), rest[1] + a * (az - rest[1]), rest[2] + a * (w - rest[2])]
+        assert np.array_equal(_bits(x), _bits(x0)) and np.array_equal(_bits(Pm), _bits(P0)), i
+        assert np.array_equal(_bits(F), _bits(F0)) and np.array_equal(_bits(hist_x), _bits(hx0)), i
+        assert np.array_equal(_bits(hist_t), _bits(ht0)), i
+        assert np.array_equal(_bits(state), _bits([0.004, float(n_rest)] + rest)), i
+        t = t_new
+
+
+@needs_numba
+def test_the_scalar_fuse_kernel_is_scalar_update_in_place():
+    from autopilot.estimation import ekf as E
+    rng = np.random.default_rng(22)
+    env = np.array(E.EkfParams().envelope, dtype=float)
+    seen = set()
+    for i in range(3000):
+        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-4, 1)
+        Pm = A @ A.T + np.diag(rng.uniform(1e-6, 1.0, E.NX))
+        if i % 19 == 0:
+            Pm[E.IZ, E.IZ] = (-1.0, np.inf, np.nan)[(i // 19) % 3]
+        if i % 13 == 0:
+            Pm[2, 3] = Pm[3, 2] = 1.5e308
+        x = rng.standard_normal(E.NX) * 10.0
+        if i % 5 == 0:
+            x[4] = 299.99 * np.sign(Pm[4, E.IZ])
+        z = np.array([x[E.IZ] + rng.standard_normal() * 10.0 ** rng.integers(-3, 1)])
+        R = np.array([[rng.uniform(1e-3, 1.0)]])
+        hist = rng.standard_normal((3, E.NX))
+        h2 = hist.copy()
+        x2, P2 = x.copy(), Pm.copy()
+        xn, Pn, y, S, nis, status = E.scalar_update(x, x, Pm, E.IZ, z, R, 10.83, 2.0, env, hist)
+        y2, S2, nis2, status2 = E.scalar_fuse(x2, x2, P2, E.IZ, z, R, 10.83, 2.0, env, h2)
+        assert status2 == status and _bits(nis2) == _bits(nis), i
+        assert np.array_equal(_bits(y2), _bits(y)) and np.array_equal(_bits(S2), _bits(S)), i
+        assert np.array_equal(_bits(h2), _bits(hist)), i
+        written = status not in (E.UPDATE_REJECTED, E.UPDATE_IN_PYTHON)
+        assert np.array_equal(_bits(x2), _bits(xn if written else x)), i
+        assert np.array_equal(_bits(P2), _bits(Pn if written else Pm)), i
+        seen.add(int(status))
+    assert seen == {0, 1, 2, 3, 4}
 
 
 @needs_numba
