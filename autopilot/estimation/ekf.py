@@ -817,6 +817,7 @@ class PlanarEkf:
         self._gyro_corr = 0.0  # last bias-corrected gyro (pitch rate)
         # Chi-square gates per measurement dimension.
         self._gate = {d: _chi2_ppf(p.gate_probability, d) for d in (1, 2, 3, 4)}
+        self._gate_baro = self._gate[1]
         # Measurement models (linear).
         eye = np.eye(NX)
         self._H_gps = eye[list(_GPS_IDX)].copy()
@@ -1099,7 +1100,27 @@ class PlanarEkf:
         if not self._initialised:
             self._last_baro = (t_s, float(alt_m))
             return False
-        return self._fuse("baro", t_s, np.array([alt_m], dtype=float), self._H_baro, self._R_baro)
+        z = np.array([alt_m], dtype=float)
+        t = self._t
+        if t is None or t_s < t:            # no time yet, or a delayed sample
+            return self._fuse("baro", t_s, z, self._H_baro, self._R_baro)
+        # _fuse's way for a sample at the current time: the gate and the update in one kernel call
+        # (scalar_fuse), and an accepted sample's bookkeeping here
+        kf = self._kf
+        R, gate = self._R_baro, self._gate_baro
+        y, S, nis, status = scalar_fuse(kf.x, kf.x, kf.P, IZ, z, R, gate, 2.0, self._envelope, self._hist_x)
+        nis = float(nis)
+        if status != UPDATE_FUSED:
+            return self._gated("baro", t_s, z, self._H_baro, R, True, y, S, nis, gate, status != UPDATE_REJECTED,
+                               status)
+        self.last_innovation["baro"] = Innovation("baro", t_s, y, S, nis, gate, True)
+        self.innovations += 1
+        self._reject_streak["baro"] = 0
+        kf.S, kf.y, kf.z = S, y, z
+        self._baro_run.clear()   # the state was corrected: earlier innovations no longer apply
+        self._last_meas_t["baro"] = t_s
+        self.counters.baro_accepted += 1
+        return True
 
     def _fuse(self, sensor: str, t_s: float, z: np.ndarray, H: np.ndarray, R: np.ndarray,
               airborne: bool = True) -> bool:
@@ -1138,6 +1159,14 @@ class PlanarEkf:
             else:
                 nis = float(nis)
             accepted = nis <= gate  # False for NaN
+        return self._gated(sensor, t_s, z, H, R, airborne, y, S, nis, gate, accepted, status)
+
+    def _gated(self, sensor: str, t_s: float, z: np.ndarray, H: np.ndarray, R: np.ndarray, airborne: bool,
+               y: np.ndarray, S: np.ndarray, nis: float, gate: float, accepted: bool, status: int) -> bool:
+        """``_fuse`` past the gate: the innovation's record, a rejection's count and resets, or the
+        update (the GPS's, or one left to Python) and its guards."""
+        c = self.counters
+        kf = self._kf
         self.last_innovation[sensor] = Innovation(sensor, t_s, y, S, nis, gate, accepted)
         self.innovations += 1
         if not accepted:
@@ -1160,6 +1189,7 @@ class PlanarEkf:
             return False
         self._reject_streak[sensor] = 0
         # filterpy EKF update (Joseph form) with the delay-compensated innovation y = z - H x(t_s).
+        idx = self._measured[sensor]
         if sensor == "gps":                 # scipy's inverse, then the rest in one kernel call
             x_new, P_new, status = gain_update(kf.x, kf.P, idx, y, _inv_as_scipy(S), R, self._envelope,
                                                self._hist_x)
