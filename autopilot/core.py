@@ -205,12 +205,12 @@ class Autopilot:
         self._gps_shift_m = 0.0
         if f.gps:
             airborne = not self._on_ground()
-            before = ekf.x if ekf.initialised else None
+            before = ekf.x_list() if ekf.initialised else None
             for g in f.gps:
                 if g.fix_type >= 3:
                     ekf.update_gps(g.t_us / 1e6, g.x_m, g.z_m, g.xd_mps, g.zd_mps, airborne)
             if before is not None:
-                after = ekf.x
+                after = ekf.x_list()
                 self._gps_shift_m = math.hypot(after[0] - before[0], after[1] - before[1])
         if self.commander.mode == LANDED:
             # landed (the detector's second of ground contact), rotors idle: the pitch from the
@@ -222,7 +222,7 @@ class Autopilot:
             self._estimator_reset(t_s)
         if not ekf.initialised:
             return None
-        x, z, th, xd, zd = ekf.x_list()[:5]
+        x, z, th, xd, zd, _, _, _ = ekf.x_list()
         return VehicleState(x, z, th, xd, zd, ekf.pitch_rate_radps)
 
     def _on_ground(self) -> bool:

@@ -89,11 +89,12 @@ except ImportError:  # pragma: no cover - an older scipy: inv itself
     _scipy_inv_core = None
 
 
-def _inv_as_scipy(S: np.ndarray) -> np.ndarray:
+def _inv_as_scipy(S: np.ndarray, finite: bool = False) -> np.ndarray:
     """``scipy.linalg.inv(S)`` for a finite square float64 ``S``: its worker called directly (the
     same call ``inv`` makes, so the same bits), and ``inv`` itself for anything it would warn
-    about or refuse."""
-    if _scipy_inv_core is not None and math.isfinite(float(_sum(S, None))):
+    about or refuse. ``finite``: the caller knows every entry of ``S`` is finite (else its sum says
+    whether they are: an overflowing sum goes the long way, to the same answer)."""
+    if _scipy_inv_core is not None and (finite or math.isfinite(float(_sum(S, None)))):
         out, errors = _scipy_inv_core(S, -1, False, False)
         if not errors:
             return out
@@ -1144,7 +1145,6 @@ class PlanarEkf:
             nis = float(nis)
             accepted = status != UPDATE_REJECTED
         else:
-            status = UPDATE_IN_PYTHON
             # the state at the sample time, y, S and the NIS in one kernel call (gps_innovation)
             try:
                 y, S, nis, gated = gps_innovation(kf.x, kf.P, self._hist_t, self._hist_x, t_s,
@@ -1159,12 +1159,14 @@ class PlanarEkf:
             else:
                 nis = float(nis)
             accepted = nis <= gate  # False for NaN
+            status = gated                  # the GPS's: whether the gate saw every entry of S finite
         return self._gated(sensor, t_s, z, H, R, airborne, y, S, nis, gate, accepted, status)
 
     def _gated(self, sensor: str, t_s: float, z: np.ndarray, H: np.ndarray, R: np.ndarray, airborne: bool,
                y: np.ndarray, S: np.ndarray, nis: float, gate: float, accepted: bool, status: int) -> bool:
         """``_fuse`` past the gate: the innovation's record, a rejection's count and resets, or the
-        update (the GPS's, or one left to Python) and its guards."""
+        update (the GPS's, or one left to Python) and its guards. ``status``: the baro's kernel's
+        answer (``UPDATE_*``), or the GPS gate's (``GATE_SOLVED``: ``S`` is finite)."""
         c = self.counters
         kf = self._kf
         self.last_innovation[sensor] = Innovation(sensor, t_s, y, S, nis, gate, accepted)
@@ -1191,8 +1193,8 @@ class PlanarEkf:
         # filterpy EKF update (Joseph form) with the delay-compensated innovation y = z - H x(t_s).
         idx = self._measured[sensor]
         if sensor == "gps":                 # scipy's inverse, then the rest in one kernel call
-            x_new, P_new, status = gain_update(kf.x, kf.P, idx, y, _inv_as_scipy(S), R, self._envelope,
-                                               self._hist_x)
+            x_new, P_new, status = gain_update(kf.x, kf.P, idx, y, _inv_as_scipy(S, status == GATE_SOLVED), R,
+                                               self._envelope, self._hist_x)
             kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
         elif status == UPDATE_IN_PYTHON:
             x_before = kf.x                 # update_selected makes a new x

@@ -759,3 +759,39 @@ def test_the_state_sum_on_floats_is_numpys_to_the_bit():
         got = _sum8(x.tolist())
         assert got == want or (math.isnan(got) and math.isnan(want)), (x.tolist(), got, want)
         assert math.isfinite(got) == math.isfinite(want)
+
+
+@pytest.mark.parametrize("case", ["nan", "singular", "overflow"])
+def test_a_gps_gate_that_the_kernel_leaves_to_python_is_numpys(case):
+    # the GPS gate's kernel (gps_innovation) hands a non-finite S to numpy's solve, and a singular S
+    # raises as numpy's does: the fix is gated as numpy gates it (NaN or inf NIS: rejected), counted,
+    # and the filter goes on
+    p = EkfParams()
+    ekf = PlanarEkf(p, x0=[0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], t0_s=0.0)
+    for k in range(1, 51):
+        ekf.predict_imu(k * DT, 0.0, 0.0, -G)
+    P = ekf._kf.P
+    if case == "nan":
+        P[IXD, IXD] = np.nan
+    elif case == "singular":                 # S's first row and column zero
+        P[IX, :] = P[:, IX] = 0.0
+        P[IX, IX] = -p.gps_pos_sigma_m ** 2
+    else:                                    # finite entries whose sum overflows: the kernel solves
+        P[IX, IZ] = P[IZ, IX] = 1.5e308
+    xs = ekf._hist_x[(ekf._hist_i - 1 - 25) % ekf._hist_n]       # the buffered state 0.1 s back
+    t_s = 50 * DT - 0.1
+    z = np.array([0.05, 1.02, 0.01, 0.0])
+    idx = [IX, IZ, IXD, IZD]
+    y = z - xs[idx]
+    S = P[np.ix_(idx, idx)] + np.diag([p.gps_pos_sigma_m ** 2] * 2 + [p.gps_vel_sigma_mps ** 2] * 2)
+    try:
+        want = float(y @ np.linalg.solve(S, y))
+    except np.linalg.LinAlgError:
+        want = math.inf
+    fused = ekf.update_gps(t_s, *z)
+    inn = ekf.last_innovation["gps"]
+    assert np.array_equal(inn.y, y) and np.array_equal(inn.S, S, equal_nan=True)
+    assert type(inn.nis) is float and (inn.nis == want or (math.isnan(inn.nis) and math.isnan(want)))
+    assert fused == inn.accepted == (want <= inn.gate)
+    assert ekf.counters.gps_rejected + ekf.counters.gps_accepted == 1
+    ekf.predict_imu(51 * DT, 0.0, 0.0, -G)
