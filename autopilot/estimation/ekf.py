@@ -994,9 +994,11 @@ class PlanarEkf:
         Returns True if the state was propagated (False: skipped input, first sample, or not
         initialised yet -- before initialisation the samples feed the levelling averages).
         """
-        # Reject non-finite input (state untouched, time not advanced).
-        if not (math.isfinite(t_s) and math.isfinite(gyro_y_radps)
-                and math.isfinite(accel_x_mps2) and math.isfinite(accel_z_mps2)):
+        # Reject non-finite input (state untouched, time not advanced): a finite sum says all are (one
+        # call), else each is asked (the sum of finite values can overflow)
+        if not math.isfinite(t_s + gyro_y_radps + accel_x_mps2 + accel_z_mps2) and not (
+                math.isfinite(t_s) and math.isfinite(gyro_y_radps) and math.isfinite(accel_x_mps2)
+                and math.isfinite(accel_z_mps2)):
             self.counters.imu_nonfinite += 1
             return False
         if self._initialised and self._t is not None:
@@ -1075,7 +1077,8 @@ class PlanarEkf:
         ground the pitch is set from the gravity direction at rest (``level_at_rest``)."""
         zg = np.array([x_m, z_m, xd_mps, zd_mps], dtype=float)
         v0, v1, v2, v3 = zg.tolist()
-        if not (math.isfinite(t_sample_s) and math.isfinite(v0) and math.isfinite(v1) and math.isfinite(v2)
+        if not math.isfinite(t_sample_s + v0 + v1 + v2 + v3) and not (
+                math.isfinite(t_sample_s) and math.isfinite(v0) and math.isfinite(v1) and math.isfinite(v2)
                 and math.isfinite(v3)):
             self.counters.gps_nonfinite += 1
             return False
