@@ -761,6 +761,7 @@ def test_the_state_sum_on_floats_is_numpys_to_the_bit():
         assert math.isfinite(got) == math.isfinite(want)
 
 
+@pytest.mark.filterwarnings("ignore:An ill-conditioned matrix")
 @pytest.mark.parametrize("case", ["nan", "singular", "overflow"])
 def test_a_gps_gate_that_the_kernel_leaves_to_python_is_numpys(case):
     # the GPS gate's kernel (gps_innovation) hands a non-finite S to numpy's solve, and a singular S
