@@ -22,12 +22,15 @@ position, pitch, velocity, gyro bias and accelerometer biases on body x and z.  
   (filterpy's own ``predict_x`` would use ``x = F x``, wrong for this model).  ``Q`` is the
   exact discretisation of the IMU noise densities (white-noise acceleration on each world axis;
   the accelerometer noise is isotropic, so ``Q`` does not depend on the pitch) and of the bias
-  random walks; it is cached per ``dt``.
+  random walks; it is cached per ``dt``. A step is one kernel call (``predict_frame``: the full
+  scale, ``dt``, ``predict_step``'s arithmetic and guards, the history's push, the averages for
+  levelling on the ground).
 * Updates: GPS position + velocity (linear ``H``) and barometric altitude, through filterpy's
   ``ExtendedKalmanFilter.update`` (Joseph form), after a chi-square gate on the normalised
   innovation squared (NIS); the arithmetic in compiled kernels (``scalar_update`` for the baro,
-  ``gain_update`` for the GPS after scipy's inverse of ``S``), tested to the bit against the
-  Python.  Rejected samples are counted per sensor; after a long streak of
+  with ``x`` and ``P`` written in place by ``scalar_fuse``; for the GPS ``gps_innovation``, the
+  delayed state's look-up, ``y``, ``S`` and the NIS, then ``gain_update`` after scipy's inverse of
+  ``S``), tested to the bit against the Python.  Rejected samples are counted per sensor; after a long streak of
   rejections the measured components are reset to the measurement (so a filter that lost
   track cannot lock itself out); a GPS reset whose horizontal innovation failed also re-opens
   the pitch and ``b_ax`` covariance (``_reopen_attitude``) in the air, and on the ground (the

@@ -645,8 +645,8 @@ from autopilot.control import sliding as S
 from autopilot.core import ekf_params
 from autopilot.estimation import ekf as E
 from simulator import plant
-kernels = lambda: [E.predict_step, E.scalar_update, E.gain_update, S._law, plant._step_frame, plant._rk4,
-                   plant._ground]
+kernels = lambda: [E.predict_step, E.scalar_update, E.gain_update, E.predict_frame, E.scalar_fuse, E.gps_innovation,
+                   S._law, plant._step_frame, plant._rk4, plant._ground]
 assert not any(getattr(k, "signatures", None) for k in kernels())
 plant.derive(plant.PlantParams(0.5, 3.0, 2.0, 0.4, 1.0, 1.57, 0.05, 80.0, 9.81))
 E.PlanarEkf(ekf_params(P.ParamStore()))
@@ -656,4 +656,4 @@ print([len(k.signatures) for k in kernels()])
     r = subprocess.run([sys.executable, "-c", code], cwd=str(HERE.parent.parent), capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "[1, 1, 1, 1, 1, 1, 1]"
+    assert r.stdout.strip() == "[1, 1, 1, 1, 1, 1, 1, 1, 1, 1]"
