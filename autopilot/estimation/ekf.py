@@ -22,12 +22,15 @@ position, pitch, velocity, gyro bias and accelerometer biases on body x and z.  
   (filterpy's own ``predict_x`` would use ``x = F x``, wrong for this model).  ``Q`` is the
   exact discretisation of the IMU noise densities (white-noise acceleration on each world axis;
   the accelerometer noise is isotropic, so ``Q`` does not depend on the pitch) and of the bias
-  random walks; it is cached per ``dt``.
+  random walks; it is cached per ``dt``. A step is one kernel call (``predict_frame``: the full
+  scale, ``dt``, ``predict_step``'s arithmetic and guards, the history's push, the averages for
+  levelling on the ground).
 * Updates: GPS position + velocity (linear ``H``) and barometric altitude, through filterpy's
   ``ExtendedKalmanFilter.update`` (Joseph form), after a chi-square gate on the normalised
   innovation squared (NIS); the arithmetic in compiled kernels (``scalar_update`` for the baro,
-  ``gain_update`` for the GPS after scipy's inverse of ``S``), tested to the bit against the
-  Python.  Rejected samples are counted per sensor; after a long streak of
+  with ``x`` and ``P`` written in place by ``scalar_fuse``; for the GPS ``gps_innovation``, the
+  delayed state's look-up, ``y``, ``S`` and the NIS, then ``gain_update`` after scipy's inverse of
+  ``S``), tested to the bit against the Python.  Rejected samples are counted per sensor; after a long streak of
   rejections the measured components are reset to the measurement (so a filter that lost
   track cannot lock itself out); a GPS reset whose horizontal innovation failed also re-opens
   the pitch and ``b_ax`` covariance (``_reopen_attitude``) in the air, and on the ground (the
@@ -89,11 +92,12 @@ except ImportError:  # pragma: no cover - an older scipy: inv itself
     _scipy_inv_core = None
 
 
-def _inv_as_scipy(S: np.ndarray) -> np.ndarray:
+def _inv_as_scipy(S: np.ndarray, finite: bool = False) -> np.ndarray:
     """``scipy.linalg.inv(S)`` for a finite square float64 ``S``: its worker called directly (the
     same call ``inv`` makes, so the same bits), and ``inv`` itself for anything it would warn
-    about or refuse."""
-    if _scipy_inv_core is not None and math.isfinite(float(_sum(S, None))):
+    about or refuse. ``finite``: the caller knows every entry of ``S`` is finite (else its sum says
+    whether they are: an overflowing sum goes the long way, to the same answer)."""
+    if _scipy_inv_core is not None and (finite or math.isfinite(float(_sum(S, None)))):
         out, errors = _scipy_inv_core(S, -1, False, False)
         if not errors:
             return out
@@ -393,9 +397,15 @@ def _warm_up() -> None:
     first frame: ``tandem_common.jit``)."""
     predict_step(np.zeros(NX), np.eye(NX), np.eye(NX), np.eye(NX), 0.0, 0.0, -9.81, 0.004, 9.81,
                  np.ones(NX))
+    predict_frame(np.zeros(NX), np.eye(NX), np.eye(NX), np.eye(NX), 0.0, 0.004, 0.0, 0.0, -9.81,
+                  np.array([35.0, 157.0, 0.05, 9.81, 0.25]), np.ones(NX), np.zeros(2), np.zeros((2, NX)), 0,
+                  np.array([0.004, 0.0, 0.0, 0.0, 0.0]))
     scalar_update(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0,
                   np.ones(NX), np.zeros((2, NX)))
+    scalar_fuse(np.zeros(NX), np.zeros(NX), np.eye(NX), IZ, np.zeros(1), np.eye(1), 10.0, 2.0,
+                np.ones(NX), np.zeros((2, NX)))
     gps = np.array(_GPS_IDX, dtype=np.intp)
+    gps_innovation(np.zeros(NX), np.eye(NX), np.zeros(2), np.zeros((2, NX)), 0.0, True, gps, np.zeros(4), np.eye(4))
     gain_update(np.zeros(NX), np.eye(NX), gps, np.zeros(4), _inv_as_scipy(2.0 * np.eye(4)), np.eye(4),
                 np.ones(NX), np.zeros((2, NX)))
 
@@ -420,6 +430,58 @@ def predict_step(x: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray, gyr
         if not -e <= x[i] <= e:            # False for NaN
             return P_new, PREDICT_OUTSIDE
     return P_new, PREDICT_OK
+
+
+# predict_frame's further answers: the sample past the IMU's full scale, a time not after the last,
+# Q stale for this dt (nothing done: the caller makes Q and calls again); and a flag added to the
+# answer when dt was clamped to the longest step
+PREDICT_OUT_OF_RANGE, PREDICT_BAD_DT, PREDICT_NEW_Q, PREDICT_CLAMPED = 3, 4, 5, 8
+# predict_frame's limits (``PlanarEkf._limits``) and its filter state (``PlanarEkf._pstate``), by index
+LIM_GYRO, LIM_ACCEL, LIM_MAX_DT, LIM_G, LIM_REST_TAU = range(5)
+PS_Q_DT, PS_REST_N, PS_REST_FX, PS_REST_FZ, PS_REST_GYRO = range(5)
+
+
+@kernel
+def predict_frame(x: np.ndarray, F: np.ndarray, P: np.ndarray, Q: np.ndarray, t_prev_s: float, t_s: float,
+                  gyro_y_radps: float, accel_x_mps2: float, accel_z_mps2: float, limits: np.ndarray,
+                  envelope: np.ndarray, hist_t: np.ndarray, hist_x: np.ndarray, hist_i: int,
+                  state: np.ndarray) -> int:
+    """``PlanarEkf.predict_imu`` of an initialised filter with a time, past its non-finite check, in
+    one call: the IMU's full scale (``limits``: ``LIM_*``), ``dt = t_s - t_prev_s`` (not positive:
+    ``PREDICT_BAD_DT``; past the longest step: clamped, ``PREDICT_CLAMPED`` added to the answer),
+    ``Q``'s staleness for this ``dt`` (``state[PS_Q_DT]``: ``PREDICT_NEW_Q``, nothing changed), then
+    ``predict_step`` (``x`` and ``F`` in place, the new ``P`` written into ``P``) and its guards; past
+    them, the history's push at ``hist_i`` (``t_s`` and ``x``) and the averages for levelling on the
+    ground (``state[PS_REST_*]``: an EMA with a cumulative-mean start). Returns ``PREDICT_OK``,
+    ``PREDICT_NONFINITE`` or ``PREDICT_OUTSIDE`` (plus ``PREDICT_CLAMPED``), or one of the
+    answers above that changed nothing."""
+    if (abs(gyro_y_radps) > limits[LIM_GYRO] or abs(accel_x_mps2) > limits[LIM_ACCEL]
+            or abs(accel_z_mps2) > limits[LIM_ACCEL]):
+        return PREDICT_OUT_OF_RANGE
+    dt = t_s - t_prev_s
+    if dt <= 0.0:
+        return PREDICT_BAD_DT
+    clamped = 0
+    if dt > limits[LIM_MAX_DT]:
+        clamped = PREDICT_CLAMPED
+        dt = limits[LIM_MAX_DT]
+    q_dt = state[PS_Q_DT]
+    if abs(dt - q_dt) > 1e-3 * q_dt:
+        return PREDICT_NEW_Q
+    P_new, status = predict_step(x, F, P, Q, gyro_y_radps, accel_x_mps2, accel_z_mps2, dt, limits[LIM_G],
+                                 envelope)
+    P[:, :] = P_new
+    if status:
+        return status + clamped
+    hist_t[hist_i] = t_s
+    hist_x[hist_i, :] = x
+    n = state[PS_REST_N] + 1.0
+    state[PS_REST_N] = n
+    a = max(1.0 / n, min(1.0, dt / limits[LIM_REST_TAU]))
+    state[PS_REST_FX] += a * (accel_x_mps2 - state[PS_REST_FX])
+    state[PS_REST_FZ] += a * (accel_z_mps2 - state[PS_REST_FZ])
+    state[PS_REST_GYRO] += a * (gyro_y_radps - state[PS_REST_GYRO])
+    return clamped
 
 
 UPDATE_REJECTED, UPDATE_FUSED, UPDATE_IN_PYTHON, UPDATE_NONFINITE, UPDATE_OUTSIDE = 0, 1, 2, 3, 4
@@ -461,6 +523,19 @@ def scalar_update(x: np.ndarray, xs: np.ndarray, P: np.ndarray, i: int, z: np.nd
 
 
 @kernel
+def scalar_fuse(x: np.ndarray, xs: np.ndarray, P: np.ndarray, i: int, z: np.ndarray, R: np.ndarray,
+                gate: float, two: float, envelope: np.ndarray, hist_x: np.ndarray) -> tuple:
+    """``scalar_update`` with the new ``x`` and ``P`` written into ``x`` and ``P`` (in place) when it
+    fused, or gave them to the caller's recovery (``UPDATE_FUSED``, ``UPDATE_NONFINITE``,
+    ``UPDATE_OUTSIDE``). Returns ``(y, S, nis, status)``."""
+    x_new, P_new, y, S, nis, status = scalar_update(x, xs, P, i, z, R, gate, two, envelope, hist_x)
+    if status != UPDATE_REJECTED and status != UPDATE_IN_PYTHON:
+        x[:] = x_new
+        P[:, :] = P_new
+    return y, S, nis, status
+
+
+@kernel
 def gain_update(x: np.ndarray, P: np.ndarray, idx: np.ndarray, y: np.ndarray, SI: np.ndarray,
                 R: np.ndarray, envelope: np.ndarray, hist_x: np.ndarray) -> tuple:
     """``update_selected``'s arithmetic for a measurement of the states ``idx`` (the GPS), from the
@@ -498,6 +573,60 @@ def _guard_and_shift(x: np.ndarray, x_new: np.ndarray, P_new: np.ndarray, envelo
             return UPDATE_OUTSIDE
     hist_x += x_new - x
     return UPDATE_FUSED
+
+
+GATE_SOLVED, GATE_IN_PYTHON, GATE_TOO_OLD = 0, 1, 2
+
+
+@kernel
+def gps_innovation(x: np.ndarray, P: np.ndarray, hist_t: np.ndarray, hist_x: np.ndarray, t_s: float,
+                   delayed: bool, idx: np.ndarray, z: np.ndarray, R: np.ndarray) -> tuple:
+    """The GPS gate's arithmetic up to the NIS, a kernel: the state at the sample time (``delayed``:
+    ``PlanarEkf._state_at``'s look-up in the history, else ``x``), ``y = z - x_s[idx]``, ``S = P[idx,
+    idx] + R`` and, when every entry of ``S`` and ``y`` is finite, the NIS ``y . solve(S, y)`` (numba's
+    ``solve``, numpy's bits). Nothing is changed. Returns ``(y, S, nis, status)``: ``GATE_SOLVED``;
+    ``GATE_IN_PYTHON`` (a non-finite entry, which numba's ``solve`` refuses where numpy's answers:
+    the caller solves); ``GATE_TOO_OLD`` (no buffered state at or before ``t_s``). A singular ``S``
+    raises ``LinAlgError``, as numpy's ``solve`` does."""
+    m = idx.shape[0]
+    xs = x
+    if delayed:
+        n = hist_t.shape[0]
+        # np.argmax(np.where(hist_t <= t_s, hist_t, -inf)): the first of the largest
+        found = False
+        j = 0
+        best = -math.inf
+        for c in range(n):
+            v = hist_t[c]
+            if v <= t_s:                   # False for NaN (an empty slot)
+                found = True
+            else:
+                v = -math.inf
+            if c == 0 or v > best:
+                best = v
+                j = c
+        if not found:
+            return np.empty(0), np.empty((0, 0)), math.inf, GATE_TOO_OLD
+        k = (j + 1) % n                    # the next write after j: its successor in time
+        tj = hist_t[j]
+        tk = hist_t[k]
+        if not (tk > tj):                  # j is the newest entry (cannot happen when t_s < t_now)
+            xs = hist_x[j]
+        else:
+            w = (t_s - tj) / (tk - tj)
+            xs = hist_x[j] + w * (hist_x[k] - hist_x[j])
+    y = np.empty(m)
+    S = np.empty((m, m))
+    finite = True
+    for a in range(m):
+        y[a] = z[a] - xs[idx[a]]
+        finite = finite and math.isfinite(y[a])
+        for b in range(m):
+            S[a, b] = P[idx[a], idx[b]] + R[a, b]
+            finite = finite and math.isfinite(S[a, b])
+    if not finite:
+        return y, S, math.inf, GATE_IN_PYTHON
+    return y, S, y @ np.linalg.solve(S, y), GATE_SOLVED
 
 
 def transition(x: Sequence[float], imu: Tuple[float, float, float], dt_s: float,
@@ -692,6 +821,7 @@ class PlanarEkf:
         self._gyro_corr = 0.0  # last bias-corrected gyro (pitch rate)
         # Chi-square gates per measurement dimension.
         self._gate = {d: _chi2_ppf(p.gate_probability, d) for d in (1, 2, 3, 4)}
+        self._gate_baro = self._gate[1]
         # Measurement models (linear).
         eye = np.eye(NX)
         self._H_gps = eye[list(_GPS_IDX)].copy()
@@ -708,13 +838,17 @@ class PlanarEkf:
         _warm_up()                      # the predict's kernel, before the first IMU sample
         self._last_meas_t = {"gps": -math.inf, "baro": -math.inf}
         # Process noise cache (Q depends only on dt).
-        self._q_dt = p.nominal_imu_dt_s
-        self._kf.Q = process_noise(p, self._q_dt)
+        self._kf.Q = process_noise(p, p.nominal_imu_dt_s)
+        # predict_frame's limits and its state (PS_*: the dt Q is made for, the levelling averages)
+        self._limits = np.array([p.gyro_range_radps, p.accel_range_mps2, p.max_imu_dt_s, p.gravity_mps2,
+                                 p.rest_average_tau_s])
+        self._pstate = np.array([p.nominal_imu_dt_s, 0.0, 0.0, 0.0, 0.0])
         # Ring buffer of (t, x) for delayed measurements.
         n = max(2, int(math.ceil(p.history_length_s / p.nominal_imu_dt_s)) + 1)
         self._hist_t = np.full(n, np.nan)
         self._hist_x = np.zeros((n, NX))
         self._hist_i = 0
+        self._hist_n = n
         # Pre-initialisation IMU averages (levelling and gyro bias at rest).
         self._avg_n = 0
         self._avg_acc = [0.0, 0.0]
@@ -722,10 +856,7 @@ class PlanarEkf:
         self._avg_t: Optional[float] = None
         self._last_baro: Optional[Tuple[float, float]] = None  # (t, alt) before init
         # IMU averages after initialisation (time constant rest_average_tau_s), for levelling on
-        # the ground (``level_at_rest``): specific force (body x, z) and gyro.
-        self._rest_n = 0
-        self._rest_acc = [0.0, 0.0]
-        self._rest_gyro = 0.0
+        # the ground (``level_at_rest``): specific force (body x, z) and gyro, in ``_pstate``.
         if x0 is not None:
             self.initialise(0.0 if t0_s is None else t0_s, x0, P0)
             if t0_s is None:
@@ -866,10 +997,54 @@ class PlanarEkf:
         Returns True if the state was propagated (False: skipped input, first sample, or not
         initialised yet -- before initialisation the samples feed the levelling averages).
         """
-        # Reject non-finite input (state untouched, time not advanced).
-        if not (math.isfinite(t_s) and math.isfinite(gyro_y_radps)
-                and math.isfinite(accel_x_mps2) and math.isfinite(accel_z_mps2)):
+        # Reject non-finite input (state untouched, time not advanced): a finite sum says all are (one
+        # call), else each is asked (the sum of finite values can overflow)
+        if not math.isfinite(t_s + gyro_y_radps + accel_x_mps2 + accel_z_mps2) and not (
+                math.isfinite(t_s) and math.isfinite(gyro_y_radps) and math.isfinite(accel_x_mps2)
+                and math.isfinite(accel_z_mps2)):
             self.counters.imu_nonfinite += 1
+            return False
+        if self._initialised and self._t is not None:
+            # the filter's step in one kernel call (predict_frame): the full scale, dt, filterpy's
+            # predict (``_ImuDrivenEKF.predict``: the model's step, then P = F P F' + Q), its guards
+            # (P.sum() is NaN/inf if any entry is; x checked the same way), the history's push and
+            # the averages for levelling on the ground
+            kf = self._kf
+            i = self._hist_i
+            status = predict_frame(kf.x, kf.F, kf.P, kf.Q, self._t, t_s, gyro_y_radps, accel_x_mps2, accel_z_mps2,
+                                   self._limits, self._envelope, self._hist_t, self._hist_x, i, self._pstate)
+            if status == PREDICT_NEW_Q:     # Q cached per dt (jitter below 0.1 % does not make a new one)
+                dt = min(t_s - self._t, self.params.max_imu_dt_s)
+                self._pstate[PS_Q_DT] = dt
+                kf.Q = process_noise(self.params, dt)
+                status = predict_frame(kf.x, kf.F, kf.P, kf.Q, self._t, t_s, gyro_y_radps, accel_x_mps2,
+                                       accel_z_mps2, self._limits, self._envelope, self._hist_t, self._hist_x, i,
+                                       self._pstate)
+            if status == 0:
+                self._t = t_s
+                self._gyro_corr = gyro_y_radps - kf.x.item(IBG)
+                self._hist_i = (i + 1) % self._hist_n
+                self.counters.imu_steps += 1
+                return True
+            if status == PREDICT_OUT_OF_RANGE:
+                self.counters.imu_out_of_range += 1
+                return False
+            if status == PREDICT_BAD_DT:
+                self.counters.imu_bad_dt += 1
+                return False
+            self._t = t_s
+            if status >= PREDICT_CLAMPED:   # dt past max_imu_dt_s: integrated as that (and counted)
+                self.counters.imu_bad_dt += 1
+                status -= PREDICT_CLAMPED
+            if status == 0:
+                self._gyro_corr = gyro_y_radps - kf.x.item(IBG)
+                self._hist_i = (i + 1) % self._hist_n
+                self.counters.imu_steps += 1
+                return True
+            if status == PREDICT_NONFINITE:
+                self._recover("non-finite state after predict")
+            else:
+                self._recover("state outside its envelope after predict", envelope=True)
             return False
         p = self.params
         if (abs(gyro_y_radps) > p.gyro_range_radps or abs(accel_x_mps2) > p.accel_range_mps2
@@ -879,44 +1054,10 @@ class PlanarEkf:
         if not self._initialised:
             self._accumulate_rest(t_s, gyro_y_radps, accel_x_mps2, accel_z_mps2)
             return False
-        if self._t is None:  # first sample after a time-less initialisation
-            self._t = t_s
-            self._hist_reset()
-            return False
-        dt = t_s - self._t
-        if dt <= 0.0:
-            self.counters.imu_bad_dt += 1
-            return False
-        if dt > p.max_imu_dt_s:
-            self.counters.imu_bad_dt += 1
-            dt = p.max_imu_dt_s
-        # Q cached per dt (timestamp jitter below 0.1 % does not trigger a recompute).
-        if abs(dt - self._q_dt) > 1e-3 * self._q_dt:
-            self._q_dt = dt
-            self._kf.Q = process_noise(p, dt)
-        kf = self._kf
-        # filterpy's predict (``_ImuDrivenEKF.predict``: the model's step, then P = F P F' + Q) and
-        # the guards, in one kernel: P.sum() is NaN/inf if any entry is (x checked the same way)
-        kf.P, status = predict_step(kf.x, kf.F, kf.P, kf.Q, gyro_y_radps, accel_x_mps2, accel_z_mps2, dt,
-                                    kf.g_mps2, self._envelope)
+        # first sample after a time-less initialisation
         self._t = t_s
-        if status:
-            if status == PREDICT_NONFINITE:
-                self._recover("non-finite state after predict")
-            else:
-                self._recover("state outside its envelope after predict", envelope=True)
-            return False
-        self._gyro_corr = gyro_y_radps - kf.x.item(IBG)
-        self._hist_push()
-        self.counters.imu_steps += 1
-        # the averages for levelling on the ground (EMA with a cumulative-mean start)
-        self._rest_n += 1
-        a = max(1.0 / self._rest_n, min(1.0, dt / p.rest_average_tau_s))
-        ra = self._rest_acc
-        ra[0] += a * (accel_x_mps2 - ra[0])
-        ra[1] += a * (accel_z_mps2 - ra[1])
-        self._rest_gyro += a * (gyro_y_radps - self._rest_gyro)
-        return True
+        self._hist_reset()
+        return False
 
     def _accumulate_rest(self, t_s: float, w: float, fx: float, fz: float) -> None:
         # Running averages for levelling (EMA with a cumulative-mean start).
@@ -938,7 +1079,10 @@ class PlanarEkf:
         the air it re-opens the pitch and ``b_ax`` covariance (``_reopen_attitude``); on the
         ground the pitch is set from the gravity direction at rest (``level_at_rest``)."""
         zg = np.array([x_m, z_m, xd_mps, zd_mps], dtype=float)
-        if not (math.isfinite(t_sample_s) and np.all(np.isfinite(zg))):
+        v0, v1, v2, v3 = zg.tolist()
+        if not math.isfinite(t_sample_s + v0 + v1 + v2 + v3) and not (
+                math.isfinite(t_sample_s) and math.isfinite(v0) and math.isfinite(v1) and math.isfinite(v2)
+                and math.isfinite(v3)):
             self.counters.gps_nonfinite += 1
             return False
         p = self.params
@@ -963,7 +1107,27 @@ class PlanarEkf:
         if not self._initialised:
             self._last_baro = (t_s, float(alt_m))
             return False
-        return self._fuse("baro", t_s, np.array([alt_m], dtype=float), self._H_baro, self._R_baro)
+        z = np.array([alt_m], dtype=float)
+        t = self._t
+        if t is None or t_s < t:            # no time yet, or a delayed sample
+            return self._fuse("baro", t_s, z, self._H_baro, self._R_baro)
+        # _fuse's way for a sample at the current time: the gate and the update in one kernel call
+        # (scalar_fuse), and an accepted sample's bookkeeping here
+        kf = self._kf
+        R, gate = self._R_baro, self._gate_baro
+        y, S, nis, status = scalar_fuse(kf.x, kf.x, kf.P, IZ, z, R, gate, 2.0, self._envelope, self._hist_x)
+        nis = float(nis)
+        if status != UPDATE_FUSED:
+            return self._gated("baro", t_s, z, self._H_baro, R, True, y, S, nis, gate, status != UPDATE_REJECTED,
+                               status)
+        self.last_innovation["baro"] = Innovation("baro", t_s, y, S, nis, gate, True)
+        self.innovations += 1
+        self._reject_streak["baro"] = 0
+        kf.S, kf.y, kf.z = S, y, z
+        self._baro_run.clear()   # the state was corrected: earlier innovations no longer apply
+        self._last_meas_t["baro"] = t_s
+        self.counters.baro_accepted += 1
+        return True
 
     def _fuse(self, sensor: str, t_s: float, z: np.ndarray, H: np.ndarray, R: np.ndarray,
               airborne: bool = True) -> bool:
@@ -973,29 +1137,44 @@ class PlanarEkf:
             self._hist_reset()
         # Predicted measurement from the state at the sample time (the current one unless delayed).
         kf = self._kf
-        xs = kf.x if t_s >= self._t else self._state_at(t_s)
-        if xs is None:
-            setattr(c, sensor + "_too_old", getattr(c, sensor + "_too_old") + 1)
-            return False
         # H x and H P H' + R: H's rows are one-hot, the products select (the values they give)
         idx = self._measured[sensor]
         gate = self._gate[z.shape[0]]
         if len(idx) == 1:
-            # the gate and the update in one kernel call (scalar_update)
-            x_new, P_new, y, S, nis, status = scalar_update(kf.x, xs, kf.P, idx[0], z, R, gate, 2.0,
-                                                            self._envelope, self._hist_x)
+            xs = kf.x if t_s >= self._t else self._state_at(t_s)
+            if xs is None:
+                setattr(c, sensor + "_too_old", getattr(c, sensor + "_too_old") + 1)
+                return False
+            # the gate and the update in one kernel call (scalar_fuse: scalar_update, x and P in place)
+            y, S, nis, status = scalar_fuse(kf.x, xs, kf.P, idx[0], z, R, gate, 2.0, self._envelope,
+                                            self._hist_x)
             nis = float(nis)
             accepted = status != UPDATE_REJECTED
         else:
-            status = UPDATE_IN_PYTHON
-            y = z - xs[idx]
-            S = kf.P[self._block[sensor]] + R
-            # Chi-square gate on the NIS.
+            # the state at the sample time, y, S and the NIS in one kernel call (gps_innovation)
             try:
-                nis = float(y @ np.linalg.solve(S, y))
-            except np.linalg.LinAlgError:
-                nis = math.inf
+                y, S, nis, gated = gps_innovation(kf.x, kf.P, self._hist_t, self._hist_x, t_s,
+                                                  t_s < self._t and self.params.delay_compensation, idx, z, R)
+            except np.linalg.LinAlgError:   # a singular S: numpy's solve raises too
+                gated = GATE_IN_PYTHON
+            if gated == GATE_TOO_OLD:
+                setattr(c, sensor + "_too_old", getattr(c, sensor + "_too_old") + 1)
+                return False
+            if gated == GATE_IN_PYTHON:
+                y, S, nis = self._gate_in_python(sensor, t_s, z, R)
+            else:
+                nis = float(nis)
             accepted = nis <= gate  # False for NaN
+            status = gated                  # the GPS's: whether the gate saw every entry of S finite
+        return self._gated(sensor, t_s, z, H, R, airborne, y, S, nis, gate, accepted, status)
+
+    def _gated(self, sensor: str, t_s: float, z: np.ndarray, H: np.ndarray, R: np.ndarray, airborne: bool,
+               y: np.ndarray, S: np.ndarray, nis: float, gate: float, accepted: bool, status: int) -> bool:
+        """``_fuse`` past the gate: the innovation's record, a rejection's count and resets, or the
+        update (the GPS's, or one left to Python) and its guards. ``status``: the baro's kernel's
+        answer (``UPDATE_*``), or the GPS gate's (``GATE_SOLVED``: ``S`` is finite)."""
+        c = self.counters
+        kf = self._kf
         self.last_innovation[sensor] = Innovation(sensor, t_s, y, S, nis, gate, accepted)
         self.innovations += 1
         if not accepted:
@@ -1018,9 +1197,10 @@ class PlanarEkf:
             return False
         self._reject_streak[sensor] = 0
         # filterpy EKF update (Joseph form) with the delay-compensated innovation y = z - H x(t_s).
+        idx = self._measured[sensor]
         if sensor == "gps":                 # scipy's inverse, then the rest in one kernel call
-            x_new, P_new, status = gain_update(kf.x, kf.P, idx, y, _inv_as_scipy(S), R, self._envelope,
-                                               self._hist_x)
+            x_new, P_new, status = gain_update(kf.x, kf.P, idx, y, _inv_as_scipy(S, status == GATE_SOLVED), R,
+                                               self._envelope, self._hist_x)
             kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
         elif status == UPDATE_IN_PYTHON:
             x_before = kf.x                 # update_selected makes a new x
@@ -1034,8 +1214,8 @@ class PlanarEkf:
             else:
                 # Shift the buffered trajectory by the same correction.
                 self._hist_x += kf.x - x_before
-        else:                               # the kernel's update, guards and shift (scalar_update)
-            kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
+        else:                               # the kernel's update, guards and shift (scalar_fuse)
+            kf.S, kf.y, kf.z = S, y, z
         if status == UPDATE_NONFINITE:
             self._recover(f"non-finite state after {sensor} update")
             return False
@@ -1047,6 +1227,20 @@ class PlanarEkf:
         name = _ACCEPTED[sensor]
         setattr(c, name, getattr(c, name) + 1)
         return True
+
+    def _gate_in_python(self, sensor: str, t_s: float, z: np.ndarray, R: np.ndarray) -> tuple:
+        """``gps_innovation``'s ``(y, S, nis)`` with numpy's ``solve`` (a singular ``S``: NIS inf), for
+        the entries it leaves to Python (not finite) and a singular ``S``."""
+        kf = self._kf
+        xs = kf.x if t_s >= self._t else self._state_at(t_s)
+        y = z - xs[self._measured[sensor]]
+        S = kf.P[self._block[sensor]] + R
+        # Chi-square gate on the NIS.
+        try:
+            nis = float(y @ np.linalg.solve(S, y))
+        except np.linalg.LinAlgError:
+            nis = math.inf
+        return y, S, nis
 
     def _reset_to_measurement(self, sensor: str, H: np.ndarray, R: np.ndarray, y: np.ndarray,
                               airborne: bool = True) -> None:
@@ -1123,11 +1317,11 @@ class PlanarEkf:
         initialisation's tolerances): nothing is changed.
         """
         p = self.params
-        if not self._initialised or self._rest_n == 0:
+        _, rest_n, fx, fz, rest_gyro = self._pstate.tolist()
+        if not self._initialised or rest_n == 0.0:
             return False
-        fx, fz = self._rest_acc
         if not (abs(math.hypot(fx, fz) - p.gravity_mps2) < p.init_rest_accel_tol_mps2
-                and abs(self._rest_gyro) < p.init_rest_gyro_tol_radps):
+                and abs(rest_gyro) < p.init_rest_gyro_tol_radps):
             return False
         kf = self._kf
         x = kf.x.copy()
