@@ -1199,8 +1199,14 @@ class PlanarEkf:
         # filterpy EKF update (Joseph form) with the delay-compensated innovation y = z - H x(t_s).
         idx = self._measured[sensor]
         if sensor == "gps":                 # scipy's inverse, then the rest in one kernel call
-            x_new, P_new, status = gain_update(kf.x, kf.P, idx, y, _inv_as_scipy(S, status == GATE_SOLVED), R,
-                                               self._envelope, self._hist_x)
+            try:
+                SI = _inv_as_scipy(S, status == GATE_SOLVED)
+            except (ValueError, np.linalg.LinAlgError):
+                # an S the gate passed that scipy will not invert (an infinite variance in P gives a
+                # finite NIS): the covariance is not a number to fuse with
+                self._recover("non-finite GPS innovation covariance")
+                return False
+            x_new, P_new, status = gain_update(kf.x, kf.P, idx, y, SI, R, self._envelope, self._hist_x)
             kf.x, kf.P, kf.S, kf.y, kf.z = x_new, P_new, S, y, z
         elif status == UPDATE_IN_PYTHON:
             x_before = kf.x                 # update_selected makes a new x

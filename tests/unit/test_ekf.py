@@ -796,3 +796,18 @@ def test_a_gps_gate_that_the_kernel_leaves_to_python_is_numpys(case):
     assert fused == inn.accepted == (want <= inn.gate)
     assert ekf.counters.gps_rejected + ekf.counters.gps_accepted == 1
     ekf.predict_imu(51 * DT, 0.0, 0.0, -G)
+
+
+def test_a_gps_fix_gated_in_with_an_infinite_variance_resets_the_filter_instead_of_raising():
+    # an infinite variance on the GPS block's diagonal makes the NIS finite (y^2 / inf): the gate
+    # passes it, and scipy's inverse refuses an S with an inf: the filter is reset and says why
+    p = EkfParams()
+    ekf = PlanarEkf(p, x0=[0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], t0_s=0.0)
+    for k in range(1, 51):
+        ekf.predict_imu(k * DT, 0.0, 0.0, -G)
+    ekf._kf.P[IXD, IXD] = np.inf
+    assert ekf.update_gps(50 * DT, 0.0, 1.0, 0.0, 0.0) is False
+    assert ekf.counters.nonfinite_resets == 1
+    assert "GPS innovation covariance" in ekf.last_reset_reason
+    assert np.isfinite(ekf._kf.P).all() and np.isfinite(ekf.x).all()
+    assert ekf.predict_imu(51 * DT, 0.0, 0.0, -G)
