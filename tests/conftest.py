@@ -7,11 +7,27 @@ Every test is marked by its folder: ``tests/closed_loop`` -> ``closed_loop``, ``
 ``sitl``; ``tests/unit`` carries no mark. ``pytest -m "not sitl"`` runs the quick tiers.
 """
 import socket
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 TIERS = ("closed_loop", "sitl")
+
+
+def pytest_sessionstart(session):
+    """The compiled kernels (tandem_common/jit.py) made once, before any test or pytest-xdist
+    worker starts: a fresh clone has no numba cache, and every process that finds none compiles
+    them itself (about 15 s of CPU), dozens of SITL processes at once at the start of a run, each
+    holding up its vehicle's start. A 0.01 s in-process flight compiles them into the cache, which
+    every later process loads (a cache already there: about 1 s)."""
+    if hasattr(session.config, "workerinput"):      # an xdist worker: its controller has done it
+        return
+    r = subprocess.run([sys.executable, "-c", "from gcs_tools.lockstep import fly; fly('hover', 0, duration_s=0.01)"],
+                       cwd=str(Path(__file__).resolve().parent.parent), capture_output=True, text=True, timeout=900)
+    if r.returncode != 0:
+        raise pytest.UsageError(f"the flight's kernels did not compile:\n{r.stderr[-3000:]}")
 
 
 def pytest_collection_modifyitems(config, items):
