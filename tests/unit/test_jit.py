@@ -61,6 +61,23 @@ def _plant_outputs(n: int = 3000) -> dict:
     return {k: _bits(v) for k, v in out.items()}
 
 
+def _predict_input(rng, i: int) -> tuple:
+    """A random predict's input (x, P, F, gyro, accel x, accel z): every 11th at the envelope's
+    edge, every 13th with a P whose sum overflows, every 17th with a NaN in P."""
+    from autopilot.estimation import ekf as E
+    x = rng.standard_normal(E.NX) * (50, 20, 3.5, 30, 30, 0.5, 3, 3)
+    if i % 11 == 0:
+        x[3] = 299.999                              # at the envelope
+    A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-6, 3, (E.NX, E.NX))
+    Pm = A @ A.T
+    if i % 13 == 0:
+        Pm[2, 3] = Pm[3, 2] = 1.5e308               # the sum overflows
+    if i % 17 == 0:
+        Pm[1, 1] = np.nan
+    w, ax, az = (float(v) for v in rng.standard_normal(3) * (2, 5, 5) + (0, 0, -9.81))
+    return x, Pm, np.eye(E.NX), w, ax, az
+
+
 def _ekf_outputs(n: int = 3000) -> dict:
     from autopilot import params as P
     from autopilot.core import ekf_params
@@ -70,17 +87,7 @@ def _ekf_outputs(n: int = 3000) -> dict:
     env = np.array(E.EkfParams().envelope, dtype=float)
     Q = E.process_noise(E.EkfParams(), 0.004)
     for i in range(n):
-        x = rng.standard_normal(E.NX) * (50, 20, 3.5, 30, 30, 0.5, 3, 3)
-        if i % 11 == 0:
-            x[3] = 299.999                              # at the envelope
-        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-6, 3, (E.NX, E.NX))
-        Pm = A @ A.T
-        if i % 13 == 0:
-            Pm[2, 3] = Pm[3, 2] = 1.5e308               # the sum overflows
-        if i % 17 == 0:
-            Pm[1, 1] = np.nan
-        F = np.eye(E.NX)
-        w, ax, az = (float(v) for v in rng.standard_normal(3) * (2, 5, 5) + (0, 0, -9.81))
+        x, Pm, F, w, ax, az = _predict_input(rng, i)
         dt = float(rng.uniform(0.001, 0.02))
         Pn, status = E.predict_step(x, F, Pm, Q, w, ax, az, dt, 9.81, env)
         out["x"].append(x)
@@ -144,17 +151,7 @@ def _ekf_outputs(n: int = 3000) -> dict:
     pf = {"status": [], "x": [], "F": [], "P": [], "hist": [], "state": []}   # the whole predict step
     limits = np.array([35.0, 157.0, 0.05, 9.81, 0.25])
     for i in range(n):
-        x = rng.standard_normal(E.NX) * (50, 20, 3.5, 30, 30, 0.5, 3, 3)
-        if i % 11 == 0:
-            x[3] = 299.999                              # at the envelope
-        A = rng.standard_normal((E.NX, E.NX)) * 10.0 ** rng.integers(-6, 3, (E.NX, E.NX))
-        Pm = A @ A.T
-        if i % 13 == 0:
-            Pm[2, 3] = Pm[3, 2] = 1.5e308               # the sum overflows
-        if i % 17 == 0:
-            Pm[1, 1] = np.nan
-        F = np.eye(E.NX)
-        w, ax, az = (float(v) for v in rng.standard_normal(3) * (2, 5, 5) + (0, 0, -9.81))
+        x, Pm, F, w, ax, az = _predict_input(rng, i)
         if i % 23 == 0:
             (w, ax, az) = ((40.0, ax, az), (w, -160.0, az), (w, ax, 158.0))[(i // 23) % 3]   # past full scale
         t_prev = float(rng.uniform(0.0, 100.0))
