@@ -1,7 +1,7 @@
 """What ``tandem campaign`` costs and how fast it flies.
 
     python bench/campaign.py [--only throughput,overhead,rtf,profile,split,big] [--flights 1000]
-                             [--duration-s 60] [--throughput-flights 8] [--throughput-duration-s 60]
+                             [--duration-s 60] [--throughput-flights 24] [--throughput-duration-s 60]
                              [--rtf-flights 3] [--sitl]
 
 - ``throughput``: the same flights (``paper-appendix-robust``, Monte Carlo draws of wind intensity
@@ -287,7 +287,9 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="throughput,overhead,rtf,profile,big")
     ap.add_argument("--flights", type=int, default=1000)
     ap.add_argument("--duration-s", type=float, default=60.0)
-    ap.add_argument("--throughput-flights", type=int, default=8)
+    # 24: a worker's first run also imports the flight's code and loads its kernels (about 1.2 s,
+    # once); with 8 flights of 60 s (0.8 s each now) that one-time cost was a fifth of the campaign
+    ap.add_argument("--throughput-flights", type=int, default=24)
     ap.add_argument("--rtf-flights", type=int, default=3, help="rtf: 300 s flights after the start-up")
     ap.add_argument("--throughput-duration-s", type=float, default=60.0)
     ap.add_argument("--sitl", action="store_true", help="two-process SITL runs instead of in-process")
