@@ -123,12 +123,26 @@ def _ground_station_setup(vehicle, plan) -> dict:
     return {"params_set": len(plan.params), "uploaded": uploaded}
 
 
+#: a full collection before every this many flights of a process (``fly``)
+COLLECT_EVERY_FLIGHTS = 16
+_flights_since_collect = 0
+
+
 def fly(*args, **kwargs) -> Flight:
-    """``_fly``, with what the process holds before the flight (the imports' objects, the last
-    flight's garbage) set aside from the garbage collector's passes (``gc.freeze``) while it flies:
-    the collector's full passes, a few a flight, walked all of it each time (117 ms each in a 300 s
-    flight). Given back at the end, unless something else had frozen objects before."""
+    """``_fly``, with what the process holds before the flight (the imports' objects) set aside
+    from the garbage collector's passes (``gc.freeze``) while it flies: the collector's full
+    passes, a few a flight, walked all of it each time (117 ms each in a 300 s flight). Given back
+    at the end, unless something else had frozen objects before. Frozen, the earlier flights'
+    garbage in reference cycles is not collected either, and given back it no longer counts
+    towards the next full collection (CPython starts one when the objects promoted to the oldest
+    generation since the last reach a quarter of it): a campaign's worker grew 0.5 MB a flight,
+    so a full collection runs before every ``COLLECT_EVERY_FLIGHTS``-th flight (about 65 ms)."""
+    global _flights_since_collect
     frozen_before = gc.get_freeze_count()
+    _flights_since_collect += 1
+    if _flights_since_collect >= COLLECT_EVERY_FLIGHTS and not frozen_before:
+        _flights_since_collect = 0
+        gc.collect()
     gc.freeze()
     try:
         return _fly(*args, **kwargs)

@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import math
+import weakref
 from collections import deque
 from itertools import chain, repeat
 from dataclasses import dataclass
@@ -32,6 +33,16 @@ def normal_stream(rng: np.random.Generator, block: int = 4096):
     a draw is one call into C."""
     blocks = iter(lambda: rng.standard_normal(block).tolist(), None)   # (a list is never None)
     return chain.from_iterable(blocks).__next__
+
+
+def block_stream(make_block):
+    """The items of the iterators that the bound method ``make_block`` returns, one block after
+    another, as a function of no arguments that gives the next item (one call into C). The
+    method is held weakly: its object holding this function is no reference cycle, so that a
+    flight's blocks are freed with it (a cycle would wait for a full collection, which
+    ``gcs_tools.lockstep.fly`` holds off while a flight flies)."""
+    method = weakref.WeakMethod(make_block)
+    return chain.from_iterable(iter(lambda: method()(), None)).__next__
 
 
 @dataclass(frozen=True)
@@ -111,7 +122,7 @@ class Sensors:
         self._imu_rng = imu_rng
         self._imu_end = bias            # the biases after the last frame made (``_imu_block``)
         self._imu_now = bias            # the last frame's IMU terms: its biases first
-        self._imu_next = chain.from_iterable(iter(self._imu_block, None)).__next__
+        self._imu_next = block_stream(self._imu_block)
         self._gps_sd = on * p.gps_pos_noise_m
         self._gps_vsd = on * p.gps_vel_noise_mps
         self._baro_sd = on * p.baro_noise_m

@@ -14,13 +14,15 @@ The force and moment are held over a frame (the filters' bandwidth is below 1 ra
 from __future__ import annotations
 
 import math
-from itertools import chain, repeat
+from itertools import repeat
 
 import numpy as np
 from scipy.linalg import expm, solve_continuous_lyapunov
 
 from tandem_common import jit
 from tandem_common.jit import kernel
+
+from .sensors import block_stream
 
 # eq. 40: F_W = nu [15/(6s^2+5s+1) - 40/(16s^2+8s+1)];  eq. 41: M_W = nu 2/(4s^2+4s+1)
 PAPER_FORCE_FILTERS = ((15.0, 6.0, 5.0), (-40.0, 16.0, 8.0))
@@ -112,7 +114,7 @@ class Wind:
             self._row_n = np.array([len(row) for row in self._Ad], dtype=np.int64)
             self._cF_a, self._cM_a = np.array(self._cF), np.array(self._cM)
         # one block of frames at a time (``_block``), handed out a frame a call: one call into C
-        self._next = self.next_frame = chain.from_iterable(iter(self._block, None)).__next__
+        self._next = self.next_frame = block_stream(self._block)
         self._output()
 
     def _output(self) -> None:

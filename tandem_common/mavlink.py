@@ -7,6 +7,7 @@ modules take the dialect from here.
 """
 from __future__ import annotations
 
+import functools
 import os
 import struct
 
@@ -83,6 +84,30 @@ class Packer:
         c = _crc16(body + self._extra, 0xFFFF)
         return b"\xfd" + body + bytes((c & 0xFF, c >> 8))
 
+
+@functools.lru_cache(maxsize=None)
+def _kind_spec(c) -> tuple:
+    """``FastDecoder``'s entry for the message class ``c`` (its CRC extra, unpacker, size, named-tuple
+    kind and builder), made once a process and shared by every decoder: a new named-tuple class a
+    decoder, a codec a flight, was garbage in reference cycles."""
+    from collections import namedtuple
+    fields = c.ordered_fieldnames
+    lengths = tuple(c.array_lengths)
+    nt = namedtuple(c.__name__, fields)
+    kind = type(c.__name__ + "_fast", (nt,), {"__slots__": (), "_id": c.id,
+                                             "get_msgId": lambda self: self._id})
+    segments, k = [], 0           # runs of scalar fields, and the arrays, as slices of the unpacked values
+    for L in lengths:
+        n = L or 1
+        if not L and segments and not segments[-1][2]:
+            segments[-1] = (segments[-1][0], k + 1, False)
+        else:
+            segments.append((k, k + n, bool(L)))
+        k += n
+    return (bytes((c.crc_extra,)), c.unpacker, c.unpacker.size, kind,
+            _builder(kind, segments) if any(lengths) else None)
+
+
 class FastDecoder:
     """A quick path for the few message kinds that arrive 250 times a simulated second.
 
@@ -95,24 +120,7 @@ class FastDecoder:
     """
 
     def __init__(self, classes):
-        from collections import namedtuple
-        self._kinds = {}
-        for c in classes:
-            fields = c.ordered_fieldnames
-            lengths = tuple(c.array_lengths)
-            nt = namedtuple(c.__name__, fields)
-            kind = type(c.__name__ + "_fast", (nt,), {"__slots__": (), "_id": c.id,
-                                                     "get_msgId": lambda self: self._id})
-            segments, k = [], 0           # runs of scalar fields, and the arrays, as slices of the unpacked values
-            for L in lengths:
-                n = L or 1
-                if not L and segments and not segments[-1][2]:
-                    segments[-1] = (segments[-1][0], k + 1, False)
-                else:
-                    segments.append((k, k + n, bool(L)))
-                k += n
-            self._kinds[c.id] = (bytes((c.crc_extra,)), c.unpacker, c.unpacker.size, kind,
-                                 _builder(kind, segments) if any(lengths) else None)
+        self._kinds = {c.id: _kind_spec(c) for c in classes}
 
     def decode(self, data: bytes) -> list | None:
         out = []
