@@ -108,6 +108,8 @@ def _warm_up(d: Derived) -> None:
     _frame_sensed(s, 0.5, 0.5, 0.0, 0.0, 0.0, d.packed, 0.001, 1, True)
     _rk4(s, 1.0, 1.0, 0.0, 0.0, d.packed, 0.001)
     _ground(s)
+    _force(s, 0.0, d.packed)
+    _commanded(0.5, 1.0, 1.0)
 
 
 def _derive(p: PlantParams, steady_wind_x_mps: float, steady_wind_z_mps: float) -> Derived:
@@ -128,11 +130,17 @@ def _derive(p: PlantParams, steady_wind_x_mps: float, steady_wind_z_mps: float) 
 
 def commanded_thrust_N(control: float, d: Derived) -> float:
     """Thrust the rotor settles to for a command given as a fraction of T_max: c_t T_d in [0, T_max]."""
-    t = d.c_t * control * d.T_max
+    return _commanded(control, d.c_t, d.T_max)
+
+
+@kernel
+def _commanded(control: float, c_t: float, T_max: float) -> float:
+    """``commanded_thrust_N`` on its two constants (``frame_sensed``'s kernel calls it too)."""
+    t = c_t * control * T_max
     if t < 0.0:
         return 0.0
-    if t > d.T_max:
-        return d.T_max
+    if t > T_max:
+        return T_max
     return t
 
 
@@ -285,24 +293,16 @@ def _frame_sensed(s: tuple, u_L: float, u_R: float, F_W: float, M_W: float, F_W_
                   h: float, n: int, ground: bool) -> tuple:
     """``frame_sensed`` on the packed constants."""
     ct, T_max = k[7], k[8]
-    Tc_L = ct * u_L * T_max                         # commanded_thrust_N
-    if Tc_L < 0.0:
-        Tc_L = 0.0
-    elif Tc_L > T_max:
-        Tc_L = T_max
-    Tc_R = ct * u_R * T_max
-    if Tc_R < 0.0:
-        Tc_R = 0.0
-    elif Tc_R > T_max:
-        Tc_R = T_max
-    s, impact = _step_frame(s, Tc_L, Tc_R, F_W, M_W, k, h, n, ground)
+    s, impact = _step_frame(s, _commanded(u_L, ct, T_max), _commanded(u_R, ct, T_max), F_W, M_W, k, h, n, ground)
     fx, fz = _force(s, F_W_next, k)
     return s, impact, fx, fz
 
 
 @kernel
 def _force(s: tuple, F_W: float, k: tuple) -> tuple:
-    """``specific_force_body`` on the packed constants (its arithmetic, line for line)."""
+    """``specific_force_body`` on the packed constants: thrust and wind force along body up, drag
+    along the air velocity, the ground's normal force making up the weight at rest; then world to
+    body (forward = (cos th, sin th), down = (sin th, -cos th))."""
     inv_m, cd, g, wx, wz = k[0], k[4], k[5], k[9], k[10]
     z, th, xd, zd, T_L, T_R = s[1], s[2], s[3], s[4], s[6], s[7]
     sn, cs = math.sin(th), math.cos(th)
@@ -366,19 +366,8 @@ def specific_force_body(s: tuple, F_W: float, d: Derived) -> tuple[float, float]
     """Accelerometer reading without errors: (acceleration - gravity) in body FRD (x fwd, z down).
 
     Thrust and wind force act along body up, drag along the air velocity. At hover the
-    reading is (0, -g). Plain Python: the session's frames among no obstacles have it from
-    ``frame_sensed``'s compiled call, which holds this arithmetic (``_force``); this is the
-    first frame's, and the frame's after a plant change or among obstacles (alone, a compiled
-    call's own cost, 0.44 us, is more than this arithmetic's, 0.39 us).
+    reading is (0, -g). The arithmetic is ``_force``'s, which ``frame_sensed``'s compiled call
+    also holds: the session's frames among no obstacles have it from there; this is the first
+    frame's, and the frame's after a plant change or among obstacles.
     """
-    _, z, th, xd, zd, _, T_L, T_R = s
-    sn, cs = math.sin(th), math.cos(th)
-    vx = xd - d.wind_x
-    vz = zd - d.wind_z
-    fx_w = (-(T_L + T_R + F_W) * sn - d.c_d * abs(vx) * vx) * d.inv_mass
-    fz_w = ((T_L + T_R + F_W) * cs - d.c_d * abs(vz) * vz) * d.inv_mass
-    if z <= 0.0 and fz_w < d.g and zd <= 0.0:
-        # resting on the ground: the ground's normal force makes up the weight
-        fx_w, fz_w = 0.0, d.g
-    # world -> body: forward = (cos th, sin th), down = (sin th, -cos th)
-    return fx_w * cs + fz_w * sn, fx_w * sn - fz_w * cs
+    return _force(s, F_W, d.packed)
