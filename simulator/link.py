@@ -67,7 +67,6 @@ class HilCodec:
             mavlink.MAVLink_hil_state_quaternion_message.unpacker, mavlink.MAVLink_hil_gps_message.unpacker,
             mavlink.MAVLink_hil_sensor_message.unpacker)   # frame_carried's layouts (the packers')
         self._baro = (0.0, 0.0, 0.0)   # HIL_SENSOR's baro fields keep the last reading between readings
-        self._baro32: tuple | None = None   # their float32 values (frame_carried), None: not made yet
         f3 = struct.Struct("<3f")
         self._p3, self._u3 = f3.pack, f3.unpack     # three floats to float32: u3(p3(a, b, c))
         self._fast = FastDecoder([mavlink.MAVLink_hil_actuator_controls_message, mavlink.MAVLink_heartbeat_message])
@@ -124,7 +123,7 @@ class HilCodec:
         ``encode_frame`` would send (the messages left out counted).
 
         ``HIL_SENSOR``, every frame, is built from its float fields' float32 values (``_p3``, ``_u3``:
-        the IMU's three each frame, the baro's three when they are new, kept between readings)
+        the IMU's three, and the baro's three, the last reading's between readings)
         and its constant fields, the tuple its layout's unpack gives: only its time and
         ``fields_updated`` are integers, and both are in range by construction."""
         mav = self.mav
@@ -140,38 +139,26 @@ class HilCodec:
         p3, u3 = self._p3, self._u3
         if baro is None:
             fields = FIELDS_IMU
-            pa = self._baro32
-            if pa is None:
-                pa = self._baro32 = u3(p3(*self._baro))
         else:
             fields = FIELDS_IMU | FIELDS_BARO
             self._baro = (baro.pressure_hpa, baro.alt_m, baro.temperature_degc)
-            pa = self._baro32 = u3(p3(*self._baro))
+        pa = u3(p3(*self._baro))
         fx, fz, gy = u3(p3(imu.fx_mps2, imu.fz_mps2, imu.gyro_y_radps))
         return tv, gv, (t_us, fx, 0.0, fz, 0.0, gy, 0.0, 0.0, 0.0, 0.0, pa[0], 0.0, pa[1], pa[2], fields, 0)
 
     def _truth_values(self, t_us, state, f_body, truth_global, truth_vel_ned) -> tuple:
         """``HIL_STATE_QUATERNION``'s field values in wire order: ground truth, the attitude
-        yaw(heading) then pitch(th). (``_i16``'s rounding and clamp written out: the same
-        integers.)"""
+        yaw(heading) then pitch(th)."""
         th = 0.5 * state[2]
         cy, sy = self._half_yaw_cs
         cp, sp = _cos(th), _sin(th)
         lat, lon, alt = truth_global
         vn, ve, vd = truth_vel_ned
         airspeed = min(int(_sqrt(vn * vn + ve * ve + vd * vd) * 100.0), 65535)
-        a = round(vn * 100.0)
-        b = round(ve * 100.0)
-        c = round(vd * 100.0)
-        fx = round(f_body[0] * GRAVITY_MG)
-        fz = round(f_body[1] * GRAVITY_MG)
         return (t_us, cy * cp, -sy * sp, cy * sp, sy * cp, 0.0, state[5], 0.0,
                 round(lat * 1e7), round(lon * 1e7), round(alt * 1000.0),
-                -32768 if a < -32768 else 32767 if a > 32767 else a,
-                -32768 if b < -32768 else 32767 if b > 32767 else b,
-                -32768 if c < -32768 else 32767 if c > 32767 else c, airspeed, airspeed,
-                -32768 if fx < -32768 else 32767 if fx > 32767 else fx, 0,
-                -32768 if fz < -32768 else 32767 if fz > 32767 else fz)
+                _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), airspeed, airspeed,
+                _i16(f_body[0] * GRAVITY_MG), 0, _i16(f_body[1] * GRAVITY_MG))
 
     def _gps_values(self, gps: GpsFix) -> tuple:
         """``HIL_GPS``'s field values in wire order."""
@@ -190,7 +177,6 @@ class HilCodec:
         fields = FIELDS_IMU
         if baro is not None:
             self._baro = (baro.pressure_hpa, baro.alt_m, baro.temperature_degc)
-            self._baro32 = None        # frame_carried's float32 copy, made again from these
             fields |= FIELDS_BARO
         abs_pressure, pressure_alt, temperature = self._baro
         return (t_us, imu.fx_mps2, 0.0, imu.fz_mps2, 0.0, imu.gyro_y_radps, 0.0,
