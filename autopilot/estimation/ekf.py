@@ -1020,12 +1020,6 @@ class PlanarEkf:
                 status = predict_frame(kf.x, kf.F, kf.P, kf.Q, self._t, t_s, gyro_y_radps, accel_x_mps2,
                                        accel_z_mps2, self._limits, self._envelope, self._hist_t, self._hist_x, i,
                                        self._pstate)
-            if status == 0:
-                self._t = t_s
-                self._gyro_corr = gyro_y_radps - kf.x.item(IBG)
-                self._hist_i = (i + 1) % self._hist_n
-                self.counters.imu_steps += 1
-                return True
             if status == PREDICT_OUT_OF_RANGE:
                 self.counters.imu_out_of_range += 1
                 return False
@@ -1036,16 +1030,16 @@ class PlanarEkf:
             if status >= PREDICT_CLAMPED:   # dt past max_imu_dt_s: integrated as that (and counted)
                 self.counters.imu_bad_dt += 1
                 status -= PREDICT_CLAMPED
-            if status == 0:
-                self._gyro_corr = gyro_y_radps - kf.x.item(IBG)
-                self._hist_i = (i + 1) % self._hist_n
-                self.counters.imu_steps += 1
-                return True
-            if status == PREDICT_NONFINITE:
-                self._recover("non-finite state after predict")
-            else:
-                self._recover("state outside its envelope after predict", envelope=True)
-            return False
+            if status:
+                if status == PREDICT_NONFINITE:
+                    self._recover("non-finite state after predict")
+                else:
+                    self._recover("state outside its envelope after predict", envelope=True)
+                return False
+            self._gyro_corr = gyro_y_radps - kf.x.item(IBG)
+            self._hist_i = (i + 1) % self._hist_n
+            self.counters.imu_steps += 1
+            return True
         p = self.params
         if (abs(gyro_y_radps) > p.gyro_range_radps or abs(accel_x_mps2) > p.accel_range_mps2
                 or abs(accel_z_mps2) > p.accel_range_mps2):
@@ -1111,23 +1105,13 @@ class PlanarEkf:
         t = self._t
         if t is None or t_s < t:            # no time yet, or a delayed sample
             return self._fuse("baro", t_s, z, self._H_baro, self._R_baro)
-        # _fuse's way for a sample at the current time: the gate and the update in one kernel call
-        # (scalar_fuse), and an accepted sample's bookkeeping here
+        # _fuse's way for a sample at the current time, without its look-ups: the gate and the
+        # update in one kernel call (scalar_fuse), then what follows the gate (_gated)
         kf = self._kf
         R, gate = self._R_baro, self._gate_baro
         y, S, nis, status = scalar_fuse(kf.x, kf.x, kf.P, IZ, z, R, gate, 2.0, self._envelope, self._hist_x)
-        nis = float(nis)
-        if status != UPDATE_FUSED:
-            return self._gated("baro", t_s, z, self._H_baro, R, True, y, S, nis, gate, status != UPDATE_REJECTED,
-                               status)
-        self.last_innovation["baro"] = Innovation("baro", t_s, y, S, nis, gate, True)
-        self.innovations += 1
-        self._reject_streak["baro"] = 0
-        kf.S, kf.y, kf.z = S, y, z
-        self._baro_run.clear()   # the state was corrected: earlier innovations no longer apply
-        self._last_meas_t["baro"] = t_s
-        self.counters.baro_accepted += 1
-        return True
+        return self._gated("baro", t_s, z, self._H_baro, R, True, y, S, float(nis), gate, status != UPDATE_REJECTED,
+                           status)
 
     def _fuse(self, sensor: str, t_s: float, z: np.ndarray, H: np.ndarray, R: np.ndarray,
               airborne: bool = True) -> bool:
