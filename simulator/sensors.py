@@ -173,7 +173,7 @@ class Sensors:
         return zip(*terms)
 
     def imu(self, fx: float, fz: float, thd: float) -> ImuSample:
-        """The next frame's IMU sample alone (``sample`` makes the same among the frame's others)."""
+        """The next frame's IMU sample (``sample`` takes it among the frame's others)."""
         t = self._imu_now = self._imu_next()
         if self._acc_sd:
             b0, b1, g, e0, e1, e2 = t
@@ -183,17 +183,10 @@ class Sensors:
 
     def sample(self, t_us: int, x: float, z: float, xd: float, zd: float, fx: float, fz: float, thd: float
                ) -> tuple[ImuSample, BaroSample | None, GpsFix | None]:
-        """The frame's IMU sample, and a barometer sample and a delivered GPS fix when due
-        (the IMU's is ``imu``'s, written out here)."""
+        """The frame's IMU sample, and a barometer sample and a delivered GPS fix when due."""
         k = self._frame
         self._frame = k + 1
-        t = self._imu_now = self._imu_next()
-        if self._acc_sd:
-            b0, b1, g, e0, e1, e2 = t
-            imu = ImuSample(fx + b0 + e0, fz + b1 + e1, thd + g + e2)
-        else:
-            b0, b1, g = t
-            imu = ImuSample(fx + b0, fz + b1, thd + g)
+        imu = self.imu(fx, fz, thd)
         baro = None
         if self._baro_every and k % self._baro_every == 0:
             alt = self.home.alt_m + z + self._baro_sd * self._n_baro()
