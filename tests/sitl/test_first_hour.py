@@ -129,7 +129,10 @@ def test_start_arm_and_the_not_armed_refusal_explains_itself(tmp_path):
         assert r.returncode == 0 and "arm: accepted" in r.stdout and "mission start: accepted" in r.stdout, \
             r.stdout + r.stderr
         reached, texts, disarmed = _until_landed(instance_ports(n)["gcs_port"])
-    assert disarmed and reached == {0, 1, 2, 3}, (reached, texts)
+    # at --lockstep-max the take-off (item 0) can be reached while `tandem start` itself still holds
+    # the ground-station port, before this listener hears anything; the items after it come in
+    # order, so the last one reached says the take-off was
+    assert disarmed and {1, 2, 3} <= reached, (reached, texts)
 
 
 def test_two_instances_side_by_side_and_a_shared_port(tmp_path):
